@@ -1,0 +1,1 @@
+"""What more than one oda process needs: wire format, Zenoh set-up, keys, the Q-network, the CLI."""

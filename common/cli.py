@@ -1,0 +1,38 @@
+"""The root `oda` command: the one place that wires the packages together.
+
+Each package keeps its commands in its own `cli.py`, which imports only typer at module
+level, so `oda --help` answers without importing torch or pybullet.
+"""
+
+from __future__ import annotations
+
+import typer
+
+from actors.cli import actor_app, sim_app
+from depthsvc.cli import depth_app, depthsvc_app
+from learner.cli import learner_app
+
+app = typer.Typer(
+    name="oda",
+    help="Distributed training of monocular-vision obstacle avoidance for UAVs.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_show_locals=False,
+)
+app.add_typer(
+    sim_app, name="sim", help="The PyBullet UAV simulator: fly baselines, look at scenes."
+)
+app.add_typer(
+    depth_app, name="depth", help="Self-supervised depth: data set, training, evaluation."
+)
+app.add_typer(depthsvc_app, name="depthsvc", help="The batched depth-inference service.")
+app.add_typer(learner_app, name="learner", help="The replay-buffer learner (DQN family).")
+app.add_typer(actor_app, name="actor", help="Simulation actors that publish experience.")
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,51 @@
+"""Shared typer option aliases, so every command spells the same option the same way."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+RunOpt = Annotated[
+    str,
+    typer.Option(
+        "--run",
+        help="Run name: every key lives under oda/<run>/. Several runs can share one network.",
+    ),
+]
+ZenohConfigOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--zenoh-config",
+        help="A Zenoh JSON5 config file; --connect/--listen/--mode override it.",
+        exists=True,
+        dir_okay=False,
+    ),
+]
+ConnectOpt = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--connect", help="Zenoh endpoint to connect to, e.g. tcp/10.0.0.5:7447. Repeatable."
+    ),
+]
+ListenOpt = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--listen", help="Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447. Repeatable."
+    ),
+]
+ModeOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--mode", help="Zenoh mode: peer, client or router (default: peer, or the config file's)."
+    ),
+]
+ThreadsOpt = Annotated[
+    int,
+    typer.Option(
+        "--torch-threads",
+        min=1,
+        help="torch intra-op threads for this process (1 where processes share a machine).",
+    ),
+]
