@@ -1,8 +1,6 @@
-"""`oda sim ...` and `oda actor`: the simulator's and the actors' commands."""
+"""The actors package's commands: `oda sim ...` (sim_cli) and `oda actor` (actor_cli)."""
 
-from __future__ import annotations
+from actors.actor_cli import actor_app
+from actors.sim_cli import sim_app
 
-import typer
-
-sim_app = typer.Typer(no_args_is_help=True)
-actor_app = typer.Typer()
+__all__ = ["actor_app", "sim_app"]

@@ -1,8 +1,6 @@
-"""`oda depth ...` and `oda depthsvc`: depth model and inference-service commands."""
+"""The depthsvc package's commands: `oda depth ...` (depth_cli) and `oda depthsvc` (service_cli)."""
 
-from __future__ import annotations
+from depthsvc.depth_cli import depth_app
+from depthsvc.service_cli import depthsvc_app
 
-import typer
-
-depth_app = typer.Typer(no_args_is_help=True)
-depthsvc_app = typer.Typer()
+__all__ = ["depth_app", "depthsvc_app"]
