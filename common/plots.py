@@ -1,0 +1,180 @@
+"""PNG figures a person would rather look at: reward curves and top-view trajectories.
+
+- `plot_reward_curves`: thesis figs. 4.15–4.18 — per episode return, a solid line for the
+  mean over a trailing window and a shaded band for the spread (± one standard deviation
+  inside the same window) around it; several runs overlaid in one PNG to compare
+  algorithms (fig. 4.18).
+- `plot_trajectories`: thesis figs. 4.19–4.21 — the arena seen from above with its
+  columns, start and goal, and one flown path per policy overlaid.
+
+matplotlib is used through `Figure` + the Agg canvas (no pyplot, no global backend
+state), so these functions are safe from any thread or headless process.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
+
+
+def read_episode_log(path: Path) -> list[dict]:
+    """Episode summaries (DESIGN.md `kind: "episode"`) from a JSON-lines file.
+
+    Blank lines and lines that are not JSON objects with a numeric `return` are skipped, so
+    a log that a live run is still appending to (last line half written) still plots.
+    """
+    episodes: list[dict] = []
+    with Path(path).open(encoding="utf-8") as f:
+        for line in f:
+            line = line.strip()
+            if not line:
+                continue
+            try:
+                record = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            if isinstance(record, dict) and isinstance(record.get("return"), int | float):
+                episodes.append(record)
+    return episodes
+
+
+def windowed_mean_std(values: Sequence[float], window: int) -> tuple[np.ndarray, np.ndarray]:
+    """Trailing-window mean and standard deviation: element i covers values[max(0,i-w+1)..i].
+
+    The first w-1 points use the shorter window they have, so the curve starts at episode 1
+    (as the thesis's curves do) instead of w episodes in.
+    """
+    if window < 1:
+        raise ValueError(f"window must be ≥ 1, got {window}")
+    x = np.asarray(values, dtype=np.float64)  # [N]
+    if x.size == 0:
+        return np.zeros(0), np.zeros(0)
+    csum = np.concatenate([[0.0], np.cumsum(x)])  # [N+1]
+    csq = np.concatenate([[0.0], np.cumsum(x * x)])  # [N+1]
+    hi = np.arange(1, x.size + 1)
+    lo = np.maximum(0, hi - window)
+    n = hi - lo
+    mean = (csum[hi] - csum[lo]) / n
+    var = np.maximum((csq[hi] - csq[lo]) / n - mean * mean, 0.0)  # population variance
+    return mean, np.sqrt(var)
+
+
+def _new_axes(figsize: tuple[float, float]):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize, dpi=110)
+    FigureCanvasAgg(fig)
+    return fig, fig.add_subplot(1, 1, 1)
+
+
+def _save(fig, out: Path) -> Path:
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(out, format="png")
+    return out
+
+
+def plot_reward_curves(logs: Mapping[str, Path], out: Path, window: int = 100) -> Path:
+    """One PNG of reward curves, one per labelled episode log (figs. 4.15–4.18).
+
+    logs: label → JSON-lines episode log (e.g. {"DQN": runs/dqn/episodes.jsonl}). Episodes
+    are plotted in file order. A log with no episodes yet is listed in the legend as
+    "(no episodes)" rather than failing, so `oda up` can plot at any moment.
+    """
+    fig, ax = _new_axes((8.0, 4.5))
+    for i, (label, path) in enumerate(logs.items()):
+        returns = [float(e["return"]) for e in read_episode_log(path)]
+        colour = _COLOURS[i % len(_COLOURS)]
+        if not returns:
+            ax.plot([], [], color=colour, label=f"{label} (no episodes)")
+            continue
+        mean, std = windowed_mean_std(returns, window)
+        episode = np.arange(1, len(returns) + 1)
+        ax.fill_between(episode, mean - std, mean + std, color=colour, alpha=0.2, linewidth=0)
+        ax.plot(episode, mean, color=colour, linewidth=1.5, label=f"{label} ({len(returns)} ep.)")
+    ax.set_xlabel("training episode")
+    ax.set_ylabel(f"episode return (mean of last {window}, band ± 1 s.d.)")
+    ax.set_title("Reward curves")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="lower right")
+    return _save(fig, out)
+
+
+@dataclass(frozen=True)
+class SceneMap:
+    """What a top view needs of a scene: the arena, the columns, start and goal (metres)."""
+
+    name: str
+    bounds: tuple[float, float, float, float]  # x_min, x_max, y_min, y_max
+    columns: tuple[tuple[float, float, float], ...]  # (x, y, radius)
+    start: tuple[float, float]
+    goal: tuple[float, float]
+    goal_radius: float = 1.0  # table 4.2: within 1 m of the goal is success
+    walls: tuple[tuple[float, float, float, float], ...] = field(default=())  # x0, y0, x1, y1
+
+
+@dataclass(frozen=True)
+class Flight:
+    """One flown path: poses (x, y) in order and how it ended."""
+
+    label: str
+    xy: np.ndarray  # [T, 2]
+    event: str | None
+
+
+_EVENT_MARKERS = {"goal": "*", "collision": "x", "out_of_bounds": "s", "timeout": "o"}
+
+
+def _draw_scene(ax, scene: SceneMap) -> None:
+    from matplotlib.patches import Circle, Rectangle
+
+    x0, x1, y0, y1 = scene.bounds
+    ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, edgecolor="black", lw=2))
+    for wx0, wy0, wx1, wy1 in scene.walls:
+        ax.plot([wx0, wx1], [wy0, wy1], color="black", linewidth=3)
+    for cx, cy, r in scene.columns:
+        ax.add_patch(Circle((cx, cy), r, color="dimgray"))
+    ax.add_patch(Circle(scene.goal, scene.goal_radius, color="gold", alpha=0.5))
+    ax.plot(*scene.start, marker="^", color="black", markersize=9, linestyle="none")
+    ax.set_xlim(x0 - 0.5, x1 + 0.5)
+    ax.set_ylim(y0 - 0.5, y1 + 0.5)
+    ax.set_aspect("equal")
+
+
+def plot_trajectories(scene: SceneMap, flights: Iterable[Flight], out: Path) -> Path:
+    """Top view of one scene with the flights of several policies overlaid (figs. 4.19–4.21).
+
+    Each label gets one colour (the first flight of a label carries the legend entry); the
+    end of a flight is marked by how it ended: ★ goal, × collision, ■ out of bounds,
+    ○ timeout.
+    """
+    x0, x1, y0, y1 = scene.bounds
+    long_axis_y = (y1 - y0) >= (x1 - x0)
+    fig, ax = _new_axes((5.0, 8.0) if long_axis_y else (8.0, 5.0))
+    _draw_scene(ax, scene)
+    colours: dict[str, str] = {}
+    for flight in flights:
+        first = flight.label not in colours
+        colour = colours.setdefault(flight.label, _COLOURS[len(colours) % len(_COLOURS)])
+        xy = np.asarray(flight.xy, dtype=np.float64).reshape(-1, 2)
+        if xy.size == 0:
+            continue
+        ax.plot(xy[:, 0], xy[:, 1], color=colour, lw=1.4, alpha=0.85,
+                label=flight.label if first else None)  # fmt: skip
+        marker = _EVENT_MARKERS.get(flight.event or "timeout", "o")
+        ax.plot(xy[-1, 0], xy[-1, 1], marker=marker, color=colour, markersize=8,
+                markerfacecolor="none" if marker == "o" else colour, linestyle="none")  # fmt: skip
+    ax.set_title(f"scene-{scene.name}: top view")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    if colours:
+        ax.legend(loc="upper right", fontsize=8)
+    return _save(fig, out)
