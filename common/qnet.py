@@ -1,0 +1,169 @@
+"""The Q-network of thesis sec. 4.1 F.iv (fig. 4.10), its dueling head (eq. 4.10), and an
+MLP trunk for vector observations.
+
+The network is rebuilt anywhere from a small JSON-able config (`net_config`) that travels
+with the weights, so an actor never needs the learner's code or flags to act.
+
+Conv trunk for the 4×120×160 depth stack (thesis: outputs 20×15×32, 7×5×64, 4×3×64,
+2×2×64, first kernel 8×6 stride 8). Kernels are (height, width); the thesis gives only
+the first layer, the others are chosen as the smallest valid-padding convs that give
+exactly the listed sizes and keep the frame's 3:4 aspect in the kernel:
+
+    layer  kernel (h×w)  stride  output (C×H×W)
+    conv1  6×8           8       32×15×20   (120−6)//8+1 = 15, (160−8)//8+1 = 20
+    conv2  6×8           2       64×5×7     (15−6)//2+1 = 5,   (20−8)//2+1 = 7
+    conv3  3×4           1       64×3×4
+    conv4  2×3           1       64×2×2     → 256 features, joined with the 4-d goal
+
+Then two fully connected layers: 260 → hidden (512) → 5 Q-values. The dueling variant
+splits after the trunk into a value stream (hidden → 1) and an advantage stream
+(hidden → 5) and recombines them with eq. 4.10.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import torch
+from torch import nn
+
+# (out_channels, (kh, kw), (sh, sw)) for the thesis's 120×160 stack; see the table above.
+THESIS_CONV = [
+    [32, [6, 8], [8, 8]],
+    [64, [6, 8], [2, 2]],
+    [64, [3, 4], [1, 1]],
+    [64, [2, 3], [1, 1]],
+]
+# Mnih et al. 2015 layers, for other image envs (any size ≥ 36×36).
+NATURE_CONV = [[32, [8, 8], [4, 4]], [64, [4, 4], [2, 2]], [64, [3, 3], [1, 1]]]
+
+
+def uav_net_config(dueling: bool = False, hidden: int = 512) -> dict[str, Any]:
+    """The thesis network for `oda/UavNav-v0`: 4 stacked 120×160 uint8 frames + 4-d goal."""
+    return {
+        "trunk": "conv",
+        "frame_shape": [120, 160],
+        "frame_dtype": "uint8",
+        "stack": 4,
+        "vec_dim": 4,
+        "n_actions": 5,
+        "dueling": dueling,
+        "hidden": hidden,
+        "conv": THESIS_CONV,
+    }
+
+
+def generic_net_config(
+    frame_shape: tuple[int, ...],
+    frame_dtype: str,
+    n_actions: int,
+    stack: int,
+    vec_dim: int = 0,
+    dueling: bool = False,
+    hidden: int = 256,
+) -> dict[str, Any]:
+    """A config for any Gymnasium env: a conv trunk for uint8 images (H×W or H×W×C), an
+    MLP trunk for vectors."""
+    image = frame_dtype == "uint8" and len(frame_shape) in (2, 3)
+    return {
+        "trunk": "conv" if image else "mlp",
+        "frame_shape": list(frame_shape),
+        "frame_dtype": frame_dtype,
+        "stack": stack,
+        "vec_dim": vec_dim,
+        "n_actions": n_actions,
+        "dueling": dueling,
+        "hidden": hidden,
+        "conv": NATURE_CONV if image else [],
+    }
+
+
+class ConvTrunk(nn.Module):
+    """Stacked frames [B, stack, H, W(, C)] → features [B, F]. uint8 input is scaled ÷255."""
+
+    def __init__(self, frame_shape: list[int], stack: int, layers: list) -> None:
+        super().__init__()
+        channels = stack * (frame_shape[2] if len(frame_shape) == 3 else 1)
+        convs: list[nn.Module] = []
+        for out_ch, kernel, stride in layers:
+            convs += [nn.Conv2d(channels, out_ch, tuple(kernel), tuple(stride)), nn.ReLU()]
+            channels = out_ch
+        self.body = nn.Sequential(*convs, nn.Flatten())
+        self.frame_shape = list(frame_shape)
+        with torch.no_grad():
+            probe = torch.zeros(1, stack, *frame_shape)
+            self.out_dim = int(self.body(self._to_chw(probe)).shape[1])
+
+    def _to_chw(self, frames: torch.Tensor) -> torch.Tensor:
+        if len(self.frame_shape) == 3:  # [B, S, H, W, C] → [B, S·C, H, W]
+            b, s, h, w, c = frames.shape
+            frames = frames.permute(0, 1, 4, 2, 3).reshape(b, s * c, h, w)
+        return frames
+
+    def forward(self, frames: torch.Tensor) -> torch.Tensor:
+        x = frames.float()
+        if frames.dtype == torch.uint8:
+            x = x / 255.0
+        return self.body(self._to_chw(x))  # [B, F]
+
+
+class MlpTrunk(nn.Module):
+    """Stacked vectors [B, stack, *shape] → features [B, hidden] through two ReLU layers."""
+
+    def __init__(self, frame_shape: list[int], stack: int, hidden: int) -> None:
+        super().__init__()
+        in_dim = stack * math.prod(frame_shape)
+        self.body = nn.Sequential(
+            nn.Flatten(), nn.Linear(in_dim, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU()
+        )
+        self.out_dim = hidden
+
+    def forward(self, frames: torch.Tensor) -> torch.Tensor:
+        return self.body(frames.float())  # [B, hidden]
+
+
+def dueling_combine(value: torch.Tensor, advantage: torch.Tensor) -> torch.Tensor:
+    """Q = V + (A − mean_a A), thesis eq. 4.10. value [B, 1], advantage [B, A] → [B, A]."""
+    return value + advantage - advantage.mean(dim=1, keepdim=True)
+
+
+class QNetwork(nn.Module):
+    """Q(s, ·) for s = (stacked frames, vector). Two FC layers after the joined features;
+    with `dueling`, a value and an advantage stream of two FC layers each (eq. 4.10)."""
+
+    def __init__(self, net_config: dict[str, Any]) -> None:
+        super().__init__()
+        cfg = net_config
+        self.net_config = dict(cfg)
+        if cfg["trunk"] == "conv":
+            self.trunk: nn.Module = ConvTrunk(cfg["frame_shape"], cfg["stack"], cfg["conv"])
+        elif cfg["trunk"] == "mlp":
+            self.trunk = MlpTrunk(cfg["frame_shape"], cfg["stack"], cfg["hidden"])
+        else:
+            raise ValueError(f"unknown trunk {cfg['trunk']!r} (conv or mlp)")
+        joined = self.trunk.out_dim + cfg["vec_dim"]
+        hidden, n_actions = cfg["hidden"], cfg["n_actions"]
+        self.dueling = bool(cfg["dueling"])
+
+        def head(out: int) -> nn.Sequential:
+            return nn.Sequential(nn.Linear(joined, hidden), nn.ReLU(), nn.Linear(hidden, out))
+
+        if self.dueling:
+            self.value_head, self.advantage_head = head(1), head(n_actions)
+        else:
+            self.q_head = head(n_actions)
+
+    def forward(self, frames: torch.Tensor, vecs: torch.Tensor | None = None) -> torch.Tensor:
+        """frames [B, stack, *frame_shape], vecs [B, vec_dim] → Q [B, n_actions]."""
+        x = self.trunk(frames)  # [B, F]
+        if vecs is not None and vecs.shape[-1] > 0:
+            x = torch.cat([x, vecs.float()], dim=1)  # [B, F + vec_dim]
+        if self.dueling:
+            return dueling_combine(self.value_head(x), self.advantage_head(x))
+        return self.q_head(x)
+
+
+def build_qnet(net_config: dict[str, Any]) -> QNetwork:
+    """Rebuild the network from the config that travels with its weights."""
+    return QNetwork(net_config)

@@ -1,0 +1,109 @@
+"""The Q-network: thesis layer sizes, the dueling combination (eq. 4.10), generic trunks,
+and weights as safetensors bytes."""
+
+import json
+
+import pytest
+import torch
+
+from common.qnet import (
+    build_qnet,
+    dueling_combine,
+    generic_net_config,
+    uav_net_config,
+)
+from common.weights import (
+    bytes_to_state_dict,
+    load_net_bytes,
+    net_to_bytes,
+    read_metadata,
+)
+
+torch.set_num_threads(1)
+
+
+def test_conv_layer_outputs_match_thesis_sizes():
+    net = build_qnet(uav_net_config())
+    x = torch.zeros(1, 4, 120, 160)
+    shapes = []
+    for layer in net.trunk.body:
+        x = layer(x)
+        if isinstance(layer, torch.nn.Conv2d):
+            shapes.append(tuple(x.shape[1:]))
+    # thesis fig. 4.10 (W×H×C): 20×15×32, 7×5×64, 4×3×64, 2×2×64; torch is C×H×W
+    assert shapes == [(32, 15, 20), (64, 5, 7), (64, 3, 4), (64, 2, 2)]
+    first = net.trunk.body[0]
+    assert first.kernel_size == (6, 8) and first.stride == (8, 8)
+
+
+@pytest.mark.parametrize("dueling", [False, True])
+def test_uav_net_gives_five_q_values_and_uses_goal(dueling):
+    torch.manual_seed(0)
+    net = build_qnet(uav_net_config(dueling=dueling))
+    frames = torch.randint(0, 256, (3, 4, 120, 160), dtype=torch.uint8)
+    goal = torch.zeros(3, 4)
+    q = net(frames, goal)
+    assert q.shape == (3, 5)
+    q2 = net(frames, goal + torch.tensor([0.0, 0.0, 5.0, 1.0]))
+    assert not torch.allclose(q, q2)  # the goal vector reaches the output
+
+
+def test_dueling_combine_hand_computed():
+    value = torch.tensor([[10.0]])
+    advantage = torch.tensor([[1.0, 2.0, 3.0, 4.0, 5.0]])  # mean 3
+    q = dueling_combine(value, advantage)
+    assert q.tolist() == [[8.0, 9.0, 10.0, 11.0, 12.0]]
+
+
+def test_dueling_net_q_mean_equals_value():
+    net = build_qnet(uav_net_config(dueling=True))
+    frames = torch.randint(0, 256, (2, 4, 120, 160), dtype=torch.uint8)
+    goal = torch.randn(2, 4)
+    q = net(frames, goal)
+    x = torch.cat([net.trunk(frames), goal], dim=1)
+    # eq. 4.10: the mean over actions of Q is V
+    assert torch.allclose(q.mean(dim=1, keepdim=True), net.value_head(x), atol=1e-5)
+
+
+def test_uint8_input_is_scaled():
+    net = build_qnet(uav_net_config())
+    frames = torch.full((1, 4, 120, 160), 255, dtype=torch.uint8)
+    goal = torch.zeros(1, 4)
+    assert torch.allclose(net(frames, goal), net(torch.ones(1, 4, 120, 160), goal))
+
+
+def test_mlp_trunk_for_cartpole_like_vectors():
+    cfg = generic_net_config((4,), "float32", n_actions=2, stack=1)
+    assert cfg["trunk"] == "mlp"
+    net = build_qnet(json.loads(json.dumps(cfg)))  # the config survives JSON
+    q = net(torch.randn(7, 1, 4), torch.zeros(7, 0))
+    assert q.shape == (7, 2)
+
+
+def test_conv_trunk_for_generic_rgb_images():
+    cfg = generic_net_config((64, 64, 3), "uint8", n_actions=3, stack=2, dueling=True)
+    net = build_qnet(cfg)
+    q = net(torch.randint(0, 256, (2, 2, 64, 64, 3), dtype=torch.uint8))
+    assert q.shape == (2, 3)
+
+
+def test_weights_round_trip_with_metadata():
+    torch.manual_seed(1)
+    cfg = uav_net_config(dueling=True)
+    src, dst = build_qnet(cfg), build_qnet(cfg)
+    data = net_to_bytes(src, {"version": "7"})
+    assert read_metadata(data) == {"version": "7"}
+    load_net_bytes(dst, data)
+    frames = torch.randint(0, 256, (2, 4, 120, 160), dtype=torch.uint8)
+    assert torch.equal(src(frames, torch.ones(2, 4)), dst(frames, torch.ones(2, 4)))
+
+
+def test_bad_weight_bytes_raise_value_error():
+    net = build_qnet(uav_net_config())
+    with pytest.raises(ValueError):
+        bytes_to_state_dict(b"\x00garbage")
+    with pytest.raises(ValueError):
+        read_metadata(b"\xff" * 16)
+    other = net_to_bytes(build_qnet(uav_net_config(dueling=True)))
+    with pytest.raises(ValueError):
+        load_net_bytes(net, other)  # dueling weights into a plain net
