@@ -49,3 +49,11 @@ ThreadsOpt = Annotated[
         help="torch intra-op threads for this process (1 where processes share a machine).",
     ),
 ]
+ConnectTimeoutOpt = Annotated[
+    float,
+    typer.Option(
+        "--connect-timeout",
+        min=0.0,
+        help="Seconds to wait at start for a peer at --connect to come up (0: do not wait).",
+    ),
+]
