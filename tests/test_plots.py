@@ -35,8 +35,16 @@ def test_windowed_rejects_bad_window():
 def _write_log(path, returns):
     with path.open("w") as f:
         for i, r in enumerate(returns):
-            rec = {"v": 1, "kind": "episode", "actor": "a0", "episode": i, "return": r,
-                   "length": 10, "event": "goal", "success": True}  # fmt: skip
+            rec = {
+                "v": 1,
+                "kind": "episode",
+                "actor": "a0",
+                "episode": i,
+                "return": r,
+                "length": 10,
+                "event": "goal",
+                "success": True,
+            }
             f.write(json.dumps(rec) + "\n")
 
 
@@ -60,8 +68,13 @@ def test_plot_reward_curves_writes_png_for_several_runs(tmp_path):
 
 
 def test_plot_trajectories_writes_png(tmp_path):
-    scene = SceneMap(name="random", bounds=(0, 15, 0, 30), columns=((5, 10, 0.5), (9, 20, 0.5)),
-                     start=(7.5, 1.0), goal=(7.5, 29.0))  # fmt: skip
+    scene = SceneMap(
+        name="random",
+        bounds=(0, 15, 0, 30),
+        columns=((5, 10, 0.5), (9, 20, 0.5)),
+        start=(7.5, 1.0),
+        goal=(7.5, 29.0),
+    )
     flights = [
         Flight("apf", np.array([[7.5, 1.0], [7.0, 10.0], [7.5, 28.5]]), "goal"),
         Flight("random", np.array([[7.5, 1.0], [5.0, 9.6]]), "collision"),

@@ -1,0 +1,113 @@
+"""Policies the evaluator flies: a trained Q-network, or a baseline (random, APF).
+
+Every policy has the same three methods, so the evaluator treats them alike:
+- `reset(seed)` — a new flight (a random policy reseeds, so flights are reproducible);
+- `act(obs) -> int` — the action for a thesis observation {"depth": [4,120,160] uint8,
+  "goal": [4] float32};
+- `q_values(batch) -> [B, A] | None` — action values for a list of observations (what the
+  temporary-goal escape ranks its candidates by); None for policies without values.
+
+Q-networks load from safetensors plus the net config that travels with them
+(`common.qnet.build_qnet`); nothing is unpickled.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+Obs = dict[str, np.ndarray]
+BASELINES = ("random", "apf")
+
+
+class Policy(Protocol):
+    name: str
+
+    def reset(self, seed: int) -> None: ...
+
+    def act(self, obs: Obs) -> int: ...
+
+    def q_values(self, batch: list[Obs]) -> np.ndarray | None: ...
+
+
+class RandomPolicy:
+    """Uniform over the actions, from a generator reseeded at every flight."""
+
+    def __init__(self, n_actions: int = 5, name: str = "random") -> None:
+        self.name = name
+        self.n_actions = n_actions
+        self._rng = np.random.default_rng(0)
+
+    def reset(self, seed: int) -> None:
+        self._rng = np.random.default_rng(seed)
+
+    def act(self, obs: Obs) -> int:
+        return int(self._rng.integers(self.n_actions))
+
+    def q_values(self, batch: list[Obs]) -> np.ndarray | None:
+        return None
+
+
+class QNetPolicy:
+    """Greedy in a Q-network's values (evaluation flies with ε = 0)."""
+
+    def __init__(self, net: Any, name: str) -> None:
+        import torch
+
+        self.name = name
+        self._torch = torch
+        self.net = net.eval()
+
+    def reset(self, seed: int) -> None:
+        pass
+
+    def _forward(self, batch: list[Obs]) -> np.ndarray:
+        torch = self._torch
+        frames = torch.from_numpy(np.stack([o["depth"] for o in batch]))  # [B, 4, H, W] uint8
+        vecs = torch.from_numpy(np.stack([o["goal"] for o in batch]).astype(np.float32))  # [B, 4]
+        with torch.inference_mode():
+            return self.net(frames, vecs).numpy()  # [B, A]
+
+    def act(self, obs: Obs) -> int:
+        return int(np.argmax(self._forward([obs])[0]))
+
+    def q_values(self, batch: list[Obs]) -> np.ndarray | None:
+        return self._forward(batch)
+
+
+class PolicyError(ValueError):
+    """A policy name or weights path that cannot be used; the message names it."""
+
+
+def _net_config_for(path: Path, metadata: dict[str, str]) -> dict:
+    """The net config of a weights file: its safetensors metadata "net", else a JSON beside it."""
+    if "net" in metadata:
+        return json.loads(metadata["net"])
+    for candidate in (path.with_suffix(".json"), path.parent / "net.json"):
+        if candidate.is_file():
+            doc = json.loads(candidate.read_text())
+            return doc.get("net", doc)
+    raise PolicyError(
+        f"{path}: no net config (no 'net' in the safetensors metadata, no "
+        f"{path.with_suffix('.json').name} or net.json beside it)"
+    )
+
+
+def load_qnet_policy(path: Path, name: str | None = None) -> QNetPolicy:
+    """A greedy policy from a safetensors weights file and its net config."""
+    from common.qnet import build_qnet
+    from common.weights import load_net_bytes, read_metadata
+
+    data = Path(path).read_bytes()
+    try:
+        metadata = read_metadata(data)
+        config = _net_config_for(Path(path), metadata)
+        net = build_qnet(config)
+        load_net_bytes(net, data)
+    except (ValueError, KeyError, json.JSONDecodeError) as exc:
+        raise PolicyError(f"{path}: cannot load a Q-network: {exc}") from exc
+    label = name or metadata.get("algo") or Path(path).stem
+    return QNetPolicy(net, label)

@@ -1,0 +1,65 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from actors.policies import PolicyError, RandomPolicy, load_qnet_policy
+from common.qnet import build_qnet, uav_net_config
+from common.weights import net_to_bytes
+
+torch.set_num_threads(1)
+
+
+def _obs(seed=0):
+    rng = np.random.default_rng(seed)
+    return {
+        "depth": rng.integers(0, 256, (4, 120, 160), dtype=np.uint8),
+        "goal": np.array([0.5, 0.0, 20.0, 0.3], dtype=np.float32),
+    }
+
+
+def test_random_policy_is_reproducible_per_seed():
+    p = RandomPolicy()
+    p.reset(3)
+    a = [p.act(_obs()) for _ in range(20)]
+    p.reset(3)
+    assert [p.act(_obs()) for _ in range(20)] == a
+    assert set(a) <= set(range(5)) and len(set(a)) > 1
+    assert p.q_values([_obs()]) is None
+
+
+def test_qnet_policy_from_metadata_matches_the_network(tmp_path):
+    torch.manual_seed(0)
+    config = uav_net_config(dueling=True)
+    net = build_qnet(config)
+    path = tmp_path / "w.safetensors"
+    path.write_bytes(net_to_bytes(net, {"net": json.dumps(config), "algo": "dueling"}))
+    policy = load_qnet_policy(path)
+    assert policy.name == "dueling"
+    obs = [_obs(0), _obs(1)]
+    q = policy.q_values(obs)  # [2, 5]
+    with torch.no_grad():
+        frames = torch.from_numpy(np.stack([o["depth"] for o in obs]))
+        expected = net(frames, torch.from_numpy(np.stack([o["goal"] for o in obs]))).numpy()
+    np.testing.assert_allclose(q, expected, rtol=1e-5, atol=1e-6)
+    assert policy.act(obs[1]) == int(np.argmax(expected[1]))
+
+
+def test_qnet_policy_from_sidecar_json(tmp_path):
+    config = uav_net_config()
+    path = tmp_path / "step100.safetensors"
+    path.write_bytes(net_to_bytes(build_qnet(config)))
+    (tmp_path / "step100.json").write_text(json.dumps({"net": config}))
+    assert load_qnet_policy(path, name="dqn").act(_obs()) in range(5)
+
+
+def test_weights_without_config_or_garbage_are_named(tmp_path):
+    path = tmp_path / "lonely.safetensors"
+    path.write_bytes(net_to_bytes(build_qnet(uav_net_config())))
+    with pytest.raises(PolicyError, match=r"lonely\.safetensors.*net config"):
+        load_qnet_policy(path)
+    junk = tmp_path / "junk.safetensors"
+    junk.write_bytes(b"not safetensors at all")
+    with pytest.raises(PolicyError, match="junk"):
+        load_qnet_policy(junk)

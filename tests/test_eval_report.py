@@ -1,0 +1,83 @@
+import json
+import math
+
+import numpy as np
+import pytest
+
+from actors.eval_report import (
+    FlightResult,
+    markdown_tables,
+    results_json,
+    summaries_from_json,
+    summarize,
+)
+
+
+def _flights():
+    # 2 successes (40 and 60 steps), 1 collision (10), 1 timeout (160): 270 steps in all
+    return [
+        FlightResult(seed=1, event="goal", steps=40, ret=900.0, decide_s=0.4, wall_s=2.0),
+        FlightResult(seed=2, event="goal", steps=60, ret=880.0, decide_s=0.6, wall_s=3.0),
+        FlightResult(seed=3, event="collision", steps=10, ret=-120.0, decide_s=0.1, wall_s=0.5),
+        FlightResult(
+            seed=4, event="timeout", steps=160, ret=-20.0, decide_s=1.6, wall_s=8.0, escapes=2
+        ),
+    ]
+
+
+def test_summary_hand_computed():
+    s = summarize(_flights(), scene="random", policy="apf", max_steps=160, depth="gt")
+    assert s.flights == 4
+    assert (s.success_pct, s.collision_pct, s.out_of_bounds_pct, s.timeout_pct) == (
+        50.0,
+        25.0,
+        0.0,
+        25.0,
+    )
+    assert s.mean_steps == 50.0  # successful flights only: (40 + 60) / 2
+    assert s.mean_steps_all == 67.5  # 270 / 4
+    assert s.decision_hz == pytest.approx(270 / 2.7)  # 100 Hz
+    assert s.loop_hz == pytest.approx(270 / 13.5)  # 20 Hz
+    assert s.mean_return == pytest.approx((900 + 880 - 120 - 20) / 4)
+    assert s.escapes_per_flight == 0.5
+
+
+def test_summary_rejects_unknown_event_and_empty():
+    bad = [FlightResult(seed=1, event="crash", steps=1, ret=0.0, decide_s=0.1, wall_s=0.1)]
+    with pytest.raises(ValueError, match="crash"):
+        summarize(bad, scene="random", policy="x", max_steps=1, depth="gt")
+    with pytest.raises(ValueError):
+        summarize([], scene="random", policy="x", max_steps=1, depth="gt")
+
+
+def test_markdown_has_our_rows_and_thesis_rows():
+    fail = [FlightResult(seed=1, event="collision", steps=3, ret=-100.0, decide_s=0.0, wall_s=0.1)]
+    rows = [
+        summarize(_flights(), scene="random", policy="apf", max_steps=160, depth="gt"),
+        summarize(fail, scene="random", policy="random", max_steps=160, depth="gt"),
+    ]
+    md = markdown_tables(rows)
+    assert "**scene-random**" in md and "step limit 160" in md
+    assert "| apf | 50 | 100 | 50 | 25 | 0 | 25 | 410.0 |" in md
+    assert "| random | 0 | – | – | 100 |" in md  # no success → mean steps "–"; no time → "–"
+    assert "*thesis Dueling DQN* | *82* | *31* | *64*" in md
+
+
+def test_json_round_trip_without_nan():
+    fail = [FlightResult(seed=1, event="collision", steps=3, ret=-100.0, decide_s=0.1, wall_s=0.1)]
+    rows = [
+        summarize(fail, scene="crowded", policy="random", max_steps=160, depth="gt", density=20)
+    ]
+    doc = results_json(rows, meta={"seeds": [1]})
+    text = json.dumps(doc, allow_nan=False)  # raises if a NaN slipped through
+    back = summaries_from_json(json.loads(text))
+    assert back[0].density == 20 and math.isnan(back[0].mean_steps)
+    assert back[0].success_pct == 0.0 and back[0].collision_pct == 100.0
+
+
+def test_flight_xy_is_not_part_of_equality():
+    a = FlightResult(
+        seed=1, event="goal", steps=1, ret=0.0, decide_s=0.0, wall_s=0.0, xy=np.zeros((2, 2))
+    )
+    b = FlightResult(seed=1, event="goal", steps=1, ret=0.0, decide_s=0.0, wall_s=0.0)
+    assert a == b
