@@ -65,6 +65,7 @@ class ChunkResult:
     transitions: int  # of which transitions (records that are not `first`)
     skipped: int  # records dropped while waiting for a `first` after a loss
     lost_chunks: int  # chunks missing before this one (seq gap)
+    duplicate: bool = False  # seq already taken (a resend): nothing stored
 
 
 @dataclass
@@ -134,6 +135,8 @@ class ReplayBuffer:
     ) -> ChunkResult:
         """Store one experience chunk, keeping per-actor continuity by `seq`."""
         self.check_fits(frames, vecs)
+        if self.is_duplicate(actor, seq):
+            return ChunkResult(0, 0, 0, 0, duplicate=True)
         if len(frames) > self.capacity:
             raise ValueError(f"chunk of {len(frames)} records exceeds the capacity {self.capacity}")
         stream = self.streams.setdefault(actor, ActorStream())
@@ -170,16 +173,19 @@ class ReplayBuffer:
         return ChunkResult(n, added, start, lost)
 
     def _advance_seq(self, actor: str, stream: ActorStream, seq: int) -> int:
-        """Update the stream for chunk `seq`; return how many chunks were lost before it."""
-        lost = 0
-        if seq > stream.last_seq + 1 and stream.last_seq >= 0:
-            lost = seq - stream.last_seq - 1
-        if seq != stream.last_seq + 1:  # a gap, or a restarted actor (seq went back)
+        """Update the stream for chunk `seq`; return how many chunks were lost before it.
+        The first chunk seen from an actor sets its baseline (no loss counted before it)."""
+        lost = seq - stream.last_seq - 1 if stream.last_seq >= 0 else 0
+        if lost:  # a gap: the stack history is gone until the next `first`
             stream.last_id = -1
-        if lost:
             self.lost_by_actor[actor] = self.lost_by_actor.get(actor, 0) + lost
         stream.last_seq = seq
         return lost
+
+    def is_duplicate(self, actor: str, seq: int) -> bool:
+        """A chunk at or below the highest seq already taken from `actor` (a resend)."""
+        stream = self.streams.get(actor)
+        return stream is not None and seq <= stream.last_seq
 
     # ---- sampling --------------------------------------------------------------------
     def _chains(self, slots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

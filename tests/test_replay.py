@@ -151,6 +151,19 @@ def test_lost_chunk_skips_until_next_first():
         check_batch(buf.sample(64), seen)  # no stack spans the gap
 
 
+def test_duplicate_chunk_is_not_stored_twice():
+    rng = np.random.default_rng(10)
+    recs, seen = simulate_actor(0, 60, rng)
+    chunks = chunks_of(recs, rng)
+    buf = ReplayBuffer(capacity=500, frame_shape=SHAPE)
+    for seq in [0, 1, 2, 1, 2, 3, *range(4, len(chunks))]:  # 1 and 2 resent
+        res = buf.add_chunk("a", seq, **chunks[seq])
+    assert buf.total == 60 and not res.duplicate and buf.lost_by_actor == {}
+    assert buf.add_chunk("a", 0, **chunks[0]).duplicate
+    for _ in range(10):
+        check_batch(buf.sample(64), seen)
+
+
 def test_new_actor_mid_episode_waits_for_first():
     rng = np.random.default_rng(5)
     recs, _ = simulate_actor(0, 50, rng)
