@@ -1,0 +1,163 @@
+"""The depth-service client: RGB frame in, metric depth out, over Zenoh. Imports no torch.
+
+Replicas are found by liveliness (`oda/<run>/alive/depthsvc/*`, kept current by a
+subscriber). Each actor prefers the replica its id hashes to, so many actors spread over
+the replicas; on a timeout, an "overloaded" or an "internal" error it fails over to the
+next one, and a replica that timed out is tried last for a while. When no replica
+answers, `depth()` raises `DepthUnavailable` naming what each one did — it never hangs
+longer than one timeout per replica (plus the discovery wait when none is known).
+
+    client = DepthClient(session, "actor-3", DepthClientConfig(run="r1"))
+    result = client.depth(rgb)          # rgb: uint8 [120, 160, 3]; result.depth: float32 m
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+import zlib
+from dataclasses import dataclass
+
+import numpy as np
+import zenoh
+
+from common import keys, wire
+
+RETRYABLE = ("overloaded", "internal")  # another replica may succeed; bad_request never will
+
+
+class DepthUnavailable(RuntimeError):
+    """No depth-service replica answered the request."""
+
+
+class DepthRejected(ValueError):
+    """The service refused the request as malformed ("bad_request")."""
+
+
+@dataclass(frozen=True)
+class DepthClientConfig:
+    """How long the client waits and whom it asks."""
+
+    run: str = "default"
+    """Run name: replicas are oda/<run>/depth/<replica>."""
+    timeout_s: float = 2.0
+    """One attempt's limit (queue wait + a batch's compute + transfer must fit)."""
+    discovery_timeout_s: float = 2.0
+    """When no replica is known: how long to wait for one to appear."""
+    suspect_s: float = 5.0
+    """A replica that timed out is tried last for this long."""
+
+
+@dataclass(frozen=True, eq=False)
+class DepthResult:
+    depth: np.ndarray  # [120, 160] float32 metres
+    model_version: str
+    queue_ms: float  # the service's queue wait
+    infer_ms: float  # the service's forward pass (the whole batch)
+    replica: str  # who answered
+    round_trip_ms: float  # as the client saw it, failed attempts included
+
+
+class DepthClient:
+    """One actor's handle on the depth service (not shared between threads)."""
+
+    def __init__(self, session: zenoh.Session, actor_id: str, config: DepthClientConfig):
+        self.session = session
+        self.config = config
+        self._home = zlib.crc32(actor_id.encode())  # stable across processes (unlike hash())
+        self._replicas: set[str] = set()
+        self._suspect_until: dict[str, float] = {}
+        self._changed = threading.Condition()
+        self._subscriber = session.liveliness().declare_subscriber(
+            keys.alive_all(config.run, "depthsvc"), self._on_token, history=True
+        )
+
+    def close(self) -> None:
+        self._subscriber.undeclare()
+
+    def __enter__(self) -> DepthClient:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        """Liveliness callback: update the replica set, nothing else."""
+        replica = keys.last_chunk(str(sample.key_expr))
+        with self._changed:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._replicas.add(replica)
+            else:
+                self._replicas.discard(replica)
+            self._changed.notify_all()
+
+    def replicas(self) -> list[str]:
+        """Live replicas in this actor's order of preference: its home one first."""
+        with self._changed:
+            ring = sorted(self._replicas)
+        if not ring:
+            return []
+        start = self._home % len(ring)
+        ordered = ring[start:] + ring[:start]
+        now = time.monotonic()
+        return sorted(ordered, key=lambda r: self._suspect_until.get(r, 0.0) > now)
+
+    def wait_for_replica(self, timeout_s: float) -> bool:
+        with self._changed:
+            return self._changed.wait_for(lambda: bool(self._replicas), timeout_s)
+
+    def depth(self, frame: np.ndarray) -> DepthResult:
+        """Metric depth of one RGB frame; fails over between replicas, raises when none answers."""
+        payload = wire.encode(wire.DepthRequest(_checked_frame(frame)))
+        t0 = time.monotonic()
+        order = self.replicas()
+        if not order and self.wait_for_replica(self.config.discovery_timeout_s):
+            order = self.replicas()
+        failures: list[str] = []
+        for replica in order:
+            outcome = self._ask(replica, payload)
+            if isinstance(outcome, wire.DepthReply):
+                rtt = (time.monotonic() - t0) * 1000.0
+                return DepthResult(
+                    outcome.depth, outcome.model_version, outcome.queue_ms, outcome.infer_ms,
+                    replica, rtt,
+                )  # fmt: skip
+            failures.append(f"{replica}: {outcome}")
+        tried = "; ".join(failures) if failures else (
+            f"none alive within {self.config.discovery_timeout_s:g} s"
+        )  # fmt: skip
+        raise DepthUnavailable(
+            f"no depth-service replica answered on {keys.depth_all(self.config.run)} ({tried})"
+        )
+
+    def _ask(self, replica: str, payload: bytes) -> wire.DepthReply | str:
+        """One attempt at one replica: the reply, or why it failed (a short string)."""
+        t0 = time.monotonic()
+        replies = self.session.get(
+            keys.depth(self.config.run, replica), payload=payload, timeout=self.config.timeout_s
+        )
+        for reply in replies:
+            if reply.ok is None:
+                return f"zenoh error {reply.err.payload.to_bytes()[:80]!r}"
+            try:
+                msg = wire.decode(reply.ok.payload.to_bytes(), wire.DepthReply, wire.DepthError)
+            except wire.WireError as exc:
+                return f"unreadable reply ({exc})"
+            if isinstance(msg, wire.DepthReply):
+                self._suspect_until.pop(replica, None)
+                return msg
+            if msg.error not in RETRYABLE:
+                raise DepthRejected(f"depth service {replica} refused the request: {msg.detail}")
+            return f"{msg.error} ({msg.detail})"
+        self._suspect_until[replica] = time.monotonic() + self.config.suspect_s
+        return f"no reply after {time.monotonic() - t0:.2f} s (timeout {self.config.timeout_s:g} s)"
+
+
+def _checked_frame(frame: np.ndarray) -> np.ndarray:
+    frame = np.asarray(frame)
+    want = (*wire.DEPTH_FRAME_SHAPE, 3)
+    if frame.dtype != np.uint8 or frame.shape != want:
+        raise ValueError(
+            f"depth request frame must be uint8 {list(want)}, got {frame.dtype} {list(frame.shape)}"
+        )
+    return frame
