@@ -69,8 +69,16 @@ class Summary:
     density: int | None = None  # columns, for the density sweep
 
 
-def summarize(flights: Sequence[FlightResult], *, scene: str, policy: str, max_steps: int,
-              depth: str, escape: bool = False, density: int | None = None) -> Summary:  # fmt: skip
+def summarize(
+    flights: Sequence[FlightResult],
+    *,
+    scene: str,
+    policy: str,
+    max_steps: int,
+    depth: str,
+    escape: bool = False,
+    density: int | None = None,
+) -> Summary:
     """Rates, frequency and mean steps of the flights of one (scene, policy)."""
     n = len(flights)
     if n == 0:
@@ -87,17 +95,24 @@ def summarize(flights: Sequence[FlightResult], *, scene: str, policy: str, max_s
     decide_s = sum(f.decide_s for f in flights)
     wall_s = sum(f.wall_s for f in flights)
     return Summary(
-        scene=scene, policy=policy, flights=n,
-        success_pct=pct("goal"), collision_pct=pct("collision"),
-        out_of_bounds_pct=pct("out_of_bounds"), timeout_pct=pct("timeout"),
+        scene=scene,
+        policy=policy,
+        flights=n,
+        success_pct=pct("goal"),
+        collision_pct=pct("collision"),
+        out_of_bounds_pct=pct("out_of_bounds"),
+        timeout_pct=pct("timeout"),
         decision_hz=steps / decide_s if decide_s > 0 else math.inf,
         loop_hz=steps / wall_s if wall_s > 0 else math.inf,
         mean_steps=float(np.mean(successes)) if successes else math.nan,
         mean_steps_all=steps / n,
         mean_return=float(np.mean([f.ret for f in flights])),
         escapes_per_flight=sum(f.escapes for f in flights) / n,
-        max_steps=max_steps, depth=depth, escape=escape, density=density,
-    )  # fmt: skip
+        max_steps=max_steps,
+        depth=depth,
+        escape=escape,
+        density=density,
+    )
 
 
 def _fmt(x: float, digits: int = 0) -> str:

@@ -90,21 +90,8 @@ def plot_reward_curves(logs: Mapping[str, Path], out: Path, window: int = 100) -
     "(no episodes)" rather than failing, so `oda up` can plot at any moment.
     """
     fig, ax = _new_axes((8.0, 4.5))
-    for i, (label, path) in enumerate(logs.items()):
-        returns = [float(e["return"]) for e in read_episode_log(path)]
-        colour = _COLOURS[i % len(_COLOURS)]
-        if not returns:
-            ax.plot([], [], color=colour, label=f"{label} (no episodes)")
-            continue
-        mean, std = windowed_mean_std(returns, window)
-        episode = np.arange(1, len(returns) + 1)
-        ax.fill_between(episode, mean - std, mean + std, color=colour, alpha=0.2, linewidth=0)
-        ax.plot(episode, mean, color=colour, linewidth=1.5, label=f"{label} ({len(returns)} ep.)")
-    ax.set_xlabel("training episode")
-    ax.set_ylabel(f"episode return (mean of last {window}, band ± 1 s.d.)")
+    _draw_reward_curves(ax, logs, window)
     ax.set_title("Reward curves")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="lower right")
     return _save(fig, out)
 
 
@@ -167,14 +154,103 @@ def plot_trajectories(scene: SceneMap, flights: Iterable[Flight], out: Path) -> 
         xy = np.asarray(flight.xy, dtype=np.float64).reshape(-1, 2)
         if xy.size == 0:
             continue
-        ax.plot(xy[:, 0], xy[:, 1], color=colour, lw=1.4, alpha=0.85,
-                label=flight.label if first else None)  # fmt: skip
+        ax.plot(
+            xy[:, 0],
+            xy[:, 1],
+            color=colour,
+            lw=1.4,
+            alpha=0.85,
+            label=flight.label if first else None,
+        )
         marker = _EVENT_MARKERS.get(flight.event or "timeout", "o")
-        ax.plot(xy[-1, 0], xy[-1, 1], marker=marker, color=colour, markersize=8,
-                markerfacecolor="none" if marker == "o" else colour, linestyle="none")  # fmt: skip
+        ax.plot(
+            xy[-1, 0],
+            xy[-1, 1],
+            marker=marker,
+            color=colour,
+            markersize=8,
+            markerfacecolor="none" if marker == "o" else colour,
+            linestyle="none",
+        )
     ax.set_title(f"scene-{scene.name}: top view")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     if colours:
         ax.legend(loc="upper right", fontsize=8)
+    return _save(fig, out)
+
+
+def plot_density_sweep(rows: Sequence[Mapping], out: Path) -> Path:
+    """Success % against column count, one line per policy (where each policy breaks).
+
+    rows: dicts with `policy`, `density` (columns), `success_pct` and, optionally, `escape`.
+    """
+    fig, ax = _new_axes((6.5, 4.0))
+    lines: dict[str, list[tuple[float, float]]] = {}
+    for r in rows:
+        label = str(r["policy"]) + (" + escape" if r.get("escape") else "")
+        lines.setdefault(label, []).append((float(r["density"]), float(r["success_pct"])))
+    for i, (label, points) in enumerate(lines.items()):
+        points.sort()
+        xs, ys = zip(*points, strict=True)
+        ax.plot(xs, ys, marker="o", color=_COLOURS[i % len(_COLOURS)], label=label)
+    ax.set_xlabel("columns in the 15 m × 30 m arena (scene-random)")
+    ax.set_ylabel("success %")
+    ax.set_ylim(-2, 102)
+    ax.set_title("Density sweep")
+    ax.grid(True, alpha=0.3)
+    if lines:
+        ax.legend(loc="upper right", fontsize=8)
+    return _save(fig, out)
+
+
+def _draw_reward_curves(ax, logs: Mapping[str, Path], window: int) -> None:
+    for i, (label, path) in enumerate(logs.items()):
+        returns = [float(e["return"]) for e in read_episode_log(path)]
+        colour = _COLOURS[i % len(_COLOURS)]
+        if not returns:
+            ax.plot([], [], color=colour, label=f"{label} (no episodes)")
+            continue
+        mean, std = windowed_mean_std(returns, window)
+        episode = np.arange(1, len(returns) + 1)
+        ax.fill_between(episode, mean - std, mean + std, color=colour, alpha=0.2, linewidth=0)
+        ax.plot(episode, mean, color=colour, linewidth=1.5, label=f"{label} ({len(returns)} ep.)")
+    ax.set_xlabel("training episode")
+    ax.set_ylabel(f"episode return (mean of last {window}, band ± 1 s.d.)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="lower right", fontsize=8)
+
+
+def plot_compare(
+    logs: Mapping[str, Path],
+    success: Mapping[str, Mapping[str, float]],
+    out: Path,
+    window: int = 100,
+) -> Path:
+    """`oda compare`'s one figure: reward curves (left) and success % by scene (right).
+
+    success: run label → scene → success %; runs without an episode log may be left out
+    of `logs`.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(13.0, 4.5), dpi=110)
+    FigureCanvasAgg(fig)
+    curves, bars = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
+    _draw_reward_curves(curves, logs, window)
+    curves.set_title("Reward curves")
+    scenes = list(dict.fromkeys(s for per_run in success.values() for s in per_run))
+    width = 0.8 / max(len(success), 1)
+    for i, (label, per_scene) in enumerate(success.items()):
+        xs = np.arange(len(scenes)) + (i - (len(success) - 1) / 2) * width
+        ys = [per_scene.get(s, np.nan) for s in scenes]
+        bars.bar(xs, ys, width=width, color=_COLOURS[i % len(_COLOURS)], label=label)
+    bars.set_xticks(np.arange(len(scenes)), [f"scene-{s}" for s in scenes])
+    bars.set_ylabel("success %")
+    bars.set_ylim(0, 100)
+    bars.set_title("Validation success")
+    bars.grid(True, axis="y", alpha=0.3)
+    if success:
+        bars.legend(loc="upper right", fontsize=8)
     return _save(fig, out)
