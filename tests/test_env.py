@@ -1,0 +1,103 @@
+"""oda/UavNav-v0: the Gymnasium contract other parts code against."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import actors
+from actors.env import UavNavEnv
+from common.depth_codec import quantize
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = gym.make(actors.ENV_ID, scene="random")
+    yield e
+    e.close()
+
+
+def test_check_env_passes():
+    e = UavNavEnv(scene="random")
+    check_env(e, skip_render_check=True)
+    e.close()
+
+
+def test_observation_contract(env):
+    obs, info = env.reset(seed=0)
+    assert obs["depth"].shape == (4, 120, 160) and obs["depth"].dtype == np.uint8
+    assert obs["goal"].shape == (4,) and obs["goal"].dtype == np.float32
+    assert np.all(obs["depth"] == obs["depth"][0])  # first frame repeated 4×
+    assert env.observation_space.contains(obs)
+    assert info["event"] is None and len(info["pose"]) == 3
+    k = env.unwrapped.intrinsics
+    assert k.shape == (3, 3) and k[2, 2] == 1.0
+    assert np.all(np.isfinite(env.observation_space["goal"].low))
+    assert np.all(np.isfinite(env.observation_space["goal"].high))
+
+
+def test_stack_oldest_to_newest_and_fresh_arrays(env):
+    obs0, _ = env.reset(seed=1)
+    obs1, *_ = env.step(2)
+    obs2, *_ = env.step(2)
+    assert np.array_equal(obs2["depth"][2], obs1["depth"][3])  # shifted one back
+    assert np.array_equal(obs1["depth"][:3], np.repeat(obs0["depth"][:1], 3, axis=0))
+    assert not np.shares_memory(obs1["depth"], obs2["depth"])
+    before = obs2["depth"].copy()
+    env.step(2)
+    assert np.array_equal(before, obs2["depth"])  # a returned obs never changes later
+
+
+def test_rgb_mode_gives_depth_in_info():
+    e = UavNavEnv(scene="random", obs_mode="rgb")
+    obs, info = e.reset(seed=0)
+    assert obs["rgb"].shape == (120, 160, 3) and obs["rgb"].dtype == np.uint8
+    assert info["depth_m"].shape == (120, 160) and info["depth_m"].dtype == np.float32
+    d = UavNavEnv(scene="random")
+    dobs, _ = d.reset(seed=0)
+    assert np.array_equal(dobs["depth"][-1], quantize(info["depth_m"]))  # same world, same frame
+    e.close()
+    d.close()
+
+
+def test_deterministic_for_a_seed():
+    a, b = UavNavEnv(scene="dynamic"), UavNavEnv(scene="dynamic")
+    for e in (a, b):
+        e.reset(seed=42)
+    for action in [0, 4, 2, 1, 3, 2, 2]:
+        oa, ra, *_, ia = a.step(action)
+        ob, rb, *_, ib = b.step(action)
+        assert np.array_equal(oa["depth"], ob["depth"]) and ra == rb and ia["pose"] == ib["pose"]
+    a.close()
+    b.close()
+
+
+def test_time_limit_truncates_at_80(env):
+    env.reset(seed=0)
+    u = env.unwrapped
+    u._cols = u._cols[:0]  # an empty arena: circling never ends the episode early
+    for t in range(80):
+        _, _, terminated, truncated, info = env.step(4)
+        assert not terminated
+        assert truncated == (t == 79)
+    assert info["event"] == "timeout"
+
+
+def test_out_of_range_action_names_the_value(env):
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="7"):
+        env.step(7)
+
+
+def test_goal_vector_geometry(env):
+    obs, _ = env.reset(seed=0)
+    u = env.unwrapped
+    gx, gy = u.goal
+    d = math.hypot(gx - u.x, gy - u.y)
+    theta = math.atan2(gy - u.y, gx - u.x) - u.yaw
+    assert obs["goal"][2] == pytest.approx(d, abs=1e-4)
+    assert obs["goal"][3] == pytest.approx(theta, abs=1e-5)
