@@ -9,6 +9,7 @@ from __future__ import annotations
 import typer
 
 from actors.cli import actor_app, sim_app
+from common.deploy_cli import certs_command, router_command
 from depthsvc.cli import depth_app, depthsvc_app
 from learner.cli import learner_app
 
@@ -28,6 +29,10 @@ app.add_typer(
 app.add_typer(depthsvc_app, name="depthsvc", help="The batched depth-inference service.")
 app.add_typer(learner_app, name="learner", help="The replay-buffer learner (DQN family).")
 app.add_typer(actor_app, name="actor", help="Simulation actors that publish experience.")
+app.command("router", help="A Zenoh router in this process (TLS, auth, access control).")(
+    router_command
+)
+app.command("certs", help="Make a CA, per-role certificates and passwords.")(certs_command)
 
 
 def main() -> None:
