@@ -1,0 +1,136 @@
+"""The DQN family: hand-computed TD targets per variant (eqs. 4.6, 4.8), the dueling
+switch, target sync, the replay ratio, the ε schedule (eq. 4.12), and a tiny problem
+learned."""
+
+import numpy as np
+import pytest
+import torch
+
+from common.exploration import linear_epsilon
+from common.qnet import generic_net_config
+from learner.dqn import VARIANTS, DQNAgent, DQNConfig, td_loss, td_target, updates_due
+from learner.replay import Batch
+
+torch.set_num_threads(1)
+
+R = torch.tensor([1.0, -100.0, 1000.0])
+TERM = torch.tensor([False, True, False])
+Q_T = torch.tensor([[1.0, 5.0, 2.0], [3.0, 3.0, 3.0], [0.0, -1.0, 4.0]])  # Q(s', ·; θ⁻)
+Q_O = torch.tensor([[9.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 8.0, 0.0]])  # Q(s', ·; θ)
+
+
+def test_max_target_hand_computed():
+    y = td_target(R, TERM, Q_T, gamma=0.5, rule="max")
+    # 1 + 0.5·5; terminal: r only; 1000 + 0.5·4
+    assert y.tolist() == [3.5, -100.0, 1002.0]
+
+
+def test_double_target_hand_computed():
+    y = td_target(R, TERM, Q_T, gamma=0.5, rule="double", q_next_online=Q_O)
+    # online argmax = [0, 0, 1] → θ⁻ values [1, (3), −1]
+    assert y.tolist() == [1.5, -100.0, 999.5]
+
+
+def test_truncation_bootstraps_termination_does_not():
+    q = torch.tensor([[10.0, 20.0]])
+    truncated_only = td_target(torch.tensor([1.0]), torch.tensor([False]), q, 0.99)
+    terminated = td_target(torch.tensor([1.0]), torch.tensor([True]), q, 0.99)
+    assert truncated_only.item() == pytest.approx(1.0 + 0.99 * 20.0)
+    assert terminated.item() == 1.0
+
+
+def test_variants_table():
+    assert {k: (v.target_rule, v.dueling) for k, v in VARIANTS.items()} == {
+        "dqn": ("max", False),
+        "double": ("double", False),
+        "dueling": ("max", True),
+        "double-dueling": ("double", True),
+    }
+    with pytest.raises(ValueError, match="unknown algo"):
+        DQNConfig(algo="rainbow")
+
+
+def test_losses_hand_computed():
+    q, y = torch.tensor([0.0, 0.0]), torch.tensor([0.5, 3.0])
+    assert td_loss(q, y, "mse").item() == pytest.approx((0.25 + 9.0) / 2)
+    assert td_loss(q, y, "huber").item() == pytest.approx((0.5 * 0.25 + 2.5) / 2)
+
+
+def test_epsilon_schedule_eq_4_12():
+    assert linear_epsilon(0) == 1.0
+    assert linear_epsilon(5_000) == pytest.approx(0.55)
+    assert linear_epsilon(10_000) == pytest.approx(0.1)
+    assert linear_epsilon(50_000) == pytest.approx(0.1)
+
+
+def test_updates_due_follows_replay_ratio():
+    cfg = DQNConfig(min_fill=100, replay_ratio=8.0, batch_size=64)
+    assert updates_due(99, 0, cfg) == 0
+    assert updates_due(100, 0, cfg) == 0
+    assert updates_due(100 + 8, 0, cfg) == 1  # 8 inserts · 8 samples / 64 = 1 update
+    assert updates_due(100 + 800, 40, cfg) == 60
+
+
+def _batch(n, actions, rewards, terminated):
+    obs = np.zeros((n, 1, 2), np.float32)
+    obs[:, 0, 0] = 1.0
+    return Batch(
+        obs=obs,
+        obs_vec=np.zeros((n, 0), np.float32),
+        actions=np.asarray(actions, np.int64),
+        rewards=np.asarray(rewards, np.float32),
+        next_obs=obs.copy(),
+        next_vec=np.zeros((n, 0), np.float32),
+        terminated=np.asarray(terminated, bool),
+        truncated=np.zeros(n, bool),
+    )
+
+
+@pytest.mark.parametrize("algo", list(VARIANTS))
+def test_each_variant_learns_a_one_step_bandit(algo):
+    net = generic_net_config((2,), "float32", n_actions=2, stack=1, hidden=32)
+    agent = DQNAgent(DQNConfig(algo=algo, lr=1e-2, target_sync_every=10, loss="mse"), net)
+    assert agent.online.dueling == VARIANTS[algo].dueling
+    batch = _batch(64, [0, 1] * 32, [1.0, 0.0] * 32, [True] * 64)
+    for _ in range(300):
+        stats = agent.update(batch)
+    q = agent.online(torch.from_numpy(batch.obs[:1]))[0]
+    assert q[0].item() == pytest.approx(1.0, abs=0.05) and q[1].item() == pytest.approx(
+        0.0, abs=0.05
+    )
+    assert stats.loss < 1e-3
+
+
+def test_double_uses_online_argmax_in_agent():
+    net = generic_net_config((2,), "float32", n_actions=2, stack=1, hidden=8)
+    agent = DQNAgent(DQNConfig(algo="double", gamma=0.5), net)
+    batch = _batch(4, [0, 1, 0, 1], [1.0, 2.0, 3.0, 4.0], [False] * 4)
+    with torch.no_grad():  # perturb the target so max and double targets differ
+        agent.target.q_head[2].bias.copy_(torch.tensor([5.0, -5.0]))
+        agent.online.q_head[2].bias.copy_(torch.tensor([-5.0, 5.0]))
+        s = torch.from_numpy(batch.obs)
+        qo, qt = agent.online(s), agent.target(s)
+        y = torch.from_numpy(batch.rewards) + 0.5 * qt[:, 1]  # a* = 1 from θ, valued by θ⁻
+        expect = td_loss(qo.gather(1, torch.tensor([[0], [1], [0], [1]])).squeeze(1), y, "huber")
+    assert agent.update(batch).loss == pytest.approx(expect.item(), rel=1e-5)
+
+
+def test_target_syncs_every_c_updates():
+    net = generic_net_config((2,), "float32", n_actions=2, stack=1, hidden=8)
+    agent = DQNAgent(DQNConfig(target_sync_every=3, lr=1e-2), net)
+    batch = _batch(8, [0] * 8, [1.0] * 8, [True] * 8)
+
+    def same():
+        return all(
+            torch.equal(a, b)
+            for a, b in zip(
+                agent.online.state_dict().values(), agent.target.state_dict().values(), strict=True
+            )
+        )
+
+    assert same()
+    agent.update(batch)
+    agent.update(batch)
+    assert not same()
+    agent.update(batch)
+    assert same() and agent.updates == 3
