@@ -145,10 +145,10 @@ class DepthService:
             return
         infer_ms = (time.monotonic() - t0) * 1000.0
         queue_ms = [(started - job.enqueued_at) * 1000.0 for job in good]
+        self.stats.batch_done(queue_ms, infer_ms)  # before the replies: a client may look next
         for job, depth_map, waited in zip(good, depth, queue_ms, strict=True):
             reply = wire.DepthReply(depth_map, self.predictor.version, waited, infer_ms)
             self._reply(job.payload, wire.encode(reply))
-        self.stats.batch_done(queue_ms, infer_ms)
 
     def _on_batch_error(self, jobs: list[Job[zenoh.Query]], exc: BaseException) -> None:
         for job in jobs:  # a bug past the model call: still answer, then drop
