@@ -1,0 +1,130 @@
+"""Checkpoints: a restored learner continues exactly (weights, target, Adam, counters,
+RNG, replay), writes are atomic and in the background, nothing needs pickle."""
+
+import json
+
+import numpy as np
+import torch
+
+from common.qnet import generic_net_config
+from learner.checkpoint import (
+    CheckpointWriter,
+    latest_checkpoint,
+    load_checkpoint,
+    restore_agent,
+    take_snapshot,
+    write_checkpoint,
+)
+from learner.dqn import DQNAgent, DQNConfig
+from learner.replay import ReplayBuffer
+
+torch.set_num_threads(1)
+NET = generic_net_config((3,), "float32", n_actions=2, stack=2, hidden=16)
+
+
+def _filled_replay(n=200, seed=0):
+    buf = ReplayBuffer(
+        capacity=150, frame_shape=(3,), frame_dtype="float32", vec_dim=0, stack=2, seed=seed
+    )
+    rng = np.random.default_rng(seed)
+    first = rng.random(n) < 0.1
+    first[0] = True
+    frames = rng.normal(size=(n, 3)).astype(np.float32)
+    actions, rewards = rng.integers(0, 2, n), rng.normal(size=n).astype(np.float32)
+    z, no_vec = np.zeros(n, bool), np.zeros((n, 0), np.float32)
+    for seq, i in enumerate(range(0, n, 50)):
+        j = slice(i, i + 50)
+        buf.add_chunk("a", seq, frames[j], no_vec[j], first[j], actions[j], rewards[j], z[j], z[j])
+    return buf
+
+
+def _trained_agent(buf, updates=5):
+    agent = DQNAgent(
+        DQNConfig(algo="double-dueling", batch_size=16, lr=1e-2, target_sync_every=3), NET
+    )
+    for _ in range(updates):
+        agent.update(buf.sample(16))
+    return agent
+
+
+def test_restore_continues_exactly(tmp_path):
+    buf = _filled_replay()
+    agent = _trained_agent(buf)
+    counters = {"updates": agent.updates, "step": 1234, "version": 7}
+    path = write_checkpoint(tmp_path, take_snapshot(agent, counters, buf), buf)
+    assert latest_checkpoint(tmp_path) == path
+    assert {p.suffix for p in path.rglob("*") if p.is_file()} == {".safetensors", ".json", ".npy"}
+
+    loaded = load_checkpoint(path)
+    fresh = DQNAgent(DQNConfig(**loaded.state["dqn_config"]), loaded.state["net_config"])
+    restore_agent(fresh, loaded)
+    assert loaded.state["counters"]["step"] == 1234 and fresh.updates == agent.updates
+    # same next batch, same next update, same RNG draws afterwards
+    b1, b2 = buf.sample(16), loaded.replay.sample(16)
+    assert np.array_equal(b1.obs, b2.obs) and np.array_equal(b1.actions, b2.actions)
+    s1, s2 = agent.update(b1), fresh.update(b2)
+    assert s1.loss == s2.loss
+    for a, b in zip(agent.online.parameters(), fresh.online.parameters(), strict=True):
+        assert torch.equal(a, b)
+    torch.set_rng_state(loaded.torch_rng)
+    x = torch.rand(3)
+    torch.set_rng_state(loaded.torch_rng)
+    assert torch.equal(x, torch.rand(3))
+
+
+def test_model_file_carries_net_config(tmp_path):
+    buf = _filled_replay()
+    agent = _trained_agent(buf, 1)
+    path = write_checkpoint(tmp_path, take_snapshot(agent, {"updates": 1}, buf), buf)
+    from common.weights import read_metadata
+
+    meta = read_metadata((path / "model.safetensors").read_bytes())
+    assert json.loads(meta["net"])["dueling"] is True and meta["algo"] == "double-dueling"
+
+
+def test_background_writer_atomic_and_pruned(tmp_path):
+    buf = _filled_replay()
+    agent = _trained_agent(buf, 1)
+    writer = CheckpointWriter(tmp_path, keep=2)
+    (tmp_path / ".tmp-ckpt-999999999").mkdir()  # a crashed write: never picked
+    for _ in range(3):
+        agent.update(buf.sample(16))
+        assert writer.submit(take_snapshot(agent, {"updates": agent.updates}, buf), buf)
+        writer.wait(30)
+    assert writer.written == 3 and writer.last_error is None
+    names = sorted(p.name for p in tmp_path.glob("ckpt-*"))
+    assert names == ["ckpt-000000003", "ckpt-000000004"]
+    assert latest_checkpoint(tmp_path).name == "ckpt-000000004"
+
+
+def test_inserts_during_write_are_excluded_on_load(tmp_path):
+    buf = _filled_replay()
+    agent = _trained_agent(buf, 1)
+    snap = take_snapshot(agent, {"updates": 1}, buf)
+    total_at_snapshot = buf.total
+    # more inserts after the snapshot, before the arrays are written (as if concurrent)
+    more = _filled_replay(n=40, seed=1)
+    arrays = more.state_arrays()
+    first = np.zeros(40, bool)
+    first[0] = True
+    buf.add_chunk(
+        "b",
+        0,
+        arrays["frames"][:40],
+        np.zeros((40, 0), np.float32),
+        first,
+        arrays["actions"][:40],
+        arrays["rewards"][:40],
+        first & False,
+        first & False,
+    )
+    path = write_checkpoint(tmp_path, snap, buf)
+    replay = load_checkpoint(path).replay
+    assert replay.total == total_at_snapshot and replay.floor == buf.total - buf.capacity
+    assert "b" not in replay.streams
+    ids = replay.ids[: replay.size]
+    sampled = replay.sample(64)
+    assert sampled.obs.shape == (64, 2, 3)
+    assert ids.max() >= total_at_snapshot  # torn slots are present in the file …
+    live = (ids >= replay.floor) & (ids < replay.total)
+    assert live.sum() == total_at_snapshot - replay.floor  # … but only consistent ones count
