@@ -92,6 +92,17 @@ def _acl_identities(
     return []
 
 
+def _users_file_in(config_file: Path | None) -> Path | None:
+    """The usrpwd dictionary a Zenoh config file names, if any."""
+    if config_file is None:
+        return None
+    import json5
+
+    doc = json5.loads(config_file.read_text())
+    path = doc.get("transport", {}).get("auth", {}).get("usrpwd", {}).get("dictionary_file")
+    return Path(path) if path else None
+
+
 def router_command(
     listen: ListenOpt = None,
     zenoh_config: ZenohConfigOpt = None,
@@ -104,10 +115,17 @@ def router_command(
     acl_run: AclRunOpt = "*",
     acl_identity: AclIdentityOpt = None,
     acl_by: AclByOpt = None,
+    print_config: Annotated[
+        bool,
+        typer.Option(
+            "--print-config",
+            help="Print the complete router config (JSON, e.g. for zenohd -c) and exit.",
+        ),
+    ] = False,
 ) -> None:
     """Run a Zenoh router in this process until Ctrl-C / SIGTERM; other processes connect as clients."""
     from common import security
-    from common.router import RouterOptions, run_router
+    from common.router import RouterOptions, router_config, run_router
     from common.zenoh_setup import ZenohSetupError
 
     settings: security.Settings = {}
@@ -120,10 +138,15 @@ def router_command(
             _fail("--tls-cert/--tls-key/--mtls need --tls-ca")
         settings |= security.usrpwd_settings(users_file=users)
         if acl:
-            names = _acl_identities(acl_identity, users, tls_ca)
-            by = acl_by or ("username" if users else "cert")
+            known_users = users or _users_file_in(zenoh_config)
+            names = _acl_identities(acl_identity, known_users, tls_ca)
+            by = acl_by or ("username" if known_users else "cert")
             settings |= security.acl_settings(acl_run, security.roles_from_names(names), by)
-        run_router(RouterOptions(zenoh_config, tuple(listen or ()), settings))
+        opts = RouterOptions(zenoh_config, tuple(listen or ()), settings)
+        if print_config:
+            typer.echo(str(router_config(opts)))
+            return
+        run_router(opts)
     except (ValueError, ZenohSetupError) as exc:
         _fail(str(exc))
 

@@ -60,7 +60,8 @@ class TlsFiles:
     key: Path | None = None
     """This node's private key (PKCS#8 PEM)."""
     mutual: bool = False
-    """Mutual TLS: a listener demands a CA-signed client certificate."""
+    """Mutual TLS: a listener demands a CA-signed client certificate, and a connecting node
+    presents its own (Zenoh sends no client certificate unless `enable_mtls` is true)."""
     verify_name: bool = True
     """A connecting node checks that the listener's certificate names the address dialled."""
 
