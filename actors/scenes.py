@@ -117,8 +117,9 @@ def _random_columns(rng, dens, start, goal, moving: bool) -> list[Column]:
 
 
 def _grid_columns(rng, dens) -> list[Column]:
-    """A regular, neat grid (scene-crowded): twice the density, spacing √(50/density) m."""
-    spacing = math.sqrt(50.0 / max(dens, 0.5))
+    """A regular, neat grid (scene-crowded): spacing √(25/density) m, 2.5 m at the default,
+    so the corridors between columns are narrow (1.9 m surface to surface)."""
+    spacing = math.sqrt(25.0 / max(dens, 0.5))
     ox, oy = rng.uniform(0.0, spacing, size=2)
     xs = np.arange(START_X_M + 1.5 + ox * 0.5, GOAL_X_M - 1.0, spacing)
     ys = np.arange(-HALF_WIDTH_M + 1.2 + oy * 0.5, HALF_WIDTH_M - 1.0, spacing)
