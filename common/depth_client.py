@@ -13,9 +13,9 @@ longer than one timeout per replica (plus the discovery wait when none is known)
 
 from __future__ import annotations
 
+import hashlib
 import threading
 import time
-import zlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -64,7 +64,7 @@ class DepthClient:
     def __init__(self, session: zenoh.Session, actor_id: str, config: DepthClientConfig):
         self.session = session
         self.config = config
-        self._home = zlib.crc32(actor_id.encode())  # stable across processes (unlike hash())
+        self._home = home_slot(actor_id)
         self._replicas: set[str] = set()
         self._suspect_until: dict[str, float] = {}
         self._changed = threading.Condition()
@@ -151,6 +151,12 @@ class DepthClient:
             return f"{msg.error} ({msg.detail})"
         self._suspect_until[replica] = time.monotonic() + self.config.suspect_s
         return f"no reply after {time.monotonic() - t0:.2f} s (timeout {self.config.timeout_s:g} s)"
+
+
+def home_slot(actor_id: str) -> int:
+    """A well-mixed, process-independent hash of the actor id (crc32 and hash() are not:
+    crc32 gives `actor-0` … `actor-3` the same parity, hash() changes per process)."""
+    return int.from_bytes(hashlib.blake2b(actor_id.encode(), digest_size=8).digest(), "big")
 
 
 def _checked_frame(frame: np.ndarray) -> np.ndarray:
