@@ -24,6 +24,10 @@ import zenoh
 MODES = ("peer", "client", "router")
 PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws", "unixsock-stream")
 # Re-dial a lost or absent peer quickly: a restarted learner is back within about a second.
+# Where the learner listens and actors connect when neither a config file nor
+# --connect/--listen says otherwise: one machine, loopback (oda up uses a free port instead).
+DEFAULT_PORT = 7447
+DEFAULT_ENDPOINT = f"tcp/127.0.0.1:{DEFAULT_PORT}"
 RETRY = {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}
 
 
@@ -54,8 +58,17 @@ class ZenohOptions:
         listen: list[str] | None = None,
         mode: str | None = None,
         connect_timeout_s: float = 10.0,
+        default_connect: tuple[str, ...] = (),
+        default_listen: tuple[str, ...] = (),
     ) -> ZenohOptions:
-        """From the shared CLI options (common/options.py); checks endpoints and mode."""
+        """From the shared CLI options (common/options.py); checks endpoints and mode.
+
+        `default_connect` / `default_listen` apply only when neither a config file nor
+        --connect/--listen is given (learner: listen on DEFAULT_ENDPOINT; actors and
+        `oda metrics`: connect to it).
+        """
+        if config_file is None and not connect and not listen:
+            connect, listen = list(default_connect), list(default_listen)
         opts = cls(config_file, tuple(connect or ()), tuple(listen or ()), mode, connect_timeout_s)
         build_config(opts)  # raises ZenohSetupError naming a bad value, before anything starts
         return opts

@@ -1,0 +1,229 @@
+"""One actor process: its own env, a local Q-network copy, ε-greedy, experience out.
+
+The loop (Acme's actor shape: select_action / observe_first / observe / update):
+each step it adopts new weights if some arrived (never waiting), picks an ε-greedy
+action, steps the env, records the new observation into the chunk builder, hands full
+chunks to the credit-window sender and pumps it, and publishes a summary per finished
+episode. While the learner is away it keeps acting, its backlog bounded; Zenoh re-dials
+the learner by itself. Metrics queryable + liveliness token for `oda metrics`.
+"""
+
+from __future__ import annotations
+
+import secrets
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from actors.depth_source import DepthSource, make_depth_source
+from actors.experience import ChunkBuilder, CreditSender
+from actors.exploration import Exploration
+from actors.weights_client import WeightsClient
+from common import keys, wire
+from common.frame_stack import FrameStack
+from common.metrics import serve_metrics
+
+SUCCESS_EVENT = "goal"
+
+
+@dataclass(frozen=True)
+class ActorConfig:
+    """Everything one actor process needs (the CLI fills it)."""
+
+    run: str = "default"
+    name: str = ""
+    """Actor id in keys; default a<index>-<4 hex>: unique per process (PROTOCOL.md)."""
+    index: int = 0
+    count: int = 1
+    env_id: str = "oda/UavNav-v0"
+    scene: str = "train"
+    depth: str = "gt"
+    """gt (the simulator's depth) or svc (the depth service)."""
+    exploration: Exploration = field(default_factory=Exploration)
+    chunk_steps: int = 8
+    """Records per experience chunk (8 depth frames ≈ 154 KB)."""
+    window: int = 8
+    """At most this many chunks in flight without an ack."""
+    backlog: int = 256
+    """Chunks kept while the learner is away (oldest dropped beyond, counted)."""
+    ack_timeout_s: float = 2.0
+    seed: int | None = None
+    max_env_steps: int | None = None
+    """Stop after this many env steps (tests, benches); None: run until stopped."""
+    max_episodes: int | None = None
+    drain_s: float = 2.0
+    """On stop, how long to wait for the backlog to be acked."""
+
+    def actor_name(self) -> str:
+        return self.name or f"a{self.index}-{secrets.token_hex(2)}"
+
+
+def make_env(env_id: str, scene: str, obs_mode: str | None) -> Any:
+    """The actor's env: oda/UavNav-v0 with its scene and obs mode, or any Gymnasium id."""
+    import gymnasium as gym
+
+    if env_id.startswith("oda/"):
+        import actors  # noqa: F401  (registers oda/UavNav-v0)
+
+        kwargs = {"scene": scene} | ({"obs_mode": obs_mode} if obs_mode else {})
+        return gym.make(env_id, **kwargs)
+    return gym.make(env_id)
+
+
+class Actor:
+    """The actor loop; `run()` returns when stopped or a budget is reached."""
+
+    def __init__(
+        self, cfg: ActorConfig, session: zenoh.Session, stop: threading.Event | None = None
+    ) -> None:
+        self.cfg, self.session = cfg, session
+        self.name = cfg.actor_name()
+        self.stop = stop or threading.Event()
+        oda_env = cfg.env_id.startswith("oda/")
+        self.source: DepthSource = make_depth_source(
+            cfg.depth, oda_env=oda_env, session=session, run=cfg.run, actor=self.name
+        )
+        self.env = make_env(cfg.env_id, cfg.scene, self.source.obs_mode)
+        self.n_actions = int(self.env.action_space.n)
+        self.rng = np.random.default_rng(cfg.seed)
+        self.builder = ChunkBuilder(self.name, cfg.chunk_steps)
+        self.sender = CreditSender(
+            session, cfg.run, self.name, cfg.window, cfg.backlog, cfg.ack_timeout_s
+        )
+        self.episodes_pub = session.declare_publisher(
+            keys.episodes(cfg.run, self.name), congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        self.weights: WeightsClient | None = None  # made at the first reset (needs shapes)
+        self.stack = FrameStack(1)
+        self.env_steps = self.episodes = 0
+        self.recent = deque(maxlen=100)  # (return, success) of the last 100 episodes
+        self.epsilon = 1.0
+        self._rate = (time.monotonic(), 0, 0.0)  # (t0, steps at t0, steps/s)
+
+    # ------------------------------------------------------------ one episode
+
+    def _observe_first(self) -> np.ndarray:
+        seed = None if self.cfg.seed is None else self.cfg.seed + self.episodes
+        obs, info = self.env.reset(seed=seed)
+        frame, vec = self.source.frame(obs, info)
+        if self.weights is None:
+            self.weights = WeightsClient(
+                self.session, self.cfg.run, frame.shape, vec.shape[0], self.n_actions
+            )
+        self.builder.add(frame, vec, True, self.weights.version)
+        self._restack(frame)
+        return vec
+
+    def _restack(self, frame: np.ndarray) -> None:
+        if self.stack.k != self.weights.stack:
+            self.stack = FrameStack(self.weights.stack)
+        self.stack.reset(frame)
+
+    def _select_action(self, vec: np.ndarray) -> int:
+        w = self.weights
+        self.epsilon = 1.0 if w.net is None else self.cfg.exploration.epsilon(w.step)
+        if w.net is None or self.rng.random() < self.epsilon:
+            return int(self.rng.integers(self.n_actions))
+        return w.greedy_action(self.stack.stack(), self._vec)
+
+    def _run_episode(self) -> None:
+        self._vec = self._observe_first()
+        ret, length, event = 0.0, 0, None
+        while not self.stop.is_set():
+            if self.weights.poll() and self.stack.k != self.weights.stack:
+                self._restack(self.stack.stack()[-1])  # a net with another stack depth
+            action = self._select_action(self._vec)
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            frame, self._vec = self.source.frame(obs, info)
+            self.stack.push(frame)
+            self.builder.add(
+                frame, self._vec, False, self.weights.version, action, reward, terminated, truncated
+            )
+            ret, length, self.env_steps = ret + float(reward), length + 1, self.env_steps + 1
+            self._after_step()
+            if terminated or truncated:
+                event = info.get("event") or ("timeout" if truncated else "terminated")
+                self._publish_episode(ret, length, str(event))
+                return
+            if self._budget_spent():
+                return
+
+    def _after_step(self) -> None:
+        if self.builder.full:
+            self.sender.submit(self.builder.take())
+        self.sender.pump()
+        t0, s0, _ = self._rate
+        now = time.monotonic()
+        if now - t0 >= 1.0:
+            self._rate = (now, self.env_steps, (self.env_steps - s0) / (now - t0))
+
+    def _publish_episode(self, ret: float, length: int, event: str) -> None:
+        success = event == SUCCESS_EVENT
+        self.recent.append((ret, success))
+        msg = wire.Episode(
+            actor=self.name,
+            episode=self.episodes,
+            return_=ret,
+            length=length,
+            event=event,
+            success=success,
+            policy_version=self.weights.version,
+            epsilon=float(self.epsilon),
+            scene=self.cfg.scene if self.cfg.env_id.startswith("oda/") else self.cfg.env_id,
+            env_steps=self.env_steps,
+        )
+        self.episodes += 1
+        self.episodes_pub.put(wire.encode(msg))
+
+    def _budget_spent(self) -> bool:
+        c = self.cfg
+        return (c.max_env_steps is not None and self.env_steps >= c.max_env_steps) or (
+            c.max_episodes is not None and self.episodes >= c.max_episodes
+        )
+
+    # ------------------------------------------------------------ the process
+
+    def snapshot(self) -> dict:
+        recent = list(self.recent)
+        snap = {
+            "env_steps": self.env_steps,
+            "env_steps_per_s": round(self._rate[2], 2),
+            "episodes": self.episodes,
+            "success_rate": (sum(s for _, s in recent) / len(recent)) if recent else None,
+            "mean_return": (sum(r for r, _ in recent) / len(recent)) if recent else None,
+            "epsilon": round(self.epsilon, 4),
+            "env": self.cfg.env_id,
+            "depth": self.source.name,
+            **self.sender.snapshot(),
+            **self.source.snapshot(),
+        }
+        if self.weights is not None:
+            snap |= self.weights.snapshot()
+        return snap
+
+    def run(self) -> dict:
+        """Act until stopped or the budget is spent; drain the backlog; return the metrics."""
+        try:
+            with serve_metrics(self.session, self.cfg.run, "actor", self.name, self.snapshot):
+                while not self.stop.is_set() and not self._budget_spent():
+                    self._run_episode()
+                last = self.builder.take()
+                if last is not None:
+                    self.sender.submit(last)
+                self.sender.drain(self.cfg.drain_s)
+                return self.snapshot()
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        self.env.close()
+        self.source.close()
+        self.sender.close()
+        self.episodes_pub.undeclare()
+        if self.weights is not None:
+            self.weights.close()

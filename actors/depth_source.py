@@ -1,0 +1,113 @@
+"""Where an actor's newest frame comes from: the record it publishes and stacks.
+
+A source turns the env's (obs, info) into `(frame, vec)`: the one new frame of this step
+(uint8 inverse depth for oda/UavNav, DESIGN.md) and the vector part (the goal; [0] for
+generic Gymnasium envs). The actor stacks the frames itself (common/frame_stack.py), so
+every source yields the same thing the learner rebuilds from the frame sequence.
+
+- `gt`: the simulator's own depth (the newest frame of the env's depth stack).
+- `obs`: generic Gymnasium envs: the observation itself is the frame (vector float32 or
+  image uint8), no vector part.
+- `svc` (the depth service) is registered by the depth-service code through
+  `register_source("svc", factory)`; the factory receives the same keyword arguments.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Callable
+from typing import Any, Protocol
+
+import numpy as np
+
+from common.depth_codec import quantize
+
+EMPTY_VEC = np.zeros(0, dtype=np.float32)
+
+
+class DepthSource(Protocol):
+    name: str
+    obs_mode: str | None  # the env's obs_mode this source needs (None: the env's default)
+
+    def frame(self, obs: Any, info: dict) -> tuple[np.ndarray, np.ndarray]:
+        """(newest frame, vec) for this step's observation."""
+        ...
+
+    def snapshot(self) -> dict:
+        """Metrics of the source (latency, errors); {} if none."""
+        ...
+
+    def close(self) -> None: ...
+
+
+class GroundTruthDepth:
+    """The simulator's depth: obs["depth"][-1] (or info["depth_m"] quantised in rgb mode)."""
+
+    name = "gt"
+    obs_mode = "depth"
+
+    def frame(self, obs: Any, info: dict) -> tuple[np.ndarray, np.ndarray]:
+        goal = np.asarray(obs["goal"], dtype=np.float32)
+        if "depth" in obs:
+            return np.asarray(obs["depth"][-1], dtype=np.uint8), goal  # [120, 160]
+        return quantize(info["depth_m"]), goal
+
+    def snapshot(self) -> dict:
+        return {}
+
+    def close(self) -> None:
+        pass
+
+
+class ObservationFrame:
+    """Generic Gymnasium envs: the observation is the frame (uint8 image or float32 vector)."""
+
+    name = "obs"
+    obs_mode = None
+
+    def frame(self, obs: Any, info: dict) -> tuple[np.ndarray, np.ndarray]:
+        a = np.asarray(obs)
+        return (a if a.dtype == np.uint8 else a.astype(np.float32)), EMPTY_VEC
+
+    def snapshot(self) -> dict:
+        return {}
+
+    def close(self) -> None:
+        pass
+
+
+SourceFactory = Callable[..., DepthSource]
+_SOURCES: dict[str, SourceFactory] = {
+    "gt": lambda **_: GroundTruthDepth(),
+    "obs": lambda **_: ObservationFrame(),
+}
+
+
+def register_source(name: str, factory: SourceFactory) -> None:
+    """Add a source (e.g. "svc") that `make_depth_source` can build."""
+    _SOURCES[name] = factory
+
+
+def source_names() -> list[str]:
+    _load_optional_sources()
+    return sorted(_SOURCES)
+
+
+def _load_optional_sources() -> None:
+    """Sources other packages provide (the depth-service client registers "svc")."""
+    if "svc" not in _SOURCES:
+        with contextlib.suppress(ImportError):
+            import actors.depth_svc_source  # noqa: F401  (registers "svc" on import)
+
+
+def make_depth_source(name: str, *, oda_env: bool, **kwargs: Any) -> DepthSource:
+    """The source named `name`; generic (non-oda) envs always use the observation itself.
+
+    kwargs (for sources that talk to other processes): session, run, actor, timeout_s.
+    """
+    if not oda_env:
+        return ObservationFrame()
+    _load_optional_sources()
+    if name not in _SOURCES:
+        raise ValueError(f"unknown depth source {name!r}: one of {', '.join(sorted(_SOURCES))}")
+    return _SOURCES[name](**kwargs)

@@ -1,0 +1,116 @@
+"""The actor's local copy of the Q-network, kept current without blocking the env loop.
+
+A subscriber on `oda/<run>/weights` with a ring channel of capacity 1 (a slow actor skips
+stale versions, never queues them) and, at start, a query of the same key so a new actor
+acts with the latest weights at once. `poll()` runs between env steps: it never waits, and
+loads a new version only when one has arrived. Bad weights are counted, never fatal.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from common import keys, wire
+
+
+class WeightsClient:
+    def __init__(
+        self,
+        session: zenoh.Session,
+        run: str,
+        frame_shape: tuple[int, ...],
+        vec_dim: int,
+        n_actions: int,
+        query_timeout_s: float = 5.0,
+    ) -> None:
+        self.frame_shape, self.vec_dim, self.n_actions = tuple(frame_shape), vec_dim, n_actions
+        self.net: Any = None
+        self.version = 0  # 0 with net None: no weights yet (random actions)
+        self.step = 0
+        self.stack = 1
+        self.adopted = 0
+        self.rejected: dict[str, int] = {}
+        self.adopted_at: float = 0.0  # monotonic time of the last adoption (bench)
+        self._sub = session.declare_subscriber(keys.weights(run), zenoh.handlers.RingChannel(1))
+        self._replies: deque[bytes] = deque(maxlen=1)  # the query's callback only enqueues
+        session.get(keys.weights(run), self._on_reply, timeout=query_timeout_s)
+
+    def _on_reply(self, reply: zenoh.Reply) -> None:
+        if reply.ok is not None:
+            self._replies.append(reply.ok.payload.to_bytes())
+
+    def poll(self) -> bool:
+        """Adopt the newest weights that arrived since the last call; True if adopted."""
+        adopted = False
+        while self._replies:  # the start-up query: only if newer than what we have
+            adopted |= self._adopt(self._replies.popleft(), only_newer=True)
+        sample = self._sub.try_recv()
+        if sample is not None:  # a broadcast: in order, so a restarted learner's v0 counts too
+            adopted |= self._adopt(sample.payload.to_bytes(), only_newer=False)
+        return adopted
+
+    def _reject(self, reason: str) -> bool:
+        self.rejected[reason] = self.rejected.get(reason, 0) + 1
+        return False
+
+    def _adopt(self, payload: bytes, only_newer: bool) -> bool:
+        try:
+            msg = wire.decode(payload, wire.Weights)
+        except wire.WireError as err:
+            return self._reject(err.reason)
+        if self.net is not None and (
+            msg.version == self.version or (only_newer and msg.version < self.version)
+        ):
+            return False
+        net = msg.net
+        if (
+            tuple(net.get("frame_shape", ())) != self.frame_shape
+            or net.get("vec_dim") != self.vec_dim
+            or net.get("n_actions") != self.n_actions
+        ):
+            return self._reject("bad_shape")
+        try:
+            self._load(msg)
+        except (ValueError, KeyError, TypeError, RuntimeError):
+            return self._reject("bad_value")
+        self.version, self.step = msg.version, msg.step
+        self.adopted += 1
+        self.adopted_at = time.monotonic()
+        return True
+
+    def _load(self, msg: wire.Weights) -> None:
+        from common.qnet import build_qnet
+        from common.weights import load_net_bytes
+
+        if self.net is None or self.net.net_config != msg.net:
+            net = build_qnet(msg.net)
+        else:
+            net = self.net
+        load_net_bytes(net, msg.data)  # ValueError on bytes that do not fit
+        self.net = net.eval()
+        self.stack = int(msg.net.get("stack", 1))
+
+    def greedy_action(self, frames: np.ndarray, vec: np.ndarray) -> int:
+        """argmax_a Q(s, a) with the local copy. frames [stack, *frame_shape], vec [vec_dim]."""
+        import torch
+
+        with torch.inference_mode():
+            f = torch.from_numpy(np.ascontiguousarray(frames)[None])  # [1, stack, ...]
+            v = torch.from_numpy(np.asarray(vec, dtype=np.float32)[None])  # [1, vec_dim]
+            return int(self.net(f, v).argmax(dim=1).item())
+
+    def snapshot(self) -> dict:
+        return {
+            "policy_version": self.version,
+            "learner_step": self.step,
+            "weights_adopted": self.adopted,
+            "weights_rejected": dict(self.rejected),
+        }
+
+    def close(self) -> None:
+        self._sub.undeclare()

@@ -1,0 +1,206 @@
+"""The actor on a small env (CartPole), publishing to a real Zenoh subscriber on loopback."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from actors.actor import Actor, ActorConfig
+from actors.experience import ChunkBuilder, CreditSender
+from actors.exploration import Exploration, apex_epsilon
+from common import keys, wire
+from common import zenoh_setup as zs
+from common.frame_stack import FrameStack
+
+RUN = "t-actor"
+
+
+def wait_until(cond, timeout_s: float = 10.0) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while not cond():
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.01)
+    return True
+
+
+@pytest.fixture
+def pair():
+    """Two peers on loopback: (learner side, actor side)."""
+    port = zs.free_port()
+    with (
+        zs.open_session(zs.ZenohOptions(listen=(zs.loopback(port),))) as learner,
+        zs.open_session(
+            zs.ZenohOptions(connect=(zs.loopback(port),), connect_timeout_s=5)
+        ) as actor,
+    ):
+        yield learner, actor
+
+
+class FakeLearner:
+    """A real Zenoh subscriber that decodes chunks and (optionally) acks them."""
+
+    def __init__(self, session, acking: bool = True) -> None:
+        self.session, self.acking = session, acking
+        self.chunks: list[wire.ExpChunk] = []
+        self.episodes: list[wire.Episode] = []
+        self.lock = threading.Lock()
+        self.sub = session.declare_subscriber(keys.exp_all(RUN), self._on_exp)
+        self.ep_sub = session.declare_subscriber(keys.episodes_all(RUN), self._on_episode)
+
+    def _on_exp(self, sample) -> None:
+        c = wire.decode(sample.payload.to_bytes(), wire.ExpChunk)
+        with self.lock:
+            self.chunks.append(c)
+        if self.acking:
+            self.ack(c.actor, c.seq)
+
+    def ack(self, actor: str, seq: int) -> None:
+        self.session.put(keys.ack(RUN, actor), wire.encode(wire.Ack(actor, seq)))
+
+    def _on_episode(self, sample) -> None:
+        self.episodes.append(wire.decode(sample.payload.to_bytes(), wire.Episode))
+
+    def close(self) -> None:
+        self.sub.undeclare()
+        self.ep_sub.undeclare()
+
+
+def small_chunk(builder: ChunkBuilder, n: int = 2) -> wire.ExpChunk:
+    for i in range(n):
+        builder.add(np.full(4, i, np.float32), np.zeros(0, np.float32), i == 0, 0, 1, 0.5)
+    return builder.take()
+
+
+def test_chunk_builder_records_and_seq():
+    b = ChunkBuilder("a", chunk_steps=3)
+    b.add(np.zeros(4, np.float32), np.zeros(0, np.float32), True, 5)
+    b.add(np.ones(4, np.float32), np.zeros(0, np.float32), False, 6, 2, 1.5, True, False)
+    assert not b.full
+    c = b.take()
+    assert (c.seq, c.policy_version, len(c)) == (0, 5, 2)
+    assert c.first.tolist() == [True, False] and c.actions.tolist() == [0, 2]
+    assert c.rewards.tolist() == [0.0, 1.5] and c.terminated.tolist() == [False, True]
+    assert c.vecs.shape == (2, 0) and b.take() is None
+    assert small_chunk(b).seq == 1
+
+
+def test_credit_window_bounds_in_flight_and_acks_release(pair):
+    learner, actor = pair
+    fake = FakeLearner(learner, acking=False)
+    sender = CreditSender(actor, RUN, "w", window=3, backlog=5)
+    b = ChunkBuilder("w", 2)
+    try:
+        assert wait_until(lambda: sender._pub.matching_status.matching)
+        for _ in range(7):
+            sender.submit(small_chunk(b))
+            sender.pump()
+        assert wait_until(lambda: len(fake.chunks) == 3)
+        snap = sender.snapshot()
+        # 7 submitted: 3 in flight (the window), seqs 3..6 wait in the backlog (4 ≤ 5).
+        assert (snap["in_flight"], snap["backlog"], snap["chunks_dropped"]) == (3, 4, 0)
+        for _ in range(3):
+            sender.submit(small_chunk(b))
+        assert sender.snapshot()["chunks_dropped"] == 2  # seqs 3 and 4 made room, counted
+        fake.ack("w", 1)  # cumulative: releases seqs 0 and 1
+        assert wait_until(lambda: (sender.pump(), sender.snapshot()["chunks_acked"])[1] == 2)
+        assert sender.snapshot()["in_flight"] == 3  # two new credits used at once
+        fake.acking = True
+        fake.ack("w", 2)
+        assert sender.drain(5.0)
+        s = sender.snapshot()
+        assert s["chunks_acked"] + s["chunks_dropped"] == s["chunks_submitted"] == 10
+        seqs = [c.seq for c in fake.chunks]
+        assert seqs == sorted(seqs) and seqs[3:5] == [5, 6]  # 3, 4 dropped
+    finally:
+        sender.close()
+        fake.close()
+
+
+def test_resend_after_ack_timeout_and_no_send_without_learner(pair):
+    learner, actor = pair
+    sender = CreditSender(actor, RUN, "r", window=2, backlog=10, ack_timeout_s=0.2)
+    b = ChunkBuilder("r", 2)
+    try:
+        sender.submit(small_chunk(b))
+        sender.pump()
+        assert sender.snapshot()["chunks_sent"] == 0  # nobody subscribes: kept
+        fake = FakeLearner(learner, acking=False)
+        assert wait_until(lambda: (sender.pump(), len(fake.chunks))[1] == 1)
+        assert wait_until(lambda: (sender.pump(), len(fake.chunks))[1] == 2, 3)  # resent
+        assert sender.snapshot()["chunks_resent"] >= 1
+        fake.ack("r", 0)
+        assert wait_until(lambda: (sender.pump(), sender.pending)[1] == 0, 3)
+        fake.close()
+    finally:
+        sender.close()
+
+
+def test_frame_stack_oldest_to_newest():
+    s = FrameStack(4)
+    assert s.reset(np.array([1])).ravel().tolist() == [1, 1, 1, 1]
+    s.push(np.array([2]))
+    assert s.push(np.array([3])).ravel().tolist() == [1, 1, 2, 3]
+
+
+def test_epsilon_schedules():
+    lin = Exploration("linear")
+    assert lin.epsilon(0) == 1.0 and lin.epsilon(5_000) == pytest.approx(0.55)
+    assert lin.epsilon(10_000) == pytest.approx(0.1) and lin.epsilon(50_000) == pytest.approx(0.1)
+    assert apex_epsilon(0, 8) == pytest.approx(0.4)
+    assert apex_epsilon(7, 8) == pytest.approx(0.4**8)
+    with pytest.raises(ValueError, match="bad epsilon mode 'greedy'"):
+        Exploration("greedy")
+
+
+def cartpole_weights(version: int, step: int) -> wire.Weights:
+    import torch
+
+    from common.qnet import build_qnet, generic_net_config
+    from common.weights import net_to_bytes
+
+    torch.manual_seed(version)
+    cfg = generic_net_config((4,), "float32", n_actions=2, stack=1, hidden=16)
+    return wire.Weights(version, "dqn", cfg, step, net_to_bytes(build_qnet(cfg)))
+
+
+def test_actor_publishes_contiguous_chunks_and_adopts_weights(pair):
+    learner, actor_session = pair
+    fake = FakeLearner(learner)
+    latest = cartpole_weights(3, 20_000)
+    queryable = learner.declare_queryable(
+        keys.weights(RUN), lambda q: q.reply(keys.weights(RUN), wire.encode(latest))
+    )
+    cfg = ActorConfig(
+        run=RUN, name="cp", env_id="CartPole-v1", chunk_steps=16, seed=1, max_env_steps=600
+    )
+    actor = Actor(cfg, actor_session)
+    result = {}
+    t = threading.Thread(target=lambda: result.update(actor.run()))
+    t.start()
+    try:
+        # At start it queried the latest weights: it acts with version 3 at once.
+        assert wait_until(lambda: actor.weights is not None and actor.weights.version == 3)
+        learner.put(keys.weights(RUN), wire.encode(cartpole_weights(4, 20_500)))
+        assert wait_until(lambda: actor.weights.version == 4)
+        learner.put(keys.weights(RUN), b"garbage")
+        assert wait_until(lambda: actor.weights.rejected.get("not_msgpack") == 1)
+        t.join(30)
+        assert not t.is_alive()
+    finally:
+        queryable.undeclare()
+    assert result["env_steps"] == 600 and result["chunks_acked"] == result["chunks_submitted"]
+    assert result["epsilon"] == pytest.approx(0.1)  # linear schedule at step 20,500
+    seqs = [c.seq for c in fake.chunks]
+    assert seqs == list(range(len(seqs)))  # every chunk, in order, none lost
+    records = sum(len(c) for c in fake.chunks)
+    firsts = sum(int(c.first.sum()) for c in fake.chunks)
+    assert records == 600 + firsts  # one record per step plus one per reset
+    assert firsts - result["episodes"] in (0, 1)  # a reset per episode (+ the one cut short)
+    assert fake.chunks[-1].policy_version == 4
+    assert wait_until(lambda: len(fake.episodes) == result["episodes"])
+    assert [e.episode for e in fake.episodes] == list(range(result["episodes"]))
+    fake.close()
