@@ -43,6 +43,7 @@ class FlightResult:
     decide_s: float  # total time spent deciding (see module docstring)
     wall_s: float  # total wall time of the flight, simulator included
     escapes: int = 0  # temporary goals set (0 without --escape)
+    columns: int = -1  # columns in the flight's layout (-1: unknown)
     xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)), compare=False)  # [T, 2]
 
 
@@ -66,7 +67,8 @@ class Summary:
     max_steps: int
     depth: str
     escape: bool = False
-    density: int | None = None  # columns, for the density sweep
+    density: int | None = None  # columns asked for, in the density sweep
+    mean_columns: float = math.nan  # columns the layouts actually held (placement may fall short)
 
 
 def summarize(
@@ -94,6 +96,7 @@ def summarize(
     successes = [f.steps for f in flights if f.event == "goal"]
     decide_s = sum(f.decide_s for f in flights)
     wall_s = sum(f.wall_s for f in flights)
+    columns = [f.columns for f in flights if f.columns >= 0]
     return Summary(
         scene=scene,
         policy=policy,
@@ -112,6 +115,7 @@ def summarize(
         depth=depth,
         escape=escape,
         density=density,
+        mean_columns=float(np.mean(columns)) if columns else math.nan,
     )
 
 
@@ -121,20 +125,25 @@ def _fmt(x: float, digits: int = 0) -> str:
 
 _HEADER = (
     "| policy | success % | decision Hz | mean steps | collision % | out of bounds % "
-    "| timeout % | mean return |\n|---|---|---|---|---|---|---|---|"
+    "| timeout % | mean return | loop Hz |\n|---|---|---|---|---|---|---|---|---|"
 )
 
 
 def _row_label(s: Summary) -> str:
     label = s.policy + (" + escape" if s.escape else "")
-    return label if s.density is None else f"{label} ({s.density} columns)"
+    if s.density is None:
+        return label
+    placed = s.mean_columns
+    if math.isfinite(placed) and abs(placed - s.density) >= 0.5:
+        return f"{label} ({s.density} columns, {placed:.1f} placed)"
+    return f"{label} ({s.density} columns)"
 
 
 def summary_row(s: Summary) -> str:
     return (
         f"| {_row_label(s)} | {_fmt(s.success_pct)} | {_fmt(s.decision_hz)} "
         f"| {_fmt(s.mean_steps)} | {_fmt(s.collision_pct)} | {_fmt(s.out_of_bounds_pct)} "
-        f"| {_fmt(s.timeout_pct)} | {_fmt(s.mean_return, 1)} |"
+        f"| {_fmt(s.timeout_pct)} | {_fmt(s.mean_return, 1)} | {_fmt(s.loop_hz)} |"
     )
 
 
@@ -153,7 +162,7 @@ def markdown_tables(summaries: Iterable[Summary], with_thesis: bool = True) -> s
         parts[-1] += "".join("\n" + summary_row(s) for s in rows)
         if with_thesis and scene in THESIS_TABLES:
             for algo, (succ, hz, steps) in THESIS_TABLES[scene].items():
-                parts[-1] += f"\n| *thesis {algo}* | *{succ}* | *{hz}* | *{steps}* | | | | |"
+                parts[-1] += f"\n| *thesis {algo}* | *{succ}* | *{hz}* | *{steps}* | | | | | |"
     return "\n\n".join(parts) + "\n"
 
 

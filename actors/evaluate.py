@@ -35,6 +35,7 @@ DEFAULT_MAX_STEPS = 200
 VALIDATION_SCENES = ("random", "crowded", "horizontal")
 SWEEP_COLUMNS = (10, 20, 30, 40)
 ARENA_AREA_M2 = 450.0  # 15 m × 30 m (thesis sec. 4.1 G)
+MAX_GOAL_DISTANCE_M = math.hypot(30.0, 15.0)  # the env's bound on d (its goal Box)
 
 
 def eval_seeds(flights: int) -> list[int]:
@@ -71,13 +72,15 @@ def goal_vector(v: float, omega: float, pose: Sequence[float], goal_xy: Sequence
     """The goal part of the state (sec. 4.1 F.i, fig. 4.8): [v, ω, d, θ].
 
     d is the distance to the goal, θ the angle from the UAV's heading to the line to the
-    goal, wrapped to (−π, π], positive to the left (counter-clockwise), as the env computes it.
+    goal, wrapped to (−π, π], positive to the left (counter-clockwise): exactly
+    `UavNavEnv.goal_vector`, for a goal of our choosing (a test checks the two agree).
     """
     x, y, yaw = pose
     dx, dy = goal_xy[0] - x, goal_xy[1] - y
     theta = math.atan2(dy, dx) - yaw
     theta = math.atan2(math.sin(theta), math.cos(theta))
-    return np.array([v, omega, math.hypot(dx, dy), theta], dtype=np.float32)
+    d = min(math.hypot(dx, dy), MAX_GOAL_DISTANCE_M)
+    return np.array([v, omega, d, theta], dtype=np.float32)
 
 
 def retarget(obs: Obs, pose: Sequence[float], goal_xy: Sequence[float]) -> Obs:
@@ -130,6 +133,10 @@ def fly(
         t0 = time.perf_counter()
         obs = depth_step(raw, info) if depth_step else raw
         decide_s += time.perf_counter() - t0
+    path = getattr(env.unwrapped, "path", None)  # the env's 5 cm path, finer than per step
+    if path is not None and len(path):
+        xy = path
+    layout = getattr(env.unwrapped, "layout", None)
     return FlightResult(
         seed=seed,
         event=event,
@@ -138,6 +145,7 @@ def fly(
         decide_s=decide_s,
         wall_s=time.perf_counter() - t_start,
         escapes=escape.escapes if escape else 0,
+        columns=len(layout.columns) if layout is not None else -1,
         xy=np.asarray(xy, dtype=np.float64),
     )
 
@@ -186,3 +194,20 @@ def evaluate_cell(
         density=cfg.density_columns,
     )
     return CellResult(summary, tuple(results), layout)
+
+
+def make_eval_env(scene: str, cfg: EvalConfig):
+    """`oda/UavNav-v0` for validation: the scene, the step limit, depth or RGB observations."""
+    import gymnasium as gym
+
+    import actors
+
+    density = None if cfg.density_columns is None else columns_to_density(cfg.density_columns)
+    return gym.make(
+        actors.ENV_ID,
+        scene=scene,
+        obs_mode="rgb" if cfg.depth == "svc" else "depth",
+        density=density,
+        max_steps=cfg.max_steps,
+        max_episode_steps=cfg.max_steps,
+    )

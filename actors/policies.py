@@ -1,4 +1,4 @@
-"""Policies the evaluator flies: a trained Q-network, or a baseline (random, APF).
+"""Policies the evaluator flies: a trained Q-network here, the baselines in actors.baselines.
 
 Every policy has the same three methods, so the evaluator treats them alike:
 - `reset(seed)` — a new flight (a random policy reseeds, so flights are reproducible);
@@ -20,7 +20,7 @@ from typing import Any, Protocol
 import numpy as np
 
 Obs = dict[str, np.ndarray]
-BASELINES = ("random", "apf")
+BASELINES = ("random", "apf")  # actors.baselines, by the env engineer
 
 
 class Policy(Protocol):
@@ -31,24 +31,6 @@ class Policy(Protocol):
     def act(self, obs: Obs) -> int: ...
 
     def q_values(self, batch: list[Obs]) -> np.ndarray | None: ...
-
-
-class RandomPolicy:
-    """Uniform over the actions, from a generator reseeded at every flight."""
-
-    def __init__(self, n_actions: int = 5, name: str = "random") -> None:
-        self.name = name
-        self.n_actions = n_actions
-        self._rng = np.random.default_rng(0)
-
-    def reset(self, seed: int) -> None:
-        self._rng = np.random.default_rng(seed)
-
-    def act(self, obs: Obs) -> int:
-        return int(self._rng.integers(self.n_actions))
-
-    def q_values(self, batch: list[Obs]) -> np.ndarray | None:
-        return None
 
 
 class QNetPolicy:

@@ -9,6 +9,8 @@ from __future__ import annotations
 import typer
 
 from actors.cli import actor_app, sim_app
+from actors.depth_dataset_cli import dataset_command
+from actors.eval_cli import compare_command, eval_command
 from common.deploy_cli import certs_command, router_command
 from depthsvc.cli import depth_app, depthsvc_app
 from learner.cli import learner_app
@@ -33,6 +35,13 @@ app.command("router", help="A Zenoh router in this process (TLS, auth, access co
     router_command
 )
 app.command("certs", help="Make a CA, per-role certificates and passwords.")(certs_command)
+app.command("eval", help="Validation flights: the thesis's tables 4.4–4.6 for runs and baselines.")(
+    eval_command
+)
+app.command("compare", help="One table and one figure across runs.")(compare_command)
+
+
+depth_app.command("dataset")(dataset_command)
 
 
 def main() -> None:

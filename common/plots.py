@@ -218,7 +218,8 @@ def _draw_reward_curves(ax, logs: Mapping[str, Path], window: int) -> None:
     ax.set_xlabel("training episode")
     ax.set_ylabel(f"episode return (mean of last {window}, band ± 1 s.d.)")
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="lower right", fontsize=8)
+    if logs:
+        ax.legend(loc="lower right", fontsize=8)
 
 
 def plot_compare(

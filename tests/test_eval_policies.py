@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from actors.policies import PolicyError, RandomPolicy, load_qnet_policy
+from actors.policies import PolicyError, load_qnet_policy
 from common.qnet import build_qnet, uav_net_config
 from common.weights import net_to_bytes
 
@@ -17,16 +17,6 @@ def _obs(seed=0):
         "depth": rng.integers(0, 256, (4, 120, 160), dtype=np.uint8),
         "goal": np.array([0.5, 0.0, 20.0, 0.3], dtype=np.float32),
     }
-
-
-def test_random_policy_is_reproducible_per_seed():
-    p = RandomPolicy()
-    p.reset(3)
-    a = [p.act(_obs()) for _ in range(20)]
-    p.reset(3)
-    assert [p.act(_obs()) for _ in range(20)] == a
-    assert set(a) <= set(range(5)) and len(set(a)) > 1
-    assert p.q_values([_obs()]) is None
 
 
 def test_qnet_policy_from_metadata_matches_the_network(tmp_path):
