@@ -9,7 +9,6 @@ from __future__ import annotations
 import typer
 
 from actors.cli import actor_app, sim_app
-from actors.depth_dataset_cli import dataset_command
 from actors.eval_cli import compare_command, eval_command
 from common.deploy_cli import certs_command, router_command
 from depthsvc.cli import depth_app, depthsvc_app
@@ -39,9 +38,6 @@ app.command("eval", help="Validation flights: the thesis's tables 4.4–4.6 for 
     eval_command
 )
 app.command("compare", help="One table and one figure across runs.")(compare_command)
-
-
-depth_app.command("dataset")(dataset_command)
 
 
 def main() -> None:
