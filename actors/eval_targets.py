@@ -3,41 +3,59 @@
 - `random`, `apf` — the baselines (a uniform random policy; the env engineer's reactive
   artificial-potential-field policy from `actors.baselines`, working from depth alone);
 - a `.safetensors` file — a Q-network, its net config in the file's metadata or beside it;
-- a run folder `runs/<run>/` — its newest Q-network weights (see `find_run_weights`).
+- a run folder `runs/<run>/` — its newest checkpoint's online net; a checkpoint folder
+  `runs/<run>/checkpoints/ckpt-N/` — that checkpoint (see `find_run_weights`).
 """
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from actors.policies import BASELINES, Policy, PolicyError, load_qnet_policy
 
 
-def find_run_weights(run_dir: Path) -> Path:
-    """The weights a run folder stands for: `weights.safetensors` or `latest.safetensors`
-    at its top or in `checkpoints/`, else the newest `*.safetensors` anywhere inside."""
-    for name in ("weights.safetensors", "latest.safetensors"):
-        for folder in (run_dir, run_dir / "checkpoints"):
-            if (folder / name).is_file():
-                return folder / name
-    found = sorted(run_dir.rglob("*.safetensors"), key=lambda p: p.stat().st_mtime)
-    if not found:
-        raise PolicyError(f"run folder {run_dir} holds no *.safetensors Q-network weights")
-    return found[-1]
+def _checkpoint_model(checkpoints: Path) -> Path | None:
+    """`model.safetensors` of the newest complete checkpoint: the one `latest` names, else
+    the highest `ckpt-*` (the learner's layout, learner/checkpoint.py; read here without
+    importing the learner)."""
+    marker = checkpoints / "latest"
+    if marker.is_file():
+        model = checkpoints / marker.read_text().strip() / "model.safetensors"
+        if model.is_file():
+            return model
+    done = sorted(p for p in checkpoints.glob("ckpt-*") if (p / "model.safetensors").is_file())
+    return done[-1] / "model.safetensors" if done else None
 
 
-def _run_label(run_dir: Path, weights: Path) -> str:
-    """`<run> (<algo>)` when the run's resolved config names its algorithm."""
-    for config in (run_dir / "config.json", run_dir / "resolved_config.json"):
-        if config.is_file():
-            try:
-                algo = json.loads(config.read_text()).get("algo")
-            except (json.JSONDecodeError, AttributeError):
-                algo = None
-            if algo:
-                return f"{run_dir.name} ({algo})"
-    return run_dir.name
+def find_run_weights(folder: Path) -> Path:
+    """The online-net weights a folder stands for: a run folder's newest checkpoint, a
+    checkpoint folder's model, or a `weights.safetensors` / `latest.safetensors` in it."""
+    if (folder / "checkpoints").is_dir():
+        model = _checkpoint_model(folder / "checkpoints")
+        if model is not None:
+            return model
+    for name in ("model.safetensors", "weights.safetensors", "latest.safetensors"):
+        if (folder / name).is_file():
+            return folder / name
+    raise PolicyError(
+        f"{folder} holds no Q-network weights (no checkpoints/ckpt-*/model.safetensors, "
+        "model.safetensors or weights.safetensors)"
+    )
+
+
+def _folder_label(folder: Path, weights: Path) -> str:
+    """`<run> (<algo>, step N)` from the weights' metadata, as far as it tells."""
+    from common.weights import read_metadata
+
+    try:
+        meta = read_metadata(weights.read_bytes())
+    except (OSError, ValueError):
+        meta = {}
+    run = folder.parent.parent.name if folder.name.startswith("ckpt-") else folder.name
+    details = [meta["algo"]] if meta.get("algo") else []
+    if meta.get("step"):
+        details.append(f"step {meta['step']}")
+    return f"{run} ({', '.join(details)})" if details else run
 
 
 def baseline_policy(name: str) -> Policy:
@@ -56,7 +74,7 @@ def resolve_target(target: str) -> Policy:
     path = Path(target)
     if path.is_dir():
         weights = find_run_weights(path)
-        return load_qnet_policy(weights, name=_run_label(path, weights))
+        return load_qnet_policy(weights, name=_folder_label(path, weights))
     if path.is_file():
         return load_qnet_policy(path)
     raise PolicyError(

@@ -53,3 +53,25 @@ def test_weights_without_config_or_garbage_are_named(tmp_path):
     junk.write_bytes(b"not safetensors at all")
     with pytest.raises(PolicyError, match="junk"):
         load_qnet_policy(junk)
+
+
+def test_a_learner_checkpoint_folder_is_a_target(tmp_path):
+    """The run folder layout the learner writes (learner/checkpoint.py), read by oda eval."""
+    from actors.eval_targets import find_run_weights, resolve_target
+    from learner.checkpoint import take_snapshot, write_checkpoint
+    from learner.dqn import DQNAgent, DQNConfig
+
+    agent = DQNAgent(DQNConfig(algo="double-dueling"), uav_net_config())
+    run = tmp_path / "myrun"
+    for updates in (100, 200):
+        agent.updates = updates
+        snap = take_snapshot(agent, {"step": updates * 4, "version": 1, "updates": updates}, None)
+        write_checkpoint(run / "checkpoints", snap, None)
+    newest = run / "checkpoints" / "ckpt-000000200" / "model.safetensors"
+    assert find_run_weights(run) == newest
+    policy = resolve_target(str(run))
+    assert policy.name == "myrun (double-dueling, step 800)"
+    assert policy.net.dueling  # the net config travelled in the metadata
+    assert resolve_target(str(newest.parent)).name == "myrun (double-dueling, step 800)"
+    with pytest.raises(PolicyError, match="no Q-network weights"):
+        find_run_weights(tmp_path)
