@@ -50,7 +50,7 @@ class ApfConfig:
     repulsion: float = 6.0  # gain of the repulsive force relative to the unit goal pull
     rows: tuple[int, int] = (20, 60)  # image rows above the horizon (floor excluded)
     fx: float = 103.923  # camera focal length in pixels (actors.camera.intrinsics)
-    cx: float = 79.5
+    cx: float = 80.0
 
 
 class ApfPolicy:

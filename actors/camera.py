@@ -35,12 +35,15 @@ class CameraConfig:
 
 
 def intrinsics(cfg: CameraConfig) -> np.ndarray:
-    """Pinhole K of the OpenGL projection, in the convention that pixel (u, v)'s centre
-    has integer coordinates (u = column, v = row from the top): cx = W/2 − 0.5."""
+    """Pinhole K of what TinyRenderer draws, with pixel (u, v)'s centre at integer
+    coordinates (u = column, v = row from the top).
+
+    TinyRenderer samples the projection at pixel corners and flips rows, so the principal
+    point is (W/2, H/2 − 1) = (80, 59), not the (79.5, 59.5) of an ideal camera; measured
+    on the floor and a centred column, and checked in tests/test_env_dynamics.py.
+    """
     f = (cfg.height / 2) / math.tan(math.radians(cfg.vfov_deg) / 2)  # square pixels
-    return np.array(
-        [[f, 0.0, cfg.width / 2 - 0.5], [0.0, f, cfg.height / 2 - 0.5], [0.0, 0.0, 1.0]]
-    )
+    return np.array([[f, 0.0, cfg.width / 2], [0.0, f, cfg.height / 2 - 1.0], [0.0, 0.0, 1.0]])
 
 
 class Camera:

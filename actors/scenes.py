@@ -224,8 +224,8 @@ def _layout_from_doc(doc: object, default_name: str) -> Layout:
     for label, (x, y) in (("start", (sx, sy)), ("goal", (gx, gy))):
         _inside_arena(x, y, label, margin=0.5)
         for i, c in enumerate(columns):
-            if math.hypot(c.x - x, c.y - y) - c.r < 1.0:
-                raise SceneError(f"columns[{i}] at ({c.x}, {c.y}) is within 1 m of the {label}")
+            if math.hypot(c.x - x, c.y - y) - c.r < 0.5:  # would collide at once
+                raise SceneError(f"columns[{i}] at ({c.x}, {c.y}) is within 0.5 m of the {label}")
     name = doc.get("name", default_name)
     if not isinstance(name, str):
         raise SceneError(f"name must be a string, got {name!r}")
