@@ -97,7 +97,7 @@ def _load_optional_sources() -> None:
     """Sources other packages provide (the depth-service client registers "svc")."""
     if "svc" not in _SOURCES:
         with contextlib.suppress(ImportError):
-            import actors.depth_svc_source  # noqa: F401  (registers "svc" on import)
+            import actors.svc_depth  # noqa: F401  (registers "svc" on import)
 
 
 def make_depth_source(name: str, *, oda_env: bool, **kwargs: Any) -> DepthSource:

@@ -1,0 +1,93 @@
+"""`--depth svc`: the actor's depth source through the service, on real loopback Zenoh."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from actors.actor import Actor, ActorConfig
+from actors.depth_source import make_depth_source
+from actors.svc_depth import ServiceDepth
+from common.depth_client import DepthUnavailable
+from common.depth_codec import quantize
+from depthsvc.batcher import BatcherConfig
+from depthsvc.service import DepthService, ServiceConfig
+from tests.depthsvc_support import expected_depth, filled_frame, loopback_sessions, tiny_predictor
+
+RUN = "t-svc-actor"
+CONFIG = ServiceConfig(run=RUN, replica="r0", batching=BatcherConfig(max_delay_s=0.001))
+GOAL = np.array([0.5, 0.0, 12.0, 0.3], np.float32)
+
+
+def obs(value: int) -> dict:
+    return {"rgb": filled_frame(value), "goal": GOAL}
+
+
+def test_svc_source_turns_rgb_into_the_quantised_service_depth() -> None:
+    with loopback_sessions(2) as (_, (svc_session, actor_session)):
+        source = make_depth_source("svc", oda_env=True, session=actor_session, run=RUN, actor="a0")
+        assert isinstance(source, ServiceDepth) and source.obs_mode == "rgb"
+        with DepthService(svc_session, tiny_predictor(), CONFIG):
+            assert source.client.wait_for_replica(5)
+            frames = [source.frame(obs(v), {}) for v in (10, 200)]
+        snap = source.snapshot()
+        source.close()
+    for (frame, goal), v in zip(frames, (10, 200), strict=True):
+        assert frame.dtype == np.uint8 and frame.shape == (120, 160)
+        np.testing.assert_array_equal(frame, quantize(np.full((120, 160), expected_depth(v))))
+        np.testing.assert_array_equal(goal, GOAL)
+    assert snap["depth_requests"] == 2 and snap["depth_model_version"] == "tiny-mean"
+    assert snap["depth_rtt_ms_p50"] > 0
+
+
+def test_svc_source_waits_out_a_service_restart_then_resumes() -> None:
+    with loopback_sessions(2) as (_, (svc_session, actor_session)):
+        source = ServiceDepth(actor_session, RUN, "a0", timeout_s=0.5, outage_s=20.0)
+        with DepthService(svc_session, tiny_predictor(), CONFIG):
+            assert source.client.wait_for_replica(5)
+            source.frame(obs(1), {})
+        got: list[np.ndarray] = []
+        asking = threading.Thread(target=lambda: got.append(source.frame(obs(50), {})[0]))
+        asking.start()  # the service is down: the source keeps asking
+        deadline = time.monotonic() + 10
+        while source.failed_rounds == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert source.failed_rounds > 0 and not got
+        with DepthService(svc_session, tiny_predictor("tiny-v2"), CONFIG):
+            asking.join(10)
+        source.close()
+    assert not asking.is_alive() and len(got) == 1
+    assert got[0][0, 0] == quantize(np.array(expected_depth(50)))
+    assert source.outages == 1 and source.model_version == "tiny-v2"
+
+
+def test_svc_source_gives_up_with_a_clear_error_after_the_outage_limit() -> None:
+    with loopback_sessions(1) as (_, (actor_session,)):
+        source = ServiceDepth(
+            actor_session, RUN, "a0", timeout_s=0.2, outage_s=0.3, discovery_timeout_s=0.1
+        )
+        t0 = time.monotonic()
+        with pytest.raises(DepthUnavailable, match="no depth-service replica"):
+            source.frame(obs(1), {})
+        source.close()
+    assert time.monotonic() - t0 < 3.0
+
+
+def test_actor_flies_on_service_depth_end_to_end() -> None:
+    """The real env in rgb mode → service → stack → Q-net (random until weights come)."""
+    steps = 12
+    cfg = ActorConfig(run=RUN, depth="svc", max_env_steps=steps, seed=0, drain_s=0.1)
+    with (
+        loopback_sessions(2) as (_, (svc_session, actor_session)),
+        DepthService(svc_session, tiny_predictor(), CONFIG) as service,
+    ):
+        actor = Actor(cfg, actor_session)
+        assert actor.source.name == "svc"
+        snap = actor.run()
+        served = service.metrics()["replies"]
+    assert snap["env_steps"] == steps and snap["depth"] == "svc"
+    assert served >= steps + 1  # one frame at each reset and one per step
+    assert snap["depth_requests"] == served
