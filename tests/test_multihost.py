@@ -1,0 +1,169 @@
+"""Three hosts made of network namespaces, secured by mutual TLS + usrpwd + access control.
+
+Host A: `oda router` and the learner; host B: the depth service; host C: two actors, an
+attacker holding actor-0's credentials, and a client without credentials. Host C's link
+is cut for 5 s and restored. The processes are stand-ins (tests/multihost_roles.py) that
+speak the real keys over real secured sessions, small enough for a 2-core machine.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from netns_lab import Lab, unavailable_reason
+from secure_net import wait_until
+
+from common import certs, security
+
+pytestmark = pytest.mark.slow
+ROLES = Path(__file__).with_name("multihost_roles.py")
+LEASE_MS = 2000  # shorter than the cut, so the cut really drops the sessions
+NAMES = ["learner", "depthsvc", "actor-0", "actor-1"]
+
+_reason = unavailable_reason()
+if _reason:
+    pytest.skip(f"multi-host test skipped: {_reason}", allow_module_level=True)
+
+
+def _status(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def _write_settings(tmp: Path, name: str, pairs: dict, users: dict[str, str]) -> Path:
+    settings = security.tls_settings(
+        security.TlsFiles(pairs["ca"].cert, pairs[name].cert, pairs[name].key, mutual=True)
+    )
+    settings |= security.usrpwd_settings(name, users[name]) | {"transport/link/tx/lease": LEASE_MS}
+    path = tmp / f"{name}.settings.json"
+    path.write_text(json.dumps(settings))
+    return path
+
+
+def _start_router(lab: Lab, tmp: Path, pairs: dict) -> str:
+    endpoint = f"tls/{lab.addrs['A']}:7447"
+    conf = tmp / "router.json5"
+    conf.write_text(json.dumps({"transport": {"link": {"tx": {"lease": LEASE_MS}}}}))
+    proc = lab.popen(
+        "A",
+        [
+            sys.executable,
+            "-m",
+            "common.cli",
+            "router",
+            "--listen",
+            endpoint,
+            "--zenoh-config",
+            str(conf),
+            "--tls-ca",
+            str(pairs["ca"].cert),
+            "--tls-cert",
+            str(pairs["router"].cert),
+            "--tls-key",
+            str(pairs["router"].key),
+            "--mtls",
+            "--users",
+            str(tmp / "users.txt"),
+            "--acl",
+            "--acl-run",
+            "mh",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    assert proc.stdout.readline().startswith("oda router listening on"), "router did not start"
+    return endpoint
+
+
+def test_three_hosts_tls_acl_and_a_cut_link(tmp_path):
+    with Lab(["A", "B", "C"]) as lab:
+        pairs = certs.make_site(tmp_path, ["router", *NAMES], hosts=(lab.addrs["A"],))
+        users = security.write_users_file(tmp_path / "users.txt", NAMES)
+        endpoint = _start_router(lab, tmp_path, pairs)
+
+        def start(host: str, role: str, ident: str, name: str | None = None) -> Path:
+            status = tmp_path / f"{name or role}.status.json"
+            argv = [
+                sys.executable,
+                str(ROLES),
+                role,
+                "--connect",
+                endpoint,
+                "--status",
+                str(status),
+                "--settings",
+                str(_write_settings(tmp_path, ident, pairs, users)),
+            ]
+            lab.popen(host, argv + (["--name", name] if name else []))
+            return status
+
+        learner = start("A", "learner", "learner")
+        depth = start("B", "depth", "depthsvc")
+        actors = [start("C", "actor", n, n) for n in ("actor-0", "actor-1")]
+        attacker = start("C", "attacker", "actor-0", "attacker")
+        nocreds_settings = tmp_path / "nocreds.settings.json"
+        nocreds_settings.write_text(
+            json.dumps(security.tls_settings(security.TlsFiles(pairs["ca"].cert)))
+        )
+        nocreds = tmp_path / "nocreds.status.json"
+        lab.popen(
+            "C",
+            [
+                sys.executable,
+                str(ROLES),
+                "nocreds",
+                "--connect",
+                endpoint,
+                "--status",
+                str(nocreds),
+                "--settings",
+                str(nocreds_settings),
+            ],
+        )
+
+        # Weights reach host C, depth answers there, experience reaches host A.
+        assert wait_until(lambda: all(_status(a).get("version", 0) >= 3 for a in actors), 20), [
+            _status(a) for a in actors
+        ]
+        assert wait_until(lambda: all(_status(a).get("depth_ok", 0) >= 2 for a in actors), 10)
+        assert wait_until(lambda: len(_status(learner).get("actors", {})) == 2, 10)
+        assert wait_until(lambda: _status(attacker).get("puts", 0) >= 20, 10)
+
+        lab.cut("C")
+        cut_at = _status(learner)["version"]
+        time.sleep(5.0)  # the fault itself lasts 5 s; nothing to synchronise on
+        during = [_status(a).get("version", 0) for a in actors]
+        lab.restore("C")
+        assert max(during) <= cut_at + 1, "weights crossed a cut link"
+        # Reconnected by themselves: new weights arrive at C, and the learner hears C again.
+        assert wait_until(
+            lambda: all(_status(a).get("version", 0) > cut_at + 4 for a in actors), 20
+        )
+        before = {k: v["chunks"] for k, v in _status(learner)["actors"].items()}
+        assert wait_until(
+            lambda: all(v["chunks"] > before[k] + 5 for k, v in _status(learner)["actors"].items()),
+            10,
+        )
+
+        final = _status(learner)
+        lost = {k: v["lost"] for k, v in final["actors"].items()}
+        assert all(n > 0 for n in lost.values()), (
+            f"chunks put during the cut should count as lost: {lost}"
+        )
+        assert sorted(final["actors"]) == ["actor-0", "actor-1"]  # the attacker's id never appears
+        for a in actors:
+            s = _status(a)
+            assert s["forged_adopted"] == 0 and s["version"] < 10**6, s
+        assert _status(nocreds).get("connected") is False, _status(nocreds)
+        assert _status(depth).get("served", 0) > 0  # host B answered host C's depth queries
+        assert _status(attacker).get("puts", 0) > 0  # the forgeries were really sent
+        (tmp_path / "summary.json").write_text(json.dumps({"lost": lost, "learner": final}))
+        print("multihost lost chunks during the 5 s cut:", lost)
