@@ -1,10 +1,10 @@
 """Validation flights: the thesis's 100 flights per scene (sec. 4.2), on fixed seeds.
 
 **Seed rule.** Flight i (i = 0, 1, …) of every scene, every policy and every density uses
-`reset(seed=EVAL_SEED_BASE + i)`, EVAL_SEED_BASE = 1,000,000,000. Training actors seed
-their episodes below 10⁹ (actor id · 10⁶ + episode), so validation layouts are never
-trained on, and every policy meets the very same layouts (a table compares like with
-like).
+`reset(seed=EVAL_SEED_BASE + i)`, EVAL_SEED_BASE = 1,000,000,000. Every policy meets the
+very same layouts (a table compares like with like). Training never meets them: actors
+train on scene `train` and seed from OS entropy or, with `--seed S`, S + 1000·index +
+episode, far below 10⁹.
 
 **Step limit.** Training truncates at 80 steps (table 4.3). The thesis's validation mean
 steps exceed 80 on scene-horizontal (83–87), so it flew validation with a longer limit it
