@@ -11,6 +11,7 @@ import typer
 from actors.cli import actor_app, sim_app
 from actors.eval_cli import compare_command, eval_command
 from common.deploy_cli import certs_command, router_command
+from common.run_cli import metrics_command, up_command
 from depthsvc.cli import depth_app, depthsvc_app
 from learner.cli import learner_app
 
@@ -38,6 +39,12 @@ app.command("eval", help="Validation flights: the thesis's tables 4.4–4.6 for 
     eval_command
 )
 app.command("compare", help="One table and one figure across runs.")(compare_command)
+app.command("up", help="Train on this machine: the learner and N actors, with live progress.")(
+    up_command
+)
+app.command("metrics", help="Every component's metrics (oda/<run>/metrics/**) as one table.")(
+    metrics_command
+)
 
 
 def main() -> None:

@@ -1,0 +1,178 @@
+"""`oda up` (the main job on one machine) and `oda metrics` (every component's metrics).
+
+Only typer at module level: the library code (common/up.py, common/progress.py, Zenoh)
+is imported inside the commands so `oda --help` stays fast.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from common.options import ConnectOpt, ModeOpt, RunOpt, ZenohConfigOpt
+
+PassThroughOpt = Annotated[
+    list[str] | None,
+    typer.Option(
+        help="One extra option for that command, repeatable, e.g. --learner-arg=--algo=double."
+    ),
+]
+
+
+def _depthsvc_command(run: str, endpoint: str) -> list[str]:
+    """The depth service for `oda up --depth svc` (the hook; its owner may refine it)."""
+    from common.up import oda_command
+
+    return oda_command("depthsvc", "--run", run, "--connect", endpoint)
+
+
+def up_command(
+    actors: Annotated[int, typer.Option("--actors", min=1, help="Actor processes to start.")] = 2,
+    minutes: Annotated[
+        float, typer.Option("--minutes", min=0.05, help="Stop after this many minutes.")
+    ] = 14.0,
+    episodes: Annotated[
+        int | None, typer.Option("--episodes", min=1, help="Stop after this many episodes.")
+    ] = None,
+    run: Annotated[
+        str | None, typer.Option("--run", help="Run name (default: up-<date>-<time>).")
+    ] = None,
+    env: Annotated[str, typer.Option("--env", help="Gymnasium env id.")] = "oda/UavNav-v0",
+    scene: Annotated[str, typer.Option("--scene", help="UavNav training scene.")] = "train",
+    depth: Annotated[
+        str,
+        typer.Option(
+            "--depth", help="Depth source: gt (simulator) or svc (starts the depth service)."
+        ),
+    ] = "gt",
+    resume: Annotated[
+        bool, typer.Option("--resume", help="Continue runs/<run> from its checkpoint and buffer.")
+    ] = False,
+    port: Annotated[
+        int,
+        typer.Option("--port", min=0, max=65535, help="Learner's loopback port (0: a free one)."),
+    ] = 0,
+    runs_dir: Annotated[Path, typer.Option("--runs-dir", help="Where runs/<run>/ goes.")] = Path(
+        "runs"
+    ),
+    learner_arg: PassThroughOpt = None,
+    actor_arg: PassThroughOpt = None,
+) -> None:
+    """Train on this machine: the learner and N actors on loopback, with live progress."""
+    if depth not in ("gt", "svc"):
+        raise typer.BadParameter(f"{depth!r} is not gt or svc", param_hint="--depth")
+    if resume and run is None:
+        raise typer.BadParameter(
+            "--resume needs --run NAME (the run to continue)", param_hint="--resume"
+        )
+    from common import keys
+    from common.up import UpConfig
+
+    name = run or time.strftime("up-%Y%m%d-%H%M%S")
+    try:
+        keys.check_name(name, "run")
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--run") from None
+    if resume and not (runs_dir / name).is_dir():
+        raise typer.BadParameter(f"no run folder {runs_dir / name} to resume", param_hint="--run")
+    cfg = UpConfig(
+        run=name, actors=actors, minutes=minutes, episodes=episodes, env=env, scene=scene,
+        depth=depth, port=port, runs_dir=runs_dir, resume=resume,
+        learner_args=tuple(learner_arg or ()), actor_args=tuple(actor_arg or ()),
+        services=(("depthsvc", _depthsvc_command),) if depth == "svc" else (),
+    )  # fmt: skip
+    _run_live(cfg)
+
+
+def _run_live(cfg) -> None:
+    import signal
+    import threading
+
+    from rich.console import Console
+    from rich.live import Live
+
+    from common.progress import progress_table
+    from common.up import UpError, run_up
+
+    console = Console()
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    budget = f"{cfg.minutes:g} min" + (f" or {cfg.episodes} episodes" if cfg.episodes else "")
+    console.print(
+        f"oda up: run [bold]{cfg.run}[/] → {cfg.run_dir}/ ({cfg.actors} actors, {budget})"
+    )
+    with Live(console=console, refresh_per_second=2) as live:
+
+        def tick(row: dict, elapsed: float) -> None:
+            live.update(progress_table(row, f"{cfg.run} · {elapsed / 60:.1f}/{cfg.minutes:g} min"))
+
+        try:
+            result = run_up(cfg, tick, stop)
+        except UpError as exc:
+            console.print(f"[red]error:[/] {exc} ({cfg.run_dir}/logs/)")
+            raise typer.Exit(1) from None
+    console.print(
+        f"stopped after {result.elapsed_s / 60:.1f} min: {result.reason}; {result.episodes} episodes"
+    )
+    console.print(f"run folder: {cfg.run_dir}/ (up.json, episodes.jsonl, checkpoints, logs/)")
+    if result.reward_png:
+        console.print(f"reward curve: {result.reward_png}")
+    console.print(f"resume:   oda up --run {cfg.run} --resume --actors {cfg.actors}")
+    console.print(f"evaluate: oda eval {cfg.run_dir}")
+    bad = {k: v for k, v in result.exit_codes.items() if v not in (0, -15)}
+    if bad:
+        console.print(f"[yellow]exit codes:[/] {bad} (see {cfg.run_dir}/logs/)")
+
+
+def metrics_command(
+    run: RunOpt = "default",
+    watch: Annotated[
+        bool, typer.Option("--watch", help="Refresh every --interval seconds.")
+    ] = False,
+    interval: Annotated[
+        float, typer.Option("--interval", min=0.2, help="Seconds between refreshes.")
+    ] = 2.0,
+    zenoh_config: ZenohConfigOpt = None,
+    connect: ConnectOpt = None,
+    mode: ModeOpt = None,
+) -> None:
+    """Every component's metrics (oda/<run>/metrics/**) as one table."""
+    from rich.console import Console
+    from rich.live import Live
+
+    from common.metrics import collect_metrics
+    from common.progress import metrics_table
+    from common.zenoh_setup import (
+        DEFAULT_ENDPOINT,
+        ZenohOptions,
+        ZenohSetupError,
+        open_session,
+        wait_for_peer,
+    )  # fmt: skip
+
+    try:
+        zopts = ZenohOptions.from_cli(
+            zenoh_config, connect, None, mode, 5.0, default_connect=(DEFAULT_ENDPOINT,)
+        )
+        with open_session(zopts) as session:
+            wait_for_peer(session, 1.0)
+            time.sleep(0.3)  # let gossip link the other peers before the first query
+            title = f"oda metrics · run {run}"
+            if not watch:
+                comps = collect_metrics(session, run)
+                Console().print(
+                    metrics_table(comps, title) if comps else f"no component answers on run {run!r}"
+                )
+                return
+            with Live(refresh_per_second=1) as live:
+                while True:
+                    live.update(metrics_table(collect_metrics(session, run), title))
+                    time.sleep(interval)
+    except ZenohSetupError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    except KeyboardInterrupt:
+        pass

@@ -1,0 +1,240 @@
+"""`oda up`: the learner and N actors on one machine, on loopback, with live progress.
+
+The embedded default: no router to install. The learner listens on
+tcp/127.0.0.1:<port>; the actors (one `oda actor --count N` process tree), any extra
+services (the depth service with `--depth svc`, through `UpConfig.services`) and this
+process connect to it. This process subscribes to the episode summaries (the episode log,
+`runs/<run>/episodes.jsonl`), reads every component's metrics queryable once a second for
+the live table, stops everything on the budget (`--minutes`, `--episodes`) — actors first,
+so their backlogs drain into the learner, then the learner, which checkpoints — and
+writes the reward-curve PNG.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from common import keys, wire
+from common.metrics import collect_metrics
+from common.progress import EpisodeTally, summarize
+from common.zenoh_setup import ZenohOptions, free_port, has_peer, loopback, open_session
+
+ServiceCommand = Callable[[str, str], list[str]]  # (run, endpoint) → command line
+
+
+@dataclass(frozen=True)
+class UpConfig:
+    """One `oda up` run (saved as runs/<run>/up.json)."""
+
+    run: str
+    actors: int = 2
+    minutes: float = 14.0
+    episodes: int | None = None
+    env: str = "oda/UavNav-v0"
+    scene: str = "train"
+    depth: str = "gt"
+    port: int = 0
+    """Loopback port for the learner (0: a free one)."""
+    runs_dir: Path = Path("runs")
+    resume: bool = False
+    learner_args: tuple[str, ...] = ()
+    """Extra `oda learner` options, passed through (e.g. --algo double)."""
+    actor_args: tuple[str, ...] = ()
+    """Extra `oda actor` options, passed through (e.g. --epsilon-mode apex)."""
+    services: tuple[tuple[str, ServiceCommand], ...] = field(default=(), repr=False)
+    """Extra processes (name, command builder), e.g. the depth service for --depth svc."""
+
+    @property
+    def run_dir(self) -> Path:
+        return self.runs_dir / self.run
+
+
+def oda_command(*args: str) -> list[str]:
+    return [sys.executable, "-m", "common.cli", *args]
+
+
+def learner_command(cfg: UpConfig, endpoint: str) -> list[str]:
+    args = ["learner", "--run", cfg.run, "--env", cfg.env, "--listen", endpoint]
+    args += ["--runs-dir", str(cfg.runs_dir), "--torch-threads", "1"]
+    if cfg.resume:
+        args += ["--resume", cfg.run]
+    return oda_command(*args, *cfg.learner_args)
+
+
+def actors_command(cfg: UpConfig, endpoint: str) -> list[str]:
+    args = ["actor", "--count", str(cfg.actors), "--run", cfg.run, "--env", cfg.env]
+    args += ["--scene", cfg.scene, "--depth", cfg.depth, "--connect", endpoint]
+    args += ["--torch-threads", "1"]
+    return oda_command(*args, *cfg.actor_args)
+
+
+class EpisodeLog:
+    """Episode summaries → runs/<run>/episodes.jsonl; the Zenoh callback only enqueues."""
+
+    def __init__(self, session, run: str, path: Path) -> None:
+        self.path, self.tally, self.rejected = path, EpisodeTally(), 0
+        self._inbox: deque[bytes] = deque(maxlen=100_000)
+        self._file = path.open("a", encoding="utf-8")
+        self._sub = session.declare_subscriber(
+            keys.episodes_all(run), lambda s: self._inbox.append(s.payload.to_bytes())
+        )
+
+    def flush(self) -> None:
+        """Decode and append what arrived (the caller's thread)."""
+        while self._inbox:
+            try:
+                ep = wire.decode(self._inbox.popleft(), wire.Episode)
+            except wire.WireError:
+                self.rejected += 1
+                continue
+            self._file.write(json.dumps(ep.as_json()) + "\n")
+            self.tally.add(ep.return_, ep.success)
+        self._file.flush()
+
+    def close(self) -> None:
+        self._sub.undeclare()
+        self.flush()
+        self._file.close()
+
+
+class Processes:
+    """The child processes, each logging to runs/<run>/logs/<name>.log."""
+
+    def __init__(self, log_dir: Path) -> None:
+        self.log_dir = log_dir
+        self.procs: dict[str, subprocess.Popen] = {}
+        log_dir.mkdir(parents=True, exist_ok=True)
+
+    def start(self, name: str, cmd: list[str]) -> None:
+        log = (self.log_dir / f"{name}.log").open("ab")
+        self.procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+
+    def exited(self, name: str) -> int | None:
+        return self.procs[name].poll()
+
+    def stop(self, name: str, timeout_s: float) -> int:
+        """SIGTERM, wait up to timeout_s, then SIGKILL. Returns the exit code."""
+        p = self.procs[name]
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+            try:
+                return p.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                p.kill()
+        return p.wait()
+
+
+@dataclass
+class UpResult:
+    reason: str
+    elapsed_s: float
+    episodes: int
+    last_row: dict
+    exit_codes: dict[str, int]
+    reward_png: Path | None
+
+
+def write_config(cfg: UpConfig, endpoint: str, commands: dict[str, list[str]]) -> Path:
+    cfg.run_dir.mkdir(parents=True, exist_ok=True)
+    doc = {k: v for k, v in asdict(cfg).items() if k != "services"}
+    doc |= {"runs_dir": str(cfg.runs_dir), "endpoint": endpoint, "commands": commands}
+    path = cfg.run_dir / "up.json"
+    path.write_text(json.dumps(doc, indent=2, default=str))
+    return path
+
+
+def _stop_reason(cfg: UpConfig, start: float, log: EpisodeLog, procs: Processes) -> str | None:
+    if procs.exited("learner") is not None:
+        return f"the learner exited (code {procs.exited('learner')}); see its log"
+    if cfg.episodes is not None and log.tally.count >= cfg.episodes:
+        return f"{cfg.episodes} episodes"
+    if time.monotonic() - start >= cfg.minutes * 60:
+        return f"{cfg.minutes:g} minutes"
+    return None
+
+
+def _wait_for_learner(session, procs: Processes, timeout_s: float) -> None:
+    """Until the learner's endpoint answers; fail fast if the learner process dies."""
+    deadline = time.monotonic() + timeout_s
+    while not has_peer(session):
+        if procs.exited("learner") is not None:
+            raise UpError(
+                f"the learner exited at start (code {procs.exited('learner')}); see its log"
+            )
+        if time.monotonic() >= deadline:
+            raise UpError(f"the learner did not come up within {timeout_s:g} s; see its log")
+        time.sleep(0.05)
+
+
+class UpError(RuntimeError):
+    """oda up could not start (the message says what and where to look)."""
+
+
+def run_up(
+    cfg: UpConfig,
+    on_tick: Callable[[dict, float], None] | None = None,
+    stop: threading.Event | None = None,
+) -> UpResult:
+    """Start everything, watch until the budget is spent (or `stop`), stop it all in order."""
+    stop = stop or threading.Event()
+    endpoint = loopback(cfg.port or free_port())
+    commands = {"learner": learner_command(cfg, endpoint), "actors": actors_command(cfg, endpoint)}
+    commands |= {name: build(cfg.run, endpoint) for name, build in cfg.services}
+    write_config(cfg, endpoint, commands)
+    procs = Processes(cfg.run_dir / "logs")
+    procs.start("learner", commands["learner"])
+    start, row, reason, codes, episodes = time.monotonic(), {}, "stopped", {}, 0
+    try:
+        with open_session(ZenohOptions(connect=(endpoint,), connect_timeout_s=0)) as session:
+            _wait_for_learner(session, procs, 120)
+            for name in commands:
+                if name != "learner":
+                    procs.start(name, commands[name])
+            log = EpisodeLog(session, cfg.run, cfg.run_dir / "episodes.jsonl")
+            try:
+                while not stop.is_set():
+                    log.flush()
+                    row = summarize(collect_metrics(session, cfg.run, timeout_s=1.0), log.tally)
+                    if on_tick:
+                        on_tick(row, time.monotonic() - start)
+                    if (why := _stop_reason(cfg, start, log, procs)) is not None:
+                        reason = why
+                        break
+                    stop.wait(1.0)
+                codes = _stop_all(procs, commands)
+            finally:
+                log.close()
+                episodes = log.tally.count
+    finally:
+        for name in procs.procs:
+            procs.stop(name, 5)
+    png = _plot(cfg)
+    return UpResult(reason, time.monotonic() - start, episodes, row, codes, png)
+
+
+def _stop_all(procs: Processes, commands: dict) -> dict[str, int]:
+    """Actors first (they drain into the learner), services next, the learner last."""
+    codes = {"actors": procs.stop("actors", 20)}
+    for name in commands:
+        if name not in ("actors", "learner"):
+            codes[name] = procs.stop(name, 10)
+    codes["learner"] = procs.stop("learner", 60)  # it writes its checkpoint on SIGTERM
+    return codes
+
+
+def _plot(cfg: UpConfig) -> Path | None:
+    log = cfg.run_dir / "episodes.jsonl"
+    if not log.exists():
+        return None
+    from common.plots import plot_reward_curves
+
+    return plot_reward_curves({cfg.run: log}, cfg.run_dir / "reward_curve.png")
