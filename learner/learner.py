@@ -1,0 +1,338 @@
+"""The learner process: ingest experience, train at the replay ratio, broadcast weights.
+
+Wiring, in one place:
+
+    Zenoh threads ── exp/*, episodes/* callbacks ──▶ Inbox (bounded; size check only)
+    learner thread ─ drain Inbox → decode/validate → ReplayBuffer.add_chunk → acks
+                   ─ updates_due(replay ratio) → DQNAgent.update → every N: broadcast
+                   ─ every few s: metrics snapshot; every M s: checkpoint (background)
+    Zenoh threads ── weights queryable (latest bytes), metrics queryable (frozen dict)
+
+Only the learner thread touches the replay buffer, the agent and the stats; Zenoh's
+threads only enqueue bytes or return already-built bytes.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from contextlib import ExitStack
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from common import keys, wire
+from common.metrics import serve_metrics
+from common.weights import net_to_bytes
+from learner.broadcast import WeightsBroadcaster
+from learner.checkpoint import (
+    CheckpointWriter,
+    latest_checkpoint,
+    load_checkpoint,
+    restore_agent,
+    take_snapshot,
+)
+from learner.dqn import DQNAgent, DQNConfig, updates_due
+from learner.envspec import ODA_ENV, net_config_for_env
+from learner.ingest import EPISODE, EXP, Inbox, Message, decode_chunk
+from learner.replay import ReplayBuffer
+from learner.stats import LearnerStats
+
+
+class LearnerError(RuntimeError):
+    """A learner that cannot start (e.g. `--resume` of a run without checkpoints)."""
+
+
+@dataclass(frozen=True)
+class LearnerConfig:
+    """The learner process's settings (hyper-parameters are in `dqn`)."""
+
+    run: str = "default"
+    """Run name: keys under oda/<run>/, files under <runs_dir>/<run>/."""
+    env_id: str = ODA_ENV
+    """oda/UavNav-v0 or any Gymnasium id with Discrete actions and a Box observation."""
+    runs_dir: Path = Path("runs")
+    """Where run folders (checkpoints, episode log, resolved config) live."""
+    dqn: DQNConfig = field(default_factory=DQNConfig)
+    """The DQN-family hyper-parameters."""
+    frame_stack: int | None = None
+    """Frames per stacked observation (None: 4 for the UAV env, 1 otherwise)."""
+    resume: bool = False
+    """Continue from runs/<run>/checkpoints/latest (weights, optimiser, counters, buffer)."""
+    checkpoint_every_s: float = 300.0
+    """Seconds between background checkpoints (0: only at exit)."""
+    checkpoint_on_exit: bool = True
+    """Write a last checkpoint when the learner stops."""
+    keep_checkpoints: int = 2
+    """Complete checkpoints kept; older ones are deleted."""
+    metrics_every_s: float = 0.5
+    """How often the metrics snapshot is refreshed."""
+    train_slice_s: float = 0.05
+    """Longest stretch of updates before the inbox is drained again."""
+    inbox_items: int = 4096
+    """Messages the inbox holds before it drops (actors resend unacked chunks)."""
+    inbox_bytes: int = 512 * 2**20
+    """Bytes the inbox holds before it drops."""
+    ident: str = "main"
+    """This learner's id in metrics/alive keys."""
+    max_updates: int | None = None
+    """Stop after this many updates (tests, benches); None: run until stopped."""
+
+
+class Learner:
+    """Use as a context manager around `run()`; see the module docstring."""
+
+    def __init__(self, cfg: LearnerConfig, session: zenoh.Session) -> None:
+        self.cfg, self.session = cfg, session
+        self.run_dir = Path(cfg.runs_dir) / cfg.run
+        self.ckpt_dir = self.run_dir / "checkpoints"
+        loaded = self._load_resume() if cfg.resume else None
+        counters: dict[str, Any] = loaded.state["counters"] if loaded else {}
+        if loaded:  # the saved hyper-parameters win: a resumed run is the same run
+            self.dqn_cfg = DQNConfig(**loaded.state["dqn_config"])
+            net = loaded.state["net_config"]
+        else:
+            self.dqn_cfg = cfg.dqn
+            net = net_config_for_env(cfg.env_id, cfg.dqn.variant.dueling, cfg.frame_stack)
+        self.agent = DQNAgent(self.dqn_cfg, net)
+        self.replay = (loaded.replay if loaded else None) or self._new_replay(net)
+        if loaded:
+            restore_agent(self.agent, loaded)
+        self.stats = LearnerStats(
+            updates=self.agent.updates, inserted=int(counters.get("inserted", 0))
+        )
+        self.stats.episodes = int(counters.get("episodes", 0))
+        self.version = int(counters.get("version", -1))
+        self.resumed_from = str(loaded.path) if loaded else None
+        self.inbox = Inbox(cfg.inbox_items, cfg.inbox_bytes)
+        self.writer = CheckpointWriter(self.ckpt_dir, cfg.keep_checkpoints)
+        self._acks: dict[str, int] = {}
+        self._ack_pubs: dict[str, zenoh.Publisher] = {}
+        self._stack = ExitStack()
+
+    # ---- set-up ------------------------------------------------------------------------
+    def _load_resume(self):
+        path = latest_checkpoint(self.ckpt_dir)
+        if path is None:
+            raise LearnerError(f"--resume {self.cfg.run}: no checkpoint under {self.ckpt_dir}")
+        return load_checkpoint(path)
+
+    def _new_replay(self, net: dict[str, Any]) -> ReplayBuffer:
+        return ReplayBuffer(
+            capacity=self.dqn_cfg.capacity,
+            frame_shape=tuple(net["frame_shape"]),
+            frame_dtype=net["frame_dtype"],
+            vec_dim=net["vec_dim"],
+            stack=net["stack"],
+            seed=self.dqn_cfg.seed,
+        )
+
+    def __enter__(self) -> Learner:
+        run, s = self.cfg.run, self.session
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self._write_resolved_config()
+        self._episode_log = self._stack.enter_context(open(self.run_dir / "episodes.jsonl", "a"))
+        for key, channel in ((keys.exp_all(run), EXP), (keys.episodes_all(run), EPISODE)):
+            sub = s.declare_subscriber(key, self._callback(channel))
+            self._stack.callback(sub.undeclare)
+        self.broadcaster = WeightsBroadcaster(s, run)
+        self._stack.callback(self.broadcaster.close)
+        self._stack.callback(self._close_ack_pubs)
+        self._publish_metrics()
+        self._stack.enter_context(
+            serve_metrics(s, run, "learner", self.cfg.ident, lambda: self.stats.frozen)
+        )
+        self.broadcast()  # actors that start now act with these weights at once
+        return self
+
+    def _callback(self, channel: str):
+        inbox = self.inbox
+
+        def on_sample(sample: zenoh.Sample) -> None:  # Zenoh thread: size check + enqueue only
+            inbox.offer(channel, str(sample.key_expr), sample.payload)
+
+        return on_sample
+
+    def _write_resolved_config(self) -> None:
+        doc = {**asdict(replace(self.cfg, dqn=self.dqn_cfg)), "net": self.agent.net_config}
+        doc["runs_dir"], doc["resumed_from"] = str(self.cfg.runs_dir), self.resumed_from
+        (self.run_dir / "learner_config.json").write_text(json.dumps(doc, indent=1, default=str))
+
+    def __exit__(self, *exc) -> None:
+        try:
+            if self.cfg.checkpoint_on_exit:
+                self.writer.wait()
+                self.checkpoint(block=True)
+        finally:
+            self._stack.close()
+
+    def _close_ack_pubs(self) -> None:
+        for pub in self._ack_pubs.values():
+            pub.undeclare()
+        self._ack_pubs.clear()
+
+    # ---- the loop ----------------------------------------------------------------------
+    def run(self, stop: threading.Event | None = None) -> None:
+        """Drain, train, publish, checkpoint until `stop` is set or `max_updates` reached."""
+        stop = stop or threading.Event()
+        now = time.monotonic()
+        next_metrics, next_ckpt = now, now + (self.cfg.checkpoint_every_s or float("inf"))
+        while not stop.is_set() and not self._budget_spent():
+            idle = self._due() == 0
+            for msg in self.inbox.take(max_items=512, timeout_s=0.02 if idle else 0.0):
+                self._handle(msg)
+            self._send_acks()
+            self._train_slice()
+            now = time.monotonic()
+            if now >= next_metrics:
+                self._publish_metrics()
+                next_metrics = now + self.cfg.metrics_every_s
+            if now >= next_ckpt:
+                self.checkpoint(block=False)
+                next_ckpt = now + self.cfg.checkpoint_every_s
+        self._publish_metrics()
+
+    def _budget_spent(self) -> bool:
+        return self.cfg.max_updates is not None and self.agent.updates >= self.cfg.max_updates
+
+    def _due(self) -> int:
+        return updates_due(self.stats.inserted, self.agent.updates, self.dqn_cfg)
+
+    def _handle(self, msg: Message) -> None:
+        try:
+            if msg.channel == EXP:
+                self._ingest(msg)
+            else:
+                self._episode(msg)
+        except wire.WireError as err:
+            self.stats.reject(err.reason)
+
+    def _ingest(self, msg: Message) -> None:
+        r = self.replay
+        chunk = decode_chunk(
+            msg.payload, r.frame_shape, r.frame_dtype, r.vec_dim, self.agent.net_config["n_actions"]
+        )
+        actor = keys.last_chunk(msg.key)
+        if chunk.actor != actor:
+            raise wire.WireError("bad_value", f"actor {chunk.actor!r} on key of {actor!r}")
+        try:
+            res = r.add_chunk(
+                actor,
+                chunk.seq,
+                chunk.frames,
+                chunk.vecs,
+                chunk.first,
+                chunk.actions,
+                chunk.rewards,
+                chunk.terminated,
+                chunk.truncated,
+            )
+        except ValueError as exc:  # e.g. a chunk larger than the whole buffer
+            raise wire.WireError("bad_shape", str(exc)) from None
+        self._acks[actor] = max(self._acks.get(actor, -1), chunk.seq)
+        self.stats.chunks += 1
+        if res.duplicate:
+            self.stats.duplicates += 1
+            return
+        self.stats.inserted += res.transitions
+        if self.version >= 0:
+            self.stats.lags.append(self.version - chunk.policy_version)
+
+    def _episode(self, msg: Message) -> None:
+        ep = wire.decode(msg.payload, wire.Episode)
+        self.stats.episode(ep.return_, ep.success, ep.event)
+        self._episode_log.write(
+            json.dumps({**ep.as_json(), "learner_updates": self.agent.updates}) + "\n"
+        )
+
+    def _send_acks(self) -> None:
+        """One cumulative ack per actor per drain: the highest seq taken (PROTOCOL.md)."""
+        for actor, seq in self._acks.items():
+            pub = self._ack_pubs.get(actor)
+            if pub is None:
+                if len(self._ack_pubs) > 4096:  # bound it: actors come and go
+                    self._close_ack_pubs()
+                pub = self._ack_pubs[actor] = self.session.declare_publisher(
+                    keys.ack(self.cfg.run, actor)
+                )
+            pub.put(wire.encode(wire.Ack(actor=actor, seq=seq)))
+        self._acks.clear()
+
+    def _train_slice(self) -> None:
+        deadline = time.monotonic() + self.cfg.train_slice_s
+        while self._due() > 0 and not self._budget_spent():
+            try:
+                batch = self.replay.sample(self.dqn_cfg.batch_size)
+            except ValueError:  # too few valid transitions yet (e.g. all chains broken)
+                return
+            st = self.agent.update(batch)
+            self.stats.updates = self.agent.updates
+            self.stats.losses.append(st.loss)
+            self.stats.mean_qs.append(st.mean_q)
+            if self.agent.updates % self.dqn_cfg.weights_every == 0:
+                self.broadcast()
+            if time.monotonic() >= deadline:
+                return
+
+    # ---- outputs -----------------------------------------------------------------------
+    def broadcast(self) -> None:
+        """Put the online weights with the next version number (and keep them as latest)."""
+        self.version += 1
+        self.broadcaster.publish(
+            wire.Weights(
+                version=self.version,
+                algo=self.dqn_cfg.algo,
+                net=self.agent.net_config,
+                step=self.stats.inserted,
+                data=net_to_bytes(self.agent.online),
+            )
+        )
+
+    def counters(self) -> dict[str, Any]:
+        s = self.stats
+        return {
+            "updates": self.agent.updates,
+            "inserted": s.inserted,
+            "step": s.inserted,
+            "version": self.version,
+            "episodes": s.episodes,
+        }
+
+    def checkpoint(self, block: bool) -> bool:
+        """Snapshot now and write in the background (or wait, at exit)."""
+        snap = take_snapshot(self.agent, self.counters(), self.replay)
+        started = self.writer.submit(snap, self.replay)
+        if block:
+            self.writer.wait()
+        return started
+
+    def _publish_metrics(self) -> None:
+        r, d, w = self.replay, self.dqn_cfg, self.writer
+        learning_inserts = max(self.stats.inserted - d.min_fill, 1)
+        rejected = dict(self.stats.rejected)
+        for reason, n in self.inbox.dropped.items():  # dropped before decoding, same counter
+            rejected[reason] = rejected.get(reason, 0) + n
+        self.stats.publish(
+            algo=d.algo,
+            env=self.cfg.env_id,
+            policy_version=self.version,
+            epsilon=self.agent.epsilon(self.stats.inserted),
+            samples_per_insert=self.agent.updates * d.batch_size / learning_inserts,
+            replay_ratio=d.replay_ratio,
+            replay_size=r.size,
+            replay_capacity=r.capacity,
+            replay_fill=r.size / r.capacity,
+            actors_seen=len(r.streams),
+            lost_chunks=sum(r.lost_by_actor.values()),
+            **{f"lost_chunks/{a}": n for a, n in sorted(r.lost_by_actor.items())},
+            rejected=sum(rejected.values()),
+            **{f"rejected/{k}": n for k, n in sorted(rejected.items())},
+            inbox=len(self.inbox),
+            weights_queries=self.broadcaster.queries if hasattr(self, "broadcaster") else 0,
+            checkpoints=w.written,
+            checkpoint_s=w.last_seconds,
+            checkpoint_error=w.last_error,
+        )

@@ -1,0 +1,84 @@
+"""The learner's metrics: counters, rates and recent-episode windows.
+
+The learner thread updates these; `publish()` (also on the learner thread, a few times a
+second) freezes a flat dict that the metrics queryable returns from Zenoh's thread, so a
+query never reads half-updated state and never waits for the learner.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+
+@dataclass
+class Rate:
+    """Events per second over a sliding window of about `window_s`."""
+
+    window_s: float = 5.0
+    _marks: deque = field(default_factory=lambda: deque(maxlen=64))
+
+    def per_s(self, count: int, now: float) -> float:
+        self._marks.append((now, count))
+        while len(self._marks) > 2 and now - self._marks[0][0] > self.window_s:
+            self._marks.popleft()
+        t0, c0 = self._marks[0]
+        return (count - c0) / (now - t0) if now > t0 else 0.0
+
+
+@dataclass
+class LearnerStats:
+    """Everything `oda metrics` shows for the learner (keys documented in docs/LEARNER.md)."""
+
+    updates: int = 0
+    inserted: int = 0  # transitions ever inserted (the global step; drives ε)
+    chunks: int = 0
+    duplicates: int = 0
+    episodes: int = 0
+    rejected: dict[str, int] = field(default_factory=dict)
+    losses: deque = field(default_factory=lambda: deque(maxlen=100))
+    mean_qs: deque = field(default_factory=lambda: deque(maxlen=100))
+    lags: deque = field(default_factory=lambda: deque(maxlen=200))
+    returns: deque = field(default_factory=lambda: deque(maxlen=100))
+    successes: deque = field(default_factory=lambda: deque(maxlen=100))
+    events: dict[str, int] = field(default_factory=dict)
+    _update_rate: Rate = field(default_factory=Rate)
+    _insert_rate: Rate = field(default_factory=Rate)
+    frozen: dict = field(default_factory=dict)
+
+    def reject(self, reason: str) -> None:
+        self.rejected[reason] = self.rejected.get(reason, 0) + 1
+
+    def episode(self, ret: float, success: bool, event: str) -> None:
+        self.episodes += 1
+        self.returns.append(ret)
+        self.successes.append(1.0 if success else 0.0)
+        self.events[event] = self.events.get(event, 0) + 1
+
+    def publish(self, **extra) -> dict:
+        """Freeze a flat metrics dict (learner thread); `frozen` is what queries return."""
+        now = time.monotonic()
+
+        def mean(xs: deque) -> float | None:
+            return sum(xs) / len(xs) if xs else None
+
+        snap = {
+            "updates": self.updates,
+            "updates_per_s": self._update_rate.per_s(self.updates, now),
+            "inserts": self.inserted,
+            "inserts_per_s": self._insert_rate.per_s(self.inserted, now),
+            "loss": mean(self.losses),
+            "mean_q": mean(self.mean_qs),
+            "chunks": self.chunks,
+            "duplicates": self.duplicates,
+            "policy_lag": mean(self.lags),
+            "episodes": self.episodes,
+            "episode_return": mean(self.returns),
+            "success_rate": mean(self.successes),
+            **{f"rejected/{k}": v for k, v in sorted(self.rejected.items())},
+            **{f"events/{k}": v for k, v in sorted(self.events.items())},
+        }
+        snap.update(extra)
+        self.frozen = snap
+        return snap

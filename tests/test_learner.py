@@ -1,0 +1,207 @@
+"""The learner process on real Zenoh sessions (loopback, multicast off): chunks from a
+synthetic publisher are ingested, acked and trained on; malformed messages are rejected
+and counted while training goes on; weights are broadcast and answered by a queryable;
+`resume` continues with the buffer."""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+import time
+from contextlib import contextmanager
+
+import msgpack
+import numpy as np
+import pytest
+import torch
+import zenoh
+
+from common import keys, wire
+from common import zenoh_setup as zs
+from common.metrics import collect_metrics
+from common.qnet import build_qnet
+from common.weights import load_net_bytes
+from learner.dqn import DQNConfig
+from learner.learner import Learner, LearnerConfig, LearnerError
+
+torch.set_num_threads(1)
+RUN = "t"
+DQN = DQNConfig(
+    algo="double", batch_size=16, min_fill=40, replay_ratio=4.0, weights_every=5, capacity=5000
+)
+
+
+def wait_until(cond, timeout=20.0, what="condition"):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = cond()
+        if value:
+            return value
+        time.sleep(0.02)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def chunk(actor: str, seq: int, n: int = 10, start_first: bool = True) -> wire.ExpChunk:
+    rng = np.random.default_rng(seq)
+    first = np.zeros(n, bool)
+    first[0] = start_first and seq % 3 == 0
+    return wire.ExpChunk(
+        actor=actor,
+        seq=seq,
+        policy_version=0,
+        frames=rng.normal(size=(n, 4)).astype(np.float32),  # CartPole-v1 observations
+        vecs=np.zeros((n, 0), np.float32),
+        first=first,
+        actions=rng.integers(0, 2, n),
+        rewards=np.ones(n, np.float32),
+        terminated=np.zeros(n, bool),
+        truncated=np.zeros(n, bool),
+    )
+
+
+@contextmanager
+def running_learner(tmp_path, port, **overrides):
+    cfg = LearnerConfig(
+        run=RUN, env_id="CartPole-v1", runs_dir=tmp_path, dqn=DQN, metrics_every_s=0.1, **overrides
+    )
+    stop = threading.Event()
+    with (
+        zs.open_session(zs.ZenohOptions(listen=(zs.loopback(port),))) as session,
+        Learner(cfg, session) as learner,
+    ):
+        thread = threading.Thread(target=learner.run, args=(stop,), daemon=True)
+        thread.start()
+        try:
+            yield learner
+        finally:
+            stop.set()
+            thread.join(30)
+
+
+@contextmanager
+def client(port):
+    with zs.open_session(zs.ZenohOptions(connect=(zs.loopback(port),), connect_timeout_s=10)) as s:
+        yield s
+
+
+def learner_metrics(session):
+    found = [c.values for c in collect_metrics(session, RUN, timeout_s=2.0) if c.role == "learner"]
+    return found[0] if found else {}
+
+
+def test_ingest_ack_train_reject_and_weights(tmp_path):
+    port = zs.free_port()
+    with running_learner(tmp_path, port), client(port) as s:
+        acks = []
+        ack_sub = s.declare_subscriber(
+            keys.ack(RUN, "syn"),
+            lambda smp: acks.append(wire.decode(smp.payload.to_bytes(), wire.Ack).seq),
+        )
+        pub = s.declare_publisher(
+            keys.exp(RUN, "syn"), congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        wait_until(lambda: learner_metrics(s).get("updates") == 0, what="learner metrics")
+        good = wire.encode(chunk("syn", 0))
+        bad = {
+            "not_msgpack": b"\xc1garbage",
+            "truncated": good[: len(good) // 2],
+            "bad_version": msgpack.packb({**msgpack.unpackb(good), "v": 2}),
+            "bad_shape": wire.encode(
+                dataclasses.replace(chunk("syn", 1), frames=np.zeros((10, 5), np.float32))
+            ),
+        }
+        for seq in range(20):
+            pub.put(wire.encode(chunk("syn", seq)))
+            if seq == 10:
+                for payload in bad.values():
+                    pub.put(payload)
+                s.put(keys.episodes(RUN, "syn"), b"\x00\x01")  # garbage on the episodes key
+        ep = wire.Episode("syn", 0, 12.5, 10, "goal", True, 0, 1.0, "train", 10)
+        s.put(keys.episodes(RUN, "syn"), wire.encode(ep))
+        m = wait_until(
+            lambda: (lambda m: m if m.get("chunks", 0) >= 20 and m.get("updates", 0) > 5 else None)(
+                learner_metrics(s)
+            ),
+            what="ingest + training",
+        )
+        assert m["inserts"] == sum(
+            len(chunk("syn", q)) - chunk("syn", q).first.sum() for q in range(20)
+        )
+        assert m["lost_chunks"] == 0 and m["episodes"] == 1 and m["success_rate"] == 1.0
+        rejected = {k.split("/", 1)[1]: v for k, v in m.items() if k.startswith("rejected/")}
+        assert (
+            rejected["not_msgpack"] >= 2
+            and rejected["bad_version"] == 1
+            and rejected["bad_shape"] == 1
+        )
+        assert sum(rejected.values()) == 5  # four bad chunks + the episode garbage
+        wait_until(lambda: acks and acks[-1] == 19, what="ack of the last seq")
+        # a lost chunk (seq 20 never sent) is counted, training goes on
+        pub.put(wire.encode(chunk("syn", 21)))
+        wait_until(lambda: learner_metrics(s).get("lost_chunks") == 1, what="lost chunk counted")
+        # the weights queryable answers the latest version, loadable into a fresh net
+        replies = [r.ok for r in s.get(keys.weights(RUN), timeout=5.0) if r.ok is not None]
+        msg = wire.decode(replies[0].payload.to_bytes(), wire.Weights)
+        assert msg.version >= 1 and msg.algo == "double" and msg.net["trunk"] == "mlp"
+        load_net_bytes(build_qnet(msg.net), msg.data)
+        ack_sub.undeclare()
+        pub.undeclare()
+
+
+def test_weights_broadcast_reaches_subscriber(tmp_path):
+    port = zs.free_port()
+    with running_learner(tmp_path, port) as learner, client(port) as s:
+        versions = []
+        sub = s.declare_subscriber(
+            keys.weights(RUN),
+            lambda smp: versions.append(wire.decode(smp.payload.to_bytes(), wire.Weights).version),
+        )
+        wait_until(lambda: learner_metrics(s).get("updates") == 0, what="learner up")
+        pub = s.declare_publisher(
+            keys.exp(RUN, "w"), congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        for seq in range(30):
+            pub.put(wire.encode(chunk("w", seq)))
+        wait_until(lambda: len(versions) >= 2, what="two broadcasts")
+        assert versions == sorted(versions) and learner.version >= versions[-1]
+        sub.undeclare()
+        pub.undeclare()
+
+
+def test_resume_continues_with_buffer(tmp_path):
+    port = zs.free_port()
+    with running_learner(tmp_path, port, checkpoint_every_s=0) as learner, client(port) as s:
+        wait_until(lambda: learner_metrics(s).get("updates") == 0, what="learner up")
+        pub = s.declare_publisher(
+            keys.exp(RUN, "r"), congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        for seq in range(15):
+            pub.put(wire.encode(chunk("r", seq)))
+        wait_until(lambda: learner.stats.chunks == 15 and learner.agent.updates > 3, what="ingest")
+        pub.undeclare()
+    before_total, before_updates = learner.replay.total, learner.agent.updates
+    with running_learner(tmp_path, port, resume=True) as again, client(port) as s:
+        assert again.replay.total == before_total and again.agent.updates >= before_updates
+        assert again.resumed_from is not None
+        pub = s.declare_publisher(
+            keys.exp(RUN, "r"), congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        wait_until(
+            lambda: learner_metrics(s).get("replay_size") == before_total, what="resumed metrics"
+        )
+        for seq in range(15, 25):  # the actor carries on with its seq
+            pub.put(wire.encode(chunk("r", seq)))
+        wait_until(lambda: again.stats.chunks == 10, what="ingest after resume")
+        assert again.replay.total == before_total + 100 and again.replay.lost_by_actor == {}
+        pub.undeclare()
+
+
+def test_resume_without_checkpoint_is_a_clear_error(tmp_path):
+    with (
+        zs.open_session(zs.ZenohOptions(listen=(zs.loopback(zs.free_port()),))) as session,
+        pytest.raises(LearnerError, match="no checkpoint"),
+    ):
+        Learner(
+            LearnerConfig(run="nothing", env_id="CartPole-v1", runs_dir=tmp_path, resume=True),
+            session,
+        )
