@@ -9,6 +9,7 @@ from __future__ import annotations
 import typer
 
 from actors.cli import actor_app, sim_app
+from actors.depth_dataset_cli import dataset_command
 from actors.eval_cli import compare_command, eval_command
 from common.deploy_cli import certs_command, router_command
 from common.run_cli import metrics_command, up_command
@@ -45,6 +46,9 @@ app.command("up", help="Train on this machine: the learner and N actors, with li
 app.command("metrics", help="Every component's metrics (oda/<run>/metrics/**) as one table.")(
     metrics_command
 )
+
+
+depth_app.command("dataset")(dataset_command)
 
 
 def main() -> None:

@@ -1,7 +1,114 @@
-"""`oda depth ...`: train and evaluate the self-supervised depth model."""
+"""`oda depth ...`: train and evaluate the self-supervised depth model.
+
+(`oda depth dataset` renders the data set; it lives in actors/, registered by common/cli.py.)
+Only typer is imported at module level; torch is imported inside the commands.
+"""
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Annotated
+
 import typer
 
+from common.options import ThreadsOpt
+
 depth_app = typer.Typer(no_args_is_help=True)
+
+DataOpt = Annotated[
+    Path,
+    typer.Option("--data", help="Data set root written by `oda depth dataset`.", file_okay=False),
+]
+
+
+def _fail(message: str) -> None:
+    typer.echo(f"error: {message}", err=True)
+    raise typer.Exit(2)
+
+
+@depth_app.command("train")
+def train_command(
+    data: DataOpt = Path("data/depth"),
+    out: Annotated[
+        Path, typer.Option("--out", help="Run folder: depth.safetensors + state.safetensors.")
+    ] = Path("runs/depth/weighted"),
+    weights: Annotated[
+        str, typer.Option("--weights", help="Scale weights of eq. 3.20: weighted or equal.")
+    ] = "weighted",
+    steps: Annotated[int, typer.Option("--steps", min=1, help="Optimiser steps.")] = 3000,
+    batch: Annotated[int, typer.Option("--batch", min=1, help="Triplets per step.")] = 8,
+    width: Annotated[
+        float, typer.Option("--width", min=0.05, max=1.0, help="Channel multiplier (1 = thesis).")
+    ] = 0.25,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of init, sampling, augmentation.")] = 0,
+    resume: Annotated[
+        bool, typer.Option("--resume/--restart", help="Continue from OUT/state.safetensors.")
+    ] = True,
+    torch_threads: ThreadsOpt = 1,
+) -> None:
+    """Train the depth and pose networks without ground truth (thesis sec. 3.2 B)."""
+    from rich.progress import (
+        BarColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    from depthsvc.checkpoint import CheckpointError
+    from depthsvc.data import DatasetError
+    from depthsvc.train import LOSS_WEIGHTS, TrainConfig, train
+
+    if weights not in LOSS_WEIGHTS:
+        raise typer.BadParameter(f"{weights!r}: choose one of {', '.join(LOSS_WEIGHTS)}")
+    cfg = TrainConfig(str(data), str(out), weights, width, steps, batch, seed=seed,
+                      torch_threads=torch_threads)  # fmt: skip
+    columns = (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+               TextColumn("loss {task.fields[loss]:.4f}"), TimeElapsedColumn(), TimeRemainingColumn())  # fmt: skip
+    try:
+        with Progress(*columns) as bar:
+            task = bar.add_task(f"train {weights}", total=steps, loss=float("nan"))
+
+            def on_step(step: int, stats: dict) -> None:
+                bar.update(task, completed=step, loss=stats["loss"])
+
+            model = train(cfg, on_step, resume=resume)
+    except (DatasetError, CheckpointError) as exc:
+        _fail(str(exc))
+    typer.echo(f"model: {model}  (resume: the same command; ship: copy to depthsvc/weights/)")
+
+
+@depth_app.command("eval")
+def eval_command(
+    checkpoints: Annotated[
+        list[str],
+        typer.Argument(help="NAME=PATH of each checkpoint to compare (PATH alone: named by file)."),
+    ],
+    data: DataOpt = Path("data/depth"),
+    split: Annotated[str, typer.Option("--split", help="Split to score: test or val.")] = "test",
+    out: Annotated[
+        Path, typer.Option("--out", help="Folder for depth_eval.json/.md and sample PNGs.")
+    ] = Path("docs/depth"),
+    torch_threads: ThreadsOpt = 1,
+) -> None:
+    """Score checkpoints (eq. 3.21–3.25, by distance band) and write tables and samples."""
+    import torch
+    from rich.progress import track
+
+    from depthsvc.checkpoint import CheckpointError
+    from depthsvc.data import DatasetError
+    from depthsvc.evaluate import evaluate_checkpoint, markdown_report, write_report
+
+    torch.set_num_threads(torch_threads)
+    named = [c.split("=", 1) if "=" in c else (Path(c).parent.name or c, c) for c in checkpoints]
+    results = {}
+    try:
+        for name, path in track(named, description="evaluating"):
+            results[name] = evaluate_checkpoint(
+                Path(path), data, split, samples=out / f"samples_{name}.png"
+            )
+    except (DatasetError, CheckpointError, ValueError) as exc:
+        _fail(str(exc))
+    json_path, md_path = write_report(results, out)
+    typer.echo(markdown_report(results))
+    typer.echo(f"wrote {json_path}, {md_path} and {out}/samples_*.png")

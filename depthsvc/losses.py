@@ -79,6 +79,9 @@ def project(points: torch.Tensor, k: torch.Tensor, t_tr: torch.Tensor, h: int, w
     v = uvz[:, 1] / z[:, 0]
     # align_corners=True: -1 and +1 are the centres of the first and last pixel
     grid = torch.stack([2 * u / (w - 1) - 1, 2 * v / (h - 1) - 1], dim=-1)
+    # far-off (or behind-camera) points sample the border either way; clamping keeps the
+    # sampler's index arithmetic finite (huge or NaN coordinates corrupt it on CPU)
+    grid = torch.nan_to_num(grid, nan=2.0).clamp(-2.0, 2.0)
     return grid.view(-1, h, w, 2)
 
 
@@ -90,7 +93,7 @@ def warp(
     _, _, h, w = depth.shape
     grid = project(backproject(depth, torch.linalg.inv(k)), k, t_tr, h, w)
     return F.grid_sample(
-        reference, grid, mode="bilinear", padding_mode="border", align_corners=True
+        reference.contiguous(), grid, mode="bilinear", padding_mode="border", align_corners=True
     )
 
 

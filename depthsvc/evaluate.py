@@ -1,0 +1,175 @@
+"""Depth evaluation: the metrics of eq. 3.21–3.25, table 3.3-style errors by distance, the
+weighted-vs-equal ablation of tables 3.4/3.5, and sample images.
+
+Pixels count where the ground truth lies inside the model's range (min < D* < max): the
+sky reads as the renderer's far plane and has no depth to score. Predictions are clipped
+to the same range. Metrics are computed per image and averaged over images (as
+Monodepth2 does), both *unscaled* (the metric depth the service returns, scale from the
+known ego-motion) and *median-scaled* (each prediction times median(D*)/median(D), the
+usual protocol for monocular models that know depth only up to scale).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from depthsvc.data import Scene, load_split
+
+METRICS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
+DISTANCE_BANDS_M = (0.2, 1.0, 2.0, 4.0, 8.0, 16.0, 40.0)
+
+
+def depth_metrics(pred: np.ndarray, gt: np.ndarray) -> dict[str, float]:
+    """Eq. 3.21–3.25 over matching 1-D arrays of valid pixels. RMSE log uses the natural
+    logarithm (Monodepth2's code, whose numbers table 3.5 compares; eq. 3.24 writes lg)."""
+    ratio = np.maximum(pred / gt, gt / pred)  # eq. 3.25
+    diff = pred - gt
+    return {
+        "abs_rel": float(np.mean(np.abs(diff) / gt)),  # eq. 3.21
+        "sq_rel": float(np.mean(diff**2 / gt)),  # eq. 3.22
+        "rmse": float(np.sqrt(np.mean(diff**2))),  # eq. 3.23
+        "rmse_log": float(np.sqrt(np.mean((np.log(pred) - np.log(gt)) ** 2))),  # eq. 3.24
+        "a1": float(np.mean(ratio < 1.25)),
+        "a2": float(np.mean(ratio < 1.25**2)),
+        "a3": float(np.mean(ratio < 1.25**3)),
+    }
+
+
+def predict_scenes(predictor, scenes: list[Scene], batch: int = 16) -> list[np.ndarray]:
+    """Each scene's predicted depth, float32 [N,H,W] metres."""
+    out = []
+    for sc in scenes:
+        parts = [predictor.predict(sc.rgb[i : i + batch]) for i in range(0, len(sc.rgb), batch)]
+        out.append(np.concatenate(parts))
+    return out
+
+
+def evaluate_predictions(
+    preds: list[np.ndarray], scenes: list[Scene], depth_range: tuple[float, float]
+) -> dict:
+    """Unscaled and median-scaled metrics plus distance bands for a whole split."""
+    lo, hi = depth_range
+    per_image = {"unscaled": [], "median_scaled": []}
+    band_sums = np.zeros((len(DISTANCE_BANDS_M) - 1, 4))  # gt, pred, |err|, count
+    scales = []
+    for pred_scene, sc in zip(preds, scenes, strict=True):
+        for pred, gt in zip(pred_scene, sc.depth, strict=True):
+            valid = (gt > lo) & (gt < hi)
+            if valid.sum() < 10:
+                continue
+            p, g = np.clip(pred[valid], lo, hi), gt[valid]
+            per_image["unscaled"].append(depth_metrics(p, g))
+            scale = float(np.median(g) / np.median(p))
+            scales.append(scale)
+            per_image["median_scaled"].append(depth_metrics(np.clip(p * scale, lo, hi), g))
+            band = np.digitize(g, DISTANCE_BANDS_M) - 1
+            for b in range(len(band_sums)):
+                m = band == b
+                band_sums[b] += (g[m].sum(), p[m].sum(), np.abs(p[m] - g[m]).sum(), m.sum())
+    if not scales:
+        raise ValueError("no test image has ground truth inside the model's depth range")
+    result = {
+        k: {m: float(np.mean([d[m] for d in v])) for m in METRICS} for k, v in per_image.items()
+    }
+    result["images"] = len(scales)
+    result["median_scale"] = {"mean": float(np.mean(scales)), "std": float(np.std(scales))}
+    result["bands"] = [
+        {
+            "band_m": [DISTANCE_BANDS_M[b], DISTANCE_BANDS_M[b + 1]],
+            "actual_m": float(s[0] / s[3]),
+            "estimated_m": float(s[1] / s[3]),
+            "abs_err_m": float(s[2] / s[3]),
+            "rel_err_pct": float(100 * s[2] / s[0]),
+            "pixels": int(s[3]),
+        }
+        for b, s in enumerate(band_sums)
+        if s[3] > 0
+    ]
+    return result
+
+
+def save_samples(
+    path: Path, predictor, scenes: list[Scene], preds: list[np.ndarray], count: int = 4
+) -> None:
+    """A PNG of `count` test frames: RGB | prediction | ground truth (same colour scale)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    lo, hi = predictor.meta.min_depth, predictor.meta.max_depth
+    picks = [
+        (i % len(scenes), (i * 7 + 5) % len(scenes[i % len(scenes)].rgb)) for i in range(count)
+    ]
+    fig, axes = plt.subplots(count, 3, figsize=(9, 2.3 * count), squeeze=False)
+    for row, (s, f) in enumerate(picks):
+        gt = np.where(scenes[s].depth[f] < hi, scenes[s].depth[f], np.nan)
+        panels = [scenes[s].rgb[f], preds[s][f], gt]
+        for col, (img, title) in enumerate(
+            zip(panels, ("RGB", "prediction", "ground truth"), strict=True)
+        ):
+            ax = axes[row][col]
+            kw = {} if col == 0 else {"cmap": "magma_r", "vmin": lo, "vmax": 20.0}
+            im = ax.imshow(img, **kw)
+            ax.set_axis_off()
+            ax.set_title(
+                f"{title} ({scenes[s].name}, frame {f})" if row == 0 or col == 0 else title,
+                fontsize=7,
+            )
+        fig.colorbar(im, ax=axes[row][2], fraction=0.04, label="m")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def evaluate_checkpoint(
+    checkpoint: Path, data: Path, split: str = "test", samples: Path | None = None
+) -> dict:
+    from depthsvc.predictor import DepthPredictor
+
+    predictor = DepthPredictor.load(checkpoint, torch_threads=None)
+    scenes = load_split(data, split, need_depth=True)
+    preds = predict_scenes(predictor, scenes)
+    result = evaluate_predictions(
+        preds, scenes, (predictor.meta.min_depth, predictor.meta.max_depth)
+    )
+    result["checkpoint"] = str(checkpoint)
+    result["version"] = predictor.version
+    if samples is not None:
+        save_samples(samples, predictor, scenes, preds)
+    return result
+
+
+def markdown_report(results: dict[str, dict]) -> str:
+    """Tables 3.5 (metrics, both protocols) and 3.3 (by distance) for named results."""
+    head = "| model | protocol | Abs Rel | Sq Rel | RMSE | RMSE log | δ<1.25 | δ<1.25² | δ<1.25³ |"
+    lines = [head, "|" + "---|" * 9]
+    for name, r in results.items():
+        for proto in ("unscaled", "median_scaled"):
+            vals = " | ".join(f"{r[proto][m]:.3f}" for m in METRICS)
+            lines.append(f"| {name} | {proto.replace('_', '-')} | {vals} |")
+    for name, r in results.items():
+        lines += ["", f"Errors by distance, {name} (unscaled, table 3.3 style):", ""]
+        lines += [
+            "| GT band (m) | actual (m) | estimated (m) | abs err (m) | rel err (%) | pixels |"
+        ]
+        lines += ["|---|---|---|---|---|---|"]
+        for b in r["bands"]:
+            lo, hi = b["band_m"]
+            lines.append(
+                f"| {lo:g}–{hi:g} | {b['actual_m']:.2f} | {b['estimated_m']:.2f} | "
+                f"{b['abs_err_m']:.2f} | {b['rel_err_pct']:.1f} | {b['pixels']} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def write_report(results: dict[str, dict], out: Path) -> tuple[Path, Path]:
+    out.mkdir(parents=True, exist_ok=True)
+    json_path, md_path = out / "depth_eval.json", out / "depth_eval.md"
+    json_path.write_text(json.dumps(results, indent=1))
+    md_path.write_text(markdown_report(results))
+    return json_path, md_path

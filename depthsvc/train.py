@@ -1,0 +1,160 @@
+"""Self-supervised training of the depth and pose networks (thesis sec. 3.1 H, 3.2 B).
+
+The loss of one batch (`batch_loss`) is written top to bottom: depth of the augmented
+target, pose to each neighbour with the known ego-motion magnitude, warp, photometric
+error, per-pixel minimum, automask, smoothness, and the multi-scale sum of eq. 3.20 with
+the weights given as data (weighted or equal).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from depthsvc import checkpoint, losses
+from depthsvc.data import TripletSampler, color_augment, flip_batch, load_split, read_index
+from depthsvc.networks import DepthNet, DepthNetConfig, PoseNet
+
+LOSS_WEIGHTS = {"weighted": losses.WEIGHTED_SCALES, "equal": losses.EQUAL_SCALES}
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run; saved in the checkpoint's metadata."""
+
+    data: str  # data set root written by `oda depth dataset`
+    out: str  # run folder: depth.safetensors (model) and state.safetensors (resume)
+    weights: str = "weighted"  # eq. 3.20 scale weights: "weighted" or "equal" (ablation)
+    width: float = 0.25  # network width multiplier (1.0 = the thesis)
+    steps: int = 3000  # optimiser steps of `batch` triplets
+    batch: int = 8  # sec. 3.2 B
+    lr: float = 2e-4  # sec. 3.2 B: 2e-4 for the first 5/6 of training, then 1e-4
+    lr_late: float = 1e-4
+    seed: int = 0
+    min_depth: float = 0.2  # eq. 3.26 range = common/depth_codec.py
+    max_depth: float = 40.0
+    save_every: int = 250  # steps between resumable checkpoints
+    torch_threads: int = 1
+
+
+def lr_at(config: TrainConfig, step: int) -> float:
+    """25 of 30 epochs at 2e-4, the rest at 1e-4 (sec. 3.2 B), as a fraction of the steps."""
+    return config.lr if step < config.steps * 25 // 30 else config.lr_late
+
+
+def scale_loss(
+    disp: torch.Tensor,
+    frames: torch.Tensor,
+    k: torch.Tensor,
+    poses: list[torch.Tensor],
+    depth_range: tuple[float, float],
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """One decoder scale: (μ·L_p mean, L_s, mask fraction). disp [B,1,h,w] at its own
+    resolution; frames [B,3(t−1,t,t+1),3,H,W] are resized to it (fig. 3.6 b)."""
+    b, _, h, w = disp.shape
+    small = F.interpolate(frames.flatten(0, 1), size=(h, w), mode="area").view(b, 3, 3, h, w)
+    target, refs = small[:, 1], (small[:, 0], small[:, 2])
+    k_s = losses.scale_intrinsics(k, h / frames.shape[-2], w / frames.shape[-1])
+    depth = losses.disp_to_depth(disp, *depth_range)
+    warped = [losses.warp(ref, depth, t_tr, k_s) for ref, t_tr in zip(refs, poses, strict=True)]
+    reproj = losses.min_reprojection([losses.photometric_error(x, target) for x in warped])
+    identity = losses.min_reprojection([losses.photometric_error(r, target) for r in refs])
+    identity = identity + 1e-5 * torch.randn_like(identity)  # break exact ties (Monodepth2)
+    mask = losses.automask(reproj, identity)
+    return (mask * reproj).mean(), losses.smoothness(disp, target), mask.mean()
+
+
+def batch_loss(
+    depth_net: DepthNet,
+    pose_net: PoseNet,
+    batch: dict[str, torch.Tensor],
+    weights: tuple[float, ...],
+    depth_range: tuple[float, float],
+    rng: np.random.Generator,
+) -> tuple[torch.Tensor, dict[str, float]]:
+    batch = flip_batch(batch, rng)
+    frames = batch["frames"]  # [B,3,3,H,W], t−1, t, t+1
+    inputs = color_augment(frames, rng)  # the networks see augmented frames
+    disps = depth_net(inputs[:, 1])  # 4 × [B,1,h,w], coarsest first
+    poses = [
+        losses.pose_to_matrix(pose_net(inputs[:, 1], inputs[:, r]), batch["t_norm"][:, j])
+        for j, r in enumerate((0, 2))
+    ]
+    per_scale = [scale_loss(d, frames, batch["K"], poses, depth_range) for d in disps]
+    total = losses.multiscale_total([p[0] for p in per_scale], [p[1] for p in per_scale], weights)
+    stats = {"loss": float(total.detach()), "mask": float(per_scale[-1][2])}
+    return total, stats
+
+
+def build(config: TrainConfig) -> tuple[DepthNet, PoseNet, torch.optim.Optimizer]:
+    torch.manual_seed(config.seed)
+    depth_net = DepthNet(DepthNetConfig(width=config.width))
+    for head in depth_net.disp_heads:  # start at ≈5 m, not the 0.4 m a 0.5 sigmoid gives
+        torch.nn.init.constant_(head.bias, -3.3)
+    pose_net = PoseNet(config.width)
+    params = list(depth_net.parameters()) + list(pose_net.parameters())
+    return depth_net, pose_net, torch.optim.Adam(params, lr=config.lr)
+
+
+def model_meta(config: TrainConfig, net: DepthNet, step: int, data_index: dict):
+    return checkpoint.DepthMeta(
+        net=net.config,
+        height=int(data_index["height"]),
+        width_px=int(data_index["width"]),
+        min_depth=config.min_depth,
+        max_depth=config.max_depth,
+        version=f"w{config.width:g}-{config.weights}-s{step}",
+        extra={"train": asdict(config), "step": step, "dataset": data_index.get("summary", {})},
+    )
+
+
+def train(
+    config: TrainConfig, on_step: Callable[[int, dict], None] | None = None, resume: bool = True
+) -> Path:
+    """Train (resuming from `<out>/state.safetensors` if present); returns the model path."""
+    if config.weights not in LOSS_WEIGHTS:
+        raise ValueError(f"weights {config.weights!r}: choose one of {', '.join(LOSS_WEIGHTS)}")
+    torch.set_num_threads(config.torch_threads)
+    out = Path(config.out)
+    index = read_index(Path(config.data))
+    depth_net, pose_net, opt = build(config)
+    modules = {"depth": depth_net, "pose": pose_net}
+    state_path, model_path = out / "state.safetensors", out / "depth.safetensors"
+    step = 0
+    if resume and state_path.is_file():
+        step = int(checkpoint.load_training_state(state_path, modules, opt)["step"])
+    sampler = TripletSampler(load_split(Path(config.data), "train"), config.seed + step)
+    rng = np.random.default_rng(config.seed + 7919 + step)
+    weights = LOSS_WEIGHTS[config.weights]
+    depth_range = (config.min_depth, config.max_depth)
+    depth_net.train()
+    pose_net.train()
+    while step < config.steps:
+        for group in opt.param_groups:
+            group["lr"] = lr_at(config, step)
+        t0 = time.perf_counter()
+        loss, stats = batch_loss(
+            depth_net, pose_net, sampler.batch(config.batch), weights, depth_range, rng
+        )
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        step += 1
+        stats["step_s"] = time.perf_counter() - t0
+        if step % config.save_every == 0 or step == config.steps:
+            meta = model_meta(config, depth_net, step, index)
+            checkpoint.save_training_state(state_path, modules, opt, meta, {"step": step})
+            checkpoint.save_model(model_path, depth_net, meta)
+        if on_step is not None:
+            on_step(step, stats)
+    return model_path
+
+
+def with_overrides(config: TrainConfig, **kw) -> TrainConfig:
+    return replace(config, **{k: v for k, v in kw.items() if v is not None})

@@ -1,0 +1,141 @@
+"""The depth data set (rendered by actors/depth_dataset.py), its errors, and a tiny
+end-to-end training + evaluation run."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from actors.depth_dataset import (
+    TEST_TEXTURE_SEED,
+    DatasetConfig,
+    build_dataset,
+    camera_pose,
+    clearance,
+    fly,
+    scene_plan,
+)
+from actors.scenes import make_layout
+from depthsvc import checkpoint, losses
+from depthsvc.data import DatasetError, TripletSampler, color_augment, load_split, relative_pose
+from depthsvc.evaluate import depth_metrics, evaluate_checkpoint, markdown_report
+from depthsvc.train import TrainConfig, lr_at, train
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    root = tmp_path_factory.mktemp("depth") / "data"
+    build_dataset(DatasetConfig(str(root), train_scenes=1, val_scenes=1, test_scenes=1, frames=5))
+    return root
+
+
+def test_camera_pose_axes():
+    pose = camera_pose(1.0, 2.0, math.pi / 2, 1.0)  # facing +y
+    assert pose[:3, 2].tolist() == pytest.approx([0, 1, 0], abs=1e-6)  # forward
+    assert pose[:3, 0].tolist() == pytest.approx([1, 0, 0], abs=1e-6)  # right
+    assert pose[:3, 1].tolist() == pytest.approx([0, 0, -1])  # down
+    assert pose[:3, 3].tolist() == [1.0, 2.0, 1.0]
+
+
+def test_flights_keep_clear_and_splits_are_disjoint():
+    cfg = DatasetConfig("unused", train_scenes=8, val_scenes=2, test_scenes=4)
+    plan = scene_plan(cfg)
+    seeds = {s: {p[1] for p in plan if p[0] == s} for s in ("train", "val", "test")}
+    assert not (seeds["train"] & seeds["test"]) and not (seeds["train"] & seeds["val"])
+    assert all(p[2] == TEST_TEXTURE_SEED for p in plan if p[0] == "test")
+    assert all(p[2] != TEST_TEXTURE_SEED for p in plan if p[0] != "test")  # held out
+    for _, seed, _, kind in plan:
+        layout = make_layout(kind, np.random.default_rng(seed))
+        path = fly(layout, np.random.default_rng(seed + 1), cfg)
+        assert len(path) == cfg.frames
+        assert min(clearance(layout, x, y) for x, y, _ in path) > 0.6
+
+
+def test_ground_truth_poses_and_depth_explain_the_next_frame(tiny):
+    sc = load_split(tiny, "test", need_depth=True)[0]
+    assert sc.rgb.shape == (5, 120, 160, 3) and sc.depth.shape == (5, 120, 160)
+    img = lambda i: torch.from_numpy(sc.rgb[i]).permute(2, 0, 1)[None].float() / 255  # noqa: E731
+    depth = torch.from_numpy(sc.depth[2])[None, None].clamp(max=40)
+    pose = torch.from_numpy(relative_pose(sc.poses, 2, 3))[None]
+    warped = losses.warp(img(3), depth, pose, torch.from_numpy(sc.k)[None])
+    valid = (depth < 40) & (warped.sum(1, keepdim=True) > 0)
+    err = lambda a: (a - img(2)).abs().mean(1, keepdim=True)[valid].mean().item()  # noqa: E731
+    assert err(warped) < err(img(3))  # the recorded geometry is consistent with the frames
+
+
+def test_train_split_has_no_ground_truth_and_bad_files_are_named(tiny, tmp_path):
+    assert load_split(tiny, "train")[0].depth is None
+    with pytest.raises(DatasetError, match=r"dataset\.json: missing"):
+        load_split(tmp_path, "train")
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    index = json.loads((tiny / "dataset.json").read_text())
+    (broken / "dataset.json").write_text(json.dumps(index))
+    scene = broken / index["splits"]["test"][0]
+    scene.mkdir(parents=True)
+    (scene / "meta.json").write_text((tiny / index["splits"]["test"][0] / "meta.json").read_text())
+    with pytest.raises(DatasetError, match=r"frames\.npz: missing"):
+        load_split(broken, "test", need_depth=True)
+    (scene / "frames.npz").write_bytes(b"not a zip")
+    with pytest.raises(DatasetError, match="corrupt file"):
+        load_split(broken, "test", need_depth=True)
+    np.savez(
+        scene / "frames.npz",
+        rgb=np.zeros((5, 60, 80, 3), np.uint8),
+        poses=np.zeros((5, 4, 4), np.float32),
+    )
+    with pytest.raises(
+        DatasetError, match=r"rgb is uint8 \[5, 60, 80, 3\], expected uint8 \[5, 120, 160, 3\]"
+    ):
+        load_split(broken, "test", need_depth=True)
+
+
+def test_sampler_and_augmentation(tiny):
+    sampler = TripletSampler(load_split(tiny, "train"), seed=0)
+    assert len(sampler) == 3  # 5 frames → triplets centred on frames 1..3
+    batch = sampler.batch(2)
+    assert batch["frames"].shape == (2, 3, 3, 120, 160)
+    assert batch["t_norm"].shape == (2, 2) and (batch["t_norm"] > 0.2).all()
+    aug = color_augment(batch["frames"], np.random.default_rng(1))
+    assert aug.shape == batch["frames"].shape and aug.min() >= 0 and aug.max() <= 1
+
+
+def test_lr_schedule_drops_after_25_of_30():
+    cfg = TrainConfig(data="", out="", steps=300)
+    assert lr_at(cfg, 0) == 2e-4 and lr_at(cfg, 249) == 2e-4 and lr_at(cfg, 250) == 1e-4
+
+
+def test_metrics_on_hand_computed_numbers():
+    gt = np.array([1.0, 2.0, 4.0])
+    perfect = depth_metrics(gt, gt)
+    assert perfect["abs_rel"] == 0 and perfect["rmse"] == 0 and perfect["a1"] == 1
+    double = depth_metrics(2 * gt, gt)
+    assert double["abs_rel"] == pytest.approx(1.0)
+    assert double["sq_rel"] == pytest.approx((1 + 2 + 4) / 3)  # (d)²/d = d
+    assert double["rmse"] == pytest.approx(math.sqrt((1 + 4 + 16) / 3))
+    assert double["rmse_log"] == pytest.approx(math.log(2))
+    assert (double["a1"], double["a2"], double["a3"]) == (0.0, 0.0, 0.0)  # 2 > 1.25³ ≈ 1.95
+
+
+def test_tiny_end_to_end_train_resume_and_eval(tiny, tmp_path):
+    cfg = TrainConfig(
+        data=str(tiny), out=str(tmp_path / "run"), width=0.125, steps=2, batch=2, save_every=1
+    )
+    seen = []
+    model = train(cfg, lambda step, stats: seen.append((step, stats["loss"])))
+    assert [s for s, _ in seen] == [1, 2] and all(math.isfinite(v) for _, v in seen)
+    longer = TrainConfig(**{**cfg.__dict__, "steps": 3})
+    resumed = []
+    train(longer, lambda step, stats: resumed.append(step))
+    assert resumed == [3]  # continued from the saved step 2
+    assert checkpoint.read_meta(model).version == "w0.125-weighted-s3"
+    result = evaluate_checkpoint(model, tiny, "test", samples=tmp_path / "s.png")
+    assert result["images"] == 5 and 0 <= result["unscaled"]["a1"] <= 1
+    assert (tmp_path / "s.png").stat().st_size > 1000
+    assert "| weighted | unscaled |" in markdown_report({"weighted": result})
