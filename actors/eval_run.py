@@ -95,15 +95,19 @@ def run_jobs(
             label = _cell_label(job.scene, job.policy.name, job.cfg)
             progress.update(task, description=f"{label:<40}")
             hooks = hooks_for(job.cfg) if hooks_for else (None, None)
-            cells.append(
-                evaluate_cell(
-                    make_env,
-                    job.policy,
-                    job.scene,
-                    job.cfg,
-                    hooks,
-                    on_flight=lambda _r: progress.advance(task),
-                )
+            cell = evaluate_cell(
+                make_env,
+                job.policy,
+                job.scene,
+                job.cfg,
+                hooks,
+                on_flight=lambda _r: progress.advance(task),
+            )
+            cells.append(cell)
+            s = cell.summary  # one line per finished cell: readable in a log file too
+            progress.console.print(
+                f"{label}: success {s.success_pct:.0f}%, collision {s.collision_pct:.0f}%, "
+                f"out of bounds {s.out_of_bounds_pct:.0f}%, timeout {s.timeout_pct:.0f}%"
             )
     return cells
 
