@@ -78,6 +78,22 @@ def _net_config_for(path: Path, metadata: dict[str, str]) -> dict:
     )
 
 
+UAV_INPUT = {"frame_shape": [120, 160], "stack": 4, "vec_dim": 4, "n_actions": 5}
+
+
+def _check_uav_net(config: dict, path: Path) -> None:
+    """The network must read the thesis state of oda/UavNav-v0 (not another env's)."""
+    wrong = {k: config.get(k) for k, v in UAV_INPUT.items() if _as_list(config.get(k)) != v}
+    if wrong:
+        raise PolicyError(
+            f"{path}: this Q-network was not built for oda/UavNav-v0 ({wrong}; expected {UAV_INPUT})"
+        )
+
+
+def _as_list(value):
+    return list(value) if isinstance(value, list | tuple) else value
+
+
 def load_qnet_policy(path: Path, name: str | None = None) -> QNetPolicy:
     """A greedy policy from a safetensors weights file and its net config."""
     from common.qnet import build_qnet
@@ -87,6 +103,7 @@ def load_qnet_policy(path: Path, name: str | None = None) -> QNetPolicy:
     try:
         metadata = read_metadata(data)
         config = _net_config_for(Path(path), metadata)
+        _check_uav_net(config, Path(path))
         net = build_qnet(config)
         load_net_bytes(net, data)
     except (ValueError, KeyError, json.JSONDecodeError) as exc:

@@ -75,3 +75,13 @@ def test_a_learner_checkpoint_folder_is_a_target(tmp_path):
     assert resolve_target(str(newest.parent)).name == "myrun (double-dueling, step 800)"
     with pytest.raises(PolicyError, match="no Q-network weights"):
         find_run_weights(tmp_path)
+
+
+def test_a_network_for_another_env_is_refused(tmp_path):
+    from common.qnet import generic_net_config
+
+    config = generic_net_config((4,), "float32", n_actions=2, stack=1)  # CartPole-like
+    path = tmp_path / "cartpole.safetensors"
+    path.write_bytes(net_to_bytes(build_qnet(config), {"net": json.dumps(config)}))
+    with pytest.raises(PolicyError, match="not built for oda/UavNav-v0"):
+        load_qnet_policy(path)
