@@ -178,17 +178,39 @@ def certs_command(
             "--users/--no-users", help="Also write users.txt: a random password per name (usrpwd)."
         ),
     ] = True,
+    router_host: Annotated[
+        str | None,
+        typer.Option(
+            "--router-host",
+            help="Address clients dial the router at; also writes bundles/<name>/ (certificates + a ready config) per host.",
+        ),
+    ] = None,
+    install_dir: Annotated[
+        Path,
+        typer.Option(
+            "--install-dir", help="Where a bundle goes on its host (the paths in its config)."
+        ),
+    ] = Path("/etc/oda"),
 ) -> None:
     """Make a CA and per-role certificates (and passwords) for TLS, mutual TLS and access control."""
-    from common import certs, security
+    from common import bundles, certs, security
 
     names = list(name or ["router", "learner", "depthsvc", "observer"])
     names += [f"actor-{i}" for i in range(actors)]
-    hosts = tuple(host or certs.DEFAULT_HOSTS)
+    extra = [router_host] if router_host else []
+    hosts = tuple(dict.fromkeys([*(host or certs.DEFAULT_HOSTS), *extra]))
     pairs = certs.make_site(out, names, hosts)
     for role, pair in pairs.items():
         typer.echo(f"{role:>12}: {pair.cert}  {pair.key}")
+    passwords: dict[str, str] = {}
     if users:
-        security.write_users_file(out / "users.txt", [n for n in names if n != "router"])
+        passwords = security.write_users_file(
+            out / "users.txt", [n for n in names if n != "router"]
+        )
         typer.echo(f"{'passwords':>12}: {out / 'users.txt'} (user:password, keep it on the router)")
     typer.echo(f"subjectAltName of every certificate: {', '.join(hosts)}")
+    if router_host:
+        configs = bundles.write_bundles(out, pairs, passwords, router_host, install_dir)
+        typer.echo(
+            f"bundles, one per host (copy to its {install_dir}): {out / 'bundles'}/ {' '.join(configs)}"
+        )

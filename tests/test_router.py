@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import signal
 import subprocess
 import sys
@@ -107,14 +108,21 @@ def test_bad_router_options_are_one_line_errors(args, message):
     assert "Traceback" not in result.output
 
 
-def test_certs_command_issues_the_named_roles(tmp_path):
-    result = CliRunner().invoke(
-        app, ["certs", "--out", str(tmp_path), "--actors", "1", "--host", "10.0.0.5"]
-    )
+def test_certs_command_issues_the_named_roles_and_bundles(tmp_path):
+    args = ["certs", "--out", str(tmp_path), "--actors", "1", "--router-host", "10.0.0.5"]
+    result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output
     names = {p.name for p in tmp_path.iterdir()}
     assert {"ca.pem", "router.pem", "learner-key.pem", "actor-0.pem", "users.txt"} <= names
     assert "actor-1.pem" not in names
+    bundle = tmp_path / "bundles" / "actor-0"
+    assert sorted(p.name for p in bundle.iterdir()) == [
+        "actor-0-key.pem",
+        "actor-0.json5",
+        "actor-0.pem",
+        "ca.pem",
+    ]  # never the CA's key, nor another identity's
+    assert "tls/10.0.0.5:7447" in (bundle / "actor-0.json5").read_text()
 
 
 @pytest.mark.parametrize("name", ["router", "learner", "actor", "depthsvc"])
@@ -136,12 +144,24 @@ def _deployed(tmp: Path, name: str, passwords: dict[str, str]) -> Path:
     return out
 
 
-def test_deploy_configs_make_a_secured_network(tmp_path):
-    from common import certs, security
+def _config_files(tmp: Path, source: str) -> tuple[Path, Path, Path]:
+    """(router, learner, actor) configs: the deploy/ templates filled in, or `oda certs` bundles."""
+    from common import bundles, certs, security
 
-    certs.make_site(tmp_path, ["router", "learner", "depthsvc", "actor-0"])
-    pw = security.write_users_file(tmp_path / "users.txt", ["learner", "depthsvc", "actor-0"])
-    router_file = _deployed(tmp_path, "router", pw)
+    pairs = certs.make_site(tmp, ["router", "learner", "depthsvc", "actor-0"])
+    pw = security.write_users_file(tmp / "users.txt", ["learner", "depthsvc", "actor-0"])
+    if source == "templates":
+        return tuple(_deployed(tmp, name, pw) for name in ("router", "learner", "actor"))
+    etc = tmp / "etc"  # every bundle copied to one "host"
+    files = bundles.write_bundles(tmp, pairs, pw, "127.0.0.1", install_dir=etc)
+    for bundle in (tmp / "bundles").iterdir():
+        shutil.copytree(bundle, etc, dirs_exist_ok=True)
+    return tuple(etc / files[name].name for name in ("router", "learner", "actor-0"))
+
+
+@pytest.mark.parametrize("source", ["templates", "bundles"])
+def test_deploy_configs_make_a_secured_network(tmp_path, source):
+    router_file, learner_file, actor_file = _config_files(tmp_path, source)
     proc, endpoint = _start_router_process(
         "--zenoh-config", str(router_file), "--listen", "tls/127.0.0.1:0", "--acl"
     )
@@ -149,12 +169,8 @@ def test_deploy_configs_make_a_secured_network(tmp_path):
         assert endpoint.startswith("tls/")
         conn = {"connect": (endpoint,), "connect_timeout_s": 5.0}
         with (
-            open_session(
-                ZenohOptions(config_file=_deployed(tmp_path, "learner", pw), **conn)
-            ) as learner,
-            open_session(
-                ZenohOptions(config_file=_deployed(tmp_path, "actor", pw), **conn)
-            ) as actor,
+            open_session(ZenohOptions(config_file=learner_file, **conn)) as learner,
+            open_session(ZenohOptions(config_file=actor_file, **conn)) as actor,
         ):
             exp, at_learner, at_actor = [], [], []
             learner.declare_subscriber(
