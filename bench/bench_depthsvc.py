@@ -1,0 +1,256 @@
+"""Depth service: throughput and latency vs the raw model, and one actor's decision rate.
+
+    .venv/bin/python bench/bench_depthsvc.py [--checkpoint PATH] [--seconds 4]
+
+In one run, on this machine: (1) the model's raw forward throughput (`predict` on a
+stacked batch, torch threads 1) at batch 1, 4, 8, 16; (2) `oda depthsvc` as a real
+subprocess, with 1, 4, 8, 16 closed-loop clients (each sends its next frame when its
+reply lands) — throughput, p50/p99 latency, mean batch size; (3) one actor's decision
+frequency, RGB in → depth service → quantise → 4-frame stack → Q-network → action.
+Writes docs/bench_depthsvc.json and prints a table. Criteria (issue 5): at saturation
+(16 clients) ≥ 0.9 of the raw throughput at that batch size; p99 ≤ max-delay + 2 × one
+batch's compute; decision frequency ≥ 100 Hz.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import zenoh
+from rich.console import Console
+from rich.table import Table
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from common.depth_client import DepthClient, DepthClientConfig  # noqa: E402
+from common.depth_codec import quantize  # noqa: E402
+from common.frame_stack import FrameStack  # noqa: E402
+from common.qnet import build_qnet, uav_net_config  # noqa: E402
+from common.zenoh_setup import ZenohOptions, build_config, free_port, loopback  # noqa: E402
+from depthsvc.checkpoint import DepthMeta, save_model  # noqa: E402
+from depthsvc.networks import DepthNet, DepthNetConfig  # noqa: E402
+from depthsvc.predictor import SHIPPED_WEIGHTS, DepthPredictor  # noqa: E402
+
+RUN = "bench-depthsvc"
+LEVELS = (1, 4, 8, 16)
+MAX_BATCH, MAX_DELAY_MS, QUEUE = 16, 2.0, 64
+OUT = REPO / "docs" / "bench_depthsvc.json"
+
+
+def model_checkpoint(arg: str | None, tmp: Path) -> tuple[Path, str]:
+    """The checkpoint to serve: --checkpoint, the shipped one, else a random-init default net
+    (the same compute as a trained one: weights do not change the cost of a forward pass)."""
+    if arg:
+        return Path(arg), "given"
+    if SHIPPED_WEIGHTS.exists():
+        return SHIPPED_WEIGHTS, "shipped"
+    torch.manual_seed(0)
+    path = tmp / "random-init.safetensors"
+    config = DepthNetConfig()
+    save_model(path, DepthNet(config).eval(), DepthMeta(net=config, version="random-init"))
+    return path, "random-init default DepthNetConfig (no shipped checkpoint yet)"
+
+
+def raw_throughput(
+    predictor: DepthPredictor, frames: np.ndarray, batch: int, seconds: float
+) -> dict:
+    """Frames/s and ms per batch of `predict` on one stacked batch of `batch` frames."""
+    x = frames[:batch]  # [batch, 120, 160, 3]
+    predictor.predict(x)  # warm-up
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        predictor.predict(x)
+        n += 1
+    dt = (time.perf_counter() - t0) / n
+    return {"batch_ms": dt * 1000.0, "fps": batch / dt}
+
+
+def raw_beside(
+    predictor: DepthPredictor, frames: np.ndarray, batch: int, seconds: float, service_level
+) -> tuple[dict, dict]:
+    """Raw throughput measured just before and just after a service level, averaged: the
+    machine is shared, so the two are compared under the same load."""
+    before = raw_throughput(predictor, frames, batch, seconds / 2)
+    level = service_level()
+    after = raw_throughput(predictor, frames, batch, seconds / 2)
+    ms = (before["batch_ms"] + after["batch_ms"]) / 2
+    return {"batch_ms": ms, "fps": batch / ms * 1000.0}, level  # fmt: skip
+
+
+def closed_loop(sessions: list, frames: np.ndarray, clients: int, seconds: float) -> dict:
+    """`clients` threads, each asking for its next frame as soon as its reply lands."""
+    latencies: list[list[float]] = [[] for _ in range(clients)]
+    errors = [0] * clients
+    start, stop = threading.Barrier(clients + 1), threading.Event()
+
+    def fly(i: int) -> None:
+        with DepthClient(sessions[i % len(sessions)], f"bench-{i}", DepthClientConfig(RUN)) as c:
+            c.wait_for_replica(10)
+            c.depth(frames[i])  # warm
+            start.wait()
+            while not stop.is_set():
+                t0 = time.perf_counter()
+                try:
+                    c.depth(frames[(i + len(latencies[i])) % len(frames)])
+                    latencies[i].append((time.perf_counter() - t0) * 1000.0)
+                except RuntimeError:
+                    errors[i] += 1
+
+    threads = [threading.Thread(target=fly, args=(i,)) for i in range(clients)]
+    for t in threads:
+        t.start()
+    start.wait()
+    t0 = time.perf_counter()
+    time.sleep(seconds)  # the measurement window (benchmark, not a synchronisation)
+    stop.set()
+    elapsed = time.perf_counter() - t0
+    for t in threads:
+        t.join(30)
+    lat = np.concatenate([np.asarray(x) for x in latencies])
+    return {
+        "clients": clients,
+        "fps": lat.size / elapsed,
+        "p50_ms": float(np.percentile(lat, 50)),
+        "p99_ms": float(np.percentile(lat, 99)),
+        "errors": sum(errors),
+        "requests": int(lat.size),
+    }
+
+
+def service_metrics(session) -> dict:
+    from common.metrics import collect_metrics
+
+    found = [c for c in collect_metrics(session, RUN, 3.0) if c.role == "depthsvc"]
+    return found[0].values if found else {}
+
+
+def decision_frequency(session, rgb: np.ndarray, seconds: float) -> dict:
+    """One actor: RGB → service → quantise → 4-stack → Q-network → argmax, back to back."""
+    qnet = build_qnet(uav_net_config()).eval()
+    goal = torch.zeros(1, 4)
+    stack = FrameStack(4)
+    with DepthClient(session, "bench-actor", DepthClientConfig(RUN)) as client:
+        client.wait_for_replica(10)
+        stack.reset(quantize(client.depth(rgb[0]).depth))
+        n, t0, rtt = 0, time.perf_counter(), []
+        while time.perf_counter() - t0 < seconds:
+            result = client.depth(rgb[n % len(rgb)])
+            frames = stack.push(quantize(result.depth))  # [4, 120, 160] uint8
+            with torch.inference_mode():
+                q = qnet(torch.from_numpy(frames)[None], goal)  # [1, 5]
+            int(q.argmax(dim=1).item())
+            rtt.append(result.round_trip_ms)
+            n += 1
+        elapsed = time.perf_counter() - t0
+    return {"hz": n / elapsed, "depth_rtt_ms_p50": float(np.percentile(rtt, 50))}
+
+
+def start_service(checkpoint: Path, endpoint: str, log: Path) -> subprocess.Popen:
+    argv = [sys.executable, "-m", "common.cli", "depthsvc", "--run", RUN, "--replica", "bench"]
+    argv += ["--checkpoint", str(checkpoint), "--connect", endpoint, "--torch-threads", "1"]
+    argv += ["--max-batch", str(MAX_BATCH), "--max-delay-ms", str(MAX_DELAY_MS)]
+    argv += ["--queue-size", str(QUEUE)]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    return subprocess.Popen(argv, cwd=REPO, stdout=log.open("w"), stderr=subprocess.STDOUT, env=env)
+
+
+def verdicts(raw: dict, levels: list[dict]) -> dict:
+    sat = levels[-1]
+    ratio = sat["fps"] / raw[sat["clients"]]["fps"]
+    p99_ok = all(
+        lv["p99_ms"] <= MAX_DELAY_MS + 2 * raw[min(lv["clients"], MAX_BATCH)]["batch_ms"]
+        for lv in levels
+    )
+    return {"saturation_ratio": ratio, "saturation_ok": ratio >= 0.9, "p99_ok": p99_ok}
+
+
+def print_table(raw: dict, levels: list[dict], decision: dict, verdict: dict) -> None:
+    table = Table(title="depth service vs raw model (one run)")
+    for col in ("clients / batch", "raw fps", "raw ms/batch", "svc fps", "ratio",
+                "p50 ms", "p99 ms", "p99 bound ms", "mean batch"):  # fmt: skip
+        table.add_column(col, justify="right")
+    for lv in levels:
+        r = raw[lv["clients"]]
+        bound = MAX_DELAY_MS + 2 * r["batch_ms"]
+        table.add_row(
+            str(lv["clients"]), f"{r['fps']:.0f}", f"{r['batch_ms']:.1f}", f"{lv['fps']:.0f}",
+            f"{lv['fps'] / r['fps']:.2f}", f"{lv['p50_ms']:.1f}", f"{lv['p99_ms']:.1f}",
+            f"{bound:.1f}", f"{lv['batch_size_mean']:.1f}",
+        )  # fmt: skip
+    console = Console(width=120)
+    console.print(table)
+    console.print(
+        f"saturation ratio {verdict['saturation_ratio']:.2f} (≥ 0.9: {verdict['saturation_ok']}), "
+        f"p99 within bound at every level: {verdict['p99_ok']}; decision frequency "
+        f"{decision['hz']:.0f} Hz (≥ 100: {decision['hz'] >= 100})"
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--checkpoint", help="depth checkpoint (default: shipped, else random-init)")
+    ap.add_argument("--seconds", type=float, default=4.0, help="measurement window per level")
+    ap.add_argument("--out", type=Path, default=OUT)
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    rng = np.random.default_rng(0)
+    frames = rng.integers(0, 256, (32, 120, 160, 3), dtype=np.uint8)
+    with tempfile.TemporaryDirectory() as tmp:
+        checkpoint, origin = model_checkpoint(args.checkpoint, Path(tmp))
+        predictor = DepthPredictor.load(checkpoint, torch_threads=1)
+        endpoint = loopback(free_port())
+        hub = zenoh.open(build_config(ZenohOptions(listen=(endpoint,))))
+        peers = [zenoh.open(build_config(ZenohOptions(connect=(endpoint,)))) for _ in range(2)]
+        proc = start_service(checkpoint, endpoint, Path(tmp) / "svc.log")
+        try:
+            with DepthClient(peers[0], "bench-probe", DepthClientConfig(RUN)) as probe:
+                if not probe.wait_for_replica(120):
+                    raise SystemExit(f"the depth service did not come up; see {tmp}/svc.log")
+            raw, levels = {}, []
+            for clients in LEVELS:
+                before = service_metrics(peers[0])
+                raw[clients], lv = raw_beside(
+                    predictor, frames, min(clients, MAX_BATCH), args.seconds,
+                    lambda c=clients: closed_loop(peers, frames, c, args.seconds),
+                )  # fmt: skip
+                after = service_metrics(peers[0])
+                batches = after["batches"] - before.get("batches", 0)
+                served = after["replies"] - before.get("replies", 0)
+                lv["batch_size_mean"] = served / max(batches, 1)
+                levels.append(lv)
+            decision = decision_frequency(peers[0], frames, args.seconds)
+        finally:
+            proc.terminate()
+            proc.wait(10)
+            for s in (*peers, hub):
+                s.close()
+    verdict = verdicts(raw, levels)
+    print_table(raw, levels, decision, verdict)
+    doc = {
+        "command": "python bench/bench_depthsvc.py " + " ".join(sys.argv[1:]),
+        "machine": f"{platform.machine()} {os.cpu_count()} vCPU, torch threads 1, CPU",
+        "model": {"checkpoint": origin, "version": predictor.version},
+        "service": {"max_batch": MAX_BATCH, "max_delay_ms": MAX_DELAY_MS, "queue_size": QUEUE},
+        "raw": {str(b): v for b, v in raw.items()},
+        "service_levels": levels,
+        "decision": decision,
+        **verdict,
+    }
+    args.out.write_text(json.dumps(doc, indent=2))
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
