@@ -79,7 +79,11 @@ class Actor:
     """The actor loop; `run()` returns when stopped or a budget is reached."""
 
     def __init__(
-        self, cfg: ActorConfig, session: zenoh.Session, stop: threading.Event | None = None
+        self,
+        cfg: ActorConfig,
+        session: zenoh.Session,
+        stop: threading.Event | None = None,
+        sender: CreditSender | None = None,
     ) -> None:
         self.cfg, self.session = cfg, session
         self.name = cfg.actor_name()
@@ -92,7 +96,7 @@ class Actor:
         self.n_actions = int(self.env.action_space.n)
         self.rng = np.random.default_rng(cfg.seed)
         self.builder = ChunkBuilder(self.name, cfg.chunk_steps)
-        self.sender = CreditSender(
+        self.sender = sender or CreditSender(
             session, cfg.run, self.name, cfg.window, cfg.backlog, cfg.ack_timeout_s
         )
         self.episodes_pub = session.declare_publisher(

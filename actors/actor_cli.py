@@ -51,6 +51,20 @@ def actor(
             help="linear: thesis eq. 4.12 on the learner's step; apex: fixed per-actor ε.",
         ),
     ] = "linear",
+    eps_start: Annotated[
+        float, typer.Option("--eps-start", min=0.0, max=1.0, help="linear: ε at step 0.")
+    ] = 1.0,
+    eps_end: Annotated[
+        float, typer.Option("--eps-end", min=0.0, max=1.0, help="linear: final ε (table 4.3).")
+    ] = 0.1,
+    eps_decay_steps: Annotated[
+        int,
+        typer.Option(
+            "--eps-decay-steps",
+            min=0,
+            help="linear: learner steps to decay over (as the learner's).",
+        ),
+    ] = 10_000,
     chunk_steps: Annotated[
         int, typer.Option("--chunk-steps", min=1, max=4096, help="Records per experience chunk.")
     ] = 8,
@@ -101,6 +115,8 @@ def actor(
         shared = [
             *("--run", run, "--env", env, "--scene", scene, "--depth", depth),
             *("--epsilon-mode", epsilon_mode, "--chunk-steps", str(chunk_steps)),
+            *("--eps-start", str(eps_start), "--eps-end", str(eps_end)),
+            *("--eps-decay-steps", str(eps_decay_steps)),
             *("--window", str(window), "--backlog", str(backlog)),
             *("--torch-threads", str(torch_threads), "--connect-timeout", str(connect_timeout)),
             *_optional("--max-steps", max_steps),
@@ -124,7 +140,14 @@ def actor(
         env_id=env,
         scene=scene,
         depth=depth,
-        exploration=Exploration(mode=epsilon_mode, index=index, count=of or max(index + 1, count)),
+        exploration=Exploration(
+            mode=epsilon_mode,
+            start=eps_start,
+            end=eps_end,
+            decay_steps=eps_decay_steps,
+            index=index,
+            count=of or max(index + 1, count),
+        ),
         chunk_steps=chunk_steps,
         window=window,
         backlog=backlog,

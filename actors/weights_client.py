@@ -35,7 +35,7 @@ class WeightsClient:
         self.stack = 1
         self.adopted = 0
         self.rejected: dict[str, int] = {}
-        self.adopted_at: float = 0.0  # monotonic time of the last adoption (bench)
+        self.adoptions: deque[tuple[int, float]] = deque(maxlen=1000)  # (version, monotonic)
         self._sub = session.declare_subscriber(keys.weights(run), zenoh.handlers.RingChannel(1))
         self._replies: deque[bytes] = deque(maxlen=1)  # the query's callback only enqueues
         session.get(keys.weights(run), self._on_reply, timeout=query_timeout_s)
@@ -80,7 +80,7 @@ class WeightsClient:
             return self._reject("bad_value")
         self.version, self.step = msg.version, msg.step
         self.adopted += 1
-        self.adopted_at = time.monotonic()
+        self.adoptions.append((msg.version, time.monotonic()))  # adoption latency (bench)
         return True
 
     def _load(self, msg: wire.Weights) -> None:

@@ -12,6 +12,7 @@ from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
+from rich import box
 from rich.table import Table
 
 from common.metrics import ComponentMetrics
@@ -71,31 +72,45 @@ def fmt(value: object) -> str:
     if isinstance(value, bool):
         return "yes" if value else "no"
     if isinstance(value, float):
-        return f"{value:.3g}" if abs(value) < 1e4 else f"{value:,.0f}"
+        return f"{value:,.0f}" if abs(value) >= 100 else f"{value:.3g}"
     if isinstance(value, int):
         return f"{value:,}"
     return str(value)
 
 
+# (key, short label): short enough that the row fits an 80-column terminal.
 PROGRESS_COLUMNS = (
     ("episodes", "episodes"),
-    ("success_rate", "success (last 100)"),
-    ("mean_return", "return (last 100)"),
+    ("success_rate", "success"),
+    ("mean_return", "return"),
     ("actors", "actors"),
-    ("env_steps_per_s", "env steps/s"),
-    ("updates_per_s", "updates/s"),
-    ("replay_fill", "replay fill"),
-    ("policy_version", "policy version"),
+    ("env_steps_per_s", "steps/s"),
+    ("updates_per_s", "upd/s"),
+    ("replay_fill", "replay"),
+    ("policy_version", "version"),
     ("epsilon", "ε"),
     ("loss", "loss"),
 )
+PERCENT = ("success_rate", "replay_fill")
 
 
 def progress_table(row: dict, title: str) -> Table:
-    table = Table(title=title, title_justify="left")
+    """The live row of `oda up`; success and return are over the last 100 episodes."""
+    table = Table(
+        title=title,
+        title_justify="left",
+        caption="success, return: last 100 episodes",
+        box=box.SIMPLE_HEAD,
+        pad_edge=False,
+        collapse_padding=True,
+    )
     for _, label in PROGRESS_COLUMNS:
-        table.add_column(label, justify="right")
-    table.add_row(*(fmt(row.get(k)) for k, _ in PROGRESS_COLUMNS))
+        table.add_column(label, justify="right", no_wrap=True, min_width=len(label))
+    cells = []
+    for key, _ in PROGRESS_COLUMNS:
+        v = row.get(key)
+        cells.append(f"{100 * v:.0f}%" if key in PERCENT and v is not None else fmt(v))
+    table.add_row(*cells)
     return table
 
 

@@ -48,6 +48,15 @@ def up_command(
             "--depth", help="Depth source: gt (simulator) or svc (starts the depth service)."
         ),
     ] = "gt",
+    algo: Annotated[
+        str, typer.Option("--algo", help="dqn | double | dueling | double-dueling (the learner's).")
+    ] = "dqn",
+    eps_decay_steps: Annotated[
+        int,
+        typer.Option(
+            "--eps-decay-steps", min=0, help="Learner steps over which ε decays (eq. 4.12)."
+        ),
+    ] = 10_000,
     resume: Annotated[
         bool, typer.Option("--resume", help="Continue runs/<run> from its checkpoint and buffer.")
     ] = False,
@@ -80,7 +89,7 @@ def up_command(
         raise typer.BadParameter(f"no run folder {runs_dir / name} to resume", param_hint="--run")
     cfg = UpConfig(
         run=name, actors=actors, minutes=minutes, episodes=episodes, env=env, scene=scene,
-        depth=depth, port=port, runs_dir=runs_dir, resume=resume,
+        depth=depth, algo=algo, eps_decay_steps=eps_decay_steps, port=port, runs_dir=runs_dir, resume=resume,
         learner_args=tuple(learner_arg or ()), actor_args=tuple(actor_arg or ()),
         services=(("depthsvc", _depthsvc_command),) if depth == "svc" else (),
     )  # fmt: skip
@@ -120,7 +129,10 @@ def _run_live(cfg) -> None:
     console.print(f"run folder: {cfg.run_dir}/ (up.json, episodes.jsonl, checkpoints, logs/)")
     if result.reward_png:
         console.print(f"reward curve: {result.reward_png}")
-    console.print(f"resume:   oda up --run {cfg.run} --resume --actors {cfg.actors}")
+    where = "" if cfg.runs_dir == Path("runs") else f" --runs-dir {cfg.runs_dir}"
+    console.print(
+        f"resume:   oda up --run {cfg.run} --resume --env {cfg.env} --actors {cfg.actors}{where}"
+    )
     console.print(f"evaluate: oda eval {cfg.run_dir}")
     bad = {k: v for k, v in result.exit_codes.items() if v not in (0, -15)}
     if bad:

@@ -42,6 +42,9 @@ class UpConfig:
     env: str = "oda/UavNav-v0"
     scene: str = "train"
     depth: str = "gt"
+    algo: str = "dqn"
+    eps_decay_steps: int = 10_000
+    """The ε schedule's length (eq. 4.12), given to the learner and the actors alike."""
     port: int = 0
     """Loopback port for the learner (0: a free one)."""
     runs_dir: Path = Path("runs")
@@ -63,7 +66,8 @@ def oda_command(*args: str) -> list[str]:
 
 
 def learner_command(cfg: UpConfig, endpoint: str) -> list[str]:
-    args = ["learner", "--run", cfg.run, "--env", cfg.env, "--listen", endpoint]
+    args = ["learner", "--run", cfg.run, "--env", cfg.env, "--listen", endpoint, "--algo", cfg.algo]
+    args += ["--eps-decay-steps", str(cfg.eps_decay_steps)]
     args += ["--runs-dir", str(cfg.runs_dir), "--torch-threads", "1"]
     if cfg.resume:
         args += ["--resume", cfg.run]
@@ -73,7 +77,7 @@ def learner_command(cfg: UpConfig, endpoint: str) -> list[str]:
 def actors_command(cfg: UpConfig, endpoint: str) -> list[str]:
     args = ["actor", "--count", str(cfg.actors), "--run", cfg.run, "--env", cfg.env]
     args += ["--scene", cfg.scene, "--depth", cfg.depth, "--connect", endpoint]
-    args += ["--torch-threads", "1"]
+    args += ["--torch-threads", "1", "--eps-decay-steps", str(cfg.eps_decay_steps)]
     return oda_command(*args, *cfg.actor_args)
 
 

@@ -1,0 +1,171 @@
+"""Transport overhead: the actor loop publishing to a learner vs the same loop without.
+
+Side by side in one run: blocks of the same actor loop (same env, same seeds, the thesis
+Q-network acting with ε = 0.1) alternate between (a) a sender that discards chunks (no
+transport) and (b) the real credit-window sender publishing to a receiver process over
+Zenoh on loopback that does what the learner's ingest does per chunk (decode, validate,
+ack). Target (issue 3): (b) keeps ≥ 0.95 of (a)'s env steps/s.
+
+    .venv/bin/python bench/bench_transport.py            # writes docs/bench_transport.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+RUN = "bench-transport"
+
+
+class NullSender:
+    """The same interface as CreditSender, without transport: chunks are discarded."""
+
+    def __init__(self) -> None:
+        self.submitted = 0
+
+    def submit(self, chunk) -> None:
+        self.submitted += 1
+
+    def pump(self) -> None:
+        pass
+
+    def drain(self, timeout_s: float) -> bool:
+        return True
+
+    pending = 0
+
+    def snapshot(self) -> dict:
+        return {"chunks_submitted": self.submitted, "chunks_acked": self.submitted}
+
+    def close(self) -> None:
+        pass
+
+
+def receive(port: int) -> None:
+    """The receiver process: decode + validate every chunk, ack it (the learner's rule)."""
+    import threading
+
+    from common import keys, wire
+    from common.zenoh_setup import ZenohOptions, loopback, open_session
+
+    done = threading.Event()
+    with open_session(ZenohOptions(listen=(loopback(port),))) as session:
+
+        def on_exp(sample) -> None:
+            chunk = wire.decode(sample.payload.to_bytes(), wire.ExpChunk)
+            session.put(keys.ack(RUN, chunk.actor), wire.encode(wire.Ack(chunk.actor, chunk.seq)))
+
+        sub = session.declare_subscriber(keys.exp_all(RUN), on_exp)
+        stop = session.declare_subscriber(f"oda/{RUN}/stop", lambda _s: done.set())
+        done.wait(600)
+        sub.undeclare()
+        stop.undeclare()
+
+
+def thesis_weights():
+    import torch
+
+    from common import wire
+    from common.qnet import build_qnet, uav_net_config
+    from common.weights import net_to_bytes
+
+    torch.manual_seed(0)
+    cfg = uav_net_config()
+    return wire.Weights(1, "dqn", cfg, 1_000_000, net_to_bytes(build_qnet(cfg)))
+
+
+def run_block(session, name: str, steps: int, null: bool, seed: int) -> tuple[float, dict]:
+    from actors.actor import Actor, ActorConfig
+
+    cfg = ActorConfig(run=RUN, name=name, chunk_steps=8, seed=seed, max_env_steps=steps)
+    actor = Actor(cfg, session, sender=NullSender() if null else None)
+    t0, c0 = time.perf_counter(), time.process_time()
+    result = actor.run()
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return steps / wall, result | {"steps_per_cpu_s": steps / cpu}
+
+
+def bench(blocks: int, steps: int) -> dict:
+    import torch
+
+    from common import keys, wire
+    from common.zenoh_setup import ZenohOptions, free_port, loopback, open_session
+
+    torch.set_num_threads(1)
+    port = free_port()
+    receiver = subprocess.Popen([sys.executable, __file__, "--receive", str(port)])
+    rows = []
+    try:
+        with open_session(ZenohOptions(connect=(loopback(port),), connect_timeout_s=30)) as s:
+            w = wire.encode(thesis_weights())
+            q = s.declare_queryable(keys.weights(RUN), lambda q: q.reply(keys.weights(RUN), w))
+            run_block(s, "warmup", 50, False, 0)
+            for b in range(blocks):
+                order = (True, False) if b % 2 == 0 else (False, True)  # alternate who goes first
+                rates = {}
+                for null in order:
+                    rate, res = run_block(s, f"{'n' if null else 't'}{b}", steps, null, 100 + b)
+                    label = "no_transport" if null else "transport"
+                    rates[label] = round(rate, 2)
+                    rates[f"{label}_per_cpu_s"] = round(res["steps_per_cpu_s"], 2)
+                    if not null:
+                        rates["chunks_acked"] = res["chunks_acked"]
+                        rates["chunks_submitted"] = res["chunks_submitted"]
+                rows.append(rates)
+                print(f"block {b}: {rates}")
+            q.undeclare()
+            s.put(f"oda/{RUN}/stop", b"")
+    finally:
+        receiver.wait(10)
+    t = sum(r["transport"] for r in rows) / len(rows)
+    n = sum(r["no_transport"] for r in rows) / len(rows)
+    pair = sorted(r["transport"] / r["no_transport"] for r in rows)
+    cpu = sorted(r["transport_per_cpu_s"] / r["no_transport_per_cpu_s"] for r in rows)
+    return {
+        "what": "actor env steps/s with the credit-window sender to a receiver over Zenoh "
+        "loopback vs the same loop discarding chunks; UavNav-v0 gt depth, thesis net, "
+        "chunk 8, window 8",
+        "blocks": rows,
+        "steps_per_block": steps,
+        "transport_steps_per_s": round(t, 1),
+        "no_transport_steps_per_s": round(n, 1),
+        "ratio_of_means": round(t / n, 4),
+        "ratio": round(pair[len(pair) // 2], 4),
+        "ratio_note": "median over adjacent block pairs (the machine is shared: pairs cancel drift)",
+        "cpu_ratio": round(cpu[len(cpu) // 2], 4),
+        "cpu_ratio_note": "median ratio of env steps per CPU-second of the actor process",
+        "target_ratio": 0.95,
+        "lost_chunks": sum(r["chunks_submitted"] - r["chunks_acked"] for r in rows),
+        "command": "python bench/bench_transport.py",
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--blocks", type=int, default=10)
+    ap.add_argument("--steps", type=int, default=300, help="env steps per block")
+    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "bench_transport.json")
+    ap.add_argument("--receive", type=int, default=None, help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.receive is not None:
+        receive(args.receive)
+        return
+    result = bench(args.blocks, args.steps)
+    print(f"\n{'':24}{'env steps/s':>12}")
+    print(f"{'no transport':24}{result['no_transport_steps_per_s']:>12.1f}")
+    print(f"{'transport (Zenoh)':24}{result['transport_steps_per_s']:>12.1f}")
+    print(f"{'ratio (target ≥ 0.95)':24}{result['ratio']:>12.3f}   (median of block pairs)")
+    print(f"{'CPU-time ratio':24}{result['cpu_ratio']:>12.3f}   lost chunks: {result['lost_chunks']}")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
