@@ -1,0 +1,46 @@
+"""`oda depthsvc` refuses bad input with a clear message (exit 2), never a traceback."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from typer.testing import CliRunner
+
+from depthsvc.service_cli import default_replica, depthsvc_app, up_command
+
+runner = CliRunner(env={"COLUMNS": "200", "NO_COLOR": "1"})  # error boxes unwrapped
+
+
+def test_bad_replica_name_is_named_in_the_error() -> None:
+    result = runner.invoke(depthsvc_app, ["--replica", "a/b"])
+    assert result.exit_code == 2
+    assert "'a/b'" in result.output and "Traceback" not in result.output
+
+
+def test_missing_checkpoint_is_refused() -> None:
+    result = runner.invoke(depthsvc_app, ["--checkpoint", "/nonexistent/depth.safetensors"])
+    assert result.exit_code == 2 and "does not exist" in result.output
+
+
+def test_corrupt_checkpoint_gives_a_one_line_error(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.safetensors"
+    bad.write_bytes(b"not a safetensors file")
+    result = runner.invoke(depthsvc_app, ["--checkpoint", str(bad)])
+    assert result.exit_code == 2
+    assert "cannot load depth checkpoint" in result.output
+    assert "Traceback" not in result.output
+
+
+def test_out_of_range_batching_options_are_refused() -> None:
+    for args in (["--max-batch", "0"], ["--max-delay-ms", "-1"], ["--queue-size", "0"]):
+        result = runner.invoke(depthsvc_app, args)
+        assert result.exit_code == 2, args
+
+
+def test_up_command_and_default_replica() -> None:
+    cmd = up_command("r1", "tcp/127.0.0.1:7447", "--max-batch", "8")
+    assert cmd[:3] == [sys.executable, "-m", "common.cli"]
+    assert cmd[3:8] == ["depthsvc", "--run", "r1", "--replica", "up-0"]
+    assert "--connect" in cmd and cmd[-2:] == ["--max-batch", "8"]
+    assert default_replica().rsplit("-", 1)[-1].isdigit()
