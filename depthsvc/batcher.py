@@ -9,6 +9,7 @@ queued (up to `max_batch`) at once and never idles while work is waiting.
 
 from __future__ import annotations
 
+import contextlib
 import queue
 import threading
 import time
@@ -110,8 +111,13 @@ class DynamicBatcher(Generic[T]):
             try:
                 self._handle_batch(batch)
             except Exception as exc:  # a bad batch must not kill the service
-                if self._on_error is not None:
-                    self._on_error(batch, exc)
+                self._report(batch, exc)
+
+    def _report(self, batch: list[Job[T]], exc: Exception) -> None:
+        if self._on_error is None:
+            return
+        with contextlib.suppress(Exception):  # nothing left to tell; the worker lives on
+            self._on_error(batch, exc)
 
     def _collect(self) -> list[Job[T]]:
         """Block for a first job, then gather more until full or the oldest's deadline."""

@@ -170,3 +170,32 @@ def test_client_refuses_a_frame_of_the_wrong_shape_before_sending() -> None:
         with pytest.raises(ValueError, match=r"uint8 \[120, 160, 3\]"):
             client.depth(np.zeros((120, 160), np.uint8))
         client.close()
+
+
+class PoisonPredictor:
+    """The tiny model, except that a frame filled with 13 makes it raise (a model bug)."""
+
+    def __init__(self) -> None:
+        self.inner = tiny_predictor()
+        self.version = self.inner.version
+
+    def predict(self, frames: np.ndarray) -> np.ndarray:
+        if (frames == 13).all(axis=(1, 2, 3)).any():
+            raise RuntimeError("poisoned frame")
+        return self.inner.predict(frames)
+
+
+def test_a_model_failure_is_an_internal_error_reply_and_serving_goes_on() -> None:
+    with (
+        loopback_sessions(2) as (_, (svc_session, cli_session)),
+        DepthService(svc_session, PoisonPredictor(), service_config()) as service,
+    ):
+        ready_client(cli_session, "actor-0").close()
+        failed = raw_get(cli_session, wire.encode(wire.DepthRequest(filled_frame(13))))
+        ok = raw_get(cli_session, wire.encode(wire.DepthRequest(filled_frame(14))))
+        metrics = service.metrics()
+    assert isinstance(failed, wire.DepthError) and failed.error == "internal"
+    assert "poisoned frame" in failed.detail
+    assert isinstance(ok, wire.DepthReply)
+    assert float(ok.depth[5, 5]) == pytest.approx(expected_depth(14), rel=1e-4)
+    assert metrics["errors/internal"] == 1 and metrics["replies"] == 1
