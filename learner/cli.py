@@ -1,7 +1,170 @@
-"""`oda learner`: the replay-buffer learner's command."""
+"""`oda learner`: the replay-buffer learner's command (parses options, calls learner.learner).
+
+Only typer is imported at module level so `oda --help` stays fast; torch and Zenoh are
+imported inside the command.
+"""
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Annotated
+
 import typer
 
+from common.options import (
+    ConnectOpt,
+    ConnectTimeoutOpt,
+    ListenOpt,
+    ModeOpt,
+    RunOpt,
+    ThreadsOpt,
+    ZenohConfigOpt,
+)
+
 learner_app = typer.Typer()
+
+ALGOS = ("dqn", "double", "dueling", "double-dueling")
+LOSSES = ("huber", "mse")
+
+
+def _choice(value: str, choices: tuple[str, ...], option: str) -> str:
+    if value not in choices:
+        raise typer.BadParameter(f"{value!r} is not one of {', '.join(choices)}", param_hint=option)
+    return value
+
+
+@learner_app.callback(invoke_without_command=True)
+def learner(
+    run: RunOpt = "default",
+    algo: Annotated[
+        str,
+        typer.Option("--algo", help="dqn | double | dueling | double-dueling (thesis algs. 4–6)."),
+    ] = "dqn",
+    env: Annotated[
+        str,
+        typer.Option(
+            "--env", help="oda/UavNav-v0 or any Gymnasium id (Discrete actions, Box obs)."
+        ),
+    ] = "oda/UavNav-v0",
+    resume: Annotated[
+        str | None,
+        typer.Option(
+            "--resume", help="Continue run RUN from its latest checkpoint, replay buffer included."
+        ),
+    ] = None,
+    runs_dir: Annotated[
+        Path,
+        typer.Option(
+            "--runs-dir", help="Folder of run folders (checkpoints, episode log, config)."
+        ),
+    ] = Path("runs"),
+    gamma: Annotated[
+        float, typer.Option("--gamma", min=0.0, max=1.0, help="Discount factor γ (table 4.3).")
+    ] = 0.99,
+    lr: Annotated[
+        float, typer.Option("--lr", min=0.0, help="Adam learning rate (table 4.3).")
+    ] = 1e-4,
+    batch_size: Annotated[
+        int, typer.Option("--batch-size", min=1, help="Transitions per update (table 4.3).")
+    ] = 64,
+    capacity: Annotated[
+        int, typer.Option("--capacity", min=16, help="Replay capacity in transitions (table 4.3).")
+    ] = 60_000,
+    eps_start: Annotated[
+        float, typer.Option("--eps-start", min=0.0, max=1.0, help="ε at step 0 (eq. 4.12).")
+    ] = 1.0,
+    eps_end: Annotated[
+        float, typer.Option("--eps-end", min=0.0, max=1.0, help="Final ε (table 4.3).")
+    ] = 0.1,
+    eps_decay_steps: Annotated[
+        int,
+        typer.Option(
+            "--eps-decay-steps", min=0, help="Env steps over which ε decays linearly (eq. 4.12)."
+        ),
+    ] = 10_000,
+    target_sync: Annotated[
+        int,
+        typer.Option("--target-sync", min=1, help="Updates between target-network copies θ⁻ ← θ."),
+    ] = 1_000,
+    min_fill: Annotated[
+        int, typer.Option("--min-fill", min=1, help="Transitions in replay before learning starts.")
+    ] = 2_000,
+    replay_ratio: Annotated[
+        float,
+        typer.Option(
+            "--replay-ratio", min=0.01, help="Sampled transitions per inserted one (thesis: 64)."
+        ),
+    ] = 8.0,
+    loss: Annotated[
+        str, typer.Option("--loss", help="huber (default) or mse (the thesis's squared error).")
+    ] = "huber",
+    grad_clip: Annotated[
+        float, typer.Option("--grad-clip", min=0.0, help="Max gradient norm (0: off).")
+    ] = 10.0,
+    weights_every: Annotated[
+        int, typer.Option("--weights-every", min=1, help="Updates between weight broadcasts.")
+    ] = 50,
+    frame_stack: Annotated[
+        int | None,
+        typer.Option(
+            "--frame-stack", min=1, help="Stacked frames (default: 4 for UavNav, 1 otherwise)."
+        ),
+    ] = None,
+    checkpoint_every: Annotated[
+        float,
+        typer.Option(
+            "--checkpoint-every", min=0.0, help="Seconds between checkpoints (0: only at exit)."
+        ),
+    ] = 300.0,
+    max_updates: Annotated[
+        int | None, typer.Option("--max-updates", min=1, help="Stop after N updates.")
+    ] = None,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of init, sampling and torch RNG.")] = 0,
+    ident: Annotated[
+        str, typer.Option("--id", help="This learner's id in metrics/alive keys.")
+    ] = "main",
+    torch_threads: ThreadsOpt = 1,
+    zenoh_config: ZenohConfigOpt = None,
+    connect: ConnectOpt = None,
+    listen: ListenOpt = None,
+    mode: ModeOpt = None,
+    connect_timeout: ConnectTimeoutOpt = 0.0,
+) -> None:
+    """Run the learner: ingest experience, train the DQN family, broadcast weights."""
+    _choice(algo, ALGOS, "--algo")
+    _choice(loss, LOSSES, "--loss")
+    if resume is not None:
+        if run not in ("default", resume):
+            raise typer.BadParameter(
+                f"--run {run!r} and --resume {resume!r} name different runs", param_hint="--resume"
+            )
+        run = resume
+    zopts = _zenoh_options(zenoh_config, connect, listen, mode, connect_timeout)
+    from learner.dqn import DQNConfig
+    from learner.learner import LearnerConfig
+
+    dqn = DQNConfig(
+        algo=algo, gamma=gamma, lr=lr, batch_size=batch_size, capacity=capacity,
+        eps_start=eps_start, eps_end=eps_end, eps_decay_steps=eps_decay_steps,
+        target_sync_every=target_sync, min_fill=min_fill, replay_ratio=replay_ratio,
+        loss=loss, grad_clip_norm=grad_clip, weights_every=weights_every, seed=seed,
+    )  # fmt: skip
+    cfg = LearnerConfig(
+        run=run, env_id=env, runs_dir=runs_dir, dqn=dqn, frame_stack=frame_stack,
+        resume=resume is not None, checkpoint_every_s=checkpoint_every, ident=ident,
+        max_updates=max_updates,
+    )  # fmt: skip
+    from learner.main import run_learner
+
+    raise typer.Exit(run_learner(cfg, zopts, torch_threads))
+
+
+def _zenoh_options(zenoh_config: Path | None, connect, listen, mode, timeout: float):
+    from common.zenoh_setup import DEFAULT_ENDPOINT, ZenohOptions, ZenohSetupError
+
+    try:
+        return ZenohOptions.from_cli(
+            zenoh_config, connect, listen, mode, timeout, default_listen=(DEFAULT_ENDPOINT,)
+        )
+    except ZenohSetupError as exc:
+        raise typer.BadParameter(str(exc)) from None

@@ -70,8 +70,13 @@ class LearnerConfig:
     """Complete checkpoints kept; older ones are deleted."""
     metrics_every_s: float = 0.5
     """How often the metrics snapshot is refreshed."""
-    train_slice_s: float = 0.05
-    """Longest stretch of updates before the inbox is drained again."""
+    train_slice_s: float = 0.01
+    """Longest stretch of updates before the inbox is drained (and acks sent) again."""
+    max_update_lag: int | None = 32
+    """Updates the learner may fall behind the replay ratio before it stops taking
+    experience until it catches up: backpressure through the actors' credit windows keeps
+    samples per insert at the ratio however many actors there are. None: never stop (the
+    achieved ratio then falls when actors outrun the learner)."""
     inbox_items: int = 4096
     """Messages the inbox holds before it drops (actors resend unacked chunks)."""
     inbox_bytes: int = 512 * 2**20
@@ -181,9 +186,11 @@ class Learner:
         now = time.monotonic()
         next_metrics, next_ckpt = now, now + (self.cfg.checkpoint_every_s or float("inf"))
         while not stop.is_set() and not self._budget_spent():
-            idle = self._due() == 0
-            for msg in self.inbox.take(max_items=512, timeout_s=0.02 if idle else 0.0):
-                self._handle(msg)
+            due = self._due()
+            lag = self.cfg.max_update_lag
+            if lag is None or due <= lag:  # else: catch up first (backpressure)
+                for msg in self.inbox.take(max_items=512, timeout_s=0.0 if due else 0.02):
+                    self._handle(msg)
             self._send_acks()
             self._train_slice()
             now = time.monotonic()

@@ -118,12 +118,13 @@ def test_ingest_ack_train_reject_and_weights(tmp_path):
                 s.put(keys.episodes(RUN, "syn"), b"\x00\x01")  # garbage on the episodes key
         ep = wire.Episode("syn", 0, 12.5, 10, "goal", True, 0, 1.0, "train", 10)
         s.put(keys.episodes(RUN, "syn"), wire.encode(ep))
-        m = wait_until(
-            lambda: (lambda m: m if m.get("chunks", 0) >= 20 and m.get("updates", 0) > 5 else None)(
-                learner_metrics(s)
-            ),
-            what="ingest + training",
-        )
+
+        def settled():
+            m = learner_metrics(s)
+            done = m.get("chunks", 0) >= 20 and m.get("updates", 0) > 5 and m.get("episodes") == 1
+            return m if done and m.get("rejected") == 5 else None
+
+        m = wait_until(settled, what="ingest + training + rejections counted")
         assert m["inserts"] == sum(
             len(chunk("syn", q)) - chunk("syn", q).first.sum() for q in range(20)
         )

@@ -1,0 +1,64 @@
+"""Run the learner as a process: threads, signals, the Zenoh session, a status line.
+
+The learner's own thread runs `Learner.run`; the main thread handles SIGINT/SIGTERM (a
+clean stop writes a last checkpoint) and prints a status line every few seconds.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+
+from rich.console import Console
+
+from learner.learner import Learner, LearnerConfig
+
+STATUS_EVERY_S = 5.0
+
+
+def status_line(m: dict) -> str:
+    def f(key: str, fmt: str = "{:.3g}") -> str:
+        v = m.get(key)
+        return "–" if v is None else fmt.format(v)
+
+    return (
+        f"updates {f('updates', '{}')} ({f('updates_per_s', '{:.1f}')}/s)  "
+        f"inserts {f('inserts', '{}')} ({f('inserts_per_s', '{:.0f}')}/s)  "
+        f"replay {f('replay_fill', '{:.1%}')}  loss {f('loss')}  Q {f('mean_q')}  "
+        f"ε {f('epsilon', '{:.2f}')}  v{f('policy_version', '{}')}  "
+        f"episodes {f('episodes', '{}')} return {f('episode_return', '{:.1f}')} "
+        f"success {f('success_rate', '{:.0%}')}  rejected {f('rejected', '{}')}"
+    )
+
+
+def run_learner(cfg: LearnerConfig, zopts, torch_threads: int) -> int:
+    """The `oda learner` process; returns the exit code."""
+    import torch
+
+    from common.zenoh_setup import ZenohSetupError, open_session
+    from learner.envspec import EnvSpecError
+    from learner.learner import LearnerError
+
+    torch.set_num_threads(torch_threads)
+    console = Console(stderr=True)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    try:
+        with open_session(zopts) as session, Learner(cfg, session) as learner:
+            where = f"resumed from {learner.resumed_from}" if learner.resumed_from else "new run"
+            console.print(
+                f"learner run={cfg.run} algo={learner.dqn_cfg.algo} env={cfg.env_id} ({where})"
+            )
+            worker = threading.Thread(target=learner.run, args=(stop,), name="learner")
+            worker.start()
+            while worker.is_alive():
+                worker.join(STATUS_EVERY_S)
+                console.print(status_line(learner.stats.frozen))
+            stop.set()
+            console.print(f"stopping: last checkpoint into {learner.ckpt_dir}")
+        console.print(f"resume with: oda learner --resume {cfg.run}")
+        return 0
+    except (LearnerError, EnvSpecError, ZenohSetupError) as exc:
+        console.print(f"oda learner: {exc}")
+        return 2
