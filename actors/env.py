@@ -154,11 +154,12 @@ class UavNavEnv(gym.Env):
         )
         out = (pts[:, 0] < 0) | (pts[:, 0] > ARENA_LENGTH_M) | (np.abs(pts[:, 1]) > HALF_WIDTH_M)
         goal = np.hypot(pts[:, 0] - self.goal[0], pts[:, 1] - self.goal[1]) <= GOAL_RADIUS_M
-        for k in range(1, len(pts)):  # sample 0 is the current pose, already checked
-            for name, flags in (("collision", hit), ("out_of_bounds", out), ("goal", goal)):
-                if flags[k]:
-                    return name, k
-        return None, len(pts) - 1
+        flags = np.stack([hit, out, goal])[:, 1:]  # [3, K−1]; sample 0 is the current pose
+        ended = flags.any(axis=0)
+        if not ended.any():
+            return None, len(pts) - 1
+        k = int(np.argmax(ended))  # the earliest; at one sample collision beats the rest
+        return ("collision", "out_of_bounds", "goal")[int(np.argmax(flags[:, k]))], k + 1
 
     def _advance_columns(self, dt: float) -> None:
         """Move the dynamic scene's columns; they bounce inside x ∈ [5, 25], |y| < 7 − r."""
@@ -176,8 +177,10 @@ class UavNavEnv(gym.Env):
 
     # ---- observation ---------------------------------------------------------------
     def _observe_frame(self) -> tuple[np.ndarray, np.ndarray]:
-        rgb, depth_m = self.camera.render(self.x, self.y, self.yaw)
-        return (quantize(depth_m) if self.obs_mode == "depth" else rgb), depth_m
+        if self.obs_mode == "depth":
+            depth_m = self.camera.render_depth(self.x, self.y, self.yaw)
+            return quantize(depth_m), depth_m
+        return self.camera.render(self.x, self.y, self.yaw)
 
     def _goal_distance(self) -> float:
         return float(math.hypot(self.goal[0] - self.x, self.goal[1] - self.y))

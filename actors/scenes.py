@@ -101,19 +101,30 @@ def _count(dens: float) -> int:
 
 
 def _random_columns(rng, dens, start, goal, moving: bool) -> list[Column]:
-    """Uniform positions by rejection: surfaces ≥ 1.2 m apart, so a gap is never a trap."""
-    columns: list[Column] = []
-    for _ in range(_count(dens) * 30):
-        if len(columns) >= _count(dens):
-            break
-        r = float(rng.choice(COLUMN_RADII_M))
-        x = float(rng.uniform(START_X_M + 1.0, GOAL_X_M - 1.0))
-        y = float(rng.uniform(-HALF_WIDTH_M + 1.0, HALF_WIDTH_M - 1.0))
-        vx, vy = rng.uniform(-0.25, 0.25, size=2) if moving else (0.0, 0.0)
-        c = Column(x, y, r, float(vx), float(vy))
-        if _clear_of(c, start, goal) and all(_gap(c, o) >= 1.2 for o in columns):
-            columns.append(c)
-    return columns
+    """Uniform positions by rejection: surfaces ≥ 1.2 m apart, so a gap is never a trap.
+
+    Candidates are drawn in one batch (fast resets) and accepted greedily in order.
+    """
+    want = _count(dens)
+    if want == 0:
+        return []
+    n = want * 30
+    r = np.asarray(COLUMN_RADII_M)[rng.integers(0, len(COLUMN_RADII_M), size=n)]
+    x = rng.uniform(START_X_M + 1.0, GOAL_X_M - 1.0, size=n)
+    y = rng.uniform(-HALF_WIDTH_M + 1.0, HALF_WIDTH_M - 1.0, size=n)
+    v = rng.uniform(-0.25, 0.25, size=(n, 2)) if moving else np.zeros((n, 2))
+    clear = np.ones(n, bool)
+    for px, py in (start[:2], goal):
+        clear &= np.hypot(x - px, y - py) - r >= CLEAR_RADIUS_M
+    kept: list[Column] = []
+    xs, ys, rs, vs = x.tolist(), y.tolist(), r.tolist(), v.tolist()  # plain floats: fast loop
+    for i in np.flatnonzero(clear).tolist():
+        c = Column(xs[i], ys[i], rs[i], vs[i][0], vs[i][1])
+        if all(_gap(c, o) >= 1.2 for o in kept):
+            kept.append(c)
+            if len(kept) == want:
+                break
+    return kept
 
 
 def _grid_columns(rng, dens) -> list[Column]:

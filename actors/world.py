@@ -153,16 +153,14 @@ class World:
 
     def place(self, layout: Layout, rng: np.random.Generator | None = None) -> None:
         """Show `layout`; with `rng`, also draw textures and lighting for this episode."""
-        for key, body in self._in_use:  # park everything, then hand bodies out again
+        before = {b for _, b in self._in_use}
+        for key, body in self._in_use:  # return everything, then hand bodies out again
             self._pool[key].append(body)
         self._in_use = []
         self.column_bodies = [self._place_column(c) for c in layout.columns]
         wall_bodies = [self._place_wall(w) for w in layout.walls]
-        used = {b for _, b in self._in_use}
-        for free in self._pool.values():
-            for body in free:
-                if body not in used:
-                    self._move(body, _PARK, 0.0)
+        for body in before - {b for _, b in self._in_use}:  # shown last time, not now
+            self._move(body, _PARK, 0.0)
         if rng is not None:
             self._dress(rng, wall_bodies)
 
