@@ -1,0 +1,310 @@
+"""Chaos on one machine: kill, restart and flood a real oda run, and count what survives.
+
+    .venv/bin/python bench/chaos.py [--actors 2] [--out docs/chaos.json]
+
+Real processes (`oda router`, `oda learner`, `oda depthsvc`, `oda actor --depth svc`),
+all Zenoh clients of the router on loopback, so that any of them can die and come back.
+Once the learner trains, in order:
+
+1. flood: malformed messages on every key (exp, episodes, weights, ack, depth queries,
+   metrics queries): garbage bytes, msgpack that is not a map, wrong version or kind,
+   missing fields, wrong dtypes and shapes, non-finite numbers, weights whose data is not
+   safetensors. Every receiver must count and drop them, and keep working;
+2. an actor SIGKILLed at random and restarted under the same name (as a supervisor with a
+   fixed identity would);
+3. the learner SIGKILLed and resumed from its latest checkpoint (`--resume`);
+4. the depth service restarted;
+5. another actor SIGKILLed and restarted.
+
+Then every component's metrics are read (`oda metrics` does the same query), the learner
+is stopped cleanly, and its last checkpoint is loaded back (replay buffer included) and
+sampled. Prints a table; writes docs/chaos.json (figures in docs/RELIABILITY.md).
+No access control here on purpose: the flood must reach every receiver.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import random
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import msgpack
+import numpy as np
+import zenoh
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from common import keys, wire  # noqa: E402
+from common.metrics import collect_metrics  # noqa: E402
+from common.zenoh_setup import ZenohOptions, build_config  # noqa: E402
+
+RUN = "chaos"
+LEARNER_ARGS = ["--capacity", "4000", "--min-fill", "200", "--batch-size", "16",
+                "--checkpoint-every", "8", "--weights-every", "10"]  # fmt: skip
+
+
+class Cluster:
+    """The run's processes, each restartable; logs in `tmp`."""
+
+    def __init__(self, tmp: Path, endpoint: str) -> None:
+        self.tmp, self.endpoint, self.procs = tmp, endpoint, {}
+
+    def start(self, name: str, argv: list[str]) -> subprocess.Popen:
+        log = open(self.tmp / f"{name}.log", "a")  # noqa: SIM115 (the process owns it)
+        cmd = ["nice", "-n", "10", sys.executable, "-m", "common.cli", *argv]
+        self.procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
+        return self.procs[name]
+
+    def client_args(self) -> list[str]:
+        return ["--run", RUN, "--mode", "client", "--connect", self.endpoint]
+
+    def learner(self, resume: bool) -> None:
+        extra = ["--resume", RUN] if resume else []
+        self.start("learner", ["learner", *self.client_args(), "--runs-dir", str(self.tmp / "runs"),
+                               "--connect-timeout", "30", *LEARNER_ARGS, *extra])  # fmt: skip
+
+    def depthsvc(self) -> None:
+        self.start("depthsvc", ["depthsvc", *self.client_args(), "--replica", "r0"])
+
+    def actor(self, name: str) -> None:
+        self.start(name, ["actor", *self.client_args(), "--name", name, "--depth", "svc",
+                          "--connect-timeout", "30"])  # fmt: skip
+
+    def kill(self, name: str, sig: str = "KILL") -> float:
+        proc = self.procs[name]
+        t0 = time.monotonic()
+        proc.send_signal(9 if sig == "KILL" else 15)
+        proc.wait(60)
+        return time.monotonic() - t0
+
+    def stop_all(self) -> None:
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                proc.terminate()
+        for proc in self.procs.values():
+            try:
+                proc.wait(60)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+
+
+def malformed_exp(actor: str) -> list[tuple[str, bytes]]:
+    """Experience chunks broken in every way the wire format checks for."""
+    n = 4
+    good = wire.ExpChunk(
+        actor=actor, seq=10**6, policy_version=0,
+        frames=np.zeros((n, 120, 160), np.uint8), vecs=np.zeros((n, 4), np.float32),
+        first=np.zeros(n, bool), actions=np.zeros(n, np.int64), rewards=np.zeros(n, np.float32),
+        terminated=np.zeros(n, bool), truncated=np.zeros(n, bool),
+    )  # fmt: skip
+    base = msgpack.unpackb(wire.encode(good))
+    variants = {
+        "garbage": random.randbytes(200),
+        "not_a_map": msgpack.packb([1, 2, 3]),
+        "bad_version": msgpack.packb(base | {"v": 99}),
+        "bad_kind": msgpack.packb(base | {"kind": "nope"}),
+        "missing_field": msgpack.packb({k: v for k, v in base.items() if k != "rewards"}),
+        "bad_dtype": msgpack.packb(base | {"rewards": base["rewards"] | {"dtype": "float64"}}),
+        "bad_size": msgpack.packb(base | {"frames": base["frames"] | {"shape": [n, 120, 161]}}),
+        "non_finite": msgpack.packb(
+            base | {"rewards": wire.pack_array(np.full(n, np.nan, np.float32))}
+        ),
+        "wrong_frame_shape": msgpack.packb(
+            base | {"frames": wire.pack_array(np.zeros((n, 7), np.uint8))}
+        ),
+    }
+    return list(variants.items())
+
+
+def flood(session: zenoh.Session, actors: list[str], rounds: int) -> dict[str, int]:
+    """Put / query malformed messages on every key; returns how many were sent, by key."""
+    sent: dict[str, int] = {}
+    bad_weights = msgpack.packb({"v": 1, "kind": "weights", "version": 10**9, "algo": "dqn",
+                                 "net": {}, "step": 0, "data": b"not safetensors"})  # fmt: skip
+    junk = [random.randbytes(64), msgpack.packb("str"), msgpack.packb({"v": 1, "kind": "ack"})]
+    for _ in range(rounds):
+        for actor in [*actors, "intruder"]:
+            for _variant, payload in malformed_exp(actor):
+                session.put(keys.exp(RUN, actor), payload)
+                sent["exp"] = sent.get("exp", 0) + 1
+            for payload in junk:
+                session.put(keys.episodes(RUN, actor), payload)
+                session.put(keys.ack(RUN, actor), payload)
+                sent["episodes"] = sent.get("episodes", 0) + 1
+                sent["ack"] = sent.get("ack", 0) + 1
+        for payload in [bad_weights, *junk]:
+            session.put(keys.weights(RUN), payload)
+            sent["weights"] = sent.get("weights", 0) + 1
+        for payload in junk:
+            list(session.get(keys.depth_all(RUN), payload=payload, timeout=1.0))
+            list(session.get(keys.metrics_all(RUN), payload=payload, timeout=1.0))
+            sent["depth_query"] = sent.get("depth_query", 0) + 1
+            sent["metrics_query"] = sent.get("metrics_query", 0) + 1
+    return sent
+
+
+def metrics_of(session: zenoh.Session) -> dict[str, dict]:
+    return {f"{c.role}/{c.ident}": c.values for c in collect_metrics(session, RUN, timeout_s=3.0)}
+
+
+def wait_for(predicate, timeout_s: float, poll_s: float = 0.5) -> float | None:
+    """Seconds until `predicate()` held, or None after `timeout_s`."""
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout_s:
+        if predicate():
+            return time.monotonic() - t0
+        time.sleep(poll_s)
+    return None
+
+
+WATCH = ("reject", "error", "lost", "dup", "fail", "timeout", "drop", "resend", "overload")
+
+
+def counters_delta(before: dict[str, dict], after: dict[str, dict]) -> dict[str, dict]:
+    """Per component, how much each fault-related counter grew (names containing WATCH)."""
+    out = {}
+    for comp, values in after.items():
+        old = before.get(comp, {})
+        grew = {
+            k: v - old.get(k, 0)
+            for k, v in values.items()
+            if isinstance(v, int | float) and any(w in k for w in WATCH) and v != old.get(k, 0)
+        }
+        if grew:
+            out[comp] = grew
+    return out
+
+
+def learner_value(session: zenoh.Session, key: str) -> float:
+    m = metrics_of(session)
+    vals = [v.get(key) for c, v in m.items() if c.startswith("learner/")]
+    return float(vals[0]) if vals and vals[0] is not None else -1.0
+
+
+def phase(report: dict, name: str, session: zenoh.Session, action) -> None:
+    """Run one fault, and record what the counters did and whether training went on."""
+    before = metrics_of(session)
+    t0 = time.monotonic()
+    detail = action() or {}
+    updates0 = learner_value(session, "updates")
+    recovered = wait_for(lambda: learner_value(session, "updates") > updates0 + 5, 120)
+    after = metrics_of(session)
+    report[name] = {
+        **detail,
+        "seconds": round(time.monotonic() - t0, 1),
+        "training_resumed_after_s": None if recovered is None else round(recovered, 1),
+        "counters": counters_delta(before, after),
+        "components_answering": sorted(after),
+    }
+    print(f"[chaos] {name}: {json.dumps(report[name])[:400]}", flush=True)
+
+
+def verify_checkpoint(runs: Path) -> dict:
+    """Load the learner's latest checkpoint back, replay included, and sample from it."""
+    from learner.checkpoint import latest_checkpoint, load_checkpoint
+
+    path = latest_checkpoint(runs / RUN / "checkpoints")
+    if path is None:
+        return {"ok": False, "why": "no checkpoint"}
+    loaded = load_checkpoint(path, with_replay=True)
+    replay = loaded.replay
+    batch = replay.sample(16) if replay is not None and replay.size > 0 else None
+    finite = all(np.isfinite(t.float()).all().item() for t in loaded.model.values())
+    return {
+        "ok": bool(batch is not None and finite),
+        "path": str(path.name),
+        "replay_size": None if replay is None else int(replay.size),
+        "model_tensors": len(loaded.model),
+        "model_finite": finite,
+        "state_counters": {k: loaded.state.get(k) for k in ("updates", "inserted", "version")},
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--actors", type=int, default=2, help="Actor processes.")
+    ap.add_argument("--flood-rounds", type=int, default=30, help="Rounds of malformed messages.")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "chaos.json")
+    args = ap.parse_args()
+    random.seed(args.seed)
+    tmp = Path(tempfile.mkdtemp(prefix="oda-chaos-"))
+    from common.zenoh_setup import free_port
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    cluster = Cluster(tmp, endpoint)
+    cluster.start("router", ["router", "--listen", endpoint])
+    actors = [f"actor-{i}" for i in range(args.actors)]
+    cluster.depthsvc()
+    cluster.learner(resume=False)
+    for a in actors:
+        cluster.actor(a)
+    conf = build_config(ZenohOptions(mode="client", connect=(endpoint,), connect_timeout_s=30))
+    report: dict = {"command": "python bench/chaos.py " + " ".join(sys.argv[1:]), "logs": str(tmp)}
+    t_start = time.monotonic()
+    with zenoh.open(conf) as session:
+        try:
+            warm = wait_for(lambda: learner_value(session, "updates") > 20, 600)
+            report["warm_up_s"] = None if warm is None else round(warm, 1)
+            if warm is None:
+                raise SystemExit(f"the learner never trained; logs in {tmp}")
+            phase(
+                report,
+                "flood",
+                session,
+                lambda: {"sent": flood(session, actors, args.flood_rounds)},
+            )
+
+            def kill_actor() -> dict:
+                victim = random.choice(actors)
+                cluster.kill(victim)
+                time.sleep(2.0)
+                cluster.actor(victim)
+                return {"victim": victim, "restarted_as": victim}
+
+            phase(report, "actor_sigkill", session, kill_actor)
+
+            def kill_learner() -> dict:
+                wait_for(lambda: (tmp / "runs" / RUN / "checkpoints").exists(), 60)
+                at_kill = {k: learner_value(session, k) for k in ("updates", "inserts")}
+                cluster.kill("learner")
+                time.sleep(2.0)
+                cluster.learner(resume=True)
+                back = wait_for(lambda: learner_value(session, "updates") >= 0, 120)
+                resumed = {k: learner_value(session, k) for k in ("updates", "inserts")}
+                return {"at_kill": at_kill, "at_resume": resumed,
+                        "learner_back_after_s": None if back is None else round(back + 2.0, 1)}  # fmt: skip
+
+            phase(report, "learner_sigkill_resume", session, kill_learner)
+
+            def restart_depth() -> dict:
+                took = cluster.kill("depthsvc", "TERM")
+                cluster.depthsvc()
+                return {"stop_s": round(took, 2)}
+
+            phase(report, "depthsvc_restart", session, restart_depth)
+            phase(report, "actor_sigkill_2", session, kill_actor)
+            report["alive_before_stop"] = {n: p.poll() is None for n, p in cluster.procs.items()}
+            report["final_metrics"] = metrics_of(session)
+        finally:
+            cluster.stop_all()
+    report["exit_codes"] = {n: p.returncode for n, p in cluster.procs.items()}
+    report["checkpoint"] = verify_checkpoint(tmp / "runs")
+    report["total_s"] = round(time.monotonic() - t_start, 1)
+    args.out.write_text(json.dumps(report, indent=2, default=str) + "\n")
+    print(
+        json.dumps(
+            {k: report[k] for k in ("alive_before_stop", "exit_codes", "checkpoint")}, indent=1
+        )
+    )
+    print(f"wrote {args.out}; logs in {tmp}")
+
+
+if __name__ == "__main__":
+    main()
