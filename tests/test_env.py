@@ -101,3 +101,60 @@ def test_goal_vector_geometry(env):
     theta = math.atan2(gy - u.y, gx - u.x) - u.yaw
     assert obs["goal"][2] == pytest.approx(d, abs=1e-4)
     assert obs["goal"][3] == pytest.approx(theta, abs=1e-5)
+
+
+def test_module_form_id_for_worker_processes():
+    e = gym.make("actors.env:oda/UavNav-v0", scene="crowded")
+    obs, _ = e.reset(seed=0)
+    assert obs["depth"].shape == (4, 120, 160)
+    assert e.spec.max_episode_steps == 80
+    e.close()
+
+
+def test_top_view_render_shows_obstacles_goal_and_trajectory():
+    e = UavNavEnv(scene="random", render_mode="rgb_array")
+    e.reset(seed=0)
+    first = e.render()
+    for _ in range(5):
+        e.step(2)
+    later = e.render()
+    assert first.shape == later.shape and first.dtype == np.uint8 and first.ndim == 3
+    from actors.topview import COLUMN, GOAL, PATH
+
+    for colour in (COLUMN, GOAL):
+        assert np.all(first == colour, axis=-1).any()
+    assert np.all(later == PATH, axis=-1).sum() > np.all(first == PATH, axis=-1).sum()
+    e.close()
+    check_env(gym.make(actors.ENV_ID, scene="crowded", render_mode="rgb_array").unwrapped)
+
+
+def test_reset_reuses_pooled_bodies():
+    e = UavNavEnv(scene="train")
+    for seed in range(30):
+        e.reset(seed=seed)
+    bodies = e.world.body_count
+    assert bodies < 60  # 18 columns, 4 walls a layout: reused, not one set per reset
+    for seed in range(30):
+        e.reset(seed=seed)
+    assert e.world.body_count == bodies  # layouts seen before need no new body
+    e.close()
+
+
+def test_appearance_is_random_per_episode_and_reproducible():
+    e = UavNavEnv(scene="random", obs_mode="rgb")
+    a, _ = e.reset(seed=5)
+    b, _ = e.reset(seed=6)
+    c, _ = e.reset(seed=5)
+    assert np.array_equal(a["rgb"], c["rgb"]) and not np.array_equal(a["rgb"], b["rgb"])
+    e.close()
+    f = UavNavEnv(scene="random", obs_mode="rgb", texture_seed=1)
+    d, _ = f.reset(seed=5)
+    assert not np.array_equal(a["rgb"], d["rgb"])  # another texture bank, same layout
+    f.close()
+
+
+def test_bad_constructor_arguments_name_the_value():
+    with pytest.raises(ValueError, match="'lidar'"):
+        UavNavEnv(obs_mode="lidar")
+    with pytest.raises(ValueError, match="'human'"):
+        UavNavEnv(render_mode="human")
