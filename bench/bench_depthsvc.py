@@ -26,6 +26,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import psutil
 import torch
 import zenoh
 from rich.console import Console
@@ -39,13 +40,18 @@ from common.depth_codec import quantize  # noqa: E402
 from common.frame_stack import FrameStack  # noqa: E402
 from common.qnet import build_qnet, uav_net_config  # noqa: E402
 from common.zenoh_setup import ZenohOptions, build_config, free_port, loopback  # noqa: E402
-from depthsvc.checkpoint import DepthMeta, save_model  # noqa: E402
+from depthsvc.checkpoint import DepthMeta, read_meta, save_model  # noqa: E402
 from depthsvc.networks import DepthNet, DepthNetConfig  # noqa: E402
 from depthsvc.predictor import SHIPPED_WEIGHTS, DepthPredictor  # noqa: E402
+from depthsvc.service_cli import (  # noqa: E402
+    DEFAULT_MAX_BATCH,
+    DEFAULT_MAX_DELAY_MS,
+    DEFAULT_QUEUE_SIZE,
+)
 
 RUN = "bench-depthsvc"
 LEVELS = (1, 4, 8, 16)
-MAX_BATCH, MAX_DELAY_MS, QUEUE = 16, 2.0, 64
+MAX_BATCH, MAX_DELAY_MS, QUEUE = DEFAULT_MAX_BATCH, DEFAULT_MAX_DELAY_MS, DEFAULT_QUEUE_SIZE
 OUT = REPO / "docs" / "bench_depthsvc.json"
 
 
@@ -69,28 +75,60 @@ def raw_throughput(
     """Frames/s and ms per batch of `predict` on one stacked batch of `batch` frames."""
     x = frames[:batch]  # [batch, 120, 160, 3]
     predictor.predict(x)  # warm-up
-    n, t0 = 0, time.perf_counter()
+    n, t0, cpu0 = 0, time.perf_counter(), time.thread_time()
     while time.perf_counter() - t0 < seconds:
         predictor.predict(x)
         n += 1
-    dt = (time.perf_counter() - t0) / n
-    return {"batch_ms": dt * 1000.0, "fps": batch / dt}
+    dt, cpu = (time.perf_counter() - t0) / n, (time.thread_time() - cpu0) / n
+    return {"batch_ms": dt * 1000.0, "fps": batch / dt, "cpu_fps": batch / cpu}
 
 
-def raw_beside(
-    predictor: DepthPredictor, frames: np.ndarray, batch: int, seconds: float, service_level
-) -> tuple[dict, dict]:
+class RawWorker:
+    """`raw_throughput` in a process of its own, started like the service: the two then
+    compete for the shared CPUs on equal terms (one process each, torch threads 1)."""
+
+    def __init__(self, checkpoint: Path) -> None:
+        argv = [sys.executable, __file__, "--raw-worker", "--checkpoint", str(checkpoint)]
+        env = {**os.environ, "OMP_NUM_THREADS": "1"}
+        self.proc = subprocess.Popen(
+            argv, cwd=REPO, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env
+        )
+
+    def measure(self, batch: int, seconds: float) -> dict:
+        self.proc.stdin.write(f"{batch} {seconds}\n")
+        self.proc.stdin.flush()
+        return json.loads(self.proc.stdout.readline())
+
+    def close(self) -> None:
+        self.proc.stdin.close()
+        self.proc.wait(10)
+
+
+def serve_raw(checkpoint: str) -> None:
+    """The raw worker's loop: read `batch seconds`, answer one JSON line."""
+    predictor = DepthPredictor.load(checkpoint, torch_threads=1)
+    frames = np.random.default_rng(0).integers(0, 256, (32, 120, 160, 3), dtype=np.uint8)
+    for line in sys.stdin:
+        batch, seconds = line.split()
+        print(json.dumps(raw_throughput(predictor, frames, int(batch), float(seconds))), flush=True)
+
+
+def raw_beside(raw: RawWorker, batch: int, seconds: float, service_level) -> tuple[dict, dict]:
     """Raw throughput measured just before and just after a service level, averaged: the
     machine is shared, so the two are compared under the same load."""
-    before = raw_throughput(predictor, frames, batch, seconds / 2)
+    before = raw.measure(batch, seconds / 2)
     level = service_level()
-    after = raw_throughput(predictor, frames, batch, seconds / 2)
+    after = raw.measure(batch, seconds / 2)
     ms = (before["batch_ms"] + after["batch_ms"]) / 2
-    return {"batch_ms": ms, "fps": batch / ms * 1000.0}, level  # fmt: skip
+    cpu_fps = (before["cpu_fps"] + after["cpu_fps"]) / 2
+    return {"batch_ms": ms, "fps": batch / ms * 1000.0, "cpu_fps": cpu_fps}, level
 
 
-def closed_loop(sessions: list, frames: np.ndarray, clients: int, seconds: float) -> dict:
-    """`clients` threads, each asking for its next frame as soon as its reply lands."""
+def closed_loop(
+    sessions: list, frames: np.ndarray, clients: int, seconds: float, service: psutil.Process
+) -> dict:
+    """`clients` threads, each asking for its next frame as soon as its reply lands; also
+    the service process's CPU seconds over the window (frames per CPU-second)."""
     latencies: list[list[float]] = [[] for _ in range(clients)]
     errors = [0] * clients
     start, stop = threading.Barrier(clients + 1), threading.Event()
@@ -112,16 +150,17 @@ def closed_loop(sessions: list, frames: np.ndarray, clients: int, seconds: float
     for t in threads:
         t.start()
     start.wait()
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), sum(service.cpu_times()[:2])
     time.sleep(seconds)  # the measurement window (benchmark, not a synchronisation)
     stop.set()
-    elapsed = time.perf_counter() - t0
+    elapsed, svc_cpu = time.perf_counter() - t0, sum(service.cpu_times()[:2]) - cpu0
     for t in threads:
         t.join(30)
     lat = np.concatenate([np.asarray(x) for x in latencies])
     return {
         "clients": clients,
         "fps": lat.size / elapsed,
+        "cpu_fps": lat.size / max(svc_cpu, 1e-9),
         "p50_ms": float(np.percentile(lat, 50)),
         "p99_ms": float(np.percentile(lat, 99)),
         "errors": sum(errors),
@@ -169,16 +208,22 @@ def start_service(checkpoint: Path, endpoint: str, log: Path) -> subprocess.Pope
 def verdicts(raw: dict, levels: list[dict]) -> dict:
     sat = levels[-1]
     ratio = sat["fps"] / raw[sat["clients"]]["fps"]
+    cpu_ratio = sat["cpu_fps"] / raw[sat["clients"]]["cpu_fps"]
     p99_ok = all(
         lv["p99_ms"] <= MAX_DELAY_MS + 2 * raw[min(lv["clients"], MAX_BATCH)]["batch_ms"]
         for lv in levels
     )
-    return {"saturation_ratio": ratio, "saturation_ok": ratio >= 0.9, "p99_ok": p99_ok}
+    return {
+        "saturation_ratio": ratio,
+        "saturation_ok": ratio >= 0.9,
+        "saturation_cpu_ratio": cpu_ratio,
+        "p99_ok": p99_ok,
+    }
 
 
 def print_table(raw: dict, levels: list[dict], decision: dict, verdict: dict) -> None:
     table = Table(title="depth service vs raw model (one run)")
-    for col in ("clients / batch", "raw fps", "raw ms/batch", "svc fps", "ratio",
+    for col in ("clients / batch", "raw fps", "raw ms/batch", "svc fps", "ratio", "cpu ratio",
                 "p50 ms", "p99 ms", "p99 bound ms", "mean batch"):  # fmt: skip
         table.add_column(col, justify="right")
     for lv in levels:
@@ -186,13 +231,15 @@ def print_table(raw: dict, levels: list[dict], decision: dict, verdict: dict) ->
         bound = MAX_DELAY_MS + 2 * r["batch_ms"]
         table.add_row(
             str(lv["clients"]), f"{r['fps']:.0f}", f"{r['batch_ms']:.1f}", f"{lv['fps']:.0f}",
-            f"{lv['fps'] / r['fps']:.2f}", f"{lv['p50_ms']:.1f}", f"{lv['p99_ms']:.1f}",
+            f"{lv['fps'] / r['fps']:.2f}", f"{lv['cpu_fps'] / r['cpu_fps']:.2f}",
+            f"{lv['p50_ms']:.1f}", f"{lv['p99_ms']:.1f}",
             f"{bound:.1f}", f"{lv['batch_size_mean']:.1f}",
         )  # fmt: skip
     console = Console(width=120)
     console.print(table)
     console.print(
-        f"saturation ratio {verdict['saturation_ratio']:.2f} (≥ 0.9: {verdict['saturation_ok']}), "
+        f"saturation ratio {verdict['saturation_ratio']:.2f} (≥ 0.9: {verdict['saturation_ok']}; "
+        f"per CPU-second {verdict['saturation_cpu_ratio']:.2f}), "
         f"p99 within bound at every level: {verdict['p99_ok']}; decision frequency "
         f"{decision['hz']:.0f} Hz (≥ 100: {decision['hz'] >= 100})"
     )
@@ -203,17 +250,23 @@ def main() -> None:
     ap.add_argument("--checkpoint", help="depth checkpoint (default: shipped, else random-init)")
     ap.add_argument("--seconds", type=float, default=4.0, help="measurement window per level")
     ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument("--raw-worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.raw_worker:
+        return serve_raw(args.checkpoint)
     torch.set_num_threads(1)
+    load_at_start = os.getloadavg()[0]  # the machine is shared: say how busy it was
     rng = np.random.default_rng(0)
     frames = rng.integers(0, 256, (32, 120, 160, 3), dtype=np.uint8)
     with tempfile.TemporaryDirectory() as tmp:
         checkpoint, origin = model_checkpoint(args.checkpoint, Path(tmp))
-        predictor = DepthPredictor.load(checkpoint, torch_threads=1)
+        version = read_meta(checkpoint).version
         endpoint = loopback(free_port())
         hub = zenoh.open(build_config(ZenohOptions(listen=(endpoint,))))
         peers = [zenoh.open(build_config(ZenohOptions(connect=(endpoint,)))) for _ in range(2)]
         proc = start_service(checkpoint, endpoint, Path(tmp) / "svc.log")
+        service = psutil.Process(proc.pid)
+        raw_worker = RawWorker(checkpoint)
         try:
             with DepthClient(peers[0], "bench-probe", DepthClientConfig(RUN)) as probe:
                 if not probe.wait_for_replica(120):
@@ -222,8 +275,8 @@ def main() -> None:
             for clients in LEVELS:
                 before = service_metrics(peers[0])
                 raw[clients], lv = raw_beside(
-                    predictor, frames, min(clients, MAX_BATCH), args.seconds,
-                    lambda c=clients: closed_loop(peers, frames, c, args.seconds),
+                    raw_worker, min(clients, MAX_BATCH), args.seconds,
+                    lambda c=clients: closed_loop(peers, frames, c, args.seconds, service),
                 )  # fmt: skip
                 after = service_metrics(peers[0])
                 batches = after["batches"] - before.get("batches", 0)
@@ -232,6 +285,7 @@ def main() -> None:
                 levels.append(lv)
             decision = decision_frequency(peers[0], frames, args.seconds)
         finally:
+            raw_worker.close()
             proc.terminate()
             proc.wait(10)
             for s in (*peers, hub):
@@ -241,7 +295,8 @@ def main() -> None:
     doc = {
         "command": "python bench/bench_depthsvc.py " + " ".join(sys.argv[1:]),
         "machine": f"{platform.machine()} {os.cpu_count()} vCPU, torch threads 1, CPU",
-        "model": {"checkpoint": origin, "version": predictor.version},
+        "load_avg_1m_at_start": load_at_start,
+        "model": {"checkpoint": origin, "version": version},
         "service": {"max_batch": MAX_BATCH, "max_delay_ms": MAX_DELAY_MS, "queue_size": QUEUE},
         "raw": {str(b): v for b, v in raw.items()},
         "service_levels": levels,

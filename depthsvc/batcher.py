@@ -28,7 +28,7 @@ class BatcherConfig:
 
     max_batch: int = 16
     """Largest number of jobs in one batch (one forward pass)."""
-    max_delay_s: float = 0.005
+    max_delay_s: float = 0.001
     """Longest the oldest job of a batch waits for company before the batch runs."""
     queue_size: int = 64
     """Jobs that may wait; `submit` refuses past it (the caller replies "overloaded")."""

@@ -17,6 +17,13 @@ from common.options import ConnectOpt, ListenOpt, ModeOpt, RunOpt, ThreadsOpt, Z
 
 depthsvc_app = typer.Typer()
 
+# The batching defaults (the benchmark imports them, so it measures what users get). A
+# lone request waits at most 1 ms for company: one actor's decision loop stays ≥ 100 Hz,
+# and under load the batch fills from the backlog anyway (bench/bench_depthsvc.py).
+DEFAULT_MAX_BATCH = 16
+DEFAULT_MAX_DELAY_MS = 1.0
+DEFAULT_QUEUE_SIZE = 64
+
 
 def up_command(run: str, endpoint: str, *extra: str) -> list[str]:
     """The `oda depthsvc` command line `oda up --depth svc` starts (common/up.py `services`)."""
@@ -49,15 +56,15 @@ def depthsvc(
     ] = None,
     max_batch: Annotated[
         int, typer.Option(min=1, max=256, help="Most frames in one forward pass.")
-    ] = 16,
+    ] = DEFAULT_MAX_BATCH,
     max_delay_ms: Annotated[
         float,
         typer.Option(min=0.0, max=1000.0, help="Longest the oldest request waits for company."),
-    ] = 5.0,
+    ] = DEFAULT_MAX_DELAY_MS,
     queue_size: Annotated[
         int,
         typer.Option(min=1, max=100_000, help="Requests that may wait; past it: 'overloaded'."),
-    ] = 64,
+    ] = DEFAULT_QUEUE_SIZE,
     torch_threads: ThreadsOpt = 1,
     zenoh_config: ZenohConfigOpt = None,
     connect: ConnectOpt = None,
