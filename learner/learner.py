@@ -83,6 +83,9 @@ class LearnerConfig:
     """Bytes the inbox holds before it drops."""
     ident: str = "main"
     """This learner's id in metrics/alive keys."""
+    prefault_replay: bool = True
+    """Touch the replay memory at start (see ReplayBuffer.prefault) so a first burst of
+    experience is not slowed by page faults."""
     max_updates: int | None = None
     """Stop after this many updates (tests, benches); None: run until stopped."""
 
@@ -104,6 +107,8 @@ class Learner:
             net = net_config_for_env(cfg.env_id, cfg.dqn.variant.dueling, cfg.frame_stack)
         self.agent = DQNAgent(self.dqn_cfg, net)
         self.replay = (loaded.replay if loaded else None) or self._new_replay(net)
+        if cfg.prefault_replay and not loaded:  # a loaded buffer was written whole already
+            self.replay.prefault()
         if loaded:
             restore_agent(self.agent, loaded)
         self.stats = LearnerStats(

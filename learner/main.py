@@ -44,6 +44,8 @@ def run_learner(cfg: LearnerConfig, zopts, torch_threads: int) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
+    if cfg.prefault_replay and not cfg.resume:
+        console.print(f"allocating the replay buffer ({cfg.dqn.capacity:,} transitions) …")
     try:
         with open_session(zopts) as session, Learner(cfg, session) as learner:
             where = f"resumed from {learner.resumed_from}" if learner.resumed_from else "new run"

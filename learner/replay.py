@@ -98,6 +98,26 @@ class ReplayBuffer:
         self.prev = np.full(cap, -1, dtype=np.int64)
         self.rng = np.random.default_rng(self.seed)
 
+    def prefault(self, block: int = 1024) -> None:
+        """Touch every page of the storage now. np.zeros memory is mapped lazily, and the
+        first write to each 4 KiB page costs a page fault: on some VMs ≈10 µs, i.e. ≈50 µs
+        a 160×120 frame, which would otherwise throttle ingest until the ring is full.
+        Only for a fresh buffer (it writes zeros)."""
+        if self.total:
+            raise ValueError("prefault is for a fresh buffer only")
+        for name in (
+            "frames",
+            "vecs",
+            "actions",
+            "rewards",
+            "terminated",
+            "truncated",
+            "is_transition",
+        ):
+            arr = getattr(self, name)
+            for i in range(0, len(arr), block):
+                arr[i : i + block] = 0
+
     # ---- insertion -------------------------------------------------------------------
     @property
     def size(self) -> int:

@@ -254,3 +254,12 @@ def test_state_round_trip_and_settled_floor():
         b = restored.sample(64)
         check_batch(b, seen)  # only records from before the snapshot, all consistent
         assert not set(decode(b.next_obs)[:, -1].tolist()) & set(seen2)
+
+
+def test_prefault_only_on_a_fresh_buffer():
+    buf = ReplayBuffer(capacity=300, frame_shape=SHAPE)
+    buf.prefault()
+    seen = fill(buf, 2, 100, seed=11)
+    check_batch(buf.sample(64), seen)
+    with pytest.raises(ValueError, match="fresh"):
+        buf.prefault()
