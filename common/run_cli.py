@@ -23,10 +23,12 @@ PassThroughOpt = Annotated[
 
 
 def _depthsvc_command(run: str, endpoint: str) -> list[str]:
-    """The depth service for `oda up --depth svc` (the hook; its owner may refine it)."""
+    """The depth service for `oda up --depth svc`: one replica, the shipped model, one torch
+    thread (it shares the machine with the learner and the actors)."""
     from common.up import oda_command
 
-    return oda_command("depthsvc", "--run", run, "--connect", endpoint)
+    args = ("--run", run, "--replica", "up-0", "--connect", endpoint, "--torch-threads", "1")
+    return oda_command("depthsvc", *args)
 
 
 def up_command(

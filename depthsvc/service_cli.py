@@ -25,14 +25,6 @@ DEFAULT_MAX_DELAY_MS = 1.0
 DEFAULT_QUEUE_SIZE = 64
 
 
-def up_command(run: str, endpoint: str, *extra: str) -> list[str]:
-    """The `oda depthsvc` command line `oda up --depth svc` starts (common/up.py `services`)."""
-    import sys
-
-    args = ["depthsvc", "--run", run, "--replica", "up-0", "--connect", endpoint]
-    return [sys.executable, "-m", "common.cli", *args, "--torch-threads", "1", *extra]
-
-
 def default_replica() -> str:
     """host-pid: unique per process, readable in `oda top`."""
     host = "".join(c if c.isalnum() or c in "-_." else "-" for c in socket.gethostname())

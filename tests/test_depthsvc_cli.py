@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
 from typer.testing import CliRunner
 
-from depthsvc.service_cli import default_replica, depthsvc_app, up_command
+from depthsvc.service_cli import default_replica, depthsvc_app
 
 runner = CliRunner(env={"COLUMNS": "200", "NO_COLOR": "1"})  # error boxes unwrapped
 
@@ -38,9 +39,14 @@ def test_out_of_range_batching_options_are_refused() -> None:
         assert result.exit_code == 2, args
 
 
-def test_up_command_and_default_replica() -> None:
-    cmd = up_command("r1", "tcp/127.0.0.1:7447", "--max-batch", "8")
-    assert cmd[:3] == [sys.executable, "-m", "common.cli"]
-    assert cmd[3:8] == ["depthsvc", "--run", "r1", "--replica", "up-0"]
-    assert "--connect" in cmd and cmd[-2:] == ["--max-batch", "8"]
-    assert default_replica().rsplit("-", 1)[-1].isdigit()
+def test_default_replica_is_host_and_pid() -> None:
+    assert default_replica().rsplit("-", 1)[-1] == str(os.getpid())
+
+
+def test_oda_up_starts_one_depth_replica_on_its_endpoint() -> None:
+    from common.run_cli import _depthsvc_command
+
+    cmd = _depthsvc_command("r1", "tcp/127.0.0.1:7447")
+    assert cmd[:4] == [sys.executable, "-m", "common.cli", "depthsvc"]
+    for opt, value in (("--run", "r1"), ("--connect", "tcp/127.0.0.1:7447"), ("--replica", "up-0")):
+        assert cmd[cmd.index(opt) + 1] == value
