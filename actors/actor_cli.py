@@ -190,14 +190,15 @@ def _run_one(cfg, zopts, torch_threads: int) -> None:
         with open_session(zopts) as session:
             actor = Actor(cfg, session, stop)
             typer.echo(
-                f"actor {actor.name}: {cfg.env_id} ({cfg.depth}) on run {cfg.run!r}", err=True
+                f"actor {actor.name}: {cfg.env_id} ({actor.source.name}) on run {cfg.run!r}",
+                err=True,
             )
             final = actor.run()
     except ZenohSetupError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
     typer.echo(
-        f"actor {final.get('env_steps')} steps, {final.get('episodes')} episodes, "
+        f"actor {actor.name}: {final.get('env_steps')} steps, {final.get('episodes')} episodes, "
         f"chunks acked {final.get('chunks_acked')}/{final.get('chunks_submitted')}",
         err=True,
     )

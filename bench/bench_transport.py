@@ -162,7 +162,9 @@ def main() -> None:
     print(f"{'no transport':24}{result['no_transport_steps_per_s']:>12.1f}")
     print(f"{'transport (Zenoh)':24}{result['transport_steps_per_s']:>12.1f}")
     print(f"{'ratio (target ≥ 0.95)':24}{result['ratio']:>12.3f}   (median of block pairs)")
-    print(f"{'CPU-time ratio':24}{result['cpu_ratio']:>12.3f}   lost chunks: {result['lost_chunks']}")
+    print(
+        f"{'CPU-time ratio':24}{result['cpu_ratio']:>12.3f}   lost chunks: {result['lost_chunks']}"
+    )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
 
