@@ -157,5 +157,6 @@ class PoseNet(nn.Module):
         """target, reference [B,3,H,W] in [0,1] → [B,6] (axis-angle [:3], translation [3:])."""
         x = torch.cat([target, reference], dim=1) - 0.45
         x = self.decoder(self.stages(self.stem(x)))  # [B, 6, h, w]
-        # small outputs at initialisation: training starts near the identity motion
-        return 0.01 * x.mean(dim=(2, 3))
+        # small outputs at initialisation (training starts near the identity motion), but
+        # not Monodepth2's 0.01: at 0.1 a 0.2 rad turn is learnt in far fewer CPU steps
+        return 0.1 * x.mean(dim=(2, 3))

@@ -168,7 +168,7 @@ def load_checkpoint(path: Path, with_replay: bool = True) -> Loaded:
 
 def restore_agent(agent: DQNAgent, loaded: Loaded) -> None:
     """Load θ, θ⁻, Adam state, the update counter and the torch RNG into `agent`."""
-    agent.online.load_state_dict(loaded.model)
+    agent.online.load_state_dict(loaded.model)  # copies onto the agent's device
     agent.target.load_state_dict(loaded.target)
     per_param: dict[int, dict[str, torch.Tensor]] = {}
     for key, tensor in loaded.optimizer.items():

@@ -119,6 +119,9 @@ def learner(
     max_updates: Annotated[
         int | None, typer.Option("--max-updates", min=1, help="Stop after N updates.")
     ] = None,
+    device: Annotated[
+        str, typer.Option("--device", help="torch device for training: cpu, cuda, cuda:N or auto.")
+    ] = "cpu",
     seed: Annotated[int, typer.Option("--seed", help="Seed of init, sampling and torch RNG.")] = 0,
     ident: Annotated[
         str, typer.Option("--id", help="This learner's id in metrics/alive keys.")
@@ -140,6 +143,10 @@ def learner(
             )
         run = resume
     zopts = _zenoh_options(zenoh_config, connect, listen, mode, connect_timeout)
+    if device != "auto" and not device.startswith(("cpu", "cuda")):
+        raise typer.BadParameter(
+            f"{device!r} is not cpu, cuda, cuda:N or auto", param_hint="--device"
+        )
     from learner.dqn import DQNConfig
     from learner.learner import LearnerConfig
 
@@ -150,7 +157,7 @@ def learner(
         loss=loss, grad_clip_norm=grad_clip, weights_every=weights_every, seed=seed,
     )  # fmt: skip
     cfg = LearnerConfig(
-        run=run, env_id=env, runs_dir=runs_dir, dqn=dqn, frame_stack=frame_stack,
+        run=run, env_id=env, runs_dir=runs_dir, dqn=dqn, frame_stack=frame_stack, device=device,
         resume=resume is not None, checkpoint_every_s=checkpoint_every, ident=ident,
         max_updates=max_updates,
     )  # fmt: skip

@@ -119,9 +119,10 @@ def td_loss(q_taken: torch.Tensor, target: torch.Tensor, kind: str) -> torch.Ten
     return F.smooth_l1_loss(q_taken, target)
 
 
-def batch_to_tensors(batch: Batch) -> dict[str, torch.Tensor]:
-    """numpy Batch → tensors (frames stay uint8; the net scales them)."""
-    return {
+def batch_to_tensors(batch: Batch, device: torch.device | str = "cpu") -> dict[str, torch.Tensor]:
+    """numpy Batch → tensors on `device` (frames stay uint8, 4× less to copy; the net
+    scales them)."""
+    tensors = {
         "obs": torch.from_numpy(batch.obs),
         "obs_vec": torch.from_numpy(batch.obs_vec),
         "actions": torch.from_numpy(batch.actions),
@@ -130,6 +131,19 @@ def batch_to_tensors(batch: Batch) -> dict[str, torch.Tensor]:
         "next_vec": torch.from_numpy(batch.next_vec),
         "terminated": torch.from_numpy(batch.terminated),
     }
+    if str(device) == "cpu":
+        return tensors
+    return {k: v.to(device, non_blocking=True) for k, v in tensors.items()}
+
+
+def resolve_device(name: str) -> torch.device:
+    """ "auto": CUDA when available, else CPU; or an explicit torch device name."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        return torch.device(name)
+    except RuntimeError as exc:
+        raise ValueError(f"bad device {name!r}: {exc}") from None
 
 
 @dataclass(frozen=True)
@@ -142,19 +156,20 @@ class DQNAgent:
     """Online net θ, target net θ⁻, optimiser, counters. `update(batch)` is one step of
     lines 13–16 of algs. 4–6."""
 
-    def __init__(self, config: DQNConfig, net_config: dict[str, Any]) -> None:
+    def __init__(self, config: DQNConfig, net_config: dict[str, Any], device: str = "cpu") -> None:
         torch.manual_seed(config.seed)
         self.config = config
+        self.device = resolve_device(device)
         self.net_config = {**net_config, "dueling": config.variant.dueling}
-        self.online: QNetwork = build_qnet(self.net_config)
-        self.target: QNetwork = build_qnet(self.net_config)
+        self.online: QNetwork = build_qnet(self.net_config).to(self.device)
+        self.target: QNetwork = build_qnet(self.net_config).to(self.device)
         self.target.load_state_dict(self.online.state_dict())
         self.target.requires_grad_(False)
         self.optimizer = torch.optim.Adam(self.online.parameters(), lr=config.lr)
         self.updates = 0
 
     def update(self, batch: Batch) -> UpdateStats:
-        cfg, t = self.config, batch_to_tensors(batch)
+        cfg, t = self.config, batch_to_tensors(batch, self.device)
         q = self.online(t["obs"], t["obs_vec"])  # [B, A]
         q_taken = q.gather(1, t["actions"].unsqueeze(1)).squeeze(1)  # [B]
         with torch.no_grad():

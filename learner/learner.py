@@ -58,6 +58,8 @@ class LearnerConfig:
     """Where run folders (checkpoints, episode log, resolved config) live."""
     dqn: DQNConfig = field(default_factory=DQNConfig)
     """The DQN-family hyper-parameters."""
+    device: str = "cpu"
+    """torch device of the learner's networks: cpu, cuda, cuda:1, or auto."""
     frame_stack: int | None = None
     """Frames per stacked observation (None: 4 for the UAV env, 1 otherwise)."""
     resume: bool = False
@@ -105,7 +107,7 @@ class Learner:
         else:
             self.dqn_cfg = cfg.dqn
             net = net_config_for_env(cfg.env_id, cfg.dqn.variant.dueling, cfg.frame_stack)
-        self.agent = DQNAgent(self.dqn_cfg, net)
+        self.agent = DQNAgent(self.dqn_cfg, net, cfg.device)
         self.replay = (loaded.replay if loaded else None) or self._new_replay(net)
         if cfg.prefault_replay and not loaded:  # a loaded buffer was written whole already
             self.replay.prefault()
