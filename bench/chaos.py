@@ -14,7 +14,8 @@ Once the learner trains, in order:
    fixed identity would);
 3. the learner SIGKILLed and resumed from its latest checkpoint (`--resume`);
 4. the depth service restarted;
-5. another actor SIGKILLed and restarted.
+5. another actor SIGKILLed and restarted;
+6. the depth service away for `--outage-s` seconds, then back.
 
 Then every component's metrics are read (`oda metrics` does the same query), the learner
 is stopped cleanly, and its last checkpoint is loaded back (replay buffer included) and
@@ -83,15 +84,24 @@ class Cluster:
         proc.wait(60)
         return time.monotonic() - t0
 
-    def stop_all(self) -> None:
-        for proc in self.procs.values():
+    def stop_all(self) -> dict[str, float]:
+        """SIGTERM in dependency order (actors, learner, depthsvc, router); seconds each took."""
+        order = sorted(
+            self.procs,
+            key=lambda n: ("actor", "learner", "depthsvc", "router").index(n.split("-")[0]),
+        )
+        took = {}
+        for name in order:
+            proc, t0 = self.procs[name], time.monotonic()
             if proc.poll() is None:
                 proc.terminate()
-        for proc in self.procs.values():
             try:
-                proc.wait(60)
+                proc.wait(90)
             except subprocess.TimeoutExpired:
                 proc.kill()
+                proc.wait()
+            took[name] = round(time.monotonic() - t0, 1)
+        return took
 
 
 def malformed_exp(actor: str) -> list[tuple[str, bytes]]:
@@ -163,18 +173,46 @@ def wait_for(predicate, timeout_s: float, poll_s: float = 0.5) -> float | None:
     return None
 
 
-WATCH = ("reject", "error", "lost", "dup", "fail", "timeout", "drop", "resend", "overload")
+WATCH = (
+    "reject",
+    "error",
+    "lost",
+    "dup",
+    "fail",
+    "outage",
+    "drop",
+    "resent",
+    "abandon",
+    "inserts",
+    "chunks",
+)
+
+
+def _flat(values: dict, prefix: str = "") -> dict:
+    """{'acks_rejected': {'bad_kind': 3}} → {'acks_rejected/bad_kind': 3}."""
+    out = {}
+    for k, v in values.items():
+        if isinstance(v, dict):
+            out |= _flat(v, f"{prefix}{k}/")
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
 
 
 def counters_delta(before: dict[str, dict], after: dict[str, dict]) -> dict[str, dict]:
-    """Per component, how much each fault-related counter grew (names containing WATCH)."""
+    """Per component, how much each fault-related counter grew (names containing WATCH;
+    rates left out). A component that restarted in between shows negative growth."""
     out = {}
-    for comp, values in after.items():
-        old = before.get(comp, {})
+    for comp, raw in after.items():
+        values, old = _flat(raw), _flat(before.get(comp, {}))
         grew = {
             k: v - old.get(k, 0)
             for k, v in values.items()
-            if isinstance(v, int | float) and any(w in k for w in WATCH) and v != old.get(k, 0)
+            if isinstance(v, int | float)
+            and not isinstance(v, bool)
+            and "_per_s" not in k
+            and any(w in k for w in WATCH)
+            and v != old.get(k, 0)
         }
         if grew:
             out[comp] = grew
@@ -185,6 +223,11 @@ def learner_value(session: zenoh.Session, key: str) -> float:
     m = metrics_of(session)
     vals = [v.get(key) for c, v in m.items() if c.startswith("learner/")]
     return float(vals[0]) if vals and vals[0] is not None else -1.0
+
+
+def actor_value(session: zenoh.Session, name: str, key: str) -> float:
+    value = metrics_of(session).get(f"actor/{name}", {}).get(key)
+    return float(value) if isinstance(value, int | float) else -1.0
 
 
 def phase(report: dict, name: str, session: zenoh.Session, action) -> None:
@@ -222,7 +265,7 @@ def verify_checkpoint(runs: Path) -> dict:
         "replay_size": None if replay is None else int(replay.size),
         "model_tensors": len(loaded.model),
         "model_finite": finite,
-        "state_counters": {k: loaded.state.get(k) for k in ("updates", "inserted", "version")},
+        "state_counters": loaded.state.get("counters"),
     }
 
 
@@ -231,6 +274,7 @@ def main() -> None:
     ap.add_argument("--actors", type=int, default=2, help="Actor processes.")
     ap.add_argument("--flood-rounds", type=int, default=30, help="Rounds of malformed messages.")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--outage-s", type=float, default=20.0, help="Long depth-service outage.")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "chaos.json")
     args = ap.parse_args()
     random.seed(args.seed)
@@ -266,7 +310,9 @@ def main() -> None:
                 cluster.kill(victim)
                 time.sleep(2.0)
                 cluster.actor(victim)
-                return {"victim": victim, "restarted_as": victim}
+                back = wait_for(lambda: actor_value(session, victim, "chunks_submitted") >= 10, 120)
+                return {"victim": victim, "restarted_as": victim,
+                        "restarted_actor_sent_10_chunks_after_s": back and round(back + 2.0, 1)}  # fmt: skip
 
             phase(report, "actor_sigkill", session, kill_actor)
 
@@ -290,10 +336,19 @@ def main() -> None:
 
             phase(report, "depthsvc_restart", session, restart_depth)
             phase(report, "actor_sigkill_2", session, kill_actor)
+
+            def depth_outage() -> dict:
+                cluster.kill("depthsvc", "TERM")
+                time.sleep(args.outage_s)  # the fault: the depth service away this long
+                alive = {a: cluster.procs[a].poll() is None for a in actors}
+                cluster.depthsvc()
+                return {"outage_s": args.outage_s, "actors_alive_at_end_of_outage": alive}
+
+            phase(report, "depthsvc_long_outage", session, depth_outage)
             report["alive_before_stop"] = {n: p.poll() is None for n, p in cluster.procs.items()}
             report["final_metrics"] = metrics_of(session)
         finally:
-            cluster.stop_all()
+            report["stop_seconds"] = cluster.stop_all()
     report["exit_codes"] = {n: p.returncode for n, p in cluster.procs.items()}
     report["checkpoint"] = verify_checkpoint(tmp / "runs")
     report["total_s"] = round(time.monotonic() - t_start, 1)

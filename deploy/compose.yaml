@@ -44,8 +44,9 @@ services:
 
   actor-0:
     <<: *oda
-    command: ["actor", "--run", "default", "--name", "actor-0", "--depth", "svc",
-              "--zenoh-config", "/etc/oda/actor-0.json5", "--connect", "tls/router:7447"]
+    # A fresh actor id per start (see deploy/README.md): identity actor-0 + a suffix.
+    entrypoint: ["/bin/sh", "-c"]
+    command: ["exec oda actor --run default --name actor-0-$$(date +%s) --depth svc --zenoh-config /etc/oda/actor-0.json5 --connect tls/router:7447"]
     depends_on: [router]
 
 volumes:

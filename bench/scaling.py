@@ -1,0 +1,183 @@
+"""Scale on paper: how many actors one learner, one depth replica and one router serve.
+
+    .venv/bin/python bench/scaling.py        # reads docs/bench_*.json, writes docs/SCALING.md
+
+Every figure comes from a measured JSON in docs/ (the command that made it is quoted);
+a missing one is said to be missing, never invented. Costs are per CPU-second of the
+process that pays them wherever the bench measured CPU time, because the machine that
+measured them is shared (wall-clock rates there understate a dedicated core).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+DOCS = Path(__file__).resolve().parents[1] / "docs"
+
+
+@dataclass(frozen=True)
+class Figure:
+    """One measured number and where it came from."""
+
+    value: float | None
+    source: str
+
+    def fmt(self, spec: str = ",.0f") -> str:
+        return "not measured yet" if self.value is None else format(self.value, spec)
+
+
+def _load(name: str) -> dict | None:
+    path = DOCS / f"bench_{name}.json"
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+def _get(doc: dict | None, *path, default=None):
+    for part in path:
+        if not isinstance(doc, dict | list):
+            return default
+        try:
+            doc = doc[part]
+        except (KeyError, IndexError, TypeError):
+            return default
+    return doc
+
+
+def actor_rate() -> Figure:
+    """Env steps per actor-CPU-second, in the order of preference: with the depth service
+    (what a deployed actor does), with transport, the bare env."""
+    svc = _load("depthsvc")
+    if (hz := _get(svc, "decision", "hz")) is not None:
+        return Figure(hz, "bench_depthsvc.json decision.hz (RGB → depth service → Q-net → action)")
+    tr = _load("transport")
+    if (v := _get(tr, "transport_steps_per_s")) is not None:
+        return Figure(v, "bench_transport.json transport_steps_per_s")
+    env = _load("env")
+    if (ms := _get(env, "step_rate", "env_step_cpu_ms")) is not None:
+        return Figure(1000.0 / ms, "bench_env.json step_rate.env_step_cpu_ms")
+    return Figure(None, "bench_depthsvc / bench_transport / bench_env")
+
+
+def wire_bytes_per_transition() -> Figure:
+    ing = _load("ingest")
+    if ing and ing.get("chunk_bytes") and ing.get("records_per_chunk"):
+        return Figure(
+            ing["chunk_bytes"] / ing["records_per_chunk"],
+            "bench_ingest.json chunk_bytes / records_per_chunk",
+        )
+    rep = _load("replay")
+    return Figure(_get(rep, "bytes_per_transition"), "bench_replay.json bytes_per_transition")
+
+
+def learner_ingest() -> Figure:
+    return Figure(
+        _get(_load("ingest"), "transitions_per_learner_cpu_s"),
+        "bench_ingest.json transitions_per_learner_cpu_s",
+    )
+
+
+def learner_updates() -> Figure:
+    doc = _load("learner")
+    return Figure(
+        _get(doc, "updates_per_cpu_s") or _get(doc, "updates_per_s"),
+        "bench_learner.json updates_per_(cpu_)s",
+    )
+
+
+def depth_replica() -> Figure:
+    """Frames per CPU-second of one replica at its most loaded measured level."""
+    levels = _get(_load("depthsvc"), "service_levels") or []
+    if isinstance(levels, dict):
+        levels = list(levels.values())
+    best = max(levels, key=lambda lv: lv.get("clients", 0), default=None)
+    if best is None:
+        return Figure(None, "bench_depthsvc.json service_levels")
+    value = best.get("cpu_fps") or best.get("fps")
+    return Figure(
+        value, f"bench_depthsvc.json service_levels (clients={best.get('clients')}) cpu_fps"
+    )
+
+
+def router_bytes_per_core() -> Figure:
+    res = _get(_load("router"), "results", "chunk_154KB", "tls_mtls_usrpwd_acl")
+    if not res:
+        return Figure(None, "bench_router.json")
+    return Figure(
+        1e9 / res["router_cpu_s_per_gb"],
+        "bench_router.json chunk_154KB tls_mtls_usrpwd_acl router_cpu_s_per_gb",
+    )
+
+
+def capacity_rows() -> list[tuple[str, Figure, Figure]]:
+    """(who, what one core of it does, how many actors that is)."""
+    rate, wire = actor_rate(), wire_bytes_per_transition()
+    per_actor_bytes = None if None in (rate.value, wire.value) else rate.value * wire.value
+
+    def actors(fig: Figure, per_actor: float | None) -> Figure:
+        ok = fig.value is not None and per_actor
+        return Figure(fig.value / per_actor if ok else None, "")
+
+    upd = learner_updates()
+    batch, ratio = 64, 8  # learner/dqn.py defaults: batch (table 4.3), samples per insert
+    inserts_fed = Figure(upd.value * batch / ratio if upd.value else None, upd.source)
+    return [
+        (
+            "learner ingest (decode, validate, insert)",
+            learner_ingest(),
+            actors(learner_ingest(), rate.value),
+        ),
+        (
+            f"learner training (batch {batch}, {ratio} samples per insert)",
+            inserts_fed,
+            actors(inserts_fed, rate.value),
+        ),
+        ("depth replica (frames/s)", depth_replica(), actors(depth_replica(), rate.value)),
+        (
+            "router, mTLS + usrpwd + ACL (bytes/s)",
+            router_bytes_per_core(),
+            actors(router_bytes_per_core(), per_actor_bytes),
+        ),
+    ]
+
+
+def render() -> str:
+    rate, wire = actor_rate(), wire_bytes_per_transition()
+    rows = capacity_rows()
+    lines = [
+        "# Scaling on paper",
+        "",
+        "Generated by `python bench/scaling.py` from the measured `docs/bench_*.json`; rerun it",
+        "after any bench. Costs per CPU-core-second where the benches measured CPU time.",
+        "",
+        f"- one actor: **{rate.fmt(',.1f')} env steps/s** ({rate.source});",
+        f"- each transition on the wire: **{wire.fmt(',.0f')} bytes** ({wire.source}): the new",
+        "  depth frame once, never the 4-frame stack;",
+        f"- so one actor sends {Figure(rate.value * wire.value if None not in (rate.value, wire.value) else None, '').fmt(',.0f')} bytes/s.",
+        "",
+        "| stage (one core) | its measured rate | actors it serves | source |",
+        "|---|---|---|---|",
+    ]
+    for who, fig, n in rows:
+        lines.append(f"| {who} | {fig.fmt()} | {n.fmt(',.0f')} | {fig.source} |")
+    known = [(who, n.value) for who, _, n in rows if n.value is not None]
+    if known:
+        who, n = min(known, key=lambda r: r[1])
+        lines += ["", f"**First bottleneck: {who}**, at about {n:,.0f} actors per core of it."]
+    return "\n".join(lines) + "\n"
+
+
+NOTES = "<!-- hand-written below: bench/scaling.py keeps it -->"
+
+
+def main() -> None:
+    text = render()
+    out = DOCS / "SCALING.md"
+    old = out.read_text() if out.exists() else ""
+    notes = old[old.index(NOTES) :] if NOTES in old else NOTES + "\n"
+    out.write_text(text + "\n" + notes)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
