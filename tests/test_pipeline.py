@@ -24,16 +24,8 @@ from common.metrics import collect_metrics
 pytestmark = pytest.mark.slow
 RUN = "pipe"
 ENV = "CartPole-v1"
-LEARNER_ARGS = (
-    "--min-fill",
-    "64",
-    "--batch-size",
-    "16",
-    "--replay-ratio",
-    "2",
-    "--weights-every",
-    "5",
-)
+LEARNER_ARGS = ("--min-fill", "64", "--batch-size", "16", "--replay-ratio", "2")
+LEARNER_ARGS += ("--weights-every", "5", "--capacity", "5000")  # small: quick to save/restore
 
 
 def oda(*args: str, log=None) -> subprocess.Popen:
@@ -215,7 +207,12 @@ def test_tiny_oda_up_end_to_end(tmp_path):
         "--run",
         "tiny",
     ]
-    cmd += ["--runs-dir", str(tmp_path), "--learner-arg=--min-fill=64"]
+    cmd += [
+        "--runs-dir",
+        str(tmp_path),
+        "--learner-arg=--min-fill=64",
+        "--learner-arg=--capacity=2000",
+    ]
     proc = oda(*cmd, log=subprocess.PIPE)
     out, _ = proc.communicate(timeout=120)
     text = out.decode(errors="replace")
