@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -186,6 +187,7 @@ def main() -> None:
         and result["publisher_chunks_abandoned"] == 0
     )
     result["target_transitions_per_s"] = 10_000
+    result["load_average_1min"] = os.getloadavg()[0]
     result["command"] = (
         f"python bench/bench_ingest.py --publishers {args.publishers} --chunks {args.chunks}"
     )

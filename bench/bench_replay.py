@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -48,15 +49,19 @@ def main() -> None:
     args = ap.parse_args()
     rng = np.random.default_rng(0)
     buf = ReplayBuffer(capacity=args.capacity)
+    t0 = time.perf_counter()
+    buf.prefault()  # as the learner does at start (page faults: docs/LEARNER.md)
+    prefault_s = time.perf_counter() - t0
     insert_rate = fill(buf, actors=8, chunk=8, rng=rng)
     for _ in range(50):  # warm caches
         buf.sample(64)
-    times = []
+    times, cpu = [], []
     for _ in range(args.draws):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         buf.sample(64)
         times.append(time.perf_counter() - t0)
-    ms = np.array(times) * 1e3
+        cpu.append(time.thread_time() - c0)
+    ms, cpu_ms = np.array(times) * 1e3, np.array(cpu) * 1e3
     total_bytes = sum(getattr(buf, n).nbytes for n in ARRAY_NAMES)
     frame = int(np.prod(buf.frame_shape))
     result = {
@@ -71,7 +76,13 @@ def main() -> None:
         "sample64_ms_median": float(np.median(ms)),
         "sample64_ms_p90": float(np.percentile(ms, 90)),
         "sample64_ms_p99": float(np.percentile(ms, 99)),
+        # CPU time of the sampling thread: what sampling costs, without the waits for a
+        # CPU that other processes on a shared machine cause (they inflate the wall p90)
+        "sample64_cpu_ms_median": float(np.median(cpu_ms)),
+        "sample64_cpu_ms_p90": float(np.percentile(cpu_ms, 90)),
+        "load_average_1min": os.getloadavg()[0],
         "insert_transitions_per_s": insert_rate,
+        "prefault_s": prefault_s,
         "target_bytes_per_transition": 21_000,
         "target_sample64_ms": 2.0,
         "command": "python bench/bench_replay.py",
