@@ -87,6 +87,11 @@ class DynamicBatcher(Generic[T]):
             return False
         return True
 
+    @property
+    def stopping(self) -> bool:
+        """True once `stop` was called: the worker finishes its batch and takes no other."""
+        return self._stop.is_set()
+
     def depth(self) -> int:
         """Jobs waiting now (not counting the batch being computed)."""
         return self._queue.qsize()

@@ -93,6 +93,10 @@ class DepthService:
         self._rejects.put(None)
         self._rejecter.join(5)
 
+    @property
+    def stopping(self) -> bool:
+        return self._batcher.stopping
+
     def metrics(self) -> dict[str, float | int | str]:
         snap: dict[str, float | int | str] = {
             "model_version": self.predictor.version,

@@ -199,3 +199,31 @@ def test_a_model_failure_is_an_internal_error_reply_and_serving_goes_on() -> Non
     assert isinstance(ok, wire.DepthReply)
     assert float(ok.depth[5, 5]) == pytest.approx(expected_depth(14), rel=1e-4)
     assert metrics["errors/internal"] == 1 and metrics["replies"] == 1
+
+
+def test_stopping_answers_the_running_batch_and_everything_still_queued() -> None:
+    gated = GatedPredictor()
+    config = service_config(max_batch=1, max_delay_s=0.0, queue_size=4)
+    payloads = [wire.encode(wire.DepthRequest(filled_frame(v))) for v in (1, 2, 3)]
+    with loopback_sessions(2) as (_, (svc_session, cli_session)):
+        service = DepthService(svc_session, gated, config).__enter__()
+        ready_client(cli_session, "actor-0").close()
+        key = keys.depth(RUN, "r0")
+        pending = [cli_session.get(key, payload=payloads[0], timeout=10.0)]
+        assert gated.entered.wait(5)
+        pending += [cli_session.get(key, payload=p, timeout=10.0) for p in payloads[1:]]
+        deadline = time.monotonic() + 5
+        while service.metrics()["queue_depth"] < 2 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        stopping = threading.Thread(target=service.__exit__, args=(None, None, None))
+        stopping.start()  # the batch in the model is still held
+        deadline = time.monotonic() + 5
+        while not service.stopping and time.monotonic() < deadline:
+            time.sleep(0.005)
+        gated.gate.set()
+        replies = [_decode(h.recv()) for h in pending]
+        stopping.join(10)
+    assert isinstance(replies[0], wire.DepthReply)  # the running batch finished and replied
+    assert [(r.error, r.detail) for r in replies[1:]] == [
+        ("overloaded", "replica shutting down")
+    ] * 2
