@@ -113,9 +113,20 @@ def attacker(session: zenoh.Session, stop: threading.Event, status: dict) -> Non
         status.update(puts=puts)
 
 
+def observer(session: zenoh.Session, stop: threading.Event, status: dict) -> None:
+    """What `oda metrics` sees from this host: every component's metrics, by role/id."""
+    from common.metrics import collect_metrics
+
+    while not stop.wait(0.5):
+        found = collect_metrics(session, RUN, timeout_s=1.0)
+        status["metrics"] = {f"{c.role}/{c.ident}": c.values for c in found}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("role", choices=["learner", "actor", "depth", "attacker", "nocreds"])
+    parser.add_argument(
+        "role", choices=["learner", "actor", "depth", "attacker", "nocreds", "observer"]
+    )
     parser.add_argument("--connect", required=True)
     parser.add_argument("--settings", required=True)
     parser.add_argument("--status", required=True, type=Path)
@@ -141,7 +152,9 @@ def main() -> None:
     )
     writer.start()
     try:
-        run = {"learner": learner, "depth": depth, "attacker": attacker}.get(args.role)
+        run = {"learner": learner, "depth": depth, "attacker": attacker, "observer": observer}.get(
+            args.role
+        )
         run(session, stop, status) if run else actor(session, stop, status, args.name)
     finally:
         stop.set()

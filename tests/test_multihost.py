@@ -167,3 +167,119 @@ def test_three_hosts_tls_acl_and_a_cut_link(tmp_path):
         assert _status(attacker).get("puts", 0) > 0  # the forgeries were really sent
         (tmp_path / "summary.json").write_text(json.dumps({"lost": lost, "learner": final}))
         print("multihost lost chunks during the 5 s cut:", lost)
+
+
+def _client_config(tmp: Path, name: str, pairs: dict, users: dict[str, str], endpoint: str) -> Path:
+    """A complete Zenoh config file for a real `oda` process of identity `name`."""
+    settings = json.loads(_write_settings(tmp, name, pairs, users).read_text())
+    settings |= {"mode": "client", "connect/endpoints": [endpoint]}
+    path = tmp / f"{name}.json5"
+    path.write_text(json.dumps(security.as_document(settings)))
+    return path
+
+
+def test_real_learner_depthsvc_and_actors_train_across_hosts(tmp_path):
+    """The real processes: training progresses, weights reach host C, a cut heals."""
+    names = [*NAMES, "observer"]
+    with Lab(["A", "B", "C"]) as lab:
+        pairs = certs.make_site(tmp_path, ["router", *names], hosts=(lab.addrs["A"],))
+        users = security.write_users_file(tmp_path / "users.txt", names)
+        endpoint = _start_router(lab, tmp_path, pairs)
+        conf = {n: str(_client_config(tmp_path, n, pairs, users, endpoint)) for n in names}
+        oda = [sys.executable, "-m", "common.cli"]
+        common = ["--run", "mh", "--torch-threads", "1"]
+        logs = {n: open(tmp_path / f"{n}.log", "w") for n in names}  # noqa: SIM115
+        out = lambda n: {"stdout": logs[n], "stderr": subprocess.STDOUT}  # noqa: E731
+        lab.popen(
+            "A",
+            [
+                *oda,
+                "learner",
+                *common,
+                "--zenoh-config",
+                conf["learner"],
+                "--runs-dir",
+                str(tmp_path / "runs"),
+                "--min-fill",
+                "48",
+                "--batch-size",
+                "16",
+                "--capacity",
+                "2000",
+                "--weights-every",
+                "2",
+                "--connect-timeout",
+                "60",
+            ],
+            **out("learner"),
+        )
+        lab.popen(
+            "B",
+            [*oda, "depthsvc", *common, "--zenoh-config", conf["depthsvc"], "--replica", "b0"],
+            **out("depthsvc"),
+        )
+        actors = {
+            n: lab.popen(
+                "C",
+                [
+                    *oda,
+                    "actor",
+                    *common,
+                    "--zenoh-config",
+                    conf[n],
+                    "--name",
+                    n,
+                    "--depth",
+                    "svc",
+                    "--connect-timeout",
+                    "60",
+                ],
+                **out(n),
+            )
+            for n in ("actor-0", "actor-1")
+        }
+        seen = tmp_path / "observer.status.json"
+        lab.popen(
+            "C",
+            [
+                sys.executable,
+                str(ROLES),
+                "observer",
+                "--connect",
+                endpoint,
+                "--status",
+                str(seen),
+                "--settings",
+                str(_write_settings(tmp_path, "observer", pairs, users)),
+            ],
+        )
+
+        def metric(comp: str, key: str) -> float:
+            value = _status(seen).get("metrics", {}).get(comp, {}).get(key)
+            return float(value) if isinstance(value, int | float) else -1.0
+
+        def versions() -> list[float]:
+            return [metric(f"actor/{n}", "policy_version") for n in actors]
+
+        # Training progresses and its weights reach host C.
+        assert wait_until(lambda: min(versions()) >= 1, 75, 0.5), _status(seen)
+        updates = metric("learner/main", "updates")
+        lab.cut("C")
+        time.sleep(5.0)  # the fault
+        lab.restore("C")
+        v_cut = max(versions())
+        assert wait_until(lambda: min(versions()) > v_cut, 60, 0.5), _status(seen)
+        assert metric("learner/main", "updates") > updates
+        assert all(p.poll() is None for p in actors.values()), "an actor died"
+        final = _status(seen)["metrics"]
+        print(
+            "real multihost:",
+            {
+                c: {
+                    k: v
+                    for k, v in m.items()
+                    if "lost" in k or "resent" in k or "policy_version" in k
+                }
+                for c, m in final.items()
+            },
+        )
