@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -50,3 +51,13 @@ def test_oda_up_starts_one_depth_replica_on_its_endpoint() -> None:
     assert cmd[:4] == [sys.executable, "-m", "common.cli", "depthsvc"]
     for opt, value in (("--run", "r1"), ("--connect", "tcp/127.0.0.1:7447"), ("--replica", "up-0")):
         assert cmd[cmd.index(opt) + 1] == value
+
+
+def test_the_depth_client_and_the_svc_source_import_no_torch() -> None:
+    """An actor host on the service never loads torch for its depth (STYLE.md)."""
+    code = (
+        "import sys, common.depth_client, actors.svc_depth; "
+        "assert 'torch' not in sys.modules, 'torch was imported'"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
