@@ -47,7 +47,7 @@ OBS_MODES = ("depth", "rgb")
 
 
 class UavNavEnv(gym.Env):
-    metadata: ClassVar[dict] = {"render_modes": ["rgb_array"], "render_fps": 4}
+    metadata: ClassVar[dict] = {"render_modes": ["rgb_array"], "render_fps": 4}  # 4× real time
 
     def __init__(
         self,
@@ -168,10 +168,11 @@ class UavNavEnv(gym.Env):
         for i in self._moving:
             x, y, r = self._cols[i]
             x, y = x + self._vel[i, 0] * dt, y + self._vel[i, 1] * dt
-            if not 5.0 <= x <= 25.0:
-                self._vel[i, 0] *= -1.0
-            if abs(y) > HALF_WIDTH_M - 0.5 - r:
-                self._vel[i, 1] *= -1.0
+            vx, vy = self._vel[i]  # reflect only when heading further out (no jitter)
+            if (x < 5.0 and vx < 0) or (x > 25.0 and vx > 0):
+                self._vel[i, 0] = -vx
+            if abs(y) > HALF_WIDTH_M - 0.5 - r and y * vy > 0:
+                self._vel[i, 1] = -vy
             self._cols[i, :2] = x, y
             self.world.move_column(int(i), x, y)
 

@@ -21,8 +21,9 @@ def env():
     e.close()
 
 
-def test_check_env_passes():
-    e = UavNavEnv(scene="random")
+@pytest.mark.parametrize(("scene", "mode"), [("random", "depth"), ("dynamic", "rgb")])
+def test_check_env_passes(scene, mode):
+    e = UavNavEnv(scene=scene, obs_mode=mode)
     check_env(e, skip_render_check=True)
     e.close()
 

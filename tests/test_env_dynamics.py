@@ -102,3 +102,13 @@ def test_depth_matches_intrinsics_on_the_floor_and_a_column(tmp_path):
     z = (math.hypot(8.0, 2.0) - 0.5) * math.cos(math.atan2(2.0, 8.0))  # 7.51 m
     assert depth[40, round(u)] == pytest.approx(z, rel=0.02)
     assert depth[40, round(u) + 20] > 20.0  # beside it: far
+
+
+def test_moving_columns_bounce_back_inside(tmp_path):
+    env = scene(tmp_path, (2.0, 0.0, 0.0), columns=[(10.0, 6.0, 0.3, 0.0, 0.4)])
+    ys = []
+    for _ in range(12):
+        env.step(4 if env.steps % 2 else 0)  # weave, staying near the start
+        ys.append(env._cols[0, 1])
+    assert max(ys) < 7.5 - 0.3  # never into the wall
+    assert ys[-1] < ys[2]  # it turned round
