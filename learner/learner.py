@@ -146,7 +146,9 @@ class Learner:
         run, s = self.cfg.run, self.session
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self._write_resolved_config()
-        self._episode_log = self._stack.enter_context(open(self.run_dir / "learner_episodes.jsonl", "a"))
+        self._episode_log = self._stack.enter_context(
+            open(self.run_dir / "learner_episodes.jsonl", "a")
+        )
         for key, channel in ((keys.exp_all(run), EXP), (keys.episodes_all(run), EPISODE)):
             sub = s.declare_subscriber(key, self._callback(channel))
             self._stack.callback(sub.undeclare)
@@ -223,6 +225,8 @@ class Learner:
                 self._episode(msg)
         except wire.WireError as err:
             self.stats.reject(err.reason)
+        except Exception:  # garbage must never stop the learner: counted, dropped
+            self.stats.reject("internal")
 
     def _ingest(self, msg: Message) -> None:
         r = self.replay

@@ -35,15 +35,24 @@ def run_learner(cfg: LearnerConfig, zopts, torch_threads: int) -> int:
     """The `oda learner` process; returns the exit code."""
     import torch
 
+    torch.set_num_threads(torch_threads)
+    console = Console(stderr=True)
+    stop = threading.Event()
+    previous = {
+        sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)
+    }
+    try:
+        return _serve(cfg, zopts, console, stop)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _serve(cfg: LearnerConfig, zopts, console: Console, stop: threading.Event) -> int:
     from common.zenoh_setup import ZenohSetupError, open_session
     from learner.envspec import EnvSpecError
     from learner.learner import LearnerError
 
-    torch.set_num_threads(torch_threads)
-    console = Console(stderr=True)
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
     if cfg.prefault_replay and not cfg.resume:
         console.print(f"allocating the replay buffer ({cfg.dqn.capacity:,} transitions) …")
     try:
@@ -52,7 +61,15 @@ def run_learner(cfg: LearnerConfig, zopts, torch_threads: int) -> int:
             console.print(
                 f"learner run={cfg.run} algo={learner.dqn_cfg.algo} env={cfg.env_id} ({where})"
             )
-            worker = threading.Thread(target=learner.run, args=(stop,), name="learner")
+            failure: list[BaseException] = []
+
+            def work() -> None:
+                try:
+                    learner.run(stop)
+                except Exception as exc:  # reported below; the exit code says it failed
+                    failure.append(exc)
+
+            worker = threading.Thread(target=work, name="learner")
             worker.start()
             while worker.is_alive():
                 worker.join(STATUS_EVERY_S)
@@ -60,6 +77,9 @@ def run_learner(cfg: LearnerConfig, zopts, torch_threads: int) -> int:
             stop.set()
             console.print(f"stopping: last checkpoint into {learner.ckpt_dir}")
         console.print(f"resume with: oda learner --resume {cfg.run}")
+        if failure:
+            console.print(f"oda learner: the training loop failed: {failure[0]!r}")
+            return 1
         return 0
     except (LearnerError, EnvSpecError, ZenohSetupError) as exc:
         console.print(f"oda learner: {exc}")
