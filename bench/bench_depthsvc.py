@@ -175,8 +175,12 @@ def service_metrics(session) -> dict:
     return found[0].values if found else {}
 
 
-def decision_frequency(session, rgb: np.ndarray, seconds: float) -> dict:
-    """One actor: RGB → service → quantise → 4-stack → Q-network → argmax, back to back."""
+def decision_frequency(session, rgb: np.ndarray, seconds: float, service: psutil.Process) -> dict:
+    """One actor: RGB → service → quantise → 4-stack → Q-network → argmax, back to back.
+
+    Also the CPU it costs (this process + the service process, per decision): on a shared
+    machine the wall-clock rate depends on the neighbours, the CPU cost does not, and
+    1 / (CPU per decision + max delay) is the rate on an otherwise idle core."""
     qnet = build_qnet(uav_net_config()).eval()
     goal = torch.zeros(1, 4)
     stack = FrameStack(4)
@@ -184,6 +188,7 @@ def decision_frequency(session, rgb: np.ndarray, seconds: float) -> dict:
         client.wait_for_replica(10)
         stack.reset(quantize(client.depth(rgb[0]).depth))
         n, t0, rtt = 0, time.perf_counter(), []
+        cpu0 = time.process_time() + sum(service.cpu_times()[:2])
         while time.perf_counter() - t0 < seconds:
             result = client.depth(rgb[n % len(rgb)])
             frames = stack.push(quantize(result.depth))  # [4, 120, 160] uint8
@@ -193,7 +198,13 @@ def decision_frequency(session, rgb: np.ndarray, seconds: float) -> dict:
             rtt.append(result.round_trip_ms)
             n += 1
         elapsed = time.perf_counter() - t0
-    return {"hz": n / elapsed, "depth_rtt_ms_p50": float(np.percentile(rtt, 50))}
+        cpu_ms = (time.process_time() + sum(service.cpu_times()[:2]) - cpu0) / n * 1000.0
+    return {
+        "hz": n / elapsed,
+        "depth_rtt_ms_p50": float(np.percentile(rtt, 50)),
+        "cpu_ms_per_decision": cpu_ms,
+        "idle_core_hz_estimate": 1000.0 / (cpu_ms + MAX_DELAY_MS),
+    }
 
 
 def start_service(checkpoint: Path, endpoint: str, log: Path) -> subprocess.Popen:
@@ -221,7 +232,7 @@ def verdicts(raw: dict, levels: list[dict]) -> dict:
     }
 
 
-def print_table(raw: dict, levels: list[dict], decision: dict, verdict: dict) -> None:
+def print_table(raw: dict, levels: list[dict], decision: dict, verdict: dict, load: float) -> None:
     table = Table(title="depth service vs raw model (one run)")
     for col in ("clients / batch", "raw fps", "raw ms/batch", "svc fps", "ratio", "cpu ratio",
                 "p50 ms", "p99 ms", "p99 bound ms", "mean batch"):  # fmt: skip
@@ -241,7 +252,9 @@ def print_table(raw: dict, levels: list[dict], decision: dict, verdict: dict) ->
         f"saturation ratio {verdict['saturation_ratio']:.2f} (≥ 0.9: {verdict['saturation_ok']}; "
         f"per CPU-second {verdict['saturation_cpu_ratio']:.2f}), "
         f"p99 within bound at every level: {verdict['p99_ok']}; decision frequency "
-        f"{decision['hz']:.0f} Hz (≥ 100: {decision['hz'] >= 100})"
+        f"{decision['hz']:.0f} Hz (≥ 100: {decision['hz'] >= 100}; CPU per decision "
+        f"{decision['cpu_ms_per_decision']:.1f} ms → {decision['idle_core_hz_estimate']:.0f} Hz "
+        f"on an idle core); load avg at start {load:.1f}"
     )
 
 
@@ -283,7 +296,7 @@ def main() -> None:
                 served = after["replies"] - before.get("replies", 0)
                 lv["batch_size_mean"] = served / max(batches, 1)
                 levels.append(lv)
-            decision = decision_frequency(peers[0], frames, args.seconds)
+            decision = decision_frequency(peers[0], frames, args.seconds, service)
         finally:
             raw_worker.close()
             proc.terminate()
@@ -291,7 +304,7 @@ def main() -> None:
             for s in (*peers, hub):
                 s.close()
     verdict = verdicts(raw, levels)
-    print_table(raw, levels, decision, verdict)
+    print_table(raw, levels, decision, verdict, load_at_start)
     doc = {
         "command": "python bench/bench_depthsvc.py " + " ".join(sys.argv[1:]),
         "machine": f"{platform.machine()} {os.cpu_count()} vCPU, torch threads 1, CPU",
