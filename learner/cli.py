@@ -148,7 +148,7 @@ def learner(
             f"{device!r} is not cpu, cuda, cuda:N or auto", param_hint="--device"
         )
     from learner.dqn import DQNConfig
-    from learner.learner import LearnerConfig
+    from learner.config import LearnerConfig
 
     dqn = DQNConfig(
         algo=algo, gamma=gamma, lr=lr, batch_size=batch_size, capacity=capacity,

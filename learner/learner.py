@@ -18,7 +18,7 @@ import json
 import threading
 import time
 from contextlib import ExitStack
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +27,7 @@ import zenoh
 from common import keys, wire
 from common.metrics import serve_metrics
 from common.weights import net_to_bytes
+from learner.acks import AckSender
 from learner.broadcast import WeightsBroadcaster
 from learner.checkpoint import (
     CheckpointWriter,
@@ -35,8 +36,9 @@ from learner.checkpoint import (
     restore_agent,
     take_snapshot,
 )
+from learner.config import LearnerConfig
 from learner.dqn import DQNAgent, DQNConfig, updates_due
-from learner.envspec import ODA_ENV, net_config_for_env
+from learner.envspec import net_config_for_env
 from learner.ingest import EPISODE, EXP, Inbox, Message, decode_chunk
 from learner.replay import ReplayBuffer
 from learner.stats import LearnerStats
@@ -44,52 +46,6 @@ from learner.stats import LearnerStats
 
 class LearnerError(RuntimeError):
     """A learner that cannot start (e.g. `--resume` of a run without checkpoints)."""
-
-
-@dataclass(frozen=True)
-class LearnerConfig:
-    """The learner process's settings (hyper-parameters are in `dqn`)."""
-
-    run: str = "default"
-    """Run name: keys under oda/<run>/, files under <runs_dir>/<run>/."""
-    env_id: str = ODA_ENV
-    """oda/UavNav-v0 or any Gymnasium id with Discrete actions and a Box observation."""
-    runs_dir: Path = Path("runs")
-    """Where run folders (checkpoints, episode log, resolved config) live."""
-    dqn: DQNConfig = field(default_factory=DQNConfig)
-    """The DQN-family hyper-parameters."""
-    device: str = "cpu"
-    """torch device of the learner's networks: cpu, cuda, cuda:1, or auto."""
-    frame_stack: int | None = None
-    """Frames per stacked observation (None: 4 for the UAV env, 1 otherwise)."""
-    resume: bool = False
-    """Continue from runs/<run>/checkpoints/latest (weights, optimiser, counters, buffer)."""
-    checkpoint_every_s: float = 300.0
-    """Seconds between background checkpoints (0: only at exit)."""
-    checkpoint_on_exit: bool = True
-    """Write a last checkpoint when the learner stops."""
-    keep_checkpoints: int = 2
-    """Complete checkpoints kept; older ones are deleted."""
-    metrics_every_s: float = 0.5
-    """How often the metrics snapshot is refreshed."""
-    train_slice_s: float = 0.01
-    """Longest stretch of updates before the inbox is drained (and acks sent) again."""
-    max_update_lag: int | None = 32
-    """Updates the learner may fall behind the replay ratio before it stops taking
-    experience until it catches up: backpressure through the actors' credit windows keeps
-    samples per insert at the ratio however many actors there are. None: never stop (the
-    achieved ratio then falls when actors outrun the learner)."""
-    inbox_items: int = 4096
-    """Messages the inbox holds before it drops (actors resend unacked chunks)."""
-    inbox_bytes: int = 512 * 2**20
-    """Bytes the inbox holds before it drops."""
-    ident: str = "main"
-    """This learner's id in metrics/alive keys."""
-    prefault_replay: bool = True
-    """Touch the replay memory at start (see ReplayBuffer.prefault) so a first burst of
-    experience is not slowed by page faults."""
-    max_updates: int | None = None
-    """Stop after this many updates (tests, benches); None: run until stopped."""
 
 
 class Learner:
@@ -121,8 +77,6 @@ class Learner:
         self.resumed_from = str(loaded.path) if loaded else None
         self.inbox = Inbox(cfg.inbox_items, cfg.inbox_bytes)
         self.writer = CheckpointWriter(self.ckpt_dir, cfg.keep_checkpoints)
-        self._acks: dict[str, int] = {}
-        self._ack_pubs: dict[str, zenoh.Publisher] = {}
         self._stack = ExitStack()
 
     # ---- set-up ------------------------------------------------------------------------
@@ -154,7 +108,8 @@ class Learner:
             self._stack.callback(sub.undeclare)
         self.broadcaster = WeightsBroadcaster(s, run)
         self._stack.callback(self.broadcaster.close)
-        self._stack.callback(self._close_ack_pubs)
+        self.acks = AckSender(s, run)
+        self._stack.callback(self.acks.close)
         self._publish_metrics()
         self._stack.enter_context(
             serve_metrics(s, run, "learner", self.cfg.ident, lambda: self.stats.frozen)
@@ -183,11 +138,6 @@ class Learner:
         finally:
             self._stack.close()
 
-    def _close_ack_pubs(self) -> None:
-        for pub in self._ack_pubs.values():
-            pub.undeclare()
-        self._ack_pubs.clear()
-
     # ---- the loop ----------------------------------------------------------------------
     def run(self, stop: threading.Event | None = None) -> None:
         """Drain, train, publish, checkpoint until `stop` is set or `max_updates` reached."""
@@ -200,7 +150,7 @@ class Learner:
             if lag is None or due <= lag:  # else: catch up first (backpressure)
                 for msg in self.inbox.take(max_items=512, timeout_s=0.0 if due else 0.02):
                     self._handle(msg)
-            self._send_acks()
+            self.acks.flush()
             self._train_slice()
             now = time.monotonic()
             if now >= next_metrics:
@@ -250,7 +200,7 @@ class Learner:
             )
         except ValueError as exc:  # e.g. a chunk larger than the whole buffer
             raise wire.WireError("bad_shape", str(exc)) from None
-        self._acks[actor] = max(self._acks.get(actor, -1), chunk.seq)
+        self.acks.note(actor, chunk.seq)
         self.stats.chunks += 1
         if res.duplicate:
             self.stats.duplicates += 1
@@ -265,19 +215,6 @@ class Learner:
         self._episode_log.write(
             json.dumps({**ep.as_json(), "learner_updates": self.agent.updates}) + "\n"
         )
-
-    def _send_acks(self) -> None:
-        """One cumulative ack per actor per drain: the highest seq taken (PROTOCOL.md)."""
-        for actor, seq in self._acks.items():
-            pub = self._ack_pubs.get(actor)
-            if pub is None:
-                if len(self._ack_pubs) > 4096:  # bound it: actors come and go
-                    self._close_ack_pubs()
-                pub = self._ack_pubs[actor] = self.session.declare_publisher(
-                    keys.ack(self.cfg.run, actor)
-                )
-            pub.put(wire.encode(wire.Ack(actor=actor, seq=seq)))
-        self._acks.clear()
 
     def _train_slice(self) -> None:
         deadline = time.monotonic() + self.cfg.train_slice_s
