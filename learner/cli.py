@@ -147,8 +147,8 @@ def learner(
         raise typer.BadParameter(
             f"{device!r} is not cpu, cuda, cuda:N or auto", param_hint="--device"
         )
-    from learner.dqn import DQNConfig
     from learner.config import LearnerConfig
+    from learner.dqn import DQNConfig
 
     dqn = DQNConfig(
         algo=algo, gamma=gamma, lr=lr, batch_size=batch_size, capacity=capacity,
