@@ -115,7 +115,8 @@ class TripletSampler:
 
     def batch(self, size: int, indices: np.ndarray | None = None) -> dict[str, torch.Tensor]:
         """frames [B,3,3,H,W] float in [0,1] (order t−1, t, t+1); K [B,3,3]; t_norm [B,2]
-        (|translation| t→t−1 and t→t+1, the known ego-motion); T_gt [B,2,4,4]."""
+        (|translation| t→t−1 and t→t+1, the known ego-motion); T_known [B,2,4,4] (the
+        recorded flight's T_t→t−1 and T_t→t+1: the UAV's odometry)."""
         if indices is None:
             indices = self.rng.integers(0, len(self.items), size)
         frames, ks, norms, poses = [], [], [], []
@@ -132,7 +133,7 @@ class TripletSampler:
             "frames": x,
             "K": torch.from_numpy(np.stack(ks)),
             "t_norm": torch.tensor(np.array(norms, dtype=np.float32)),
-            "T_gt": torch.from_numpy(np.stack(poses)),
+            "T_known": torch.from_numpy(np.stack(poses)),
         }
 
 
@@ -145,7 +146,10 @@ def flip_batch(batch: dict[str, torch.Tensor], rng: np.random.Generator, p: floa
     k = batch["K"].clone()
     w = frames.shape[-1]
     k[flip, 0, 2] = (w - 1) - k[flip, 0, 2]
-    return {**batch, "frames": frames, "K": k}
+    mirror = torch.diag(torch.tensor([-1.0, 1.0, 1.0, 1.0]))  # x → −x in camera axes
+    poses = batch["T_known"].clone()
+    poses[flip] = mirror @ poses[flip] @ mirror  # the mirrored world's relative motion
+    return {**batch, "frames": frames, "K": k, "T_known": poses}
 
 
 def color_augment(frames: torch.Tensor, rng: np.random.Generator) -> torch.Tensor:

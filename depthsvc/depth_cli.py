@@ -35,7 +35,11 @@ def train_command(
     weights: Annotated[
         str, typer.Option("--weights", help="Scale weights of eq. 3.20: weighted or equal.")
     ] = "weighted",
-    steps: Annotated[int, typer.Option("--steps", min=1, help="Optimiser steps.")] = 3000,
+    pose: Annotated[
+        str,
+        typer.Option("--pose", help="T_t→r from: odometry (the flight's poses) or net (fig. 3.7)."),
+    ] = "odometry",
+    steps: Annotated[int, typer.Option("--steps", min=1, help="Optimiser steps.")] = 1500,
     batch: Annotated[int, typer.Option("--batch", min=1, help="Triplets per step.")] = 8,
     width: Annotated[
         float, typer.Option("--width", min=0.05, max=1.0, help="Channel multiplier (1 = thesis).")
@@ -57,11 +61,13 @@ def train_command(
 
     from depthsvc.checkpoint import CheckpointError
     from depthsvc.data import DatasetError
-    from depthsvc.train import LOSS_WEIGHTS, TrainConfig, train
+    from depthsvc.train import LOSS_WEIGHTS, POSE_SOURCES, TrainConfig, train
 
     if weights not in LOSS_WEIGHTS:
         raise typer.BadParameter(f"{weights!r}: choose one of {', '.join(LOSS_WEIGHTS)}")
-    cfg = TrainConfig(str(data), str(out), weights, width, steps, batch, seed=seed,
+    if pose not in POSE_SOURCES:
+        raise typer.BadParameter(f"{pose!r}: choose one of {', '.join(POSE_SOURCES)}")
+    cfg = TrainConfig(str(data), str(out), weights, pose, width, steps, batch, seed=seed,
                       torch_threads=torch_threads)  # fmt: skip
     columns = (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                TextColumn("loss {task.fields[loss]:.4f}"), TimeElapsedColumn(), TimeRemainingColumn())  # fmt: skip

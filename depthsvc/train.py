@@ -22,6 +22,7 @@ from depthsvc.data import TripletSampler, color_augment, flip_batch, load_split,
 from depthsvc.networks import DepthNet, DepthNetConfig, PoseNet
 
 LOSS_WEIGHTS = {"weighted": losses.WEIGHTED_SCALES, "equal": losses.EQUAL_SCALES}
+POSE_SOURCES = ("odometry", "net")
 
 
 @dataclass(frozen=True)
@@ -31,6 +32,7 @@ class TrainConfig:
     data: str  # data set root written by `oda depth dataset`
     out: str  # run folder: depth.safetensors (model) and state.safetensors (resume)
     weights: str = "weighted"  # eq. 3.20 scale weights: "weighted" or "equal" (ablation)
+    pose: str = "odometry"  # T_t→r from the UAV's odometry, or "net": fig. 3.7 with known |t|
     width: float = 0.25  # network width multiplier (1.0 = the thesis)
     steps: int = 3000  # optimiser steps of `batch` triplets
     batch: int = 8  # sec. 3.2 B
@@ -77,15 +79,19 @@ def batch_loss(
     weights: tuple[float, ...],
     depth_range: tuple[float, float],
     rng: np.random.Generator,
+    pose_source: str = "odometry",
 ) -> tuple[torch.Tensor, dict[str, float]]:
     batch = flip_batch(batch, rng)
     frames = batch["frames"]  # [B,3,3,H,W], t−1, t, t+1
     inputs = color_augment(frames, rng)  # the networks see augmented frames
     disps = depth_net(inputs[:, 1])  # 4 × [B,1,h,w], coarsest first
-    poses = [
-        losses.pose_to_matrix(pose_net(inputs[:, 1], inputs[:, r]), batch["t_norm"][:, j])
-        for j, r in enumerate((0, 2))
-    ]
+    if pose_source == "net":  # fig. 3.7: direction and rotation learnt, |t| known
+        poses = [
+            losses.pose_to_matrix(pose_net(inputs[:, 1], inputs[:, r]), batch["t_norm"][:, j])
+            for j, r in enumerate((0, 2))
+        ]
+    else:  # the UAV's odometry gives the whole relative motion (no depth ground truth)
+        poses = [batch["T_known"][:, 0], batch["T_known"][:, 1]]
     per_scale = [scale_loss(d, frames, batch["K"], poses, depth_range) for d in disps]
     total = losses.multiscale_total([p[0] for p in per_scale], [p[1] for p in per_scale], weights)
     stats = {"loss": float(total.detach()), "mask": float(per_scale[-1][2])}
@@ -120,6 +126,8 @@ def train(
     """Train (resuming from `<out>/state.safetensors` if present); returns the model path."""
     if config.weights not in LOSS_WEIGHTS:
         raise ValueError(f"weights {config.weights!r}: choose one of {', '.join(LOSS_WEIGHTS)}")
+    if config.pose not in POSE_SOURCES:
+        raise ValueError(f"pose {config.pose!r}: choose one of {', '.join(POSE_SOURCES)}")
     torch.set_num_threads(config.torch_threads)
     out = Path(config.out)
     index = read_index(Path(config.data))
@@ -140,7 +148,7 @@ def train(
             group["lr"] = lr_at(config, step)
         t0 = time.perf_counter()
         loss, stats = batch_loss(
-            depth_net, pose_net, sampler.batch(config.batch), weights, depth_range, rng
+            depth_net, pose_net, sampler.batch(config.batch), weights, depth_range, rng, config.pose
         )
         opt.zero_grad(set_to_none=True)
         loss.backward()

@@ -21,7 +21,14 @@ from actors.depth_dataset import (
 )
 from actors.scenes import make_layout
 from depthsvc import checkpoint, losses
-from depthsvc.data import DatasetError, TripletSampler, color_augment, load_split, relative_pose
+from depthsvc.data import (
+    DatasetError,
+    TripletSampler,
+    color_augment,
+    flip_batch,
+    load_split,
+    relative_pose,
+)
 from depthsvc.evaluate import depth_metrics, evaluate_checkpoint, markdown_report
 from depthsvc.train import TrainConfig, lr_at, train
 
@@ -106,6 +113,23 @@ def test_sampler_and_augmentation(tiny):
     assert aug.shape == batch["frames"].shape and aug.min() >= 0 and aug.max() <= 1
 
 
+def test_flip_mirrors_the_known_motion_with_the_frames(tiny):
+    sc = load_split(tiny, "test", need_depth=True)
+    sampler = TripletSampler(sc, seed=0)
+    batch = sampler.batch(3, indices=np.arange(3))
+    depth = torch.stack([torch.from_numpy(sc[0].depth[t]) for _, t in sampler.items])[:, None]
+    depth = depth.clamp(max=40)
+
+    def error(b, d):
+        warped = losses.warp(b["frames"][:, 2], d, b["T_known"][:, 1], b["K"])
+        return (warped - b["frames"][:, 1]).abs().mean().item()
+
+    flipped = flip_batch(batch, np.random.default_rng(0), p=1.0)
+    assert error(flipped, depth.flip(-1)) == pytest.approx(error(batch, depth), rel=1e-4)
+    unmirrored = {**flipped, "T_known": batch["T_known"]}
+    assert error(unmirrored, depth.flip(-1)) > 1.2 * error(batch, depth)
+
+
 def test_lr_schedule_drops_after_25_of_30():
     cfg = TrainConfig(data="", out="", steps=300)
     assert lr_at(cfg, 0) == 2e-4 and lr_at(cfg, 249) == 2e-4 and lr_at(cfg, 250) == 1e-4
@@ -139,3 +163,19 @@ def test_tiny_end_to_end_train_resume_and_eval(tiny, tmp_path):
     assert result["images"] == 5 and 0 <= result["unscaled"]["a1"] <= 1
     assert (tmp_path / "s.png").stat().st_size > 1000
     assert "| weighted | unscaled |" in markdown_report({"weighted": result})
+
+
+def test_pose_network_mode_trains_the_pose_network(tiny, tmp_path):
+    from depthsvc.train import batch_loss, build
+
+    cfg = TrainConfig(data=str(tiny), out=str(tmp_path), width=0.125, pose="net")
+    depth_net, pose_net, _ = build(cfg)
+    batch = TripletSampler(load_split(tiny, "train"), seed=0).batch(2)
+    rng = np.random.default_rng(0)
+    loss, _ = batch_loss(
+        depth_net, pose_net, batch, losses.WEIGHTED_SCALES, (0.2, 40.0), rng, "net"
+    )
+    loss.backward()
+    assert all(p.grad is not None for p in pose_net.parameters())
+    with pytest.raises(ValueError, match="pose 'gps'"):
+        train(TrainConfig(data=str(tiny), out=str(tmp_path), pose="gps"))
