@@ -49,7 +49,8 @@ def chunk(actor: str, seq: int, n: int = 10, start_first: bool = True) -> wire.E
         actor=actor,
         seq=seq,
         policy_version=0,
-        frames=rng.normal(size=(n, 4)).astype(np.float32),  # CartPole-v1 observations
+        # CartPole-shaped observations whose content is the record's index in the stream
+        frames=np.repeat(np.arange(seq * n, seq * n + n, dtype=np.float32)[:, None], 4, axis=1),
         vecs=np.zeros((n, 0), np.float32),
         first=first,
         actions=rng.integers(0, 2, n),
@@ -195,6 +196,10 @@ def test_resume_continues_with_buffer(tmp_path):
         wait_until(lambda: again.stats.chunks == 10, what="ingest after resume")
         assert again.replay.total == before_total + 100 and again.replay.lost_by_actor == {}
         pub.undeclare()
+    # what went through Zenoh, both learners and the checkpoint: s' is the record after s
+    batch = again.replay.sample(256)
+    assert np.array_equal(batch.next_obs[:, 0, 0], batch.obs[:, 0, 0] + 1)
+    assert batch.next_obs[:, 0, 0].max() >= 150  # records from after the resume are sampled
 
 
 def test_resume_without_checkpoint_is_a_clear_error(tmp_path):
