@@ -25,20 +25,19 @@ def _identity_settings(name: str, install: Path, password: str | None, router_ho
     )
     base: dict = {"scouting/multicast/enabled": False} | security.tls_settings(tls)
     if name == "router":
-        return (
-            base
-            | {
-                "mode": "router",
-                "listen/endpoints": [f"tls/0.0.0.0:{PORT}"],
-                "transport/link/protocols": ["tls"],  # no plain tcp/ endpoint can bypass TLS
-            }
-            | security.usrpwd_settings(users_file=install / "users.txt")
-        )
-    return (
-        base
-        | {"mode": "client", "connect/endpoints": [f"tls/{router_host}:{PORT}"]}
-        | (security.usrpwd_settings(name, password) if password is not None else {})
-    )
+        router = {
+            "mode": "router",
+            "listen/endpoints": [f"tls/0.0.0.0:{PORT}"],
+            "transport/link/protocols": ["tls"],  # no plain tcp/ endpoint can bypass TLS
+        }
+        return base | router | security.usrpwd_settings(users_file=install / "users.txt")
+    client = {
+        "mode": "client",
+        "connect/endpoints": [f"tls/{router_host}:{PORT}"],
+        "connect/timeout_ms": -1,  # wait for the router however long it takes to come up
+    }
+    auth = security.usrpwd_settings(name, password) if password is not None else {}
+    return base | client | auth
 
 
 def write_bundles(

@@ -56,9 +56,15 @@ def test_router_process_routes_between_clients_and_stops_on_sigterm():
             proc.wait()
 
 
-def test_client_started_first_waits_for_the_router():
+@pytest.mark.parametrize("how", ["--connect-timeout 10", "config timeout_ms -1"])
+def test_client_started_first_waits_for_the_router(tmp_path, how):
     port = free_port()
-    opts = ZenohOptions(mode="client", connect=(loopback(port),), connect_timeout_s=10.0)
+    if how.startswith("config"):  # what deploy/*.json5 and the bundles say
+        file = tmp_path / "client.json5"
+        file.write_text('{ mode: "client", connect: { timeout_ms: -1 } }')
+        opts = ZenohOptions(config_file=file, connect=(loopback(port),), connect_timeout_s=0)
+    else:
+        opts = ZenohOptions(mode="client", connect=(loopback(port),), connect_timeout_s=10.0)
     linked = threading.Event()
 
     def early_client() -> None:
@@ -66,7 +72,7 @@ def test_client_started_first_waits_for_the_router():
             if session.info.routers_zid():
                 linked.set()
 
-    thread = threading.Thread(target=early_client)
+    thread = threading.Thread(target=early_client, daemon=True)
     thread.start()
     stop = threading.Event()
     rtr = threading.Thread(
