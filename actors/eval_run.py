@@ -136,9 +136,17 @@ def write_outputs(cells: Sequence[CellResult], out_dir: Path, meta: dict) -> dic
     out_dir.mkdir(parents=True, exist_ok=True)
     summaries = [c.summary for c in cells]
     written = {"md": out_dir / "results.md", "json": out_dir / "results.json"}
-    header = f"Validation flights: `{meta.get('command', 'oda eval')}`\n\n"
+    header = f"Validation flights: `{meta.get('command', 'oda eval')}`"
+    code = meta.get("code") or {}
+    if code.get("commit"):
+        dirty = (
+            " + uncommitted changes to " + ", ".join(code["modified"]) if code["modified"] else ""
+        )
+        header += f" at commit {code['commit'][:10]}{dirty}"
+    header += "\n\n"
     written["md"].write_text(header + markdown_tables(summaries), encoding="utf-8")
     doc = results_json(summaries, meta)
+    doc["flights"] = [flight_record(c.summary, f) for c in cells for f in c.flights]
     written["json"].write_text(json.dumps(doc, indent=1, allow_nan=False), encoding="utf-8")
     sweep = [c for c in cells if c.summary.density is not None]
     if sweep:
@@ -180,10 +188,55 @@ class CampaignRequest:
     mode: str | None = None
 
 
+def flight_record(s, f) -> dict:
+    """One flight in results.json, for paired per-seed comparisons (escape on/off, runs)."""
+    return {
+        "scene": s.scene,
+        "policy": s.policy,
+        "escape": s.escape,
+        "density": s.density,
+        "seed": f.seed,
+        "event": f.event,
+        "steps": f.steps,
+        "return": round(f.ret, 3),
+        "escapes": f.escapes,
+        "columns": f.columns,
+    }
+
+
+def code_version() -> dict:
+    """The commit evaluated and the simulator/policy files that differ from it (if any):
+    results only compare when flown on the same env code."""
+    import subprocess
+
+    root = Path(__file__).resolve().parent.parent
+    try:
+        commit = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        ).stdout.strip()
+        status = subprocess.run(
+            ["git", "status", "--porcelain", "--", "actors", "common"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            timeout=10,
+        ).stdout
+    except (OSError, subprocess.SubprocessError):
+        return {"commit": None, "modified": []}
+    modified = [line[3:] for line in status.splitlines() if line[:2] not in ("??", "  ")]
+    return {"commit": commit, "modified": modified}
+
+
 def _meta(req: CampaignRequest, policies: Sequence[Policy]) -> dict:
     from actors.evaluate import EVAL_SEED_BASE
 
     return {
+        "code": code_version(),
         "command": "oda eval " + " ".join(req.targets) + _flags(req),
         "policies": [p.name for p in policies],
         "flights": req.flights,

@@ -103,6 +103,9 @@ def test_oda_eval_writes_tables_with_baselines_on_identical_seeds(tmp_path):
     assert [r["policy"] for r in doc["rows"]] == ["random", "apf"]
     assert all(r["flights"] == 2 and r["max_steps"] == 4 for r in doc["rows"])
     assert "1000000000 + i" in doc["meta"]["seeds"]
+    assert len(doc["meta"]["code"]["commit"]) == 40  # which env code flew these flights
+    per_seed = [(f["policy"], f["seed"]) for f in doc["flights"]]
+    assert per_seed == [(p, 1_000_000_000 + i) for p in ("random", "apf") for i in range(2)]
     md = (out / "results.md").read_text()
     assert "**scene-random**" in md and "step limit 4" in md and "| apf |" in md
     assert (out / "traj_random.png").read_bytes()[:4] == b"\x89PNG"
