@@ -130,6 +130,7 @@ def closed_loop(
     """`clients` threads, each asking for its next frame as soon as its reply lands; also
     the service process's CPU seconds over the window (frames per CPU-second)."""
     latencies: list[list[float]] = [[] for _ in range(clients)]
+    infer: list[list[float]] = [[] for _ in range(clients)]  # the service's batch compute
     errors = [0] * clients
     start, stop = threading.Barrier(clients + 1), threading.Event()
 
@@ -141,8 +142,9 @@ def closed_loop(
             while not stop.is_set():
                 t0 = time.perf_counter()
                 try:
-                    c.depth(frames[(i + len(latencies[i])) % len(frames)])
+                    result = c.depth(frames[(i + len(latencies[i])) % len(frames)])
                     latencies[i].append((time.perf_counter() - t0) * 1000.0)
+                    infer[i].append(result.infer_ms)
                 except RuntimeError:
                     errors[i] += 1
 
@@ -157,12 +159,15 @@ def closed_loop(
     for t in threads:
         t.join(30)
     lat = np.concatenate([np.asarray(x) for x in latencies])
+    inf = np.concatenate([np.asarray(x) for x in infer])
     return {
         "clients": clients,
         "fps": lat.size / elapsed,
         "cpu_fps": lat.size / max(svc_cpu, 1e-9),
         "p50_ms": float(np.percentile(lat, 50)),
         "p99_ms": float(np.percentile(lat, 99)),
+        "infer_ms_p50": float(np.percentile(inf, 50)),
+        "infer_ms_p99": float(np.percentile(inf, 99)),
         "errors": sum(errors),
         "requests": int(lat.size),
     }
@@ -220,38 +225,45 @@ def verdicts(raw: dict, levels: list[dict]) -> dict:
     sat = levels[-1]
     ratio = sat["fps"] / raw[sat["clients"]]["fps"]
     cpu_ratio = sat["cpu_fps"] / raw[sat["clients"]]["cpu_fps"]
-    p99_ok = all(
-        lv["p99_ms"] <= MAX_DELAY_MS + 2 * raw[min(lv["clients"], MAX_BATCH)]["batch_ms"]
-        for lv in levels
-    )
+    p99_ok = all(lv["p99_ms"] <= p99_bound(raw, lv) for lv in levels)
+    # the same bound with "one batch's compute" as the service itself saw it in this run
+    # (its p99 forward pass): on a shared machine both sides then carry the same load
+    p99_ok_same_run = all(lv["p99_ms"] <= MAX_DELAY_MS + 2 * lv["infer_ms_p99"] for lv in levels)
     return {
         "saturation_ratio": ratio,
         "saturation_ok": ratio >= 0.9,
         "saturation_cpu_ratio": cpu_ratio,
         "p99_ok": p99_ok,
+        "p99_ok_vs_service_compute": p99_ok_same_run,
     }
+
+
+def p99_bound(raw: dict, level: dict) -> float:
+    """max-delay + 2 × one batch's raw compute at this level's batch size."""
+    return MAX_DELAY_MS + 2 * raw[min(level["clients"], MAX_BATCH)]["batch_ms"]
 
 
 def print_table(raw: dict, levels: list[dict], decision: dict, verdict: dict, load: float) -> None:
     table = Table(title="depth service vs raw model (one run)")
     for col in ("clients / batch", "raw fps", "raw ms/batch", "svc fps", "ratio", "cpu ratio",
-                "p50 ms", "p99 ms", "p99 bound ms", "mean batch"):  # fmt: skip
+                "p50 ms", "p99 ms", "p99 bound ms", "svc infer p99", "mean batch"):  # fmt: skip
         table.add_column(col, justify="right")
     for lv in levels:
         r = raw[lv["clients"]]
-        bound = MAX_DELAY_MS + 2 * r["batch_ms"]
+        bound = p99_bound(raw, lv)
         table.add_row(
             str(lv["clients"]), f"{r['fps']:.0f}", f"{r['batch_ms']:.1f}", f"{lv['fps']:.0f}",
             f"{lv['fps'] / r['fps']:.2f}", f"{lv['cpu_fps'] / r['cpu_fps']:.2f}",
             f"{lv['p50_ms']:.1f}", f"{lv['p99_ms']:.1f}",
-            f"{bound:.1f}", f"{lv['batch_size_mean']:.1f}",
+            f"{bound:.1f}", f"{lv['infer_ms_p99']:.1f}", f"{lv['batch_size_mean']:.1f}",
         )  # fmt: skip
     console = Console(width=120)
     console.print(table)
     console.print(
         f"saturation ratio {verdict['saturation_ratio']:.2f} (≥ 0.9: {verdict['saturation_ok']}; "
         f"per CPU-second {verdict['saturation_cpu_ratio']:.2f}), "
-        f"p99 within bound at every level: {verdict['p99_ok']}; decision frequency "
+        f"p99 within bound at every level: {verdict['p99_ok']} (with the service's own p99 "
+        f"compute: {verdict['p99_ok_vs_service_compute']}); decision frequency "
         f"{decision['hz']:.0f} Hz (≥ 100: {decision['hz'] >= 100}; CPU per decision "
         f"{decision['cpu_ms_per_decision']:.1f} ms → {decision['idle_core_hz_estimate']:.0f} Hz "
         f"on an idle core); load avg at start {load:.1f}"
