@@ -14,9 +14,15 @@ Our reading, made concrete:
   `trap_radius_m` of their centroid, and the distance to the goal shrank by less than
   `min_progress_m`. (Flying 0.5 m/s for `window` steps covers far more than that radius, so
   staying inside it means circling or dithering in a recess.)
-- **Candidates**: directions at ±φ from the UAV→goal bearing, φ ∈ `angles_deg` (60°–90°:
-  from the perpendicular of the UAV–goal line, 90°, up to 30° towards the goal), at a
-  distance L = `distance_factor` · (area extent) + `distance_margin_m`.
+- **Candidates**, at a distance L = `distance_factor` · (area extent) + `distance_margin_m`.
+  The thesis's sentence reads two ways, both offered (`reading`):
+  - `"goal-line"` (default, as SPEC §2 puts it): directions at ±φ, φ ∈ `angles_deg`
+    (60°–90°), from the UAV→goal bearing — sideways, from the perpendicular itself up to
+    30° towards the goal;
+  - `"perpendicular"` (the sentence taken literally: φ measured from the perpendicular
+    line, on either side of it): directions at 90° − φ and 90° + φ from the bearing on
+    both sides — within 30° of straight at the goal, or within 30° of straight back
+    (backing out of a recess).
 - **Chosen by the policy's action values**: each candidate is written into the goal part
   of the observation and the candidate whose max_a Q(s, a) is highest wins (the policy
   judges where it can fly). A policy without action values (random, APF) gets a uniformly
@@ -54,7 +60,9 @@ class EscapeConfig:
     min_progress_m: float = 1.0
     """...and the goal distance shrank by less than this across the window."""
     angles_deg: tuple[float, ...] = (60.0, 75.0, 90.0)
-    """Candidate angles from the UAV→goal bearing, tried on both sides."""
+    """Candidate angles φ, tried on both sides (see `reading` for what φ is measured from)."""
+    reading: str = "goal-line"
+    """"goal-line": φ from the UAV→goal bearing; "perpendicular": φ from its perpendicular."""
     distance_factor: float = 2.0
     """Temporary goal distance L = distance_factor · area extent + distance_margin_m."""
     distance_margin_m: float = 2.0
@@ -87,19 +95,42 @@ def area_extent(positions: np.ndarray) -> float:
 def candidate_goals(
     xy: tuple[float, float], goal_xy: tuple[float, float], extent: float, cfg: EscapeConfig
 ) -> np.ndarray:
-    """Temporary goals at ±φ from the bearing to the goal, distance L: [2·len(angles), 2].
-
-    Order: for each φ in cfg.angles_deg, first the left (counter-clockwise, +φ) then the
-    right (−φ) candidate.
-    """
+    """Temporary goals at the `candidate_offsets_deg` from the bearing to the goal,
+    distance L: [C, 2]."""
     bearing = math.atan2(goal_xy[1] - xy[1], goal_xy[0] - xy[0])
     dist = cfg.distance_factor * extent + cfg.distance_margin_m
     out = []
-    for phi in cfg.angles_deg:
-        for side in (+1.0, -1.0):
-            a = bearing + side * math.radians(phi)
-            out.append((xy[0] + dist * math.cos(a), xy[1] + dist * math.sin(a)))
+    for offset in candidate_offsets_deg(cfg):
+        a = bearing + math.radians(offset)
+        out.append((xy[0] + dist * math.cos(a), xy[1] + dist * math.sin(a)))
     return np.asarray(out, dtype=np.float64)
+
+
+def candidate_offsets_deg(cfg: EscapeConfig) -> list[float]:
+    """Signed offsets from the goal bearing (+ = left, counter-clockwise), duplicates dropped.
+
+    "goal-line": for each φ, +φ then −φ. "perpendicular": for each φ, the left
+    perpendicular (+90°) turned φ towards the goal and φ away (+(90 − φ), +(90 + φ)),
+    then the same on the right.
+    """
+    if cfg.reading == "goal-line":
+        raw = [side * phi for phi in cfg.angles_deg for side in (1.0, -1.0)]
+    elif cfg.reading == "perpendicular":
+        raw = [
+            side * (90.0 + turn * phi)
+            for phi in cfg.angles_deg
+            for side in (1.0, -1.0)
+            for turn in (-1.0, 1.0)
+        ]
+    else:
+        raise ValueError(f"unknown escape reading {cfg.reading!r}: goal-line or perpendicular")
+    out: list[float] = []
+    for offset in raw:
+        wrapped = (offset + 180.0) % 360.0 - 180.0  # (−180, 180]: ±180 and ±0 coincide
+        wrapped = 180.0 if wrapped == -180.0 else wrapped + 0.0  # −0.0 → 0.0
+        if wrapped not in out:
+            out.append(wrapped)
+    return out
 
 
 def escape_duration(dist_m: float, cfg: EscapeConfig, rng: np.random.Generator) -> int:

@@ -14,6 +14,7 @@ import typer
 from common.options import ConnectOpt, ModeOpt, RunOpt, ThreadsOpt, ZenohConfigOpt
 
 DEPTH_SOURCES = ("gt", "svc")
+ESCAPE_READINGS = ("goal-line", "perpendicular")
 
 TargetsArg = Annotated[
     list[str] | None,
@@ -91,6 +92,15 @@ def eval_command(
             "sec. 4.2); use with --scenes horizontal for the thesis's case.",
         ),
     ] = False,
+    escape_reading: Annotated[
+        str,
+        typer.Option(
+            "--escape-reading",
+            help="With --escape: how the thesis's '60–90° from the perpendicular' is read: "
+            "goal-line (60–90° off the goal bearing, sideways), perpendicular (within 30° of "
+            "straight at or straight away from the goal), or both, comma-separated.",
+        ),
+    ] = "goal-line",
     density_sweep: Annotated[
         bool,
         typer.Option(
@@ -116,6 +126,12 @@ def eval_command(
     if depth not in DEPTH_SOURCES:
         raise typer.BadParameter(f"unknown depth source {depth!r}; gt or svc", param_hint="--depth")
     scene_names = _parse_scenes(scenes)
+    readings = tuple(r.strip() for r in escape_reading.split(",") if r.strip())
+    if not readings or any(r not in ESCAPE_READINGS for r in readings):
+        raise typer.BadParameter(
+            f"unknown escape reading {escape_reading!r}; goal-line, perpendicular or both",
+            param_hint="--escape-reading",
+        )
     targets = list(targets or [])
     if not targets and not baselines:
         raise typer.BadParameter("nothing to fly: give a target or drop --no-baselines")
@@ -143,6 +159,7 @@ def eval_command(
         zenoh_config=zenoh_config,
         connect=tuple(connect or ()),
         mode=mode,
+        escape_readings=readings,
     )
     try:
         run_campaign(request)

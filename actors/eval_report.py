@@ -67,6 +67,7 @@ class Summary:
     max_steps: int
     depth: str
     escape: bool = False
+    escape_reading: str | None = None  # "goal-line" or "perpendicular" when escape is on
     density: int | None = None  # columns asked for, in the density sweep
     mean_columns: float = math.nan  # columns the layouts actually held (placement may fall short)
 
@@ -79,6 +80,7 @@ def summarize(
     max_steps: int,
     depth: str,
     escape: bool = False,
+    escape_reading: str | None = None,
     density: int | None = None,
 ) -> Summary:
     """Rates, frequency and mean steps of the flights of one (scene, policy)."""
@@ -114,6 +116,7 @@ def summarize(
         max_steps=max_steps,
         depth=depth,
         escape=escape,
+        escape_reading=escape_reading,
         density=density,
         mean_columns=float(np.mean(columns)) if columns else math.nan,
     )
@@ -129,8 +132,16 @@ _HEADER = (
 )
 
 
+def policy_label(s: Summary) -> str:
+    """The policy, and the escape when on: "apf", "apf + escape", "apf + escape (perpendicular)"."""
+    if not s.escape:
+        return s.policy
+    reading = s.escape_reading or "goal-line"
+    return f"{s.policy} + escape" + ("" if reading == "goal-line" else f" ({reading})")
+
+
 def _row_label(s: Summary) -> str:
-    label = s.policy + (" + escape" if s.escape else "")
+    label = policy_label(s)
     if s.density is None:
         return label
     placed = s.mean_columns
@@ -182,6 +193,7 @@ def summaries_from_json(doc: dict) -> list[Summary]:
     """The inverse of `results_json` (for `oda compare`)."""
     out = []
     for row in doc.get("rows", []):
-        clean = {k: (math.nan if v is None and k != "density" else v) for k, v in row.items()}
+        keep_none = ("density", "escape_reading")
+        clean = {k: (math.nan if v is None and k not in keep_none else v) for k, v in row.items()}
         out.append(Summary(**clean))
     return out

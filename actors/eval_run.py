@@ -18,7 +18,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
-from actors.eval_report import markdown_tables, results_json
+from actors.eval_report import markdown_tables, policy_label, results_json
 from actors.evaluate import (
     SWEEP_COLUMNS,
     CellResult,
@@ -46,10 +46,12 @@ def plan_jobs(
     escape_compare: bool = False,
     density_sweep: bool = False,
     sweep_columns: Sequence[int] = SWEEP_COLUMNS,
+    escape_readings: Sequence[str] = ("goal-line",),
 ) -> list[Job]:
     """The cells of a campaign, scene by scene, every policy in each.
 
-    escape_compare: each policy twice, without and with the temporary-goal escape.
+    escape_compare: each policy without the temporary-goal escape, then with it under
+    each of `escape_readings`.
     density_sweep: scene-random at each column count instead of the validation scenes.
     """
     if density_sweep:
@@ -58,9 +60,14 @@ def plan_jobs(
         variants = [(scene, cfg) for scene in cfg.scenes]
     jobs = []
     for scene, scene_cfg in variants:
-        settings = [False, True] if escape_compare else [scene_cfg.escape]
-        for escape in settings:
-            jobs.extend(Job(scene, p, replace(scene_cfg, escape=escape)) for p in policies)
+        if escape_compare:
+            settings = [replace(scene_cfg, escape=False)] + [
+                replace(scene_cfg, escape=True, escape_reading=r) for r in escape_readings
+            ]
+        else:
+            settings = [scene_cfg]
+        for setting in settings:
+            jobs.extend(Job(scene, p, setting) for p in policies)
     return jobs
 
 
@@ -113,7 +120,7 @@ def run_jobs(
 
 
 def _cell_label(scene: str, policy: str, cfg: EvalConfig) -> str:
-    label = f"scene-{scene} {policy}" + (" +escape" if cfg.escape else "")
+    label = f"scene-{scene} {policy}" + (f" +escape ({cfg.escape_reading})" if cfg.escape else "")
     return label if cfg.density_columns is None else f"{label} ({cfg.density_columns} col.)"
 
 
@@ -159,7 +166,7 @@ def write_outputs(cells: Sequence[CellResult], out_dir: Path, meta: dict) -> dic
         if not scene_cells:
             continue
         flights = [
-            Flight(c.summary.policy + (" + escape" if c.summary.escape else ""), f.xy, f.event)
+            Flight(policy_label(c.summary), f.xy, f.event)
             for c in scene_cells
             for f in c.flights[:1]
         ]
@@ -186,6 +193,7 @@ class CampaignRequest:
     zenoh_config: Path | None = None
     connect: tuple[str, ...] = ()
     mode: str | None = None
+    escape_readings: tuple[str, ...] = ("goal-line",)
 
 
 def flight_record(s, f) -> dict:
@@ -251,6 +259,8 @@ def _flags(req: CampaignRequest) -> str:
     if not req.density_sweep:
         flags += " --scenes " + ",".join(req.scenes)
     flags += " --escape" * req.escape + " --density-sweep" * req.density_sweep
+    if req.escape and req.escape_readings != ("goal-line",):
+        flags += " --escape-reading " + ",".join(req.escape_readings)
     return flags + " --no-baselines" * (not req.baselines)
 
 
@@ -265,7 +275,13 @@ def run_campaign(req: CampaignRequest, show_progress: bool = True) -> list[CellR
     cfg = EvalConfig(
         scenes=req.scenes, flights=req.flights, max_steps=req.max_steps, depth=req.depth
     )
-    jobs = plan_jobs(policies, cfg, escape_compare=req.escape, density_sweep=req.density_sweep)
+    jobs = plan_jobs(
+        policies,
+        cfg,
+        escape_compare=req.escape,
+        density_sweep=req.density_sweep,
+        escape_readings=req.escape_readings,
+    )
     console = Console()
     console.print(
         f"[bold]oda eval[/]: {len(policies)} policies × {len(jobs) // len(policies)} cells × "

@@ -62,6 +62,8 @@ class EvalConfig:
     """'gt': the simulator's depth; 'svc': the depth service's estimate from RGB."""
     escape: bool = False
     """Fly with the temporary-goal escape (thesis sec. 4.2)."""
+    escape_reading: str = "goal-line"
+    """How the escape reads the thesis's angles (actors.escape.EscapeConfig.reading)."""
     density_columns: int | None = None
     """Column count for the density sweep (None: the scene's own density)."""
     keep_paths: int = 1
@@ -170,7 +172,8 @@ def evaluate_cell(
 ) -> CellResult:
     """All flights of one policy on one scene (one env, reset per seed)."""
     env = make_env(scene, cfg)
-    escape = TemporaryGoalEscape(escape_cfg or EscapeConfig(), retarget) if cfg.escape else None
+    escape_cfg = escape_cfg or EscapeConfig(reading=cfg.escape_reading)
+    escape = TemporaryGoalEscape(escape_cfg, retarget) if cfg.escape else None
     results, layout = [], None
     try:
         for i, seed in enumerate(eval_seeds(cfg.flights)):
@@ -191,6 +194,7 @@ def evaluate_cell(
         max_steps=cfg.max_steps,
         depth=cfg.depth,
         escape=cfg.escape,
+        escape_reading=escape_cfg.reading if cfg.escape else None,
         density=cfg.density_columns,
     )
     return CellResult(summary, tuple(results), layout)

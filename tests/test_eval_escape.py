@@ -108,3 +108,16 @@ def test_without_action_values_a_seeded_random_candidate_is_used():
             o = esc.observation(real, (0.0, 0.0, 0.0), (0.0, 10.0), lambda batch: None)
         picks.append(tuple(o["goal"][2:]))
     assert picks[0] == picks[1]  # same seed, same choice: flights are reproducible
+
+
+def test_perpendicular_reading_offsets_hand_computed():
+    from actors.escape import candidate_offsets_deg
+
+    # φ = 60° from the left perpendicular (+90°): towards the goal +30°, away +150°
+    cfg = EscapeConfig(angles_deg=(60.0, 90.0), reading="perpendicular")
+    assert candidate_offsets_deg(cfg) == [30.0, 150.0, -30.0, -150.0, 0.0, 180.0]
+    c = candidate_goals((0.0, 0.0), (10.0, 0.0), extent=0.0, cfg=cfg)  # L = 2 m, goal at +x
+    np.testing.assert_allclose(c[5], [-2.0, 0.0], atol=1e-9)  # straight back, out of a recess
+    np.testing.assert_allclose(c[1], [2 * math.cos(math.radians(150)), 1.0], atol=1e-9)
+    with pytest.raises(ValueError, match="sideways"):
+        candidate_offsets_deg(EscapeConfig(reading="sideways"))

@@ -147,12 +147,45 @@ def test_density_sweep_asks_the_env_for_column_counts(tmp_path):
     assert (out / "density_sweep.png").is_file()
 
 
+def test_escape_campaign_flies_off_and_each_reading_on_the_same_seeds(tmp_path):
+    out = tmp_path / "esc"
+    result = runner.invoke(
+        app,
+        [
+            "eval",
+            "apf",
+            "--no-baselines",
+            "--escape",
+            "--escape-reading",
+            "goal-line,perpendicular",
+            "--scenes",
+            "horizontal",
+            "--flights",
+            "1",
+            "--max-steps",
+            "3",
+            "--out",
+            str(out),
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    rows = json.loads((out / "results.json").read_text())["rows"]
+    assert [(r["escape"], r["escape_reading"]) for r in rows] == [
+        (False, None),
+        (True, "goal-line"),
+        (True, "perpendicular"),
+    ]
+    md = (out / "results.md").read_text()
+    assert "| apf + escape |" in md and "| apf + escape (perpendicular) |" in md
+
+
 @pytest.mark.parametrize(
     ("args", "named"),
     [
         (["--scenes", "random,nowhere"], "nowhere"),
         (["no/such/run"], "no/such/run"),
         (["--depth", "lidar"], "lidar"),
+        (["--escape", "--escape-reading", "diagonal"], "diagonal"),
     ],
 )
 def test_bad_input_is_a_clear_error_naming_it(args, named, tmp_path):
