@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+_LINESTYLES = ("-", "--", "-.", ":")
 _COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
 
 
@@ -139,9 +140,10 @@ def _draw_scene(ax, scene: SceneMap) -> None:
 def plot_trajectories(scene: SceneMap, flights: Iterable[Flight], out: Path) -> Path:
     """Top view of one scene with the flights of several policies overlaid (figs. 4.19–4.21).
 
-    Each label gets one colour (the first flight of a label carries the legend entry); the
-    end of a flight is marked by how it ended: ★ goal, × collision, ■ out of bounds,
-    ○ timeout.
+    Each label gets one colour and line style (solid, dashed, dash-dot, dotted in turn, so
+    identical paths of two policies stay visible; the first flight of a label carries the
+    legend entry); the end of a flight is marked by how it ended: ★ goal, × collision,
+    ■ out of bounds, ○ timeout.
     """
     x0, x1, y0, y1 = scene.bounds
     long_axis_y = (y1 - y0) >= (x1 - x0)
@@ -151,6 +153,7 @@ def plot_trajectories(scene: SceneMap, flights: Iterable[Flight], out: Path) -> 
     for flight in flights:
         first = flight.label not in colours
         colour = colours.setdefault(flight.label, _COLOURS[len(colours) % len(_COLOURS)])
+        style = _LINESTYLES[list(colours).index(flight.label) % len(_LINESTYLES)]
         xy = np.asarray(flight.xy, dtype=np.float64).reshape(-1, 2)
         if xy.size == 0:
             continue
@@ -158,7 +161,8 @@ def plot_trajectories(scene: SceneMap, flights: Iterable[Flight], out: Path) -> 
             xy[:, 0],
             xy[:, 1],
             color=colour,
-            lw=1.4,
+            linestyle=style,
+            lw=1.6,
             alpha=0.85,
             label=flight.label if first else None,
         )
