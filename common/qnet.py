@@ -26,6 +26,7 @@ import math
 from typing import Any
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 # (out_channels, (kh, kw), (sh, sw)) for the thesis's 120×160 stack; see the table above.
@@ -79,6 +80,43 @@ def generic_net_config(
     }
 
 
+class FrameConv2d(nn.Conv2d):
+    """The first conv, fed raw frames: an nn.Conv2d (same weights, same state_dict) that
+    computes `conv(x · scale)` faster when its patches do not overlap (stride ≥ kernel,
+    as the thesis's 8×6 / 8 layer): the patches are gathered while still uint8 and the
+    conv becomes one matmul, whose weight gradient is one matmul too (oneDNN's weight
+    gradient for this strided conv is several times slower). Without gradients (actors,
+    target net) the plain conv is used. Either way the ÷255 scaling is applied to the 8×
+    smaller output, which is exact (the conv is linear)."""
+
+    def _patchable(self, x: torch.Tensor) -> bool:
+        (kh, kw), (sh, sw) = self.kernel_size, self.stride
+        h, w = x.shape[-2:]
+        oh, ow = (h - kh) // sh + 1, (w - kw) // sw + 1
+        plain = self.padding == (0, 0) and self.dilation == (1, 1) and self.groups == 1
+        return plain and sh >= kh and sw >= kw and oh * sh <= h and ow * sw <= w
+
+    def forward(self, x: torch.Tensor, scale: float = 1.0) -> torch.Tensor:
+        training = torch.is_grad_enabled() and self.weight.requires_grad
+        if not (training and self._patchable(x)):  # inference: oneDNN's conv is fastest
+            y = F.conv2d(
+                x.float(), self.weight, None, self.stride, self.padding, self.dilation, self.groups
+            )
+            return y * scale + self.bias.view(1, -1, 1, 1)
+        (kh, kw), (sh, sw) = self.kernel_size, self.stride
+        b, c, h, w = x.shape
+        oh, ow = (h - kh) // sh + 1, (w - kw) // sw + 1
+        x = x[:, :, : oh * sh, : ow * sw].reshape(b, c, oh, sh, ow, sw)[:, :, :, :kh, :, :kw]
+        patches = x.permute(0, 2, 4, 1, 3, 5).reshape(
+            b * oh * ow, c * kh * kw
+        )  # [B·oh·ow, C·kh·kw]
+        y = patches.float() @ self.weight.view(self.out_channels, -1).t()  # [B·oh·ow, out]
+        y = y * scale + self.bias
+        return (
+            y.view(b, oh, ow, self.out_channels).permute(0, 3, 1, 2).contiguous()
+        )  # [B, out, oh, ow]
+
+
 class ConvTrunk(nn.Module):
     """Stacked frames [B, stack, H, W(, C)] → features [B, F]. uint8 input is scaled ÷255."""
 
@@ -86,8 +124,9 @@ class ConvTrunk(nn.Module):
         super().__init__()
         channels = stack * (frame_shape[2] if len(frame_shape) == 3 else 1)
         convs: list[nn.Module] = []
-        for out_ch, kernel, stride in layers:
-            convs += [nn.Conv2d(channels, out_ch, tuple(kernel), tuple(stride)), nn.ReLU()]
+        for i, (out_ch, kernel, stride) in enumerate(layers):
+            conv = FrameConv2d if i == 0 else nn.Conv2d
+            convs += [conv(channels, out_ch, tuple(kernel), tuple(stride)), nn.ReLU()]
             channels = out_ch
         self.body = nn.Sequential(*convs, nn.Flatten())
         self.frame_shape = list(frame_shape)
@@ -102,10 +141,9 @@ class ConvTrunk(nn.Module):
         return frames
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
-        x = frames.float()
-        if frames.dtype == torch.uint8:
-            x = x / 255.0
-        return self.body(self._to_chw(x))  # [B, F]
+        scale = 1.0 / 255.0 if frames.dtype == torch.uint8 else 1.0
+        x = self.body[0](self._to_chw(frames), scale)  # [B, C1, H1, W1]
+        return self.body[1:](x)  # [B, F]
 
 
 class MlpTrunk(nn.Module):

@@ -107,3 +107,27 @@ def test_bad_weight_bytes_raise_value_error():
     other = net_to_bytes(build_qnet(uav_net_config(dueling=True)))
     with pytest.raises(ValueError):
         load_net_bytes(net, other)  # dueling weights into a plain net
+
+
+def test_frame_conv_equals_conv2d_values_and_weight_grads():
+    from common.qnet import FrameConv2d
+
+    torch.manual_seed(3)
+    fast = FrameConv2d(4, 32, (6, 8), (8, 8))
+    ref = torch.nn.Conv2d(4, 32, (6, 8), (8, 8))
+    ref.load_state_dict(fast.state_dict())  # the same parameters, the same keys
+    x = torch.randint(0, 256, (3, 4, 120, 160), dtype=torch.uint8)
+    y_fast = fast(x, 1 / 255)
+    y_ref = ref(x.float() / 255)
+    assert y_fast.shape == (3, 32, 15, 20)
+    assert torch.allclose(y_fast, y_ref, atol=1e-4)
+    with torch.no_grad():  # the inference path (actors, target net)
+        assert torch.allclose(fast(x, 1 / 255), y_ref, atol=1e-4)
+    y_fast.square().sum().backward()
+    y_ref.square().sum().backward()
+    assert torch.allclose(fast.weight.grad, ref.weight.grad, rtol=1e-3, atol=1e-3)
+    assert torch.allclose(fast.bias.grad, ref.bias.grad, rtol=1e-3, atol=1e-3)
+    overlapping = FrameConv2d(4, 8, (8, 8), (4, 4))  # falls back to the plain conv
+    ref2 = torch.nn.Conv2d(4, 8, (8, 8), (4, 4))
+    ref2.load_state_dict(overlapping.state_dict())
+    assert torch.allclose(overlapping(x, 1 / 255), ref2(x.float() / 255), atol=1e-5)
