@@ -78,6 +78,7 @@ class Learner:
         self.inbox = Inbox(cfg.inbox_items, cfg.inbox_bytes)
         self.writer = CheckpointWriter(self.ckpt_dir, cfg.keep_checkpoints)
         self._stack = ExitStack()
+        self._can_sample = True
 
     # ---- set-up ------------------------------------------------------------------------
     def _load_resume(self):
@@ -145,7 +146,7 @@ class Learner:
         now = time.monotonic()
         next_metrics, next_ckpt = now, now + (self.cfg.checkpoint_every_s or float("inf"))
         while not stop.is_set() and not self._budget_spent():
-            due = self._due()
+            due = self._due() if self._can_sample else 0  # nothing to sample: wait for data
             lag = self.cfg.max_update_lag
             if lag is None or due <= lag:  # else: catch up first (backpressure)
                 for msg in self.inbox.take(max_items=512, timeout_s=0.0 if due else 0.02):
@@ -206,6 +207,7 @@ class Learner:
             self.stats.duplicates += 1
             return
         self.stats.inserted += res.transitions
+        self._can_sample = self._can_sample or res.transitions > 0
         if self.version >= 0:
             self.stats.lags.append(self.version - chunk.policy_version)
 
@@ -222,6 +224,7 @@ class Learner:
             try:
                 batch = self.replay.sample(self.dqn_cfg.batch_size)
             except ValueError:  # too few valid transitions yet (e.g. all chains broken)
+                self._can_sample = False  # until the next chunk stores something
                 return
             st = self.agent.update(batch)
             self.stats.updates = self.agent.updates
