@@ -8,7 +8,8 @@
    arguments, so both see the same machine load; wall-clock and process-CPU ratios are reported.
    Target: env ≥ 0.85 × raw (the renderer is the limit).
 2. Reset: wall time of `env.reset()` (a new layout placed from the pooled bodies, new
-   textures and lighting, the first frame rendered). Target ≤ 10 ms.
+   textures and lighting, the first frame rendered). Target ≤ 10 ms. Wall time on a
+   shared machine includes waiting for a core, so process CPU time is reported beside it.
 3. Memory: RSS after a warm-up of 200 episodes and after N more (reset + up to 3 steps
    each). Target: growth < 50 MB over 10,000 episodes.
 
@@ -161,6 +162,7 @@ def main() -> None:
     args = ap.parse_args()
     blocks, block = (20, 25) if args.quick else (80, 25)
     episodes = args.episodes or (1_000 if args.quick else 10_000)
+    load_start = os.getloadavg()[0]  # the machine is shared: wall times depend on it
     env = gym.make(actors.ENV_ID, scene=args.scene)
     rates = step_rates(env, blocks, block)
     resets = reset_times(env, 200 if args.quick else 1000)
@@ -172,7 +174,8 @@ def main() -> None:
         "machine": {
             "cpus": os.cpu_count(),
             "platform": platform.platform(),
-            "load_1m": os.getloadavg()[0],
+            "load_1m_start": load_start,
+            "load_1m_end": os.getloadavg()[0],
         },
         "step": rates,
         "reset": resets,
@@ -180,6 +183,7 @@ def main() -> None:
         "targets": {
             "ratio_ge_0.85": rates["ratio"] >= 0.85,
             "reset_le_10ms": resets["reset_ms_mean"] <= 10.0,
+            "reset_cpu_le_10ms": resets["reset_cpu_ms_mean"] <= 10.0,
             "rss_growth_lt_50mb": memory["rss_growth_mb"] < 50.0,
         },
     }
