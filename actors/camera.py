@@ -86,6 +86,8 @@ class Camera:
 
     def reset(self, seed: int | None = None) -> Layout:
         """(Own world only) draw and show a new layout, textures and lighting from `seed`."""
+        if not self._owns_world:
+            raise RuntimeError("this camera renders a shared world (the env's): reset the env")
         rng = np.random.default_rng(seed)
         if self._scene_file is not None:
             self.layout = load_scene_file(self._scene_file)
