@@ -153,7 +153,11 @@ def load_checkpoint(path: Path, with_replay: bool = True) -> Loaded:
     state = json.loads((path / "state.json").read_text())
     replay = None
     if with_replay and state.get("replay") is not None:
-        arrays = {n: np.load(path / "replay" / f"{n}.npy", allow_pickle=False) for n in ARRAY_NAMES}
+        # memory-mapped: copied straight into the new buffer, never held twice
+        arrays = {
+            n: np.load(path / "replay" / f"{n}.npy", mmap_mode="r", allow_pickle=False)
+            for n in ARRAY_NAMES
+        }
         replay = ReplayBuffer.from_state(state["replay"], arrays)
     return Loaded(
         path=path,
