@@ -73,7 +73,7 @@ def _serve(cfg: LearnerConfig, zopts, console: Console, stop: threading.Event) -
             worker.start()
             while worker.is_alive():
                 worker.join(STATUS_EVERY_S)
-                console.print(status_line(learner.stats.frozen))
+                console.print(status_line(learner.stats.frozen), soft_wrap=True)
             stop.set()
             console.print(f"stopping: last checkpoint into {learner.ckpt_dir}")
         console.print(f"resume with: oda learner --resume {cfg.run}")
