@@ -48,6 +48,38 @@ class NullSender:
         pass
 
 
+class TimedSender:
+    """Wraps the real sender and adds up the wall time the env loop spends in it."""
+
+    def __init__(self, inner) -> None:
+        self.inner, self.seconds, self.cpu_seconds = inner, 0.0, 0.0
+
+    def _timed(self, fn, *args) -> None:
+        t0, c0 = time.perf_counter(), time.thread_time()
+        fn(*args)
+        self.seconds += time.perf_counter() - t0
+        self.cpu_seconds += time.thread_time() - c0  # this thread's CPU: no preemption
+
+    def submit(self, chunk) -> None:
+        self._timed(self.inner.submit, chunk)  # includes msgpack encoding of the chunk
+
+    def pump(self) -> None:
+        self._timed(self.inner.pump)  # acks, credit, zenoh put
+
+    def drain(self, timeout_s: float) -> bool:
+        return self.inner.drain(timeout_s)
+
+    @property
+    def pending(self) -> int:
+        return self.inner.pending
+
+    def snapshot(self) -> dict:
+        return self.inner.snapshot()
+
+    def close(self) -> None:
+        self.inner.close()
+
+
 def receive(port: int) -> None:
     """The receiver process: decode + validate every chunk, ack it (the learner's rule)."""
     import threading
@@ -83,13 +115,21 @@ def thesis_weights():
 
 def run_block(session, name: str, steps: int, null: bool, seed: int) -> tuple[float, dict]:
     from actors.actor import Actor, ActorConfig
+    from actors.experience import CreditSender
 
     cfg = ActorConfig(run=RUN, name=name, chunk_steps=8, seed=seed, max_env_steps=steps)
-    actor = Actor(cfg, session, sender=NullSender() if null else None)
+    sender = NullSender() if null else TimedSender(CreditSender(session, RUN, name))
+    actor = Actor(cfg, session, sender=sender)
     t0, c0 = time.perf_counter(), time.process_time()
     result = actor.run()
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    return steps / wall, result | {"steps_per_cpu_s": steps / cpu}
+    return steps / wall, result | {
+        "steps_per_cpu_s": steps / cpu,
+        "wall_s": wall,
+        "cpu_s": cpu,  # the whole process (Zenoh's threads included)
+        "in_loop_s": getattr(sender, "seconds", 0.0),
+        "in_loop_cpu_s": getattr(sender, "cpu_seconds", 0.0),
+    }
 
 
 def bench(blocks: int, steps: int) -> dict:
@@ -100,7 +140,9 @@ def bench(blocks: int, steps: int) -> dict:
 
     torch.set_num_threads(1)
     port = free_port()
-    receiver = subprocess.Popen([sys.executable, __file__, "--receive", str(port)])
+    receiver = subprocess.Popen(
+        [sys.executable, __file__, "--receive", str(port)], stdout=subprocess.DEVNULL
+    )
     rows = []
     try:
         with open_session(ZenohOptions(connect=(loopback(port),), connect_timeout_s=30)) as s:
@@ -116,6 +158,11 @@ def bench(blocks: int, steps: int) -> dict:
                     rates[label] = round(rate, 2)
                     rates[f"{label}_per_cpu_s"] = round(res["steps_per_cpu_s"], 2)
                     if not null:
+                        rates["in_loop_ms_per_step"] = round(1000 * res["in_loop_s"] / steps, 4)
+                        rates["in_loop_fraction"] = round(res["in_loop_s"] / res["wall_s"], 5)
+                        rates["in_loop_cpu_fraction"] = round(
+                            res["in_loop_cpu_s"] / res["cpu_s"], 5
+                        )
                         rates["chunks_acked"] = res["chunks_acked"]
                         rates["chunks_submitted"] = res["chunks_submitted"]
                 rows.append(rates)
@@ -123,12 +170,25 @@ def bench(blocks: int, steps: int) -> dict:
             q.undeclare()
             s.put(f"oda/{RUN}/stop", b"")
     finally:
-        receiver.wait(10)
+        try:
+            receiver.wait(10)
+        except subprocess.TimeoutExpired:
+            receiver.kill()
     t = sum(r["transport"] for r in rows) / len(rows)
     n = sum(r["no_transport"] for r in rows) / len(rows)
     pair = sorted(r["transport"] / r["no_transport"] for r in rows)
     cpu = sorted(r["transport_per_cpu_s"] / r["no_transport_per_cpu_s"] for r in rows)
+    frac = sorted(r["in_loop_fraction"] for r in rows)
+    cfrac = sorted(r["in_loop_cpu_fraction"] for r in rows)
+    ms = sorted(r["in_loop_ms_per_step"] for r in rows)
     return {
+        "in_loop_ms_per_step": ms[len(ms) // 2],
+        "in_loop_fraction": frac[len(frac) // 2],
+        "in_loop_ratio": round(1 - frac[len(frac) // 2], 4),
+        "in_loop_cpu_fraction": cfrac[len(cfrac) // 2],
+        "in_loop_cpu_ratio": round(1 - cfrac[len(cfrac) // 2], 4),
+        "in_loop_note": "median share of the loop's wall time spent in the sender (encode, "
+        "acks, credit, put): the ratio it implies, free of the shared machine's drift",
         "what": "actor env steps/s with the credit-window sender to a receiver over Zenoh "
         "loopback vs the same loop discarding chunks; UavNav-v0 gt depth, thesis net, "
         "chunk 8, window 8",
@@ -165,6 +225,10 @@ def main() -> None:
     print(
         f"{'CPU-time ratio':24}{result['cpu_ratio']:>12.3f}   lost chunks: {result['lost_chunks']}"
     )
+    print(
+        f"{'in-loop ratio (wall)':24}{result['in_loop_ratio']:>12.4f}   sender's share of loop time"
+    )
+    print(f"{'in-loop ratio (CPU)':24}{result['in_loop_cpu_ratio']:>12.4f}   sender's share of CPU")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
 
