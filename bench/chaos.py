@@ -269,6 +269,67 @@ def verify_checkpoint(runs: Path) -> dict:
     }
 
 
+class Faults:
+    """The faults, each returning what it did (for the report)."""
+
+    def __init__(
+        self, cluster: Cluster, session: zenoh.Session, actors: list[str], outage_s: float
+    ):
+        self.cluster, self.session, self.actors, self.outage_s = cluster, session, actors, outage_s
+
+    def kill_actor(self) -> dict:
+        """SIGKILL a random actor; restart it under the same id, as a supervisor would."""
+        victim = random.choice(self.actors)
+        self.cluster.kill(victim)
+        time.sleep(2.0)  # a supervisor's restart delay
+        self.cluster.actor(victim)
+        back = wait_for(lambda: actor_value(self.session, victim, "chunks_submitted") >= 10, 120)
+        return {"victim": victim, "restarted_as": victim,
+                "restarted_actor_sent_10_chunks_after_s": back and round(back + 2.0, 1)}  # fmt: skip
+
+    def kill_learner(self) -> dict:
+        """SIGKILL the learner once it has a checkpoint; resume it from there."""
+        wait_for(lambda: (self.cluster.tmp / "runs" / RUN / "checkpoints").exists(), 60)
+        at_kill = {k: learner_value(self.session, k) for k in ("updates", "inserts")}
+        self.cluster.kill("learner")
+        time.sleep(2.0)
+        self.cluster.learner(resume=True)
+        back = wait_for(lambda: learner_value(self.session, "updates") >= 0, 120)
+        resumed = {k: learner_value(self.session, k) for k in ("updates", "inserts")}
+        return {"at_kill": at_kill, "at_resume": resumed,
+                "learner_back_after_s": None if back is None else round(back + 2.0, 1)}  # fmt: skip
+
+    def restart_depth(self) -> dict:
+        took = self.cluster.kill("depthsvc", "TERM")
+        self.cluster.depthsvc()
+        return {"stop_s": round(took, 2)}
+
+    def depth_outage(self) -> dict:
+        self.cluster.kill("depthsvc", "TERM")
+        time.sleep(self.outage_s)  # the fault: the depth service away this long
+        alive = {a: self.cluster.procs[a].poll() is None for a in self.actors}
+        self.cluster.depthsvc()
+        return {"outage_s": self.outage_s, "actors_alive_at_end_of_outage": alive}
+
+
+def run_faults(
+    report: dict, cluster: Cluster, session: zenoh.Session, args, actors: list[str]
+) -> None:
+    warm = wait_for(lambda: learner_value(session, "updates") > 20, 600)
+    report["warm_up_s"] = None if warm is None else round(warm, 1)
+    if warm is None:
+        raise SystemExit(f"the learner never trained; logs in {cluster.tmp}")
+    faults = Faults(cluster, session, actors, args.outage_s)
+    phase(report, "flood", session, lambda: {"sent": flood(session, actors, args.flood_rounds)})
+    phase(report, "actor_sigkill", session, faults.kill_actor)
+    phase(report, "learner_sigkill_resume", session, faults.kill_learner)
+    phase(report, "depthsvc_restart", session, faults.restart_depth)
+    phase(report, "actor_sigkill_2", session, faults.kill_actor)
+    phase(report, "depthsvc_long_outage", session, faults.depth_outage)
+    report["alive_before_stop"] = {n: p.poll() is None for n, p in cluster.procs.items()}
+    report["final_metrics"] = metrics_of(session)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--actors", type=int, default=2, help="Actor processes.")
@@ -294,70 +355,15 @@ def main() -> None:
     t_start = time.monotonic()
     with zenoh.open(conf) as session:
         try:
-            warm = wait_for(lambda: learner_value(session, "updates") > 20, 600)
-            report["warm_up_s"] = None if warm is None else round(warm, 1)
-            if warm is None:
-                raise SystemExit(f"the learner never trained; logs in {tmp}")
-            phase(
-                report,
-                "flood",
-                session,
-                lambda: {"sent": flood(session, actors, args.flood_rounds)},
-            )
-
-            def kill_actor() -> dict:
-                victim = random.choice(actors)
-                cluster.kill(victim)
-                time.sleep(2.0)
-                cluster.actor(victim)
-                back = wait_for(lambda: actor_value(session, victim, "chunks_submitted") >= 10, 120)
-                return {"victim": victim, "restarted_as": victim,
-                        "restarted_actor_sent_10_chunks_after_s": back and round(back + 2.0, 1)}  # fmt: skip
-
-            phase(report, "actor_sigkill", session, kill_actor)
-
-            def kill_learner() -> dict:
-                wait_for(lambda: (tmp / "runs" / RUN / "checkpoints").exists(), 60)
-                at_kill = {k: learner_value(session, k) for k in ("updates", "inserts")}
-                cluster.kill("learner")
-                time.sleep(2.0)
-                cluster.learner(resume=True)
-                back = wait_for(lambda: learner_value(session, "updates") >= 0, 120)
-                resumed = {k: learner_value(session, k) for k in ("updates", "inserts")}
-                return {"at_kill": at_kill, "at_resume": resumed,
-                        "learner_back_after_s": None if back is None else round(back + 2.0, 1)}  # fmt: skip
-
-            phase(report, "learner_sigkill_resume", session, kill_learner)
-
-            def restart_depth() -> dict:
-                took = cluster.kill("depthsvc", "TERM")
-                cluster.depthsvc()
-                return {"stop_s": round(took, 2)}
-
-            phase(report, "depthsvc_restart", session, restart_depth)
-            phase(report, "actor_sigkill_2", session, kill_actor)
-
-            def depth_outage() -> dict:
-                cluster.kill("depthsvc", "TERM")
-                time.sleep(args.outage_s)  # the fault: the depth service away this long
-                alive = {a: cluster.procs[a].poll() is None for a in actors}
-                cluster.depthsvc()
-                return {"outage_s": args.outage_s, "actors_alive_at_end_of_outage": alive}
-
-            phase(report, "depthsvc_long_outage", session, depth_outage)
-            report["alive_before_stop"] = {n: p.poll() is None for n, p in cluster.procs.items()}
-            report["final_metrics"] = metrics_of(session)
+            run_faults(report, cluster, session, args, actors)
         finally:
             report["stop_seconds"] = cluster.stop_all()
     report["exit_codes"] = {n: p.returncode for n, p in cluster.procs.items()}
     report["checkpoint"] = verify_checkpoint(tmp / "runs")
     report["total_s"] = round(time.monotonic() - t_start, 1)
     args.out.write_text(json.dumps(report, indent=2, default=str) + "\n")
-    print(
-        json.dumps(
-            {k: report[k] for k in ("alive_before_stop", "exit_codes", "checkpoint")}, indent=1
-        )
-    )
+    summary = {k: report[k] for k in ("alive_before_stop", "exit_codes", "checkpoint")}
+    print(json.dumps(summary, indent=1))
     print(f"wrote {args.out}; logs in {tmp}")
 
 

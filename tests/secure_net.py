@@ -59,7 +59,11 @@ def client(
 
 
 def cannot_connect(endpoint: str, settings: security.Settings, timeout_s: float = 1.0) -> bool:
-    """True when a client with `settings` is refused (its open fails or it never links)."""
+    """True when a client with `settings` is refused (its open fails or it never links).
+
+    Zenoh keeps retrying until `timeout_s`, so a refusal only means something beside a
+    client that did connect within the same `timeout_s`: every test pairs the two.
+    """
     try:
         session = zenoh.open(client_config(endpoint, settings, timeout_s))
     except zenoh.ZError:

@@ -83,51 +83,31 @@ def _start_router(lab: Lab, tmp: Path, pairs: dict) -> str:
     return endpoint
 
 
+def _start_role(lab: Lab, host: str, role: str, endpoint: str, settings: Path, name: str) -> Path:
+    """A stand-in process (tests/multihost_roles.py) on `host`; returns its status file."""
+    status = settings.parent / f"{name}.status.json"
+    argv = [sys.executable, str(ROLES), role, "--connect", endpoint, "--name", name]
+    lab.popen(host, [*argv, "--status", str(status), "--settings", str(settings)])
+    return status
+
+
 def test_three_hosts_tls_acl_and_a_cut_link(tmp_path):
     with Lab(["A", "B", "C"]) as lab:
         pairs = certs.make_site(tmp_path, ["router", *NAMES], hosts=(lab.addrs["A"],))
         users = security.write_users_file(tmp_path / "users.txt", NAMES)
         endpoint = _start_router(lab, tmp_path, pairs)
 
-        def start(host: str, role: str, ident: str, name: str | None = None) -> Path:
-            status = tmp_path / f"{name or role}.status.json"
-            argv = [
-                sys.executable,
-                str(ROLES),
-                role,
-                "--connect",
-                endpoint,
-                "--status",
-                str(status),
-                "--settings",
-                str(_write_settings(tmp_path, ident, pairs, users)),
-            ]
-            lab.popen(host, argv + (["--name", name] if name else []))
-            return status
+        def start(host: str, role: str, ident: str, name: str) -> Path:
+            settings = _write_settings(tmp_path, ident, pairs, users)
+            return _start_role(lab, host, role, endpoint, settings, name)
 
-        learner = start("A", "learner", "learner")
-        depth = start("B", "depth", "depthsvc")
+        learner = start("A", "learner", "learner", "learner")
+        depth = start("B", "depth", "depthsvc", "depth")
         actors = [start("C", "actor", n, n) for n in ("actor-0", "actor-1")]
         attacker = start("C", "attacker", "actor-0", "attacker")
-        nocreds_settings = tmp_path / "nocreds.settings.json"
-        nocreds_settings.write_text(
-            json.dumps(security.tls_settings(security.TlsFiles(pairs["ca"].cert)))
-        )
-        nocreds = tmp_path / "nocreds.status.json"
-        lab.popen(
-            "C",
-            [
-                sys.executable,
-                str(ROLES),
-                "nocreds",
-                "--connect",
-                endpoint,
-                "--status",
-                str(nocreds),
-                "--settings",
-                str(nocreds_settings),
-            ],
-        )
+        bare = tmp_path / "nocreds.settings.json"  # the CA only: no certificate, no password
+        bare.write_text(json.dumps(security.tls_settings(security.TlsFiles(pairs["ca"].cert))))
+        nocreds = _start_role(lab, "C", "nocreds", endpoint, bare, "nocreds")
 
         # Weights reach host C, depth answers there, experience reaches host A.
         assert wait_until(lambda: all(_status(a).get("version", 0) >= 3 for a in actors), 20), [
@@ -178,6 +158,26 @@ def _client_config(tmp: Path, name: str, pairs: dict, users: dict[str, str], end
     return path
 
 
+LEARNER_ARGS = (
+    "--min-fill 48 --batch-size 16 --capacity 2000 --weights-every 2 --connect-timeout 60"
+)
+
+
+def _start_real_processes(lab: Lab, tmp: Path, conf: dict[str, str]) -> dict[str, subprocess.Popen]:
+    """`oda learner` on A, `oda depthsvc` on B, two `oda actor --depth svc` on C; logs in tmp."""
+    oda = [sys.executable, "-m", "common.cli"]
+
+    def start(host: str, name: str, *args: str) -> subprocess.Popen:
+        log = open(tmp / f"{name}.log", "w")  # noqa: SIM115 (the process writes it)
+        argv = [*oda, *args, "--run", "mh", "--torch-threads", "1", "--zenoh-config", conf[name]]
+        return lab.popen(host, argv, stdout=log, stderr=subprocess.STDOUT)
+
+    start("A", "learner", "learner", "--runs-dir", str(tmp / "runs"), *LEARNER_ARGS.split())
+    start("B", "depthsvc", "depthsvc", "--replica", "b0")
+    actor = ("--depth", "svc", "--connect-timeout", "60")
+    return {n: start("C", n, "actor", "--name", n, *actor) for n in ("actor-0", "actor-1")}
+
+
 def test_real_learner_depthsvc_and_actors_train_across_hosts(tmp_path):
     """The real processes: training progresses, weights reach host C, a cut heals."""
     names = [*NAMES, "observer"]
@@ -186,73 +186,11 @@ def test_real_learner_depthsvc_and_actors_train_across_hosts(tmp_path):
         users = security.write_users_file(tmp_path / "users.txt", names)
         endpoint = _start_router(lab, tmp_path, pairs)
         conf = {n: str(_client_config(tmp_path, n, pairs, users, endpoint)) for n in names}
-        oda = [sys.executable, "-m", "common.cli"]
-        common = ["--run", "mh", "--torch-threads", "1"]
-        logs = {n: open(tmp_path / f"{n}.log", "w") for n in names}  # noqa: SIM115
-        out = lambda n: {"stdout": logs[n], "stderr": subprocess.STDOUT}  # noqa: E731
-        lab.popen(
-            "A",
-            [
-                *oda,
-                "learner",
-                *common,
-                "--zenoh-config",
-                conf["learner"],
-                "--runs-dir",
-                str(tmp_path / "runs"),
-                "--min-fill",
-                "48",
-                "--batch-size",
-                "16",
-                "--capacity",
-                "2000",
-                "--weights-every",
-                "2",
-                "--connect-timeout",
-                "60",
-            ],
-            **out("learner"),
-        )
-        lab.popen(
-            "B",
-            [*oda, "depthsvc", *common, "--zenoh-config", conf["depthsvc"], "--replica", "b0"],
-            **out("depthsvc"),
-        )
-        actors = {
-            n: lab.popen(
-                "C",
-                [
-                    *oda,
-                    "actor",
-                    *common,
-                    "--zenoh-config",
-                    conf[n],
-                    "--name",
-                    n,
-                    "--depth",
-                    "svc",
-                    "--connect-timeout",
-                    "60",
-                ],
-                **out(n),
-            )
-            for n in ("actor-0", "actor-1")
-        }
+        actors = _start_real_processes(lab, tmp_path, conf)
         seen = tmp_path / "observer.status.json"
-        lab.popen(
-            "C",
-            [
-                sys.executable,
-                str(ROLES),
-                "observer",
-                "--connect",
-                endpoint,
-                "--status",
-                str(seen),
-                "--settings",
-                str(_write_settings(tmp_path, "observer", pairs, users)),
-            ],
-        )
+        observer = ["observer", "--connect", endpoint, "--status", str(seen)]
+        settings = ["--settings", str(_write_settings(tmp_path, "observer", pairs, users))]
+        lab.popen("C", [sys.executable, str(ROLES), *observer, *settings])
 
         def metric(comp: str, key: str) -> float:
             value = _status(seen).get("metrics", {}).get(comp, {}).get(key)
@@ -262,18 +200,23 @@ def test_real_learner_depthsvc_and_actors_train_across_hosts(tmp_path):
             return [metric(f"actor/{n}", "policy_version") for n in actors]
 
         # Training progresses and its weights reach host C.
+        t0 = time.monotonic()
         assert wait_until(lambda: min(versions()) >= 1, 75, 0.5), _status(seen)
+        first_weights_s = time.monotonic() - t0
         updates = metric("learner/main", "updates")
         lab.cut("C")
         time.sleep(5.0)  # the fault
         lab.restore("C")
         v_cut = max(versions())
+        t1 = time.monotonic()
         assert wait_until(lambda: min(versions()) > v_cut, 60, 0.5), _status(seen)
+        healed_s = time.monotonic() - t1
         assert metric("learner/main", "updates") > updates
         assert all(p.poll() is None for p in actors.values()), "an actor died"
         final = _status(seen)["metrics"]
         print(
-            "real multihost:",
+            f"real multihost: first weights at C after {first_weights_s:.1f} s,"
+            f" new weights at C {healed_s:.1f} s after the link came back;",
             {
                 c: {
                     k: v
