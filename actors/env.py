@@ -24,6 +24,7 @@ from actors.scenes import (
     SCENES,
     Layout,
     SceneError,
+    check_density,
     load_scene_file,
     make_layout,
 )
@@ -66,6 +67,9 @@ class UavNavEnv(gym.Env):
             raise ValueError(f"unknown obs_mode {obs_mode!r}; choose one of {', '.join(OBS_MODES)}")
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"unsupported render_mode {render_mode!r}; use 'rgb_array' or None")
+        check_density(density)
+        if int(max_steps) < 1:
+            raise ValueError(f"max_steps {max_steps!r} must be at least 1")
         self._file_layout = None if scene_file is None else load_scene_file(scene_file)
         self.scene = scene if scene_file is None else self._file_layout.name
         self.obs_mode, self.density, self.render_mode = obs_mode, density, render_mode

@@ -73,9 +73,7 @@ def make_layout(scene: str, rng: np.random.Generator, density: float | None = No
     """Draw a layout of the named scene from `rng`; `density` is columns per 100 m²."""
     if scene not in SCENES:
         raise SceneError(f"unknown scene {scene!r}; choose one of {', '.join(SCENES)}")
-    if density is not None and not (0.0 <= density <= 12.0 and math.isfinite(density)):
-        raise SceneError(f"density {density!r} is outside [0, 12] columns per 100 m²")
-    dens = DEFAULT_DENSITY if density is None else float(density)
+    dens = check_density(density)
     start, goal = _start_goal(rng)
     if scene == "crowded":
         columns = _grid_columns(rng, dens)
@@ -88,6 +86,15 @@ def make_layout(scene: str, rng: np.random.Generator, density: float | None = No
     if scene == "train":
         columns = tuple(c for c in columns if not any(_column_hits_wall(c, w) for w in walls))
     return Layout(scene, columns, walls, start, goal)
+
+
+def check_density(density: float | None) -> float:
+    """The density to use (columns per 100 m²); outside [0, 12] is a SceneError."""
+    if density is None:
+        return DEFAULT_DENSITY
+    if not (isinstance(density, int | float) and 0.0 <= density <= 12.0):  # NaN fails too
+        raise SceneError(f"density {density!r} is outside [0, 12] columns per 100 m²")
+    return float(density)
 
 
 def _start_goal(rng: np.random.Generator) -> tuple[tuple[float, float, float], tuple[float, float]]:

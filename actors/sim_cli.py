@@ -19,14 +19,19 @@ SCENE_HELP = (
 SceneOpt = Annotated[str, typer.Option("--scene", help=SCENE_HELP)]
 DensityOpt = Annotated[
     float | None,
-    typer.Option("--density", help="Columns per 100 m² (default 4: 18 columns in the arena)."),
+    typer.Option("--density", help="Columns per 100 m², 0–12 (default 4: 18 in the arena)."),
 ]
 SeedOpt = Annotated[int, typer.Option("--seed", help="Episode i uses reset(seed=SEED+i).")]
 
 
-def _scene_args(scene: str) -> dict:
-    """A scene name or a .json path → env kwargs; a bad one is a clear error."""
-    from actors.scenes import SCENES, SceneError, load_scene_file
+def _scene_args(scene: str, density: float | None) -> dict:
+    """A scene name or a .json path (and a density) → env kwargs; bad ones are clear errors."""
+    from actors.scenes import SCENES, SceneError, check_density, load_scene_file
+
+    try:
+        check_density(density)
+    except SceneError as e:
+        raise typer.BadParameter(str(e), param_hint="--density") from None
 
     if scene in SCENES:
         return {"scene": scene}
@@ -68,7 +73,7 @@ def fly_command(
         raise typer.BadParameter(
             f"unknown policy {policy!r}; choose one of {', '.join(POLICIES)}", param_hint="--policy"
         )
-    kwargs = _scene_args(scene)
+    kwargs = _scene_args(scene, density)
     with Progress(transient=True) as progress:
         task = progress.add_task(f"{policy} in {scene}", total=episodes)
         report = fly(
@@ -97,6 +102,6 @@ def show_command(
     """Save a scene's top view beside the start camera frame and its depth."""
     from actors.show import save_scene_figure
 
-    kwargs = _scene_args(scene)
+    kwargs = _scene_args(scene, density)
     path = save_scene_figure(out, seed=seed, density=density, **kwargs)
     typer.echo(f"scene figure saved to {path}")

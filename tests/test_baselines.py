@@ -84,7 +84,7 @@ def test_oda_sim_show_saves_png(tmp_path):
 
 @pytest.mark.parametrize(
     ("args", "named"),
-    [(["--scene", "forest"], "forest"), (["--policy", "dwa"], "dwa")],
+    [(["--scene", "forest"], "forest"), (["--policy", "dwa"], "dwa"), (["--density", "40"], "40")],
 )
 def test_oda_sim_fly_bad_input_is_a_clear_error(args, named):
     result = CliRunner().invoke(app, ["sim", "fly", *args])

@@ -159,3 +159,7 @@ def test_bad_constructor_arguments_name_the_value():
         UavNavEnv(obs_mode="lidar")
     with pytest.raises(ValueError, match="'human'"):
         UavNavEnv(render_mode="human")
+    with pytest.raises(ValueError, match="density 40"):
+        UavNavEnv(density=40)
+    with pytest.raises(ValueError, match="max_steps 0"):
+        UavNavEnv(max_steps=0)
