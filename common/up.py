@@ -120,7 +120,10 @@ class Processes:
 
     def start(self, name: str, cmd: list[str]) -> None:
         log = (self.log_dir / f"{name}.log").open("ab")
-        self.procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+        # A session of its own: Ctrl-C reaches only `oda up`, which stops them in order.
+        self.procs[name] = subprocess.Popen(
+            cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
+        )
 
     def exited(self, name: str) -> int | None:
         return self.procs[name].poll()
@@ -159,6 +162,8 @@ def write_config(cfg: UpConfig, endpoint: str, commands: dict[str, list[str]]) -
 def _stop_reason(cfg: UpConfig, start: float, log: EpisodeLog, procs: Processes) -> str | None:
     if procs.exited("learner") is not None:
         return f"the learner exited (code {procs.exited('learner')}); see its log"
+    if procs.exited("actors") is not None:
+        return f"the actors exited (code {procs.exited('actors')}); see their log"
     if cfg.episodes is not None and log.tally.count >= cfg.episodes:
         return f"{cfg.episodes} episodes"
     if time.monotonic() - start >= cfg.minutes * 60:
