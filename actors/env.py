@@ -224,6 +224,16 @@ class UavNavEnv(gym.Env):
         )
 
     @property
+    def columns(self) -> np.ndarray:
+        """Columns now (they move in scene-dynamic) as (x, y, r). [N, 3]"""
+        return self._cols.copy()
+
+    @property
+    def walls(self) -> np.ndarray:
+        """Walls as (x0, y0, x1, y1, thickness). [M, 5]"""
+        return self._walls.copy()
+
+    @property
     def path(self) -> np.ndarray:
         """The trajectory so far, sampled every 5 cm. [K, 2]"""
         return np.array(self._path)

@@ -80,8 +80,8 @@ def fly(
                 ret += r
                 done = terminated or truncated
             flight = Flight(
-                seed + i, info["event"], info["step"], ret, env.path, env._cols.copy(),
-                env._walls.copy(), env.layout.start, env.layout.goal,
+                seed + i, info["event"], info["step"], ret, env.path, env.columns,
+                env.walls, env.layout.start, env.layout.goal,
             )  # fmt: skip
             report.flights.append(flight)
             if on_episode is not None:
