@@ -12,7 +12,7 @@ from typing import Annotated
 
 import typer
 
-from common.options import ConnectOpt, ModeOpt, RunOpt, ZenohConfigOpt
+from common.options import ConnectOpt, ConnectTimeoutOpt, ModeOpt, RunOpt, ZenohConfigOpt
 
 PassThroughOpt = Annotated[
     list[str] | None,
@@ -152,6 +152,7 @@ def metrics_command(
     zenoh_config: ZenohConfigOpt = None,
     connect: ConnectOpt = None,
     mode: ModeOpt = None,
+    connect_timeout: ConnectTimeoutOpt = 5.0,
 ) -> None:
     """Every component's metrics (oda/<run>/metrics/**) as one table."""
     from rich.console import Console
@@ -169,7 +170,7 @@ def metrics_command(
 
     try:
         zopts = ZenohOptions.from_cli(
-            zenoh_config, connect, None, mode, 5.0, default_connect=(DEFAULT_ENDPOINT,)
+            zenoh_config, connect, None, mode, connect_timeout, default_connect=(DEFAULT_ENDPOINT,)
         )
         with open_session(zopts) as session:
             wait_for_peer(session, 1.0)

@@ -1,0 +1,98 @@
+"""`oda metrics` and the pieces of `oda up` that need no processes: the progress row, the
+metrics table, bad options. (The end-to-end `oda up` is in test_pipeline.py.)"""
+
+from __future__ import annotations
+
+from rich.console import Console
+from typer.testing import CliRunner
+
+from common import zenoh_setup as zs
+from common.cli import app
+from common.metrics import ComponentMetrics, serve_metrics
+from common.progress import EpisodeTally, fmt, metrics_table, summarize
+from common.up import UpConfig, actors_command, learner_command
+
+runner = CliRunner()
+
+
+def test_summarize_adds_actor_rates_and_reads_the_learner():
+    tally = EpisodeTally()
+    for ret, ok in [(10.0, True), (-100.0, False), (700.0, True), (-2.0, False)]:
+        tally.add(ret, ok)
+    comps = [
+        ComponentMetrics(
+            "actor", "a0", {"env_steps_per_s": 40.0, "env_steps": 100, "epsilon": 0.5}
+        ),
+        ComponentMetrics(
+            "actor", "a1", {"env_steps_per_s": 60.0, "env_steps": 300, "epsilon": 0.3}
+        ),
+        ComponentMetrics(
+            "learner", "main", {"updates_per_s": 12.5, "replay_fill": 0.25, "policy_version": 7}
+        ),
+    ]
+    row = summarize(comps, tally)
+    assert row["episodes"] == 4 and row["success_rate"] == 0.5
+    assert row["mean_return"] == (10 - 100 + 700 - 2) / 4
+    assert row["env_steps_per_s"] == 100.0 and row["env_steps"] == 400
+    assert row["epsilon"] == 0.4 and row["actors"] == 2
+    assert (row["updates_per_s"], row["replay_fill"], row["policy_version"]) == (12.5, 0.25, 7)
+
+
+def test_metrics_table_one_column_per_component_nested_counters_flattened():
+    comps = [
+        ComponentMetrics(
+            "actor", "a0", {"chunks_acked": 3, "weights_rejected": {"bad_version": 2}}
+        ),
+        ComponentMetrics("learner", "main", {"updates": 1500, "loss": 0.01234}),
+    ]
+    console = Console(width=120, record=True)
+    console.print(metrics_table(comps, "t"))
+    text = console.export_text()
+    assert "actor/a0" in text and "learner/main" in text
+    assert "weights_rejected/bad_version" in text and "1,500" in text and "0.0123" in text
+    assert fmt(None) == "–" and fmt(3090.2) == "3,090" and fmt(0.23) == "0.23"
+
+
+def test_oda_metrics_prints_every_component():
+    port = zs.free_port()
+    with (
+        zs.open_session(zs.ZenohOptions(listen=(zs.loopback(port),))) as s,
+        serve_metrics(s, "m", "learner", "main", lambda: {"updates": 42}),
+        serve_metrics(s, "m", "actor", "a7", lambda: {"env_steps": 9}),
+    ):
+        result = runner.invoke(app, ["metrics", "--run", "m", "--connect", zs.loopback(port)])
+    assert result.exit_code == 0, result.output
+    assert "learner/main" in result.output and "actor/a7" in result.output
+    assert "42" in result.output
+
+
+def test_oda_metrics_without_a_peer_is_a_clear_error():
+    port = zs.free_port()
+    result = runner.invoke(
+        app, ["metrics", "--connect", zs.loopback(port), "--connect-timeout", "0.5"]
+    )
+    assert result.exit_code == 2 and f"tcp/127.0.0.1:{port}" in result.output
+
+
+def test_oda_up_rejects_bad_options_by_name(tmp_path):
+    bad_depth = runner.invoke(app, ["up", "--depth", "lidar"])
+    assert bad_depth.exit_code == 2 and "lidar" in bad_depth.output
+    no_run = runner.invoke(app, ["up", "--resume"])
+    assert no_run.exit_code == 2 and "--resume needs --run" in no_run.output
+    missing = runner.invoke(app, ["up", "--resume", "--run", "nope", "--runs-dir", str(tmp_path)])
+    assert missing.exit_code == 2 and "nope" in missing.output
+
+
+def test_up_wires_learner_and_actors_to_one_loopback_endpoint():
+    cfg = UpConfig(
+        run="r", actors=3, env="CartPole-v1", resume=True, learner_args=("--algo=double",)
+    )
+    ep = "tcp/127.0.0.1:7000"
+    learner = learner_command(cfg, ep)
+    actors = actors_command(cfg, ep)
+    assert learner[learner.index("--listen") + 1] == ep and learner[-1] == "--algo=double"
+    assert learner[learner.index("--resume") + 1] == "r"
+    assert (
+        actors[actors.index("--connect") + 1] == ep and actors[actors.index("--count") + 1] == "3"
+    )
+    assert actors[actors.index("--torch-threads") + 1] == "1"
