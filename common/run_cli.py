@@ -125,6 +125,7 @@ def _run_live(cfg) -> None:
         except UpError as exc:
             console.print(f"[red]error:[/] {exc} ({cfg.run_dir}/logs/)")
             raise typer.Exit(1) from None
+    console.print()  # the live table's last line ends without a newline
     console.print(
         f"stopped after {result.elapsed_s / 60:.1f} min: {result.reason}; {result.episodes} episodes"
     )
