@@ -11,6 +11,8 @@ of them while the test cuts links. Each writes its counters to a JSON status fil
 from __future__ import annotations
 
 import argparse
+import contextlib
+import dataclasses
 import json
 import os
 import signal
@@ -105,12 +107,29 @@ def depth(session: zenoh.Session, stop: threading.Event, status: dict) -> None:
         status.update(served=served[0])
 
 
-def attacker(session: zenoh.Session, stop: threading.Event, status: dict) -> None:
-    puts = 0
-    while not stop.wait(0.05):
-        session.put(keys.weights(RUN), msgpack.packb({"version": FORGED_VERSION + puts}))
+def attacker(session: zenoh.Session, stop: threading.Event, status: dict, every_s: float) -> None:
+    """Forge weights with actor credentials: a copy of the learner's latest real message
+    (once one has been seen) with a huge version, else a stand-in payload."""
+    from common import wire
+
+    seen: dict = {}
+
+    def keep(sample: zenoh.Sample) -> None:
+        with contextlib.suppress(wire.WireError):  # a stand-in learner's payload
+            seen["real"] = wire.decode(sample.payload.to_bytes(), wire.Weights)
+
+    session.declare_subscriber(keys.weights(RUN), keep)
+    puts, well_formed = 0, 0
+    while not stop.wait(every_s):
+        version = FORGED_VERSION + puts
+        if "real" in seen:  # perfectly valid, only not from the learner
+            payload = wire.encode(dataclasses.replace(seen["real"], version=version))
+            well_formed += 1
+        else:
+            payload = msgpack.packb({"version": version})
+        session.put(keys.weights(RUN), payload)
         puts += 1
-        status.update(puts=puts)
+        status.update(puts=puts, well_formed=well_formed)
 
 
 def observer(session: zenoh.Session, stop: threading.Event, status: dict) -> None:
@@ -131,6 +150,7 @@ def main() -> None:
     parser.add_argument("--settings", required=True)
     parser.add_argument("--status", required=True, type=Path)
     parser.add_argument("--name", default="actor-0")
+    parser.add_argument("--every", type=float, default=0.05, help="attacker: seconds between puts")
     args = parser.parse_args()
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
@@ -152,10 +172,14 @@ def main() -> None:
     )
     writer.start()
     try:
-        run = {"learner": learner, "depth": depth, "attacker": attacker, "observer": observer}.get(
-            args.role
-        )
-        run(session, stop, status) if run else actor(session, stop, status, args.name)
+        if args.role == "attacker":
+            attacker(session, stop, status, args.every)
+        elif args.role == "actor":
+            actor(session, stop, status, args.name)
+        else:
+            {"learner": learner, "depth": depth, "observer": observer}[args.role](
+                session, stop, status
+            )
     finally:
         stop.set()
         writer.join()

@@ -83,10 +83,12 @@ def _start_router(lab: Lab, tmp: Path, pairs: dict) -> str:
     return endpoint
 
 
-def _start_role(lab: Lab, host: str, role: str, endpoint: str, settings: Path, name: str) -> Path:
+def _start_role(
+    lab: Lab, host: str, role: str, endpoint: str, settings: Path, name: str, *extra: str
+) -> Path:
     """A stand-in process (tests/multihost_roles.py) on `host`; returns its status file."""
     status = settings.parent / f"{name}.status.json"
-    argv = [sys.executable, str(ROLES), role, "--connect", endpoint, "--name", name]
+    argv = [sys.executable, str(ROLES), role, "--connect", endpoint, "--name", name, *extra]
     lab.popen(host, [*argv, "--status", str(status), "--settings", str(settings)])
     return status
 
@@ -191,6 +193,9 @@ def test_real_learner_depthsvc_and_actors_train_across_hosts(tmp_path):
         observer = ["observer", "--connect", endpoint, "--status", str(seen)]
         settings = ["--settings", str(_write_settings(tmp_path, "observer", pairs, users))]
         lab.popen("C", [sys.executable, str(ROLES), *observer, *settings])
+        forger = _start_role(
+            lab, "C", "attacker", endpoint, tmp_path / "actor-0.settings.json", "forger"
+        )
 
         def metric(comp: str, key: str) -> float:
             value = _status(seen).get("metrics", {}).get(comp, {}).get(key)
@@ -213,6 +218,9 @@ def test_real_learner_depthsvc_and_actors_train_across_hosts(tmp_path):
         healed_s = time.monotonic() - t1
         assert metric("learner/main", "updates") > updates
         assert all(p.poll() is None for p in actors.values()), "an actor died"
+        # Valid weights forged with actor-0's credentials, sent all along: never adopted.
+        assert _status(forger).get("well_formed", 0) > 0, _status(forger)
+        assert max(versions()) < 10**6
         final = _status(seen)["metrics"]
         print(
             f"real multihost: first weights at C after {first_weights_s:.1f} s,"
