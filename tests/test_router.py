@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 import signal
 import subprocess
@@ -199,3 +200,16 @@ def test_deploy_configs_make_a_secured_network(tmp_path, source):
     finally:
         proc.terminate()
         proc.wait(10)
+
+
+def test_print_config_is_the_full_router_config_with_access_control(tmp_path):
+    users = tmp_path / "users.txt"
+    users.write_text("learner:a\nactor-0:b\n")
+    args = ["router", "--users", str(users), "--acl", "--acl-run", "r1", "--print-config"]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    conf = zenoh.Config.from_json5(result.output)  # what zenohd -c would read
+    acl = json.loads(conf.get_json("access_control"))
+    assert acl["enabled"] and acl["default_permission"] == "deny"
+    assert [s["usernames"] for s in acl["subjects"]] == [["learner"], ["actor-0"]]
+    assert json.loads(conf.get_json("mode")) == "router"
