@@ -221,6 +221,34 @@ def start_service(checkpoint: Path, endpoint: str, log: Path) -> subprocess.Pope
     return subprocess.Popen(argv, cwd=REPO, stdout=log.open("w"), stderr=subprocess.STDOUT, env=env)
 
 
+def one_round(raw_worker: RawWorker, peers: list, service: psutil.Process,
+              frames: np.ndarray, seconds: float) -> dict:  # fmt: skip
+    """Every level (raw beside service) and the decision rate, once."""
+    raw, levels = {}, []
+    for clients in LEVELS:
+        before = service_metrics(peers[0])
+        raw[clients], lv = raw_beside(
+            raw_worker, min(clients, MAX_BATCH), seconds,
+            lambda c=clients: closed_loop(peers, frames, c, seconds, service),
+        )  # fmt: skip
+        after = service_metrics(peers[0])
+        batches = after["batches"] - before.get("batches", 0)
+        served = after["replies"] - before.get("replies", 0)
+        lv["batch_size_mean"] = served / max(batches, 1)
+        levels.append(lv)
+    decision = decision_frequency(peers[0], frames, seconds, service)
+    return {"raw": raw, "levels": levels, "decision": decision}
+
+
+def median_of(rows: list[dict]) -> dict:
+    """Field-wise median over rounds (the machine is shared: one round can be unlucky)."""
+    out = {}
+    for k in rows[0]:
+        med = float(np.median([r[k] for r in rows]))
+        out[k] = int(med) if all(isinstance(r[k], int) for r in rows) else med
+    return out
+
+
 def verdicts(raw: dict, levels: list[dict]) -> dict:
     sat = levels[-1]
     ratio = sat["fps"] / raw[sat["clients"]]["fps"]
@@ -244,7 +272,7 @@ def p99_bound(raw: dict, level: dict) -> float:
 
 
 def print_table(raw: dict, levels: list[dict], decision: dict, verdict: dict, load: float) -> None:
-    table = Table(title="depth service vs raw model (one run)")
+    table = Table(title="depth service vs raw model (medians of interleaved rounds, one run)")
     for col in ("clients / batch", "raw fps", "raw ms/batch", "svc fps", "ratio", "cpu ratio",
                 "p50 ms", "p99 ms", "p99 bound ms", "svc infer p99", "mean batch"):  # fmt: skip
         table.add_column(col, justify="right")
@@ -273,7 +301,8 @@ def print_table(raw: dict, levels: list[dict], decision: dict, verdict: dict, lo
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--checkpoint", help="depth checkpoint (default: shipped, else random-init)")
-    ap.add_argument("--seconds", type=float, default=4.0, help="measurement window per level")
+    ap.add_argument("--seconds", type=float, default=3.0, help="measurement window per level")
+    ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds (medians reported)")
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--raw-worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -296,25 +325,19 @@ def main() -> None:
             with DepthClient(peers[0], "bench-probe", DepthClientConfig(RUN)) as probe:
                 if not probe.wait_for_replica(120):
                     raise SystemExit(f"the depth service did not come up; see {tmp}/svc.log")
-            raw, levels = {}, []
-            for clients in LEVELS:
-                before = service_metrics(peers[0])
-                raw[clients], lv = raw_beside(
-                    raw_worker, min(clients, MAX_BATCH), args.seconds,
-                    lambda c=clients: closed_loop(peers, frames, c, args.seconds, service),
-                )  # fmt: skip
-                after = service_metrics(peers[0])
-                batches = after["batches"] - before.get("batches", 0)
-                served = after["replies"] - before.get("replies", 0)
-                lv["batch_size_mean"] = served / max(batches, 1)
-                levels.append(lv)
-            decision = decision_frequency(peers[0], frames, args.seconds, service)
+            rounds = [
+                one_round(raw_worker, peers, service, frames, args.seconds)
+                for _ in range(args.rounds)
+            ]
         finally:
             raw_worker.close()
             proc.terminate()
             proc.wait(10)
             for s in (*peers, hub):
                 s.close()
+    raw = {b: median_of([r["raw"][b] for r in rounds]) for b in LEVELS}
+    levels = [median_of([r["levels"][i] for r in rounds]) for i in range(len(LEVELS))]
+    decision = median_of([r["decision"] for r in rounds])
     verdict = verdicts(raw, levels)
     print_table(raw, levels, decision, verdict, load_at_start)
     doc = {
@@ -327,6 +350,7 @@ def main() -> None:
         "service_levels": levels,
         "decision": decision,
         **verdict,
+        "rounds": rounds,
     }
     args.out.write_text(json.dumps(doc, indent=2))
     print(f"wrote {args.out}")
