@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import time
@@ -202,6 +203,7 @@ def bench(blocks: int, steps: int) -> dict:
         "cpu_ratio": round(cpu[len(cpu) // 2], 4),
         "cpu_ratio_note": "median ratio of env steps per CPU-second of the actor process",
         "target_ratio": 0.95,
+        "load_average_1min": round(os.getloadavg()[0], 1),
         "lost_chunks": sum(r["chunks_submitted"] - r["chunks_acked"] for r in rows),
         "command": "python bench/bench_transport.py",
     }

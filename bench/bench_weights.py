@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import time
@@ -39,9 +40,12 @@ def child(port: int, name: str, out: Path) -> None:
     with open_session(ZenohOptions(connect=(loopback(port),), connect_timeout_s=30)) as s:
         sub = s.declare_subscriber(f"oda/{RUN}/stop", lambda _s: stop.set())
         actor = Actor(ActorConfig(run=RUN, name=name, seed=1), s, stop)
+        t0 = time.monotonic()
         actor.run()
+        seconds = time.monotonic() - t0
         sub.undeclare()
-    out.write_text(json.dumps(list(actor.weights.adoptions)))
+    doc = {"adoptions": list(actor.weights.adoptions), "steps": actor.env_steps, "s": seconds}
+    out.write_text(json.dumps(doc))
 
 
 def weights_message(version: int):
@@ -90,9 +94,11 @@ def bench(actors: int, versions: int, period_s: float, tmp: Path) -> dict:
             p.wait(60)
         caster.close()
         assert keys.weights(RUN)
-    lat, missed = [], 0
+    lat, missed, step_ms = [], 0, []
     for i in range(actors):
-        adopted = {v: t for v, t in json.loads((tmp / f"w{i}.json").read_text())}
+        doc = json.loads((tmp / f"w{i}.json").read_text())
+        adopted = {v: t for v, t in doc["adoptions"]}
+        step_ms.append(1000 * doc["s"] / max(doc["steps"], 1))
         for v, t_pub in published.items():
             if v in adopted:
                 lat.append(1000 * (adopted[v] - t_pub))
@@ -107,6 +113,10 @@ def bench(actors: int, versions: int, period_s: float, tmp: Path) -> dict:
         "period_s": period_s,
         "weights_bytes": len(msgs[0].data),
         "samples": len(lat),
+        "actor_ms_per_step": round(sum(step_ms) / len(step_ms), 1),
+        "note": "adoption happens between env steps, so latency ≥ the rest of the current "
+        "step; a version is 'missed' when a newer one replaced it in the ring of 1 first",
+        "load_average_1min": round(os.getloadavg()[0], 1),
         "missed": missed,
         "p50_ms": round(percentile(lat, 50), 2),
         "p90_ms": round(percentile(lat, 90), 2),
