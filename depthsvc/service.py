@@ -68,7 +68,9 @@ class DepthService:
         self._rejects: queue.Queue[zenoh.Query | None] = queue.Queue(
             maxsize=REJECT_QUEUE_FACTOR * config.batching.queue_size
         )
-        self._rejecter = threading.Thread(target=self._answer_rejects, name="depth-rejecter")
+        self._rejecter = threading.Thread(
+            target=self._answer_rejects, name="depth-rejecter", daemon=True
+        )
         self._stack = ExitStack()
 
     # ------------------------------------------------------------ lifecycle
@@ -90,7 +92,7 @@ class DepthService:
         self._stack.close()  # token and queryables gone: no new requests arrive
         for job in self._batcher.stop():
             self._reply_error(job.payload, "overloaded", "replica shutting down")
-        self._rejects.put(None)
+        self._rejects.put(None, timeout=5)  # after every rejection still waiting (FIFO)
         self._rejecter.join(5)
 
     @property
