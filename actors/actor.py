@@ -29,6 +29,7 @@ from common.frame_stack import FrameStack
 from common.metrics import serve_metrics
 
 SUCCESS_EVENT = "goal"
+ODA_STACK = 4
 
 
 @dataclass(frozen=True)
@@ -116,8 +117,10 @@ class Actor:
         obs, info = self.env.reset(seed=seed)
         frame, vec = self.source.frame(obs, info)
         if self.weights is None:
+            # UavNav: 4 stacked frames (DESIGN.md); others: 1, until weights say otherwise.
+            stack = ODA_STACK if self.cfg.env_id.startswith("oda/") else 1
             self.weights = WeightsClient(
-                self.session, self.cfg.run, frame.shape, vec.shape[0], self.n_actions
+                self.session, self.cfg.run, frame.shape, vec.shape[0], self.n_actions, stack=stack
             )
         self.builder.add(frame, vec, True, self.weights.version)
         self._restack(frame)

@@ -27,12 +27,13 @@ class WeightsClient:
         vec_dim: int,
         n_actions: int,
         query_timeout_s: float = 5.0,
+        stack: int = 1,
     ) -> None:
         self.frame_shape, self.vec_dim, self.n_actions = tuple(frame_shape), vec_dim, n_actions
         self.net: Any = None
         self.version = 0  # 0 with net None: no weights yet (random actions)
         self.step = 0
-        self.stack = 1
+        self.stack = stack  # frames per network input; the net config's once weights arrive
         self.adopted = 0
         self.rejected: dict[str, int] = {}
         self.adoptions: deque[tuple[int, float]] = deque(maxlen=1000)  # (version, monotonic)

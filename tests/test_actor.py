@@ -204,3 +204,25 @@ def test_actor_publishes_contiguous_chunks_and_adopts_weights(pair):
     assert wait_until(lambda: len(fake.episodes) == result["episodes"])
     assert [e.episode for e in fake.episodes] == list(range(result["episodes"]))
     fake.close()
+
+
+def test_frame_stack_over_gt_depth_equals_the_envs_own_stack():
+    """What the actor stacks from single frames is exactly the env's observation."""
+    from actors.actor import make_env
+    from actors.depth_source import GroundTruthDepth
+
+    env = make_env("oda/UavNav-v0", "train", "depth")
+    source, stack = GroundTruthDepth(), FrameStack(4)
+    try:
+        obs, info = env.reset(seed=3)
+        frame, goal = source.frame(obs, info)
+        assert np.array_equal(stack.reset(frame), obs["depth"])
+        np.testing.assert_array_equal(goal, obs["goal"])
+        for action in [0, 4, 2, 1, 3, 2]:
+            obs, _, terminated, truncated, info = env.step(action)
+            frame, _ = source.frame(obs, info)
+            assert np.array_equal(stack.push(frame), obs["depth"])
+            if terminated or truncated:
+                break
+    finally:
+        env.close()
