@@ -11,8 +11,11 @@ import pytest
 from actors.actor import Actor, ActorConfig
 from actors.depth_source import make_depth_source
 from actors.svc_depth import ServiceDepth
+from common import keys, wire
 from common.depth_client import DepthUnavailable
 from common.depth_codec import quantize
+from common.qnet import build_qnet, uav_net_config
+from common.weights import net_to_bytes
 from depthsvc.batcher import BatcherConfig
 from depthsvc.service import DepthService, ServiceConfig
 from tests.depthsvc_support import expected_depth, filled_frame, loopback_sessions, tiny_predictor
@@ -77,17 +80,31 @@ def test_svc_source_gives_up_with_a_clear_error_after_the_outage_limit() -> None
 
 
 def test_actor_flies_on_service_depth_end_to_end() -> None:
-    """The real env in rgb mode → service → stack → Q-net (random until weights come)."""
+    """The real env in rgb mode → service → 4-frame stack → the thesis Q-network → action."""
     steps = 12
+    weights = wire.encode(
+        wire.Weights(
+            version=3, algo="dqn", net=uav_net_config(), step=10**6,
+            data=net_to_bytes(build_qnet(uav_net_config())),
+        )
+    )  # fmt: skip
     cfg = ActorConfig(run=RUN, depth="svc", max_env_steps=steps, seed=0, drain_s=0.1)
     with (
         loopback_sessions(2) as (_, (svc_session, actor_session)),
         DepthService(svc_session, tiny_predictor(), CONFIG) as service,
     ):
+        learner = svc_session.declare_queryable(  # stands in for the learner's "latest"
+            keys.weights(RUN), lambda q: q.reply(keys.weights(RUN), weights)
+        )
+        deadline = time.monotonic() + 5  # the stand-in is visible from the actor's session
+        while not list(actor_session.get(keys.weights(RUN), timeout=0.5)):
+            assert time.monotonic() < deadline
         actor = Actor(cfg, actor_session)
         assert actor.source.name == "svc"
         snap = actor.run()
         served = service.metrics()["replies"]
+        learner.undeclare()
     assert snap["env_steps"] == steps and snap["depth"] == "svc"
+    assert snap["policy_version"] == 3  # it acted with the Q-network (ε = 0.1 at this step)
     assert served >= steps + 1  # one frame at each reset and one per step
     assert snap["depth_requests"] == served
