@@ -64,16 +64,28 @@ class ActorConfig:
         return self.name or f"a{self.index}-{secrets.token_hex(2)}"
 
 
+class ActorSetupError(RuntimeError):
+    """The actor cannot start (an unknown env or scene); the message names the value."""
+
+
 def make_env(env_id: str, scene: str, obs_mode: str | None) -> Any:
     """The actor's env: oda/UavNav-v0 with its scene and obs mode, or any Gymnasium id."""
     import gymnasium as gym
 
-    if env_id.startswith("oda/"):
-        import actors  # noqa: F401  (registers oda/UavNav-v0)
+    try:
+        if env_id.startswith("oda/"):
+            import actors  # noqa: F401  (registers oda/UavNav-v0)
 
-        kwargs = {"scene": scene} | ({"obs_mode": obs_mode} if obs_mode else {})
-        return gym.make(env_id, **kwargs)
-    return gym.make(env_id)
+            kwargs = {"scene": scene} | ({"obs_mode": obs_mode} if obs_mode else {})
+            env = gym.make(env_id, **kwargs)
+        else:
+            env = gym.make(env_id)
+    except Exception as exc:  # gymnasium and the scenes raise several error types
+        raise ActorSetupError(f"cannot make env {env_id!r} (scene {scene!r}): {exc}") from None
+    if not hasattr(env.action_space, "n"):
+        env.close()
+        raise ActorSetupError(f"env {env_id!r} has no Discrete action space: {env.action_space}")
+    return env
 
 
 class Actor:

@@ -132,6 +132,7 @@ def actor(
     from actors.exploration import Exploration
 
     _check_choice(depth, source_names(), "--depth")
+    _check_env(env, scene)
     cfg = ActorConfig(
         run=run,
         name=name or "",
@@ -158,6 +159,22 @@ def actor(
     _run_one(cfg, zopts, torch_threads)
 
 
+def _check_env(env: str, scene: str) -> None:
+    """Unknown env ids and scenes fail here, before the actor waits for its learner."""
+    import gymnasium as gym
+
+    import actors  # noqa: F401  (registers oda/UavNav-v0)
+
+    try:
+        gym.spec(env)
+    except gym.error.Error as exc:
+        raise typer.BadParameter(f"{env!r}: {exc}", param_hint="--env") from None
+    if env.startswith("oda/"):
+        from actors.scenes import SCENES
+
+        _check_choice(scene, list(SCENES), "--scene")
+
+
 def _optional(flag: str, value: object) -> list[str]:
     return [] if value is None else [flag, str(value)]
 
@@ -179,7 +196,7 @@ def _run_one(cfg, zopts, torch_threads: int) -> None:
 
     import torch
 
-    from actors.actor import Actor
+    from actors.actor import Actor, ActorSetupError
     from common.zenoh_setup import ZenohSetupError, open_session
 
     torch.set_num_threads(torch_threads)
@@ -194,7 +211,7 @@ def _run_one(cfg, zopts, torch_threads: int) -> None:
                 err=True,
             )
             final = actor.run()
-    except ZenohSetupError as exc:
+    except (ZenohSetupError, ActorSetupError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
     typer.echo(

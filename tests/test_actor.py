@@ -226,3 +226,23 @@ def test_frame_stack_over_gt_depth_equals_the_envs_own_stack():
                 break
     finally:
         env.close()
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--env", "Nope-v9"], "'Nope-v9'"),
+        (["--scene", "nowhere"], "'nowhere' is not one of"),
+        (["--depth", "lidar"], "'lidar' is not one of"),
+        (["--epsilon-mode", "greedy"], "'greedy' is not one of linear, apex"),
+        (["--connect", "localhost:7447"], "bad Zenoh endpoint 'localhost:7447'"),
+        (["--count", "2", "--name", "x"], "--name names one actor"),
+    ],
+)
+def test_oda_actor_bad_options_are_named_errors(args, message):
+    from typer.testing import CliRunner
+
+    from common.cli import app
+
+    result = CliRunner().invoke(app, ["actor", *args])
+    assert result.exit_code == 2 and message in " ".join(result.output.split()), result.output
