@@ -202,6 +202,7 @@ def flight_record(s, f) -> dict:
         "scene": s.scene,
         "policy": s.policy,
         "escape": s.escape,
+        "escape_reading": s.escape_reading,
         "density": s.density,
         "seed": f.seed,
         "event": f.event,

@@ -175,6 +175,10 @@ def test_escape_campaign_flies_off_and_each_reading_on_the_same_seeds(tmp_path):
         (True, "goal-line"),
         (True, "perpendicular"),
     ]
+    readings = [
+        f["escape_reading"] for f in json.loads((out / "results.json").read_text())["flights"]
+    ]
+    assert readings == [None, "goal-line", "perpendicular"]
     md = (out / "results.md").read_text()
     assert "| apf + escape |" in md and "| apf + escape (perpendicular) |" in md
 
