@@ -37,14 +37,25 @@ def child(port: int, name: str, out: Path) -> None:
 
     torch.set_num_threads(1)
     stop = threading.Event()
+    from common import keys, wire
+
+    arrivals: list[tuple[int, float]] = []  # (version, monotonic) as Zenoh hands it over
+
+    def on_weights(sample) -> None:
+        t = time.monotonic()
+        arrivals.append((wire.decode_map(sample.payload.to_bytes())["version"], t))
+
     with open_session(ZenohOptions(connect=(loopback(port),), connect_timeout_s=30)) as s:
         sub = s.declare_subscriber(f"oda/{RUN}/stop", lambda _s: stop.set())
+        probe = s.declare_subscriber(keys.weights(RUN), on_weights)
         actor = Actor(ActorConfig(run=RUN, name=name, seed=1), s, stop)
         t0 = time.monotonic()
         actor.run()
         seconds = time.monotonic() - t0
         sub.undeclare()
+        probe.undeclare()
     doc = {"adoptions": list(actor.weights.adoptions), "steps": actor.env_steps, "s": seconds}
+    doc["arrivals"] = arrivals
     out.write_text(json.dumps(doc))
 
 
@@ -94,10 +105,11 @@ def bench(actors: int, versions: int, period_s: float, tmp: Path) -> dict:
             p.wait(60)
         caster.close()
         assert keys.weights(RUN)
-    lat, missed, step_ms = [], 0, []
+    lat, missed, step_ms, transport = [], 0, [], []
     for i in range(actors):
         doc = json.loads((tmp / f"w{i}.json").read_text())
         adopted = {v: t for v, t in doc["adoptions"]}
+        transport += [1000 * (t - published[v]) for v, t in doc["arrivals"] if v in published]
         step_ms.append(1000 * doc["s"] / max(doc["steps"], 1))
         for v, t_pub in published.items():
             if v in adopted:
@@ -122,6 +134,10 @@ def bench(actors: int, versions: int, period_s: float, tmp: Path) -> dict:
         "p90_ms": round(percentile(lat, 90), 2),
         "p99_ms": round(percentile(lat, 99), 2),
         "max_ms": round(max(lat), 2),
+        "transport_p50_ms": round(percentile(transport, 50), 2),
+        "transport_p99_ms": round(percentile(transport, 99), 2),
+        "transport_note": "publish → the payload handed to a plain subscriber callback in the "
+        "actor process (the network part alone, no env step to wait for)",
         "target_p99_ms": 100,
         "command": f"python bench/bench_weights.py --actors {actors} --versions {versions}",
     }
@@ -147,6 +163,7 @@ def main() -> None:
     )
     print(f"{'p50':>6}{'p90':>8}{'p99':>8}{'max':>8}   ms (target p99 ≤ 100)")
     print(f"{r['p50_ms']:>6.1f}{r['p90_ms']:>8.1f}{r['p99_ms']:>8.1f}{r['max_ms']:>8.1f}")
+    print(f"transport alone: p50 {r['transport_p50_ms']} ms, p99 {r['transport_p99_ms']} ms")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(r, indent=2) + "\n")
 
