@@ -128,7 +128,8 @@ def flatten(values: dict, prefix: str = "") -> dict:
 def metrics_table(components: Iterable[ComponentMetrics], title: str) -> Table:
     """Every component's metrics as one table: a column per component, a row per metric."""
     comps = list(components)
-    flat = [flatten({k: v for k, v in c.values.items() if k not in ("role", "id")}) for c in comps]
+    skip = ("role", "id", "time")  # already the column header; the reply time is noise
+    flat = [flatten({k: v for k, v in c.values.items() if k not in skip}) for c in comps]
     names = sorted({k for f in flat for k in f})
     table = Table(title=title, title_justify="left")
     table.add_column("metric")
