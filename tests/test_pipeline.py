@@ -131,13 +131,15 @@ def test_bad_messages_on_every_key_are_rejected_and_counted(net):
         net.session.put(keys.exp(RUN, "evil"), payload)
         net.session.put(keys.episodes(RUN, "evil"), payload)
         net.session.put(keys.ack(RUN, "a1"), payload)
-        # Weights come through a ring of 1 (only the newest counts): one at a time.
-        net.session.put(keys.weights(RUN), payload)
+        # Weights come through a ring of 1: the learner's own next broadcast may replace a
+        # bad one before the actor polls, so put it again until the actor has counted it.
         want = "not_msgpack" if reason == "truncated" else reason
+        before = net.metrics("actor", "a1").get("weights_rejected", {}).get(want, 0)
         wait_for(
-            lambda want=want, reason=reason: net.metrics("actor", "a1")
-            .get("weights_rejected", {})
-            .get(want, 0) >= (2 if reason == "truncated" else 1),
+            lambda want=want, before=before, payload=payload: (
+                net.session.put(keys.weights(RUN), payload),
+                net.metrics("actor", "a1").get("weights_rejected", {}).get(want, 0) > before,
+            )[1],
             20, f"actor rejects {reason} weights",
         )  # fmt: skip
     learner = wait_for(
@@ -146,7 +148,8 @@ def test_bad_messages_on_every_key_are_rejected_and_counted(net):
     )  # fmt: skip
     assert learner["rejected/not_msgpack"] >= 4  # garbage + truncated, on exp and episodes
     a1 = net.metrics("actor", "a1")
-    assert a1["weights_rejected"] == {"not_msgpack": 2, "bad_version": 1}
+    assert set(a1["weights_rejected"]) == {"not_msgpack", "bad_version"}
+    assert a1["weights_adopted"] >= 1 and a1["policy_version"] >= 1  # good weights still land
     assert a1["acks_rejected"] == {"not_msgpack": 2, "bad_version": 1}
     net.grows("learner", None, "updates")  # training goes on
     net.grows("actor", "a1", "chunks_acked")
