@@ -246,7 +246,7 @@ def _meta(req: CampaignRequest, policies: Sequence[Policy]) -> dict:
 
     return {
         "code": code_version(),
-        "command": "oda eval " + " ".join(req.targets) + _flags(req),
+        "command": " ".join(["oda eval", *req.targets]) + _flags(req),
         "policies": [p.name for p in policies],
         "flights": req.flights,
         "seeds": f"{EVAL_SEED_BASE} + i for flight i = 0..{req.flights - 1}",
