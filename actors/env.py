@@ -9,6 +9,7 @@ vector [v, ω, d, θ] (sec. 4.1 F.i). Reward and episode end follow table 4.2. C
 from __future__ import annotations
 
 import math
+import operator
 from typing import ClassVar
 
 import gymnasium as gym
@@ -45,6 +46,18 @@ STEP_PENALTY = 0.2
 PROGRESS_GAIN = 10.0
 MAX_GOAL_DISTANCE_M = math.hypot(ARENA_LENGTH_M, ARENA_WIDTH_M)
 OBS_MODES = ("depth", "rgb")
+EVENT_REWARDS = {"collision": REWARD_COLLISION, "out_of_bounds": REWARD_OUT, "goal": REWARD_GOAL}
+
+
+def _action_index(action) -> int:
+    """The action as an index into YAW_RATES; anything else is an error naming it."""
+    try:
+        a = operator.index(action)  # int, numpy integer, 0-d integer array; not float/bool
+    except TypeError:
+        a = None
+    if a is None or isinstance(action, bool) or not 0 <= a < len(YAW_RATES):
+        raise ValueError(f"action {action!r} is out of range; expected an integer in 0..4")
+    return a
 
 
 class UavNavEnv(gym.Env):
@@ -111,7 +124,7 @@ class UavNavEnv(gym.Env):
         self.v = self.omega = 0.0
         self.steps = 0
         self.distance = self._goal_distance()
-        self._path = [(self.x, self.y)]
+        self._path = [np.array([[self.x, self.y]])]
         frame_obs, depth_m = self._observe_frame()
         if self.obs_mode == "depth":
             self._stack[:] = frame_obs  # the first frame repeated STACK times
@@ -120,21 +133,18 @@ class UavNavEnv(gym.Env):
     def step(self, action):
         if self.layout is None:
             raise RuntimeError("call reset() before step()")
-        if not self.action_space.contains(action):
-            raise ValueError(f"action {action!r} is out of range; expected an integer in 0..4")
-        self.v, self.omega = SPEED_MPS, YAW_RATES[int(action)]
+        self.v, self.omega = SPEED_MPS, YAW_RATES[_action_index(action)]
         poses = geometry.arc_samples(
             self.x, self.y, self.yaw, self.v, self.omega, DT_S, SAMPLES_PER_STEP
         )  # [K, 3]
         event, k = self._first_event(poses)
         self.x, self.y = float(poses[k, 0]), float(poses[k, 1])
         self.yaw = float(geometry.wrap_angle(poses[k, 2]))
-        self._path.extend(map(tuple, poses[1 : k + 1, :2]))
+        self._path.append(poses[1 : k + 1, :2])  # [k, 2] chunks, joined on demand
         self._advance_columns(DT_S * k / SAMPLES_PER_STEP)
         self.steps += 1
         previous, self.distance = self.distance, self._goal_distance()
-        reward = {"collision": REWARD_COLLISION, "out_of_bounds": REWARD_OUT, "goal": REWARD_GOAL}
-        r = reward.get(event, PROGRESS_GAIN * (previous - self.distance) - STEP_PENALTY)
+        r = EVENT_REWARDS.get(event, PROGRESS_GAIN * (previous - self.distance) - STEP_PENALTY)
         terminated = event is not None
         truncated = not terminated and self.steps >= self.max_steps
         if truncated:
@@ -158,12 +168,11 @@ class UavNavEnv(gym.Env):
         )
         out = (pts[:, 0] < 0) | (pts[:, 0] > ARENA_LENGTH_M) | (np.abs(pts[:, 1]) > HALF_WIDTH_M)
         goal = np.hypot(pts[:, 0] - self.goal[0], pts[:, 1] - self.goal[1]) <= GOAL_RADIUS_M
-        flags = np.stack([hit, out, goal])[:, 1:]  # [3, K−1]; sample 0 is the current pose
-        ended = flags.any(axis=0)
+        ended = (hit | out | goal)[1:]  # sample 0 is the current pose, already checked
         if not ended.any():
             return None, len(pts) - 1
-        k = int(np.argmax(ended))  # the earliest; at one sample collision beats the rest
-        return ("collision", "out_of_bounds", "goal")[int(np.argmax(flags[:, k]))], k + 1
+        k = int(np.argmax(ended)) + 1  # the earliest; at one sample collision beats the rest
+        return ("collision" if hit[k] else "out_of_bounds" if out[k] else "goal"), k
 
     def _advance_columns(self, dt: float) -> None:
         """Move the dynamic scene's columns; they bounce inside x ∈ [5, 25], |y| < 7 − r."""
@@ -219,9 +228,7 @@ class UavNavEnv(gym.Env):
         if self.render_mode != "rgb_array" or self.layout is None:
             return None
         self._topview = self._topview or TopView()
-        return self._topview.draw(
-            self._cols, self._walls, self.layout.start, self.goal, np.array(self._path)
-        )
+        return self._topview.draw(self._cols, self._walls, self.layout.start, self.goal, self.path)
 
     @property
     def columns(self) -> np.ndarray:
@@ -236,7 +243,7 @@ class UavNavEnv(gym.Env):
     @property
     def path(self) -> np.ndarray:
         """The trajectory so far, sampled every 5 cm. [K, 2]"""
-        return np.array(self._path)
+        return np.concatenate(self._path)
 
     def close(self):
         self.world.close()

@@ -9,6 +9,9 @@ whose closest approach undercuts the 0.5 m clearance by δ stays inside it for a
 
 from __future__ import annotations
 
+import functools
+import math
+
 import numpy as np
 
 
@@ -16,15 +19,27 @@ def arc_samples(
     x: float, y: float, yaw: float, v: float, omega: float, dt: float, n: int
 ) -> np.ndarray:
     """n+1 poses along the exact unicycle arc from t = 0 to dt (constant v, ω). [n+1, 3]"""
-    t = np.linspace(0.0, dt, n + 1)
-    heading = yaw + omega * t
+    t = _fractions(n) * dt
+    out = np.empty((n + 1, 3))
+    heading = out[:, 2]
+    np.multiply(t, omega, out=heading)
+    heading += yaw
     if abs(omega) < 1e-9:
-        xs, ys = x + v * t * np.cos(yaw), y + v * t * np.sin(yaw)
+        out[:, 0] = x + v * math.cos(yaw) * t
+        out[:, 1] = y + v * math.sin(yaw) * t
     else:
         rho = v / omega  # signed turning radius
-        xs = x + rho * (np.sin(heading) - np.sin(yaw))
-        ys = y - rho * (np.cos(heading) - np.cos(yaw))
-    return np.stack([xs, ys, heading], axis=1)
+        out[:, 0] = x + rho * (np.sin(heading) - math.sin(yaw))
+        out[:, 1] = y - rho * (np.cos(heading) - math.cos(yaw))
+    return out
+
+
+@functools.cache
+def _fractions(n: int) -> np.ndarray:
+    """0, 1/n, …, 1 (cached: every step uses the same)."""
+    t = np.linspace(0.0, 1.0, n + 1)
+    t.flags.writeable = False
+    return t
 
 
 def column_clearance(points: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
@@ -32,7 +47,8 @@ def column_clearance(points: np.ndarray, centres: np.ndarray, radii: np.ndarray)
     or [N,2], radii [N] → [K] (inf when there are no columns)."""
     if radii.size == 0:
         return np.full(len(points), np.inf)
-    d = np.linalg.norm(points[:, None, :] - centres, axis=-1) - radii  # [K, N]
+    diff = points[:, None, :] - centres  # [K, N, 2]
+    d = np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2) - radii  # [K, N]
     return d.min(axis=1)
 
 
@@ -45,8 +61,9 @@ def wall_clearance(points: np.ndarray, walls: np.ndarray) -> np.ndarray:
     ab = b - a
     ap = points[:, None, :] - a  # [K, M, 2]
     t = np.clip((ap * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-12), 0.0, 1.0)  # [K, M]
-    closest = a + t[..., None] * ab
-    d = np.linalg.norm(points[:, None, :] - closest, axis=-1) - walls[:, 4] / 2
+    ex = ap[..., 0] - t * ab[:, 0]  # point minus its closest point on the segment [K, M]
+    ey = ap[..., 1] - t * ab[:, 1]
+    d = np.sqrt(ex * ex + ey * ey) - walls[:, 4] / 2
     return d.min(axis=1)
 
 

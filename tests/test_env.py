@@ -88,10 +88,19 @@ def test_time_limit_truncates_at_80(env):
     assert info["event"] == "timeout"
 
 
-def test_out_of_range_action_names_the_value(env):
+@pytest.mark.parametrize("bad", [7, -1, 2.0, "2", True, None])
+def test_out_of_range_action_names_the_value(env, bad):
     env.reset(seed=0)
-    with pytest.raises(ValueError, match="7"):
-        env.step(7)
+    with pytest.raises(ValueError, match=f"action {bad!r} is out of range"):
+        env.step(bad)
+
+
+def test_numpy_integer_actions_are_accepted(env):
+    env.reset(seed=0)
+    _, _, _, _, a = env.step(np.int64(3))
+    env.reset(seed=0)
+    _, _, _, _, b = env.step(np.array(3))
+    assert a["pose"] == b["pose"] and a["pose"][2] != env.unwrapped.layout.start[2]
 
 
 def test_goal_vector_geometry(env):
