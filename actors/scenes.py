@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import numbers
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -92,7 +93,7 @@ def check_density(density: float | None) -> float:
     """The density to use (columns per 100 m²); outside [0, 12] is a SceneError."""
     if density is None:
         return DEFAULT_DENSITY
-    if not (isinstance(density, int | float) and 0.0 <= density <= 12.0):  # NaN fails too
+    if not (isinstance(density, numbers.Real) and 0.0 <= density <= 12.0):  # NaN fails too
         raise SceneError(f"density {density!r} is outside [0, 12] columns per 100 m²")
     return float(density)
 
