@@ -28,6 +28,7 @@ from common.metrics import collect_metrics
 from common.progress import EpisodeTally, summarize
 from common.zenoh_setup import ZenohOptions, free_port, has_peer, loopback, open_session
 
+LEARNER_START_S = 120.0  # how long the learner may take to come up (buffer allocation)
 ServiceCommand = Callable[[str, str], list[str]]  # (run, endpoint) → command line
 
 
@@ -78,6 +79,7 @@ def actors_command(cfg: UpConfig, endpoint: str) -> list[str]:
     args = ["actor", "--count", str(cfg.actors), "--run", cfg.run, "--env", cfg.env]
     args += ["--scene", cfg.scene, "--depth", cfg.depth, "--connect", endpoint]
     args += ["--torch-threads", "1", "--eps-decay-steps", str(cfg.eps_decay_steps)]
+    args += ["--connect-timeout", str(LEARNER_START_S)]  # they start beside the learner
     return oda_command(*args, *cfg.actor_args)
 
 
@@ -200,16 +202,14 @@ def run_up(
     commands |= {name: build(cfg.run, endpoint) for name, build in cfg.services}
     write_config(cfg, endpoint, commands)
     procs = Processes(cfg.run_dir / "logs")
-    procs.start("learner", commands["learner"])
+    for name, cmd in commands.items():  # the learner first; the others wait for it
+        procs.start(name, cmd)
     start, row, reason, codes, episodes = time.monotonic(), {}, "stopped", {}, 0
     try:
         with open_session(ZenohOptions(connect=(endpoint,), connect_timeout_s=0)) as session:
-            _wait_for_learner(session, procs, 120)
-            for name in commands:
-                if name != "learner":
-                    procs.start(name, commands[name])
             log = EpisodeLog(session, cfg.run, cfg.run_dir / "episodes.jsonl")
             try:
+                _wait_for_learner(session, procs, LEARNER_START_S)
                 while not stop.is_set():
                     log.flush()
                     row = summarize(collect_metrics(session, cfg.run, timeout_s=1.0), log.tally)
