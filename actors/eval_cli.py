@@ -138,7 +138,7 @@ def eval_command(
 
     import torch
 
-    from actors.eval_run import CampaignRequest, run_campaign
+    from actors.eval_campaign import CampaignRequest, run_campaign
     from actors.policies import PolicyError
     from common.depth_client import DepthRejected, DepthUnavailable
     from common.zenoh_setup import ZenohSetupError

@@ -1,0 +1,144 @@
+"""`oda eval`'s campaign: the parsed request → policies, cells, flights, printed tables.
+
+`run_campaign` resolves the targets (actors.eval_targets), plans the cells
+(actors.eval_run.plan_jobs), flies them (with depth from the depth service over one
+Zenoh session for `--depth svc`), writes the outputs (actors.eval_run.write_outputs) and
+prints the markdown. The results record what flew them: the command, the seeds, and the
+commit (with any uncommitted changes to actors/ or common/).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from actors.eval_run import plan_jobs, run_jobs, write_outputs
+from actors.evaluate import CellResult, EvalConfig, eval_seeds
+from actors.policies import Policy
+
+
+@dataclass(frozen=True)
+class CampaignRequest:
+    """What `oda eval` was asked (the CLI's options, parsed)."""
+
+    targets: tuple[str, ...]
+    baselines: bool
+    flights: int
+    scenes: tuple[str, ...]
+    max_steps: int
+    depth: str  # "gt" or "svc"
+    escape: bool  # fly with and without the escape
+    density_sweep: bool
+    out: Path
+    run: str = "default"
+    zenoh_config: Path | None = None
+    connect: tuple[str, ...] = ()
+    mode: str | None = None
+    escape_readings: tuple[str, ...] = ("goal-line",)
+
+
+def code_version() -> dict:
+    """The commit evaluated and the simulator/policy files that differ from it (if any):
+    results only compare when flown on the same env code."""
+    import subprocess
+
+    root = Path(__file__).resolve().parent.parent
+    try:
+        commit = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        ).stdout.strip()
+        status = subprocess.run(
+            ["git", "status", "--porcelain", "--", "actors", "common"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            timeout=10,
+        ).stdout
+    except (OSError, subprocess.SubprocessError):
+        return {"commit": None, "modified": []}
+    modified = [line[3:] for line in status.splitlines() if line[:2] not in ("??", "  ")]
+    return {"commit": commit, "modified": modified}
+
+
+def _meta(req: CampaignRequest, policies: Sequence[Policy]) -> dict:
+    from actors.evaluate import EVAL_SEED_BASE
+
+    return {
+        "code": code_version(),
+        "command": " ".join(["oda eval", *req.targets]) + _flags(req),
+        "policies": [p.name for p in policies],
+        "flights": req.flights,
+        "seeds": f"{EVAL_SEED_BASE} + i for flight i = 0..{req.flights - 1}",
+        "max_steps": req.max_steps,
+        "depth": req.depth,
+    }
+
+
+def _flags(req: CampaignRequest) -> str:
+    flags = f" --flights {req.flights} --max-steps {req.max_steps} --depth {req.depth}"
+    if not req.density_sweep:
+        flags += " --scenes " + ",".join(req.scenes)
+    flags += " --escape" * req.escape + " --density-sweep" * req.density_sweep
+    if req.escape and req.escape_readings != ("goal-line",):
+        flags += " --escape-reading " + ",".join(req.escape_readings)
+    return flags + " --no-baselines" * (not req.baselines)
+
+
+def run_campaign(req: CampaignRequest, show_progress: bool = True) -> list[CellResult]:
+    """Resolve the policies, fly every cell, print the tables and write the outputs."""
+    from rich.console import Console
+
+    from actors.eval_targets import resolve_targets
+    from actors.evaluate import make_eval_env
+
+    policies = resolve_targets(list(req.targets), req.baselines)
+    cfg = EvalConfig(
+        scenes=req.scenes, flights=req.flights, max_steps=req.max_steps, depth=req.depth
+    )
+    jobs = plan_jobs(
+        policies,
+        cfg,
+        escape_compare=req.escape,
+        density_sweep=req.density_sweep,
+        escape_readings=req.escape_readings,
+    )
+    console = Console()
+    console.print(
+        f"[bold]oda eval[/]: {len(policies)} policies × {len(jobs) // len(policies)} cells × "
+        f"{req.flights} flights, step limit {req.max_steps}, depth {req.depth}, "
+        f"seeds {eval_seeds(1)[0]}+i"
+    )
+    if req.depth == "svc":
+        cells = _run_with_service(req, jobs, make_eval_env, show_progress)
+    else:
+        cells = run_jobs(jobs, make_eval_env, None, show_progress)
+    written = write_outputs(cells, req.out, _meta(req, policies))
+    print(written["md"].read_text(), flush=True)  # the markdown itself: pasteable as is
+    for path in written.values():
+        console.print(f"wrote {path}")
+    return cells
+
+
+def _run_with_service(req: CampaignRequest, jobs, make_env, show_progress) -> list[CellResult]:
+    """Fly with depth from the depth service over one Zenoh session (closed at the end)."""
+    from actors.eval_depth import ServiceDepth
+    from common.depth_client import DepthClient, DepthClientConfig
+    from common.zenoh_setup import ZenohOptions, open_session
+
+    opts = ZenohOptions.from_cli(req.zenoh_config, list(req.connect), None, req.mode)
+    with (
+        open_session(opts) as session,
+        DepthClient(session, "eval", DepthClientConfig(run=req.run)) as client,
+    ):
+
+        def hooks_for(_cfg: EvalConfig):
+            source = ServiceDepth(client)
+            return source.reset, source.step
+
+        return run_jobs(jobs, make_env, hooks_for, show_progress)
