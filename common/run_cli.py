@@ -69,6 +69,14 @@ def up_command(
     runs_dir: Annotated[Path, typer.Option("--runs-dir", help="Where runs/<run>/ goes.")] = Path(
         "runs"
     ),
+    listen: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--listen",
+            help="Also let the learner listen here (e.g. tcp/0.0.0.0:7447) so actors on other "
+            "machines can join with `oda actor --connect tcp/<this host>:7447`. Repeatable.",
+        ),
+    ] = None,
     learner_arg: PassThroughOpt = None,
     actor_arg: PassThroughOpt = None,
 ) -> None:
@@ -81,6 +89,12 @@ def up_command(
         )
     from common import keys
     from common.up import UpConfig
+    from common.zenoh_setup import ZenohSetupError, check_endpoint
+
+    try:
+        extra_listen = tuple(check_endpoint(e) for e in listen or ())
+    except ZenohSetupError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--listen") from None
 
     name = run or time.strftime("up-%Y%m%d-%H%M%S")
     try:
@@ -90,8 +104,9 @@ def up_command(
     if resume and not (runs_dir / name).is_dir():
         raise typer.BadParameter(f"no run folder {runs_dir / name} to resume", param_hint="--run")
     cfg = UpConfig(
-        run=name, actors=actors, minutes=minutes, episodes=episodes, env=env, scene=scene,
-        depth=depth, algo=algo, eps_decay_steps=eps_decay_steps, port=port, runs_dir=runs_dir, resume=resume,
+        run=name, actors=actors, minutes=minutes, episodes=episodes,
+        env=env, scene=scene, depth=depth, algo=algo, eps_decay_steps=eps_decay_steps,
+        port=port, runs_dir=runs_dir, resume=resume, extra_listen=extra_listen,
         learner_args=tuple(learner_arg or ()), actor_args=tuple(actor_arg or ()),
         services=(("depthsvc", _depthsvc_command),) if depth == "svc" else (),
     )  # fmt: skip

@@ -49,6 +49,8 @@ class UpConfig:
     port: int = 0
     """Loopback port for the learner (0: a free one)."""
     runs_dir: Path = Path("runs")
+    extra_listen: tuple[str, ...] = ()
+    """More learner endpoints (e.g. tcp/0.0.0.0:7447) for actors on other machines."""
     resume: bool = False
     learner_args: tuple[str, ...] = ()
     """Extra `oda learner` options, passed through (e.g. --algo double)."""
@@ -69,6 +71,7 @@ def oda_command(*args: str) -> list[str]:
 def learner_command(cfg: UpConfig, endpoint: str) -> list[str]:
     args = ["learner", "--run", cfg.run, "--env", cfg.env, "--listen", endpoint, "--algo", cfg.algo]
     args += ["--eps-decay-steps", str(cfg.eps_decay_steps)]
+    args += [a for e in cfg.extra_listen for a in ("--listen", e)]
     args += ["--runs-dir", str(cfg.runs_dir), "--torch-threads", "1"]
     if cfg.resume:
         args += ["--resume", cfg.run]

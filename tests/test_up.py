@@ -79,18 +79,22 @@ def test_oda_up_rejects_bad_options_by_name(tmp_path):
     assert bad_depth.exit_code == 2 and "lidar" in bad_depth.output
     no_run = runner.invoke(app, ["up", "--resume"])
     assert no_run.exit_code == 2 and "--resume needs --run" in no_run.output
+    bad_listen = runner.invoke(app, ["up", "--listen", "0.0.0.0:7447"])
+    assert bad_listen.exit_code == 2 and "0.0.0.0:7447" in bad_listen.output
     missing = runner.invoke(app, ["up", "--resume", "--run", "nope", "--runs-dir", str(tmp_path)])
     assert missing.exit_code == 2 and "nope" in missing.output
 
 
 def test_up_wires_learner_and_actors_to_one_loopback_endpoint():
     cfg = UpConfig(
-        run="r", actors=3, env="CartPole-v1", resume=True, learner_args=("--algo=double",)
-    )
+        run="r", actors=3, env="CartPole-v1", resume=True, learner_args=("--algo=double",),
+        extra_listen=("tcp/0.0.0.0:7447",),
+    )  # fmt: skip
     ep = "tcp/127.0.0.1:7000"
     learner = learner_command(cfg, ep)
     actors = actors_command(cfg, ep)
-    assert learner[learner.index("--listen") + 1] == ep and learner[-1] == "--algo=double"
+    listens = [learner[i + 1] for i, a in enumerate(learner) if a == "--listen"]
+    assert listens == [ep, "tcp/0.0.0.0:7447"] and learner[-1] == "--algo=double"
     assert learner[learner.index("--resume") + 1] == "r"
     assert (
         actors[actors.index("--connect") + 1] == ep and actors[actors.index("--count") + 1] == "3"
