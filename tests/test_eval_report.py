@@ -81,3 +81,22 @@ def test_flight_xy_is_not_part_of_equality():
     )
     b = FlightResult(seed=1, event="goal", steps=1, ret=0.0, decide_s=0.0, wall_s=0.0)
     assert a == b
+
+
+def test_compare_table_lists_a_shared_baseline_once():
+    from actors.eval_compare import compare_table
+
+    def row(policy, scene, flights):
+        return summarize(flights, scene=scene, policy=policy, max_steps=160, depth="gt")
+
+    good, bad = _flights()[:2], _flights()[2:3]  # 100 % and 0 % success
+    run_a = [row("dqn", "random", good), row("apf", "random", bad), row("dqn", "crowded", bad)]
+    run_b = [row("dueling", "random", good), row("apf", "random", good)]
+    table, success = compare_table([("a", run_a), ("b", run_b)])
+    assert table.count("| apf |") == 1  # the first run's apf row only
+    assert success == {
+        "a: dqn": {"random": 100.0, "crowded": 0.0},
+        "apf": {"random": 0.0},
+        "b: dueling": {"random": 100.0},
+    }
+    assert "| b: dueling | 100 / 50 / 100 | – |" in table  # success / steps / Hz; no crowded
