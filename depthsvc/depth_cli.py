@@ -39,7 +39,7 @@ def train_command(
         str,
         typer.Option("--pose", help="T_t→r from: odometry (the flight's poses) or net (fig. 3.7)."),
     ] = "odometry",
-    steps: Annotated[int, typer.Option("--steps", min=1, help="Optimiser steps.")] = 1500,
+    steps: Annotated[int, typer.Option("--steps", min=1, help="Optimiser steps.")] = 2000,
     batch: Annotated[int, typer.Option("--batch", min=1, help="Triplets per step.")] = 8,
     width: Annotated[
         float, typer.Option("--width", min=0.05, max=1.0, help="Channel multiplier (1 = thesis).")

@@ -34,7 +34,7 @@ class TrainConfig:
     weights: str = "weighted"  # eq. 3.20 scale weights: "weighted" or "equal" (ablation)
     pose: str = "odometry"  # T_t→r from the UAV's odometry, or "net": fig. 3.7 with known |t|
     width: float = 0.25  # network width multiplier (1.0 = the thesis)
-    steps: int = 3000  # optimiser steps of `batch` triplets
+    steps: int = 2000  # optimiser steps of `batch` triplets
     batch: int = 8  # sec. 3.2 B
     lr: float = 2e-4  # sec. 3.2 B: 2e-4 for the first 5/6 of training, then 1e-4
     lr_late: float = 1e-4

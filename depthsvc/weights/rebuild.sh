@@ -7,7 +7,7 @@
 set -e
 cd "$(dirname "$0")/../.."
 ODA=${ODA:-.venv/bin/oda}
-STEPS=${STEPS:-1500}
+STEPS=${STEPS:-2000}
 $ODA depth dataset --out data/depth
 mkdir -p runs/depth
 $ODA depth train --data data/depth --out runs/depth/weighted --weights weighted --steps "$STEPS" \
