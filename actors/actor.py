@@ -134,6 +134,7 @@ class Actor:
             self.weights = WeightsClient(
                 self.session, self.cfg.run, frame.shape, vec.shape[0], self.n_actions, stack=stack
             )
+        self.weights.poll()  # the start-up query's answer: act with it from the first step
         self.builder.add(frame, vec, True, self.weights.version)
         self._restack(frame)
         return vec

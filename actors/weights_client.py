@@ -38,18 +38,19 @@ class WeightsClient:
         self.rejected: dict[str, int] = {}
         self.adoptions: deque[tuple[int, float]] = deque(maxlen=1000)  # (version, monotonic)
         self._sub = session.declare_subscriber(keys.weights(run), zenoh.handlers.RingChannel(1))
-        self._replies: deque[bytes] = deque(maxlen=1)  # the query's callback only enqueues
-        session.get(keys.weights(run), self._on_reply, timeout=query_timeout_s)
-
-    def _on_reply(self, reply: zenoh.Reply) -> None:
-        if reply.ok is not None:
-            self._replies.append(reply.ok.payload.to_bytes())
+        # At start, before the first step: ask the learner's queryable for the latest, so
+        # the first action already uses it. Returns at once when no learner answers.
+        self._replies = [
+            r.ok.payload.to_bytes()
+            for r in session.get(keys.weights(run), timeout=query_timeout_s)
+            if r.ok is not None
+        ]
 
     def poll(self) -> bool:
         """Adopt the newest weights that arrived since the last call; True if adopted."""
         adopted = False
         while self._replies:  # the start-up query: only if newer than what we have
-            adopted |= self._adopt(self._replies.popleft(), only_newer=True)
+            adopted |= self._adopt(self._replies.pop(), only_newer=True)
         sample = self._sub.try_recv()
         if sample is not None:  # a broadcast: in order, so a restarted learner's v0 counts too
             adopted |= self._adopt(sample.payload.to_bytes(), only_newer=False)

@@ -200,6 +200,7 @@ def test_actor_publishes_contiguous_chunks_and_adopts_weights(pair):
     firsts = sum(int(c.first.sum()) for c in fake.chunks)
     assert records == 600 + firsts  # one record per step plus one per reset
     assert firsts - result["episodes"] in (0, 1)  # a reset per episode (+ the one cut short)
+    assert fake.chunks[0].policy_version == 3  # the start-up query: version 3 from step one
     assert fake.chunks[-1].policy_version == 4
     assert wait_until(lambda: len(fake.episodes) == result["episodes"])
     assert [e.episode for e in fake.episodes] == list(range(result["episodes"]))
