@@ -37,26 +37,42 @@ def child(port: int, name: str, out: Path) -> None:
 
     torch.set_num_threads(1)
     stop = threading.Event()
-    from common import keys, wire
+    with open_session(ZenohOptions(connect=(loopback(port),), connect_timeout_s=30)) as s:
+        sub = s.declare_subscriber(f"oda/{RUN}/stop", lambda _s: stop.set())
+        actor = Actor(ActorConfig(run=RUN, name=name, seed=1), s, stop)
+        t0 = time.monotonic()
+        actor.run()
+        seconds = time.monotonic() - t0
+        sub.undeclare()
+    doc = {"adoptions": list(actor.weights.adoptions), "steps": actor.env_steps, "s": seconds}
+    out.write_text(json.dumps(doc))
 
-    arrivals: list[tuple[int, float]] = []  # (version, monotonic) as Zenoh hands it over
+
+def probe(port: int, out: Path) -> None:
+    """A process with no env: when Zenoh hands each version over (the network part alone)."""
+    import threading
+
+    from common import keys, wire
+    from common.metrics import serve_metrics
+    from common.zenoh_setup import ZenohOptions, loopback, open_session
+
+    arrivals: list[tuple[int, float]] = []
+    stop = threading.Event()
 
     def on_weights(sample) -> None:
         t = time.monotonic()
         arrivals.append((wire.decode_map(sample.payload.to_bytes())["version"], t))
 
     with open_session(ZenohOptions(connect=(loopback(port),), connect_timeout_s=30)) as s:
-        sub = s.declare_subscriber(f"oda/{RUN}/stop", lambda _s: stop.set())
-        probe = s.declare_subscriber(keys.weights(RUN), on_weights)
-        actor = Actor(ActorConfig(run=RUN, name=name, seed=1), s, stop)
-        t0 = time.monotonic()
-        actor.run()
-        seconds = time.monotonic() - t0
-        sub.undeclare()
-        probe.undeclare()
-    doc = {"adoptions": list(actor.weights.adoptions), "steps": actor.env_steps, "s": seconds}
-    doc["arrivals"] = arrivals
-    out.write_text(json.dumps(doc))
+        subs = [
+            s.declare_subscriber(keys.weights(RUN), on_weights),
+            s.declare_subscriber(f"oda/{RUN}/stop", lambda _s: stop.set()),
+        ]
+        with serve_metrics(s, RUN, "actor", "probe", dict):
+            stop.wait(600)
+        for sub in subs:
+            sub.undeclare()
+    out.write_text(json.dumps(arrivals))
 
 
 def weights_message(version: int):
@@ -90,8 +106,11 @@ def bench(actors: int, versions: int, period_s: float, tmp: Path) -> dict:
             subprocess.Popen([sys.executable, __file__, "--child", str(port), f"w{i}", str(tmp / f"w{i}.json")])
             for i in range(actors)
         ]  # fmt: skip
+        procs.append(
+            subprocess.Popen([sys.executable, __file__, "--probe", str(port), str(tmp / "probe.json")])
+        )  # fmt: skip
         deadline = time.monotonic() + 120
-        while len(alive_components(s, RUN)) < actors and time.monotonic() < deadline:
+        while len(alive_components(s, RUN)) < actors + 1 and time.monotonic() < deadline:
             time.sleep(0.2)
         time.sleep(2.0)  # let every actor settle into its loop (first resets, imports)
         caster = WeightsBroadcaster(s, RUN)
@@ -105,11 +124,12 @@ def bench(actors: int, versions: int, period_s: float, tmp: Path) -> dict:
             p.wait(60)
         caster.close()
         assert keys.weights(RUN)
-    lat, missed, step_ms, transport = [], 0, [], []
+    lat, missed, step_ms = [], 0, []
+    arrivals = json.loads((tmp / "probe.json").read_text())
+    transport = [1000 * (t - published[v]) for v, t in arrivals if v in published]
     for i in range(actors):
         doc = json.loads((tmp / f"w{i}.json").read_text())
         adopted = {v: t for v, t in doc["adoptions"]}
-        transport += [1000 * (t - published[v]) for v, t in doc["arrivals"] if v in published]
         step_ms.append(1000 * doc["s"] / max(doc["steps"], 1))
         for v, t_pub in published.items():
             if v in adopted:
@@ -136,8 +156,8 @@ def bench(actors: int, versions: int, period_s: float, tmp: Path) -> dict:
         "max_ms": round(max(lat), 2),
         "transport_p50_ms": round(percentile(transport, 50), 2),
         "transport_p99_ms": round(percentile(transport, 99), 2),
-        "transport_note": "publish → the payload handed to a plain subscriber callback in the "
-        "actor process (the network part alone, no env step to wait for)",
+        "transport_note": "publish → the payload handed to a subscriber callback in a probe "
+        "process with no env (the network part alone, no env step to wait for)",
         "target_p99_ms": 100,
         "command": f"python bench/bench_weights.py --actors {actors} --versions {versions}",
     }
@@ -150,7 +170,11 @@ def main() -> None:
     ap.add_argument("--period", type=float, default=0.25, help="seconds between versions")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "bench_weights.json")
     ap.add_argument("--child", nargs=3, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--probe", nargs=2, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.probe:
+        probe(int(args.probe[0]), Path(args.probe[1]))
+        return
     if args.child:
         child(int(args.child[0]), args.child[1], Path(args.child[2]))
         return
