@@ -66,7 +66,13 @@ def actor(
         ),
     ] = 10_000,
     chunk_steps: Annotated[
-        int, typer.Option("--chunk-steps", min=1, max=4096, help="Records per experience chunk.")
+        int,
+        typer.Option(
+            "--chunk-steps",
+            min=1,
+            max=1024,
+            help="Records per experience chunk (≤ 1024: a UavNav chunk stays ≤ 20 MB).",
+        ),
     ] = 8,
     window: Annotated[
         int, typer.Option("--window", min=1, help="Chunks in flight without an ack (credit).")
