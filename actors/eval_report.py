@@ -171,7 +171,8 @@ def markdown_tables(summaries: Iterable[Summary], with_thesis: bool = True) -> s
             f"depth: {first.depth}, step limit {first.max_steps}\n\n{_HEADER}"
         )
         parts[-1] += "".join("\n" + summary_row(s) for s in rows)
-        if with_thesis and scene in THESIS_TABLES:
+        sweep = any(r.density is not None for r in rows)  # the thesis has no sweep
+        if with_thesis and scene in THESIS_TABLES and not sweep:
             for algo, (succ, hz, steps) in THESIS_TABLES[scene].items():
                 parts[-1] += f"\n| *thesis {algo}* | *{succ}* | *{hz}* | *{steps}* | | | | | |"
     return "\n\n".join(parts) + "\n"

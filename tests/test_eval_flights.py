@@ -145,6 +145,7 @@ def test_density_sweep_asks_the_env_for_column_counts(tmp_path):
     placed = [r["mean_columns"] for r in rows]
     assert placed == sorted(placed) and placed[0] <= 10 and placed[-1] > 20
     assert (out / "density_sweep.png").is_file()
+    assert "thesis" not in (out / "results.md").read_text()  # no thesis rows: it has no sweep
 
 
 def test_escape_campaign_flies_off_and_each_reading_on_the_same_seeds(tmp_path):
