@@ -113,8 +113,13 @@ def build_config(opts: ZenohOptions) -> zenoh.Config:
     if opts.listen:
         conf.insert_json5("listen/endpoints", json.dumps([check_endpoint(e) for e in opts.listen]))
     mode = opts.mode or file.get("mode", "peer")
-    if mode == "client" and opts.connect_timeout_s > 0:
+    if (
+        mode == "client"
+        and opts.connect_timeout_s > 0
+        and "timeout_ms" not in file.get("connect", {})
+    ):
         # A client's open fails at once when its router is absent; let Zenoh keep trying.
+        # A config file's own timeout (deploy/: -1, wait for ever) wins over the CLI default.
         conf.insert_json5("connect/timeout_ms", json.dumps(int(opts.connect_timeout_s * 1000)))
     return conf
 

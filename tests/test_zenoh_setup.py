@@ -113,3 +113,14 @@ def test_connect_timeout_names_the_endpoint():
         zs.open_session(zs.ZenohOptions(connect=(zs.loopback(port),), connect_timeout_s=0.3)),
     ):
         pass
+
+
+def test_a_config_files_connect_timeout_wins_over_the_cli_default(tmp_path):
+    waits_for_ever = tmp_path / "client.json5"
+    waits_for_ever.write_text("{ mode: 'client', connect: { timeout_ms: -1 } }")
+    conf = zs.build_config(zs.ZenohOptions(config_file=waits_for_ever, connect_timeout_s=30))
+    assert _get(conf, "connect/timeout_ms") == -1
+    silent = tmp_path / "silent.json5"
+    silent.write_text("{ mode: 'client' }")
+    conf = zs.build_config(zs.ZenohOptions(config_file=silent, connect_timeout_s=30))
+    assert _get(conf, "connect/timeout_ms") == 30_000
