@@ -8,7 +8,7 @@ little-endian bytes; nothing is ever unpickled.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import ClassVar
 
 import numpy as np
@@ -132,7 +132,7 @@ class Episode:
     env_steps: int
 
     def to_wire(self) -> dict:
-        d = {k: getattr(self, k) for k in self.__dataclass_fields__ if k != "return_"}
+        d = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "return_"}
         return {**d, "return": float(self.return_)}
 
     @classmethod
@@ -151,8 +151,8 @@ class Episode:
         )
 
     def as_json(self) -> dict:
-        """The summary as the episode log's JSON line (field names as on the wire)."""
-        return self.to_wire()
+        """The summary as the episode log's JSON line: the wire map, `v` and `kind` included."""
+        return {"v": VERSION, "kind": self.KIND, **self.to_wire()}
 
 
 @dataclass(frozen=True)

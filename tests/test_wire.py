@@ -147,3 +147,11 @@ def test_keys_are_spelled_once_and_names_checked():
     for bad in ("a/b", "x*", "", "q?"):
         with pytest.raises(ValueError, match="bad actor"):
             keys.exp("r", bad)
+
+
+def test_episode_log_line_is_the_wire_map():
+    ep = wire.Episode("a0", 3, 12.5, 40, "goal", True, 7, 0.1, "train", 900)
+    line = ep.as_json()
+    assert line["v"] == 1 and line["kind"] == "episode" and "KIND" not in line
+    assert line["return"] == 12.5
+    assert "KIND" not in wire.decode_map(wire.encode(ep))
