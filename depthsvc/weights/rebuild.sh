@@ -3,17 +3,21 @@
 # Renders the data set, trains the weighted (eq. 3.20) and the equal-weight model side by side
 # on the same data and seed (one torch thread each), evaluates both on the held-out test split
 # into docs/depth/, and ships the weighted model. Every step is resumable: rerun after a stop.
-# STEPS=N overrides the number of optimiser steps (default: that of the shipped model).
+# The shipped schedule: 2000 steps (2e-4 until step 1666, then 1e-4), resumed to 2400 (1e-4).
 set -e
 cd "$(dirname "$0")/../.."
 ODA=${ODA:-.venv/bin/oda}
-STEPS=${STEPS:-2000}
+
+train() {  # $1 = weighted | equal
+    for steps in 2000 2400; do
+        $ODA depth train --data data/depth --out "runs/depth/$1" --weights "$1" --steps "$steps"
+    done
+}
 $ODA depth dataset --out data/depth
 mkdir -p runs/depth
-$ODA depth train --data data/depth --out runs/depth/weighted --weights weighted --steps "$STEPS" \
-    > runs/depth/weighted.log 2>&1 &
+train weighted > runs/depth/weighted.log 2>&1 &
 WEIGHTED=$!
-$ODA depth train --data data/depth --out runs/depth/equal --weights equal --steps "$STEPS"
+train equal
 wait "$WEIGHTED" || { echo "weighted run failed: see runs/depth/weighted.log"; exit 1; }
 $ODA depth eval weighted=runs/depth/weighted/depth.safetensors equal=runs/depth/equal/depth.safetensors \
     --data data/depth --out docs/depth
