@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from actors.depth_source import DepthSource, make_depth_source
+from actors.depth_source import DepthSource, SourceStopped, make_depth_source
 from actors.experience import ChunkBuilder, CreditSender
 from actors.exploration import Exploration
 from actors.weights_client import WeightsClient
@@ -45,6 +45,8 @@ class ActorConfig:
     scene: str = "train"
     depth: str = "gt"
     """gt (the simulator's depth) or svc (the depth service)."""
+    depth_outage_s: float = 60.0
+    """svc: how long the depth service may stay silent before the actor gives up."""
     exploration: Exploration = field(default_factory=Exploration)
     chunk_steps: int = 8
     """Records per experience chunk (8 depth frames ≈ 154 KB)."""
@@ -103,8 +105,9 @@ class Actor:
         self.stop = stop or threading.Event()
         oda_env = cfg.env_id.startswith("oda/")
         self.source: DepthSource = make_depth_source(
-            cfg.depth, oda_env=oda_env, session=session, run=cfg.run, actor=self.name
-        )
+            cfg.depth, oda_env=oda_env, session=session, run=cfg.run, actor=self.name,
+            outage_s=cfg.depth_outage_s, stop=self.stop,
+        )  # fmt: skip
         self.env = make_env(cfg.env_id, cfg.scene, self.source.obs_mode)
         self.n_actions = int(self.env.action_space.n)
         self.rng = np.random.default_rng(cfg.seed)
@@ -231,7 +234,10 @@ class Actor:
         try:
             with serve_metrics(self.session, self.cfg.run, "actor", self.name, self.snapshot):
                 while not self.stop.is_set() and not self._budget_spent():
-                    self._run_episode()
+                    try:
+                        self._run_episode()
+                    except SourceStopped:  # stopped mid-step in a depth outage: drop that step
+                        break
                 last = self.builder.take()
                 if last is not None:
                     self.sender.submit(last)

@@ -44,6 +44,14 @@ def actor(
     depth: Annotated[
         str, typer.Option("--depth", help="Depth source: gt (simulator) or svc (depth service).")
     ] = "gt",
+    depth_outage: Annotated[
+        float,
+        typer.Option(
+            "--depth-outage",
+            min=0.0,
+            help="svc: seconds without any depth-service answer before the actor gives up.",
+        ),
+    ] = 60.0,
     epsilon_mode: Annotated[
         str,
         typer.Option(
@@ -120,6 +128,7 @@ def actor(
 
         shared = [
             *("--run", run, "--env", env, "--scene", scene, "--depth", depth),
+            *("--depth-outage", str(depth_outage)),
             *("--epsilon-mode", epsilon_mode, "--chunk-steps", str(chunk_steps)),
             *("--eps-start", str(eps_start), "--eps-end", str(eps_end)),
             *("--eps-decay-steps", str(eps_decay_steps)),
@@ -147,6 +156,7 @@ def actor(
         env_id=env,
         scene=scene,
         depth=depth,
+        depth_outage_s=depth_outage,
         exploration=Exploration(
             mode=epsilon_mode,
             start=eps_start,
@@ -203,6 +213,7 @@ def _run_one(cfg, zopts, torch_threads: int) -> None:
     import torch
 
     from actors.actor import Actor, ActorSetupError
+    from common.depth_client import DepthUnavailable
     from common.zenoh_setup import ZenohSetupError, open_session
 
     torch.set_num_threads(torch_threads)
@@ -220,6 +231,9 @@ def _run_one(cfg, zopts, torch_threads: int) -> None:
     except (ZenohSetupError, ActorSetupError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
+    except DepthUnavailable as exc:  # the outage limit passed: a runtime failure, not bad input
+        typer.echo(f"error: actor {actor.name}: {exc}", err=True)
+        raise typer.Exit(1) from None
     typer.echo(
         f"actor {actor.name}: {final.get('env_steps')} steps, {final.get('episodes')} episodes, "
         f"chunks acked {final.get('chunks_acked')}/{final.get('chunks_submitted')}",

@@ -25,6 +25,10 @@ from common.depth_codec import quantize
 EMPTY_VEC = np.zeros(0, dtype=np.float32)
 
 
+class SourceStopped(Exception):
+    """The actor was told to stop while its source was waiting for a frame (an outage)."""
+
+
 class DepthSource(Protocol):
     name: str
     obs_mode: str | None  # the env's obs_mode this source needs (None: the env's default)
@@ -103,7 +107,8 @@ def _load_optional_sources() -> None:
 def make_depth_source(name: str, *, oda_env: bool, **kwargs: Any) -> DepthSource:
     """The source named `name`; generic (non-oda) envs always use the observation itself.
 
-    kwargs (for sources that talk to other processes): session, run, actor, timeout_s.
+    kwargs (for sources that talk to other processes): session, run, actor, timeout_s,
+    outage_s, stop (the actor's stop event: a waiting source raises `SourceStopped`).
     """
     if not oda_env:
         return ObservationFrame()

@@ -7,11 +7,13 @@ RGB observation → depth service (common/depth_client.py, no torch) → metric 
 
 While no replica answers (a restart, say) the source keeps asking, so the actor pauses
 and resumes on its own; past `outage_s` of continuous silence it raises
-`DepthUnavailable`, a clear error rather than a hang.
+`DepthUnavailable`, a clear error rather than a hang. The actor's stop event ends the
+wait at once (`SourceStopped`): a stopped actor loses only the step it was asking for.
 """
 
 from __future__ import annotations
 
+import threading
 import time
 from collections import deque
 from typing import Any
@@ -19,12 +21,13 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from actors.depth_source import register_source
+from actors.depth_source import SourceStopped, register_source
 from common.depth_client import DepthClient, DepthClientConfig, DepthUnavailable
 from common.depth_codec import quantize
 
 RETRY_PAUSE_S = 0.05  # between rounds when every replica refused (overloaded)
 RTT_WINDOW = 256
+STOP_POLL_S = 0.1  # the longest a round waits for a replica to appear: how soon a stop is seen
 
 
 class ServiceDepth:
@@ -41,11 +44,15 @@ class ServiceDepth:
         timeout_s: float = 2.0,
         outage_s: float = 60.0,
         discovery_timeout_s: float = 2.0,
+        stop: threading.Event | None = None,
         **_: Any,
     ) -> None:
-        config = DepthClientConfig(run, timeout_s, discovery_timeout_s)
-        self.client = DepthClient(session, actor, config)
+        # Rounds wait for discovery in short slices: the outage limit bounds the total wait,
+        # and the stop event is looked at between rounds.
+        discovery_s = min(discovery_timeout_s, STOP_POLL_S)
+        self.client = DepthClient(session, actor, DepthClientConfig(run, timeout_s, discovery_s))
         self.outage_s = outage_s
+        self.stop = stop or threading.Event()
         self.requests = 0
         self.failed_rounds = 0  # rounds in which no replica answered
         self.outages = 0
@@ -66,15 +73,16 @@ class ServiceDepth:
         while True:
             try:
                 return self.client.depth(rgb)
-            except DepthUnavailable:
+            except DepthUnavailable as exc:
                 now = time.monotonic()
                 if first_failure is None:
                     first_failure = now
                     self.outages += 1
                 self.failed_rounds += 1
                 if now - first_failure > self.outage_s:
-                    raise
-                time.sleep(RETRY_PAUSE_S)  # a back-off, not a synchronisation
+                    raise DepthUnavailable(f"{exc}; gave up after {self.outage_s:g} s") from None
+                if self.stop.wait(RETRY_PAUSE_S):  # a back-off that a stop cuts short
+                    raise SourceStopped(f"stopped during a depth outage ({exc})") from None
 
     def snapshot(self) -> dict:
         rtt = np.fromiter(self._rtt_ms, dtype=np.float64)

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import signal
+import subprocess
+import sys
 import threading
 import time
 
@@ -14,6 +17,7 @@ from actors.svc_depth import ServiceDepth
 from common import keys, wire
 from common.depth_client import DepthUnavailable
 from common.depth_codec import quantize
+from common.metrics import collect_metrics
 from common.qnet import build_qnet, uav_net_config
 from common.weights import net_to_bytes
 from depthsvc.batcher import BatcherConfig
@@ -108,3 +112,42 @@ def test_actor_flies_on_service_depth_end_to_end() -> None:
     assert snap["policy_version"] == 3  # it acted with the Q-network (ε = 0.1 at this step)
     assert served >= steps + 1  # one frame at each reset and one per step
     assert snap["depth_requests"] == served
+
+
+def _svc_actor(name: str, endpoint: str, outage_s: float) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "common.cli", "actor", "--run", RUN, "--name", name]
+    cmd += ["--depth", "svc", "--depth-outage", str(outage_s), "--connect", endpoint]
+    cmd += ["--connect-timeout", "20", "--torch-threads", "1"]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _failed_rounds(session, name: str) -> int:
+    comps = collect_metrics(session, RUN, timeout_s=0.5)
+    return next((c.values["depth_failed_rounds"] for c in comps if c.ident == name), 0)
+
+
+def test_actor_process_in_a_depth_outage_stops_on_sigterm_and_gives_up_in_one_line() -> None:
+    """No depth service at all: one actor is SIGTERMed while it waits, one runs past its
+    outage limit. Both processes start at once (their start-up dominates the test)."""
+    with loopback_sessions(1) as (endpoint, (session,)):
+        waiting = _svc_actor("a-wait", endpoint, 60.0)
+        giving_up = _svc_actor("a-give-up", endpoint, 1.0)
+        try:
+            deadline = time.monotonic() + 25
+            while _failed_rounds(session, "a-wait") == 0:
+                assert time.monotonic() < deadline and waiting.poll() is None
+            t0 = time.monotonic()
+            waiting.send_signal(signal.SIGTERM)
+            _, wait_err = waiting.communicate(timeout=10)
+            stop_s = time.monotonic() - t0
+            _, give_up_err = giving_up.communicate(timeout=25)
+        finally:
+            for p in (waiting, giving_up):
+                p.kill()
+                p.wait()
+    assert waiting.returncode == 0 and stop_s < 2.0, (stop_s, wait_err)
+    assert "Traceback" not in wait_err
+    assert giving_up.returncode == 1 and "Traceback" not in give_up_err, give_up_err
+    last = give_up_err.strip().splitlines()[-1]
+    assert last.startswith("error: actor a-give-up: no depth-service replica answered")
+    assert last.endswith("gave up after 1 s")
