@@ -155,6 +155,9 @@ def _run_live(cfg) -> None:
     bad = {k: v for k, v in result.exit_codes.items() if v not in (0, -15)}
     if bad:
         console.print(f"[yellow]exit codes:[/] {bad} (see {cfg.run_dir}/logs/)")
+    if result.failed:  # a child died on its own: the rest were stopped, the run is not done
+        console.print(f"[red]error:[/] {result.reason}")
+        raise typer.Exit(1)
 
 
 def metrics_command(

@@ -7,7 +7,9 @@ process connect to it. This process subscribes to the episode summaries (the epi
 `runs/<run>/episodes.jsonl`), reads every component's metrics queryable once a second for
 the live table, stops everything on the budget (`--minutes`, `--episodes`) — actors first,
 so their backlogs drain into the learner, then the learner, which checkpoints — and
-writes the reward-curve PNG.
+writes the reward-curve PNG. Any child that exits on its own (the learner, a service,
+the actors) is a failure: the rest are stopped in that same order and the result says
+which one died and where its log is.
 """
 
 from __future__ import annotations
@@ -133,6 +135,16 @@ class Processes:
     def exited(self, name: str) -> int | None:
         return self.procs[name].poll()
 
+    def first_exited(self) -> tuple[str, int] | None:
+        """(name, exit code) of a child that is no longer running, if any."""
+        for name, p in self.procs.items():
+            if p.poll() is not None:
+                return name, p.returncode
+        return None
+
+    def log_path(self, name: str) -> Path:
+        return self.log_dir / f"{name}.log"
+
     def stop(self, name: str, timeout_s: float) -> int:
         """SIGTERM, wait up to timeout_s, then SIGKILL. Returns the exit code."""
         p = self.procs[name]
@@ -153,6 +165,8 @@ class UpResult:
     last_row: dict
     exit_codes: dict[str, int]
     reward_png: Path | None
+    failed: bool = False
+    """A child exited on its own (the reason names it and its log)."""
 
 
 def write_config(cfg: UpConfig, endpoint: str, commands: dict[str, list[str]]) -> Path:
@@ -164,11 +178,15 @@ def write_config(cfg: UpConfig, endpoint: str, commands: dict[str, list[str]]) -
     return path
 
 
-def _stop_reason(cfg: UpConfig, start: float, log: EpisodeLog, procs: Processes) -> str | None:
-    if procs.exited("learner") is not None:
-        return f"the learner exited (code {procs.exited('learner')}); see its log"
-    if procs.exited("actors") is not None:
-        return f"the actors exited (code {procs.exited('actors')}); see their log"
+def _died(procs: Processes) -> str | None:
+    """Why the run cannot go on: a child that exited unexpectedly, named with its log."""
+    if (gone := procs.first_exited()) is None:
+        return None
+    name, code = gone
+    return f"{name} exited unexpectedly (code {code}); see {procs.log_path(name)}"
+
+
+def _stop_reason(cfg: UpConfig, start: float, log: EpisodeLog) -> str | None:
     if cfg.episodes is not None and log.tally.count >= cfg.episodes:
         return f"{cfg.episodes} episodes"
     if time.monotonic() - start >= cfg.minutes * 60:
@@ -177,13 +195,11 @@ def _stop_reason(cfg: UpConfig, start: float, log: EpisodeLog, procs: Processes)
 
 
 def _wait_for_learner(session, procs: Processes, timeout_s: float) -> None:
-    """Until the learner's endpoint answers; fail fast if the learner process dies."""
+    """Until the learner's endpoint answers; fail fast if any child process dies."""
     deadline = time.monotonic() + timeout_s
     while not has_peer(session):
-        if procs.exited("learner") is not None:
-            raise UpError(
-                f"the learner exited at start (code {procs.exited('learner')}); see its log"
-            )
+        if (died := _died(procs)) is not None:
+            raise UpError(f"at start, {died}")
         if time.monotonic() >= deadline:
             raise UpError(f"the learner did not come up within {timeout_s:g} s; see its log")
         time.sleep(0.05)
@@ -207,7 +223,7 @@ def run_up(
     procs = Processes(cfg.run_dir / "logs")
     for name, cmd in commands.items():  # the learner first; the others wait for it
         procs.start(name, cmd)
-    start, row, reason, codes, episodes = time.monotonic(), {}, "stopped", {}, 0
+    start, row, reason, codes, episodes, failed = time.monotonic(), {}, "stopped", {}, 0, False
     try:
         with open_session(ZenohOptions(connect=(endpoint,), connect_timeout_s=0)) as session:
             log = EpisodeLog(session, cfg.run, cfg.run_dir / "episodes.jsonl")
@@ -218,7 +234,10 @@ def run_up(
                     row = summarize(collect_metrics(session, cfg.run, timeout_s=1.0), log.tally)
                     if on_tick:
                         on_tick(row, time.monotonic() - start)
-                    if (why := _stop_reason(cfg, start, log, procs)) is not None:
+                    if (died := _died(procs)) is not None:
+                        reason, failed = died, True
+                        break
+                    if (why := _stop_reason(cfg, start, log)) is not None:
                         reason = why
                         break
                     stop.wait(1.0)
@@ -227,20 +246,21 @@ def run_up(
                 log.close()
                 episodes = log.tally.count
     finally:
-        for name in procs.procs:
+        for name in _stop_order(commands):  # after an error: whatever still runs, in order
             procs.stop(name, 5)
     png = _plot(cfg)
-    return UpResult(reason, time.monotonic() - start, episodes, row, codes, png)
+    return UpResult(reason, time.monotonic() - start, episodes, row, codes, png, failed)
+
+
+def _stop_order(commands: dict) -> list[str]:
+    """Actors first (they drain into the learner), services next, the learner last."""
+    return ["actors", *(n for n in commands if n not in ("actors", "learner")), "learner"]
 
 
 def _stop_all(procs: Processes, commands: dict) -> dict[str, int]:
-    """Actors first (they drain into the learner), services next, the learner last."""
-    codes = {"actors": procs.stop("actors", 20)}
-    for name in commands:
-        if name not in ("actors", "learner"):
-            codes[name] = procs.stop(name, 10)
-    codes["learner"] = procs.stop("learner", 60)  # it writes its checkpoint on SIGTERM
-    return codes
+    # The learner writes its checkpoint on SIGTERM; the actors drain their backlogs.
+    limits = {"actors": 20, "learner": 60}
+    return {name: procs.stop(name, limits.get(name, 10)) for name in _stop_order(commands)}
 
 
 def _plot(cfg: UpConfig) -> Path | None:

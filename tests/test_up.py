@@ -1,7 +1,10 @@
 """`oda metrics` and the pieces of `oda up` that need no processes: the progress row, the
-metrics table, bad options. (The end-to-end `oda up` is in test_pipeline.py.)"""
+metrics table, bad options, and `run_up` when a child process dies. (The end-to-end
+`oda up` is in test_pipeline.py.)"""
 
 from __future__ import annotations
+
+import sys
 
 from rich.console import Console
 from typer.testing import CliRunner
@@ -10,7 +13,7 @@ from common import zenoh_setup as zs
 from common.cli import app
 from common.metrics import ComponentMetrics, serve_metrics
 from common.progress import EpisodeTally, fmt, metrics_table, summarize
-from common.up import UpConfig, actors_command, learner_command
+from common.up import UpConfig, actors_command, learner_command, run_up
 
 runner = CliRunner()
 
@@ -100,3 +103,33 @@ def test_up_wires_learner_and_actors_to_one_loopback_endpoint():
         actors[actors.index("--connect") + 1] == ep and actors[actors.index("--count") + 1] == "3"
     )
     assert actors[actors.index("--torch-threads") + 1] == "1"
+
+
+def _dies_on(marker) -> list[str]:
+    """A stand-in depth service: a real process that exits (code 3) once `marker` exists."""
+    script = "import pathlib, sys, time\n"
+    script += f"while not pathlib.Path({str(marker)!r}).exists(): time.sleep(0.05)\n"
+    return [sys.executable, "-c", script + "sys.exit(3)"]
+
+
+def test_up_stops_everything_in_order_when_the_depth_service_dies(tmp_path):
+    """Learner and actor are the real processes (CartPole); the service dies once the actor
+    reports: up names it and its log, stops the rest (the learner checkpoints), fails."""
+    marker = tmp_path / "die"
+    cfg = UpConfig(
+        run="died", actors=1, minutes=1.5, env="CartPole-v1", runs_dir=tmp_path,
+        learner_args=("--min-fill=64", "--capacity=2000"),
+        services=(("depthsvc", lambda run, endpoint: _dies_on(marker)),),
+    )  # fmt: skip
+
+    def tick(row: dict, _elapsed: float) -> None:
+        if row["actors"] >= 1:  # everything runs: now the service goes away
+            marker.touch()
+
+    result = run_up(cfg, tick)
+    log = tmp_path / "died" / "logs" / "depthsvc.log"
+    assert result.failed and result.elapsed_s < 60, result
+    assert result.reason == f"depthsvc exited unexpectedly (code 3); see {log}"
+    assert list(result.exit_codes) == ["actors", "depthsvc", "learner"]  # the stop order
+    assert result.exit_codes["depthsvc"] == 3 and result.exit_codes["learner"] == 0
+    assert any((tmp_path / "died" / "checkpoints").iterdir())  # written on SIGTERM
