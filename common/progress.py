@@ -2,8 +2,10 @@
 
 Both read the components' metrics queryables (common/metrics.py). `summarize` folds them
 (and the episode log's tally) into one row: episodes, success rate, env steps/s summed
-over actors, updates/s, replay fill, policy version, ε. `metrics_table` shows every
-component's metrics side by side: one column per component, one row per metric.
+over actors, updates/s, replay fill, policy version, ε, and, when a depth service runs
+(`oda/<run>/metrics/depthsvc/*`), its requests/s, mean batch size and p99 latency.
+`metrics_table` shows every component's metrics side by side: one column per component,
+one row per metric.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 from rich import box
+from rich.console import Group, RenderableType
 from rich.table import Table
 
 from common.metrics import ComponentMetrics
@@ -62,6 +65,28 @@ def summarize(components: Iterable[ComponentMetrics], tally: EpisodeTally) -> di
         "policy_version": _first(learner, "policy_version", "weights_version", "version"),
         "epsilon": (sum(eps) / len(eps)) if eps else None,
         "loss": _first(learner, "loss"),
+    } | _depth_service([c.values for c in comps if c.role == "depthsvc"])
+
+
+def _depth_service(replicas: list[dict]) -> dict:
+    """The depth service's figures over its replicas (depthsvc/service_stats.py names).
+
+    requests/s add up; the mean batch size weighs each replica by its batch count; the
+    latency is the worst replica's queue p99 + forward p99 (a bound on a request's p99).
+    """
+    if not replicas:
+        return {"depth_replicas": 0}
+    batches = [int(r.get("batches") or 0) for r in replicas]
+    means = [float(r.get("batch_size_mean") or 0.0) for r in replicas]
+    frames = sum(m * b for m, b in zip(means, batches, strict=True))
+    return {
+        "depth_replicas": len(replicas),
+        "depth_requests_per_s": sum(float(r.get("requests_per_s") or 0.0) for r in replicas),
+        "depth_batch_mean": frames / sum(batches) if sum(batches) else None,
+        "depth_p99_ms": max(
+            float(r.get("queue_ms_p99") or 0.0) + float(r.get("infer_ms_p99") or 0.0)
+            for r in replicas
+        ),
     }
 
 
@@ -87,31 +112,42 @@ PROGRESS_COLUMNS = (
     ("env_steps_per_s", "steps/s"),
     ("updates_per_s", "upd/s"),
     ("replay_fill", "replay"),
-    ("policy_version", "version"),
+    ("policy_version", "policy"),
     ("epsilon", "ε"),
     ("loss", "loss"),
+)
+DEPTH_COLUMNS = (
+    ("depth_replicas", "depth replicas"),
+    ("depth_requests_per_s", "requests/s"),
+    ("depth_batch_mean", "mean batch"),
+    ("depth_p99_ms", "p99 ms (queue+forward)"),
 )
 PERCENT = ("success_rate", "replay_fill")
 
 
-def progress_table(row: dict, title: str) -> Table:
-    """The live row of `oda up`; success and return are over the last 100 episodes."""
+def _one_row_table(columns: tuple, row: dict, **kwargs) -> Table:
     table = Table(
-        title=title,
-        title_justify="left",
-        caption="success, return: last 100 episodes",
-        box=box.SIMPLE_HEAD,
-        pad_edge=False,
-        collapse_padding=True,
+        box=box.SIMPLE_HEAD, pad_edge=False, collapse_padding=True, show_edge=False, **kwargs
     )
-    for _, label in PROGRESS_COLUMNS:
+    for _, label in columns:
         table.add_column(label, justify="right", no_wrap=True, min_width=len(label))
     cells = []
-    for key, _ in PROGRESS_COLUMNS:
+    for key, _ in columns:
         v = row.get(key)
         cells.append(f"{100 * v:.0f}%" if key in PERCENT and v is not None else fmt(v))
     table.add_row(*cells)
     return table
+
+
+def progress_table(row: dict, title: str) -> RenderableType:
+    """The live row of `oda up` (success and return over the last 100 episodes), and the
+    depth service's row below it when one runs; each fits an 80-column terminal."""
+    caption = "success, return: last 100 episodes"
+    table = _one_row_table(PROGRESS_COLUMNS, row, title=title, title_justify="left")
+    if not row.get("depth_replicas"):
+        table.caption = caption
+        return table
+    return Group(table, _one_row_table(DEPTH_COLUMNS, row, caption=caption))
 
 
 def flatten(values: dict, prefix: str = "") -> dict:

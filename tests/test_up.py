@@ -11,9 +11,10 @@ from typer.testing import CliRunner
 
 from common import zenoh_setup as zs
 from common.cli import app
-from common.metrics import ComponentMetrics, serve_metrics
-from common.progress import EpisodeTally, fmt, metrics_table, summarize
+from common.metrics import ComponentMetrics, collect_metrics, serve_metrics
+from common.progress import EpisodeTally, fmt, metrics_table, progress_table, summarize
 from common.up import UpConfig, actors_command, learner_command, run_up
+from depthsvc.service_stats import ServiceStats
 
 runner = CliRunner()
 
@@ -39,6 +40,53 @@ def test_summarize_adds_actor_rates_and_reads_the_learner():
     assert row["env_steps_per_s"] == 100.0 and row["env_steps"] == 400
     assert row["epsilon"] == 0.4 and row["actors"] == 2
     assert (row["updates_per_s"], row["replay_fill"], row["policy_version"]) == (12.5, 0.25, 7)
+
+
+def _replica_stats(sizes: list[int], queue_ms: float, infer_ms: float) -> ServiceStats:
+    stats = ServiceStats()
+    for n in sizes:
+        for _ in range(n):
+            stats.request_arrived()
+        stats.batch_done([queue_ms] * n, infer_ms)
+    return stats
+
+
+def test_summarize_reads_the_depth_service_replicas_over_zenoh():
+    """Two replicas' real ServiceStats on their metrics queryables: batches of 2 and 4
+    (mean 3) and one of 6 → (3·2 + 6·1) / 3 = 4 frames per batch; p99 = the worst
+    replica's queue + forward = 3 + 30 = 33 ms (constant samples: p99 = the value)."""
+    a, b = _replica_stats([2, 4], 5.0, 20.0), _replica_stats([6], 3.0, 30.0)
+    port = zs.free_port()
+    with (
+        zs.open_session(zs.ZenohOptions(listen=(zs.loopback(port),))) as s,
+        serve_metrics(s, "d", "depthsvc", "r0", lambda: a.snapshot(0)),
+        serve_metrics(s, "d", "depthsvc", "r1", lambda: b.snapshot(0)),
+    ):
+        comps = collect_metrics(s, "d", timeout_s=1.0)
+    row = summarize(comps, EpisodeTally())
+    assert row["depth_replicas"] == 2 and row["depth_batch_mean"] == 4.0
+    assert row["depth_p99_ms"] == 33.0
+    rates = [c.values["requests_per_s"] for c in comps]
+    assert len(rates) == 2 and row["depth_requests_per_s"] == sum(rates) > 0
+    assert summarize([], EpisodeTally())["depth_replicas"] == 0
+
+
+def test_progress_table_fits_80_columns_and_shows_the_depth_service_only_when_it_runs():
+    row = {"episodes": 12345, "success_rate": 0.55, "mean_return": -123.4, "actors": 4}
+    row |= {"env_steps_per_s": 123.4, "updates_per_s": 45.6, "replay_fill": 0.99}
+    row |= {"policy_version": 12345, "epsilon": 0.123, "loss": 0.0123}
+    svc = {"depth_replicas": 2, "depth_requests_per_s": 140.2, "depth_batch_mean": 3.5}
+    texts = []
+    for r in (row | {"depth_replicas": 0}, row | svc | {"depth_p99_ms": 33.0}):
+        console = Console(width=80, record=True)
+        console.print(progress_table(r, "run"))
+        texts.append(console.export_text())
+    for text in texts:
+        assert max(len(line.rstrip()) for line in text.splitlines()) <= 80
+        assert " loss" in text and "0.0123" in text  # the last column is not cut off
+    assert "requests/s" not in texts[0]
+    svc_line = texts[1].splitlines()[-2].split()  # the depth row, above the caption
+    assert "requests/s" in texts[1] and svc_line == ["2", "140", "3.5", "33"]
 
 
 def test_metrics_table_one_column_per_component_nested_counters_flattened():
