@@ -138,7 +138,7 @@ def _run_live(cfg) -> None:
         try:
             result = run_up(cfg, tick, stop)
         except UpError as exc:
-            console.print(f"[red]error:[/] {exc} ({cfg.run_dir}/logs/)")
+            console.print(f"[red]error:[/] {exc}")  # it names the child and its log
             raise typer.Exit(1) from None
     console.print()  # the live table's last line ends without a newline
     console.print(

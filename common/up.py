@@ -201,7 +201,10 @@ def _wait_for_learner(session, procs: Processes, timeout_s: float) -> None:
         if (died := _died(procs)) is not None:
             raise UpError(f"at start, {died}")
         if time.monotonic() >= deadline:
-            raise UpError(f"the learner did not come up within {timeout_s:g} s; see its log")
+            raise UpError(
+                f"the learner did not come up within {timeout_s:g} s; "
+                f"see {procs.log_path('learner')}"
+            )
         time.sleep(0.05)
 
 
