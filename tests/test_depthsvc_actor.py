@@ -126,6 +126,7 @@ def _failed_rounds(session, name: str) -> int:
     return next((c.values["depth_failed_rounds"] for c in comps if c.ident == name), 0)
 
 
+@pytest.mark.slow
 def test_actor_process_in_a_depth_outage_stops_on_sigterm_and_gives_up_in_one_line() -> None:
     """No depth service at all: one actor is SIGTERMed while it waits, one runs past its
     outage limit. Both processes start at once (their start-up dominates the test)."""

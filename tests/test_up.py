@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import sys
 
+import pytest
 from rich.console import Console
 from typer.testing import CliRunner
 
@@ -160,6 +161,7 @@ def _dies_on(marker) -> list[str]:
     return [sys.executable, "-c", script + "sys.exit(3)"]
 
 
+@pytest.mark.slow
 def test_up_stops_everything_in_order_when_the_depth_service_dies(tmp_path):
     """Learner and actor are the real processes (CartPole); the service dies once the actor
     reports: up names it and its log, stops the rest (the learner checkpoints), fails."""
