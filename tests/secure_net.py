@@ -3,8 +3,7 @@
 from __future__ import annotations
 
 import contextlib
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 
 import zenoh
@@ -14,16 +13,6 @@ from common.router import RouterOptions, listening_locators, open_router
 from common.zenoh_setup import ZenohOptions, build_config
 
 RUN = "t"
-
-
-def wait_until(predicate: Callable[[], bool], timeout_s: float = 5.0, poll_s: float = 0.01) -> bool:
-    """Poll `predicate` until it holds; False after `timeout_s`."""
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() >= deadline:
-            return False
-        time.sleep(poll_s)
-    return True
 
 
 @contextlib.contextmanager

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import threading
-import time
 
 import numpy as np
 import pytest
+from waiting import wait_until
 
 from actors.actor import Actor, ActorConfig
 from actors.experience import ChunkBuilder, CreditSender
@@ -16,15 +16,6 @@ from common import zenoh_setup as zs
 from common.frame_stack import FrameStack
 
 RUN = "t-actor"
-
-
-def wait_until(cond, timeout_s: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while not cond():
-        if time.monotonic() >= deadline:
-            return False
-        time.sleep(0.01)
-    return True
 
 
 @pytest.fixture

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from waiting import wait_for
 
 from common.depth_client import DepthClient, DepthClientConfig, DepthUnavailable
 from depthsvc.checkpoint import DepthMeta, save_model
@@ -84,13 +85,6 @@ class Actor:
         return sum(1 for when, _ in self.ok if when > t)
 
 
-def wait_until(condition, timeout_s: float, what: str) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        time.sleep(0.02)
-
-
 def test_kill_one_replica_under_load_then_restart_the_service(
     checkpoint: Path, tmp_path: Path
 ) -> None:
@@ -110,28 +104,28 @@ def test_kill_one_replica_under_load_then_restart_the_service(
         ]
         threads = [threading.Thread(target=a.fly, args=(stop,)) for a in actors]
         try:
-            wait_until(lambda: all(len(a.client.replicas()) == 2 for a in actors), 40, "2 replicas")
+            wait_for(lambda: all(len(a.client.replicas()) == 2 for a in actors), 40, "2 replicas")
             for t in threads:
                 t.start()
-            wait_until(lambda: all(a.successes_since(0) >= 3 for a in actors), 20, "first replies")
+            wait_for(lambda: all(a.successes_since(0) >= 3 for a in actors), 20, "first replies")
             assert {r for a in actors for _, r in a.ok} == {"a", "b"}  # actors spread
 
             killed_at = time.monotonic()
             procs["a"].send_signal(signal.SIGKILL)
             settled = killed_at + 0.5  # a reply a sent just before its death may still land
-            wait_until(lambda: all(a.successes_since(settled) >= 3 for a in actors), 20, "b")
+            wait_for(lambda: all(a.successes_since(settled) >= 3 for a in actors), 20, "b")
             for a in actors:
                 assert not [t for t in a.unavailable if t > killed_at]  # b answered throughout
                 assert {r for t, r in a.ok if t > settled} == {"b"}
 
             down_at = time.monotonic()
             procs["b"].send_signal(signal.SIGKILL)
-            wait_until(lambda: all(a.unavailable and a.unavailable[-1] > down_at for a in actors),
+            wait_for(lambda: all(a.unavailable and a.unavailable[-1] > down_at for a in actors),
                        20, "clear errors with no replica")  # fmt: skip
 
             restarted_at = time.monotonic()
             procs["a2"] = start_replica("a", endpoint, checkpoint, tmp_path)
-            wait_until(lambda: all(a.successes_since(restarted_at) >= 3 for a in actors), 40,
+            wait_for(lambda: all(a.successes_since(restarted_at) >= 3 for a in actors), 40,
                        "the restarted replica")  # fmt: skip
         finally:
             stop.set()

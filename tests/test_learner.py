@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import dataclasses
 import threading
-import time
 from contextlib import contextmanager
 
 import msgpack
@@ -15,6 +14,7 @@ import numpy as np
 import pytest
 import torch
 import zenoh
+from waiting import wait_for
 
 from common import keys, wire
 from common import zenoh_setup as zs
@@ -29,16 +29,6 @@ RUN = "t"
 DQN = DQNConfig(
     algo="double", batch_size=16, min_fill=40, replay_ratio=4.0, weights_every=5, capacity=5000
 )
-
-
-def wait_until(cond, timeout=20.0, what="condition"):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = cond()
-        if value:
-            return value
-        time.sleep(0.02)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def chunk(actor: str, seq: int, n: int = 10, start_first: bool = True) -> wire.ExpChunk:
@@ -101,7 +91,7 @@ def test_ingest_ack_train_reject_and_weights(tmp_path):
         pub = s.declare_publisher(
             keys.exp(RUN, "syn"), congestion_control=zenoh.CongestionControl.BLOCK
         )
-        wait_until(lambda: learner_metrics(s).get("updates") == 0, what="learner metrics")
+        wait_for(lambda: learner_metrics(s).get("updates") == 0, what="learner metrics")
         good = wire.encode(chunk("syn", 0))
         bad = {
             "not_msgpack": b"\xc1garbage",
@@ -125,7 +115,7 @@ def test_ingest_ack_train_reject_and_weights(tmp_path):
             done = m.get("chunks", 0) >= 20 and m.get("updates", 0) > 5 and m.get("episodes") == 1
             return m if done and m.get("rejected") == 5 else None
 
-        m = wait_until(settled, what="ingest + training + rejections counted")
+        m = wait_for(settled, what="ingest + training + rejections counted")
         assert m["inserts"] == sum(
             len(chunk("syn", q)) - chunk("syn", q).first.sum() for q in range(20)
         )
@@ -137,10 +127,10 @@ def test_ingest_ack_train_reject_and_weights(tmp_path):
             and rejected["bad_shape"] == 1
         )
         assert sum(rejected.values()) == 5  # four bad chunks + the episode garbage
-        wait_until(lambda: acks and acks[-1] == 19, what="ack of the last seq")
+        wait_for(lambda: acks and acks[-1] == 19, what="ack of the last seq")
         # a lost chunk (seq 20 never sent) is counted, training goes on
         pub.put(wire.encode(chunk("syn", 21)))
-        wait_until(lambda: learner_metrics(s).get("lost_chunks") == 1, what="lost chunk counted")
+        wait_for(lambda: learner_metrics(s).get("lost_chunks") == 1, what="lost chunk counted")
         # the weights queryable answers the latest version, loadable into a fresh net
         replies = [r.ok for r in s.get(keys.weights(RUN), timeout=5.0) if r.ok is not None]
         msg = wire.decode(replies[0].payload.to_bytes(), wire.Weights)
@@ -158,13 +148,13 @@ def test_weights_broadcast_reaches_subscriber(tmp_path):
             keys.weights(RUN),
             lambda smp: versions.append(wire.decode(smp.payload.to_bytes(), wire.Weights).version),
         )
-        wait_until(lambda: learner_metrics(s).get("updates") == 0, what="learner up")
+        wait_for(lambda: learner_metrics(s).get("updates") == 0, what="learner up")
         pub = s.declare_publisher(
             keys.exp(RUN, "w"), congestion_control=zenoh.CongestionControl.BLOCK
         )
         for seq in range(30):
             pub.put(wire.encode(chunk("w", seq)))
-        wait_until(lambda: len(versions) >= 2, what="two broadcasts")
+        wait_for(lambda: len(versions) >= 2, what="two broadcasts")
         assert versions == sorted(versions) and learner.version >= versions[-1]
         sub.undeclare()
         pub.undeclare()
@@ -173,13 +163,13 @@ def test_weights_broadcast_reaches_subscriber(tmp_path):
 def test_resume_continues_with_buffer(tmp_path):
     port = zs.free_port()
     with running_learner(tmp_path, port, checkpoint_every_s=0) as learner, client(port) as s:
-        wait_until(lambda: learner_metrics(s).get("updates") == 0, what="learner up")
+        wait_for(lambda: learner_metrics(s).get("updates") == 0, what="learner up")
         pub = s.declare_publisher(
             keys.exp(RUN, "r"), congestion_control=zenoh.CongestionControl.BLOCK
         )
         for seq in range(15):
             pub.put(wire.encode(chunk("r", seq)))
-        wait_until(lambda: learner.stats.chunks == 15 and learner.agent.updates > 3, what="ingest")
+        wait_for(lambda: learner.stats.chunks == 15 and learner.agent.updates > 3, what="ingest")
         pub.undeclare()
     before_total, before_updates = learner.replay.total, learner.agent.updates
     with running_learner(tmp_path, port, resume=True) as again, client(port) as s:
@@ -188,12 +178,12 @@ def test_resume_continues_with_buffer(tmp_path):
         pub = s.declare_publisher(
             keys.exp(RUN, "r"), congestion_control=zenoh.CongestionControl.BLOCK
         )
-        wait_until(
+        wait_for(
             lambda: learner_metrics(s).get("replay_size") == before_total, what="resumed metrics"
         )
         for seq in range(15, 25):  # the actor carries on with its seq
             pub.put(wire.encode(chunk("r", seq)))
-        wait_until(lambda: again.stats.chunks == 10, what="ingest after resume")
+        wait_for(lambda: again.stats.chunks == 10, what="ingest after resume")
         assert again.replay.total == before_total + 100 and again.replay.lost_by_actor == {}
         pub.undeclare()
     # what went through Zenoh, both learners and the checkpoint: s' is the record after s

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 from netns_lab import Lab, unavailable_reason
-from secure_net import wait_until
+from waiting import wait_until
 
 from common import certs, security
 

@@ -12,10 +12,10 @@ import json
 import signal
 import subprocess
 import sys
-import time
 
 import msgpack
 import pytest
+from waiting import wait_for
 
 from common import keys, wire
 from common import zenoh_setup as zs
@@ -32,16 +32,6 @@ def oda(*args: str, log=None) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-m", "common.cli", *args], stdout=log, stderr=subprocess.STDOUT
     )
-
-
-def wait_for(cond, timeout_s: float = 30.0, what: str = "condition"):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = cond()
-        if value:
-            return value
-        time.sleep(0.05)
-    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
 
 
 class Net:

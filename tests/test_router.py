@@ -12,8 +12,9 @@ from pathlib import Path
 
 import pytest
 import zenoh
-from secure_net import RUN, client, wait_until
+from secure_net import RUN, client
 from typer.testing import CliRunner
+from waiting import wait_until
 
 from common import keys
 from common.cli import app

@@ -7,7 +7,8 @@ import stat
 import pytest
 import zenoh
 from cryptography import x509
-from secure_net import RUN, cannot_connect, client, router, site, tls_of, wait_until
+from secure_net import RUN, cannot_connect, client, router, site, tls_of
+from waiting import wait_until
 
 from common import certs, keys, security
 
