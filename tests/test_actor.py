@@ -165,6 +165,11 @@ def test_actor_publishes_contiguous_chunks_and_adopts_weights(pair):
     queryable = learner.declare_queryable(
         keys.weights(RUN), lambda q: q.reply(keys.weights(RUN), wire.encode(latest))
     )
+    # The queryable's declaration must reach the actor's side before its start-up query
+    # (a query that finds no queryable returns at once, by design).
+    assert wait_until(
+        lambda: any(r.ok is not None for r in actor_session.get(keys.weights(RUN), timeout=1.0))
+    )
     cfg = ActorConfig(
         run=RUN, name="cp", env_id="CartPole-v1", chunk_steps=16, seed=1, max_env_steps=600
     )
