@@ -63,13 +63,14 @@ def filled_buffer() -> ReplayBuffer:
     return buf
 
 
-def time_updates(agent: DQNAgent, buf: ReplayBuffer, n: int) -> float:
+def time_updates(agent: DQNAgent, buf: ReplayBuffer, n: int) -> tuple[float, float]:
+    """(wall ms, CPU ms) per update; CPU time is what a shared machine does not distort."""
     for _ in range(3):
         agent.update(buf.sample(64))
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(n):
         agent.update(buf.sample(64))
-    return (time.perf_counter() - t0) / n * 1e3
+    return (time.perf_counter() - t0) / n * 1e3, (time.process_time() - c0) / n * 1e3
 
 
 def main() -> None:
@@ -81,16 +82,26 @@ def main() -> None:
     buf = filled_buffer()
     result: dict = {"threads": 1, "batch": 64, "load_average_1min": os.getloadavg()[0]}
     for algo in ("dqn", "double-dueling"):
-        fast = time_updates(DQNAgent(DQNConfig(algo=algo), uav_net_config()), buf, args.updates)
-        plain = time_updates(
+        fast, fast_cpu = time_updates(
+            DQNAgent(DQNConfig(algo=algo), uav_net_config()), buf, args.updates
+        )
+        plain, _ = time_updates(
             with_plain_first_conv(DQNAgent(DQNConfig(algo=algo), uav_net_config())),
             buf,
             args.updates,
         )
-        result[algo] = {"frame_conv_ms": fast, "plain_conv_ms": plain, "speedup": plain / fast}
+        result[algo] = {
+            "frame_conv_ms": fast,
+            "frame_conv_cpu_ms": fast_cpu,
+            "plain_conv_ms": plain,
+            "speedup": plain / fast,
+        }
         print(
             f"{algo:15s} FrameConv2d {fast:7.1f} ms   nn.Conv2d {plain:7.1f} ms   × {plain / fast:.2f}"
         )
+    # What docs/SCALING.md (bench/scaling.py) reads: DQN updates per CPU-second on CPU.
+    result["updates_per_cpu_s"] = 1e3 / result["dqn"]["frame_conv_cpu_ms"]
+    result["device"] = "cpu"
     result["command"] = "python bench/bench_update.py"
     args.out.write_text(json.dumps(result, indent=1))
 

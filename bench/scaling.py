@@ -52,8 +52,9 @@ def actor_rate() -> Figure:
     """Env steps per actor-CPU-second, in the order of preference: with the depth service
     (what a deployed actor does), with transport, the bare env."""
     svc = _load("depthsvc")
-    if (hz := _get(svc, "decision", "hz")) is not None:
-        return Figure(hz, "bench_depthsvc.json decision.hz (RGB → depth service → Q-net → action)")
+    if (ms := _get(svc, "decision", "cpu_ms_per_decision")) is not None:
+        source = "bench_depthsvc.json decision.cpu_ms_per_decision (RGB → depth service → action, actor + service CPU)"
+        return Figure(1000.0 / ms, source)
     blocks = _get(_load("transport"), "blocks") or []
     per_cpu = sorted(b["transport_per_cpu_s"] for b in blocks if "transport_per_cpu_s" in b)
     if per_cpu:
