@@ -45,11 +45,14 @@ def up_command(
     env: Annotated[str, typer.Option("--env", help="Gymnasium env id.")] = "oda/UavNav-v0",
     scene: Annotated[str, typer.Option("--scene", help="UavNav training scene.")] = "train",
     depth: Annotated[
-        str,
+        str | None,
         typer.Option(
-            "--depth", help="Depth source: gt (simulator) or svc (starts the depth service)."
+            "--depth",
+            help="Depth source: svc (starts the depth service with the shipped model: the full "
+            "monocular pipeline; the default for oda/UavNav-v0) or gt (the simulator's depth; "
+            "the default for other envs).",
         ),
-    ] = "gt",
+    ] = None,
     algo: Annotated[
         str, typer.Option("--algo", help="dqn | double | dueling | double-dueling (the learner's).")
     ] = "dqn",
@@ -81,6 +84,8 @@ def up_command(
     actor_arg: PassThroughOpt = None,
 ) -> None:
     """Train on this machine: the learner and N actors on loopback, with live progress."""
+    if depth is None:  # the shipped depth checkpoint makes the monocular pipeline the default
+        depth = "svc" if env.startswith("oda/") else "gt"
     if depth not in ("gt", "svc"):
         raise typer.BadParameter(f"{depth!r} is not gt or svc", param_hint="--depth")
     if resume and run is None:

@@ -183,3 +183,17 @@ def test_up_stops_everything_in_order_when_the_depth_service_dies(tmp_path):
     assert list(result.exit_codes) == ["actors", "depthsvc", "learner"]  # the stop order
     assert result.exit_codes["depthsvc"] == 3 and result.exit_codes["learner"] == 0
     assert any((tmp_path / "died" / "checkpoints").iterdir())  # written on SIGTERM
+
+
+def test_oda_up_flies_the_monocular_pipeline_by_default_on_uavnav(monkeypatch):
+    import common.run_cli as run_cli
+
+    seen = []
+    monkeypatch.setattr(run_cli, "_run_live", seen.append)
+    assert runner.invoke(app, ["up"]).exit_code == 0
+    assert runner.invoke(app, ["up", "--env", "CartPole-v1"]).exit_code == 0
+    assert runner.invoke(app, ["up", "--depth", "gt"]).exit_code == 0
+    uav, cartpole, gt = seen
+    assert uav.depth == "svc" and [name for name, _ in uav.services] == ["depthsvc"]
+    assert cartpole.depth == "gt" and cartpole.services == ()
+    assert gt.depth == "gt" and gt.services == ()
