@@ -1,7 +1,8 @@
 """Experience out of an actor: chunk building and the credit-window sender.
 
 `ChunkBuilder` turns the actor's observation records into `ExpChunk`s of `chunk_steps`
-records with a per-actor `seq` (TEAM.md "Experience chunk"). `CreditSender` delivers them
+records with a per-actor `seq` and a random `incarnation` drawn once per builder, i.e. per
+actor start (TEAM.md "Experience chunk"; docs/PROTOCOL.md). `CreditSender` delivers them
 reliably without ever making the env loop wait for the network (docs/PROTOCOL.md):
 a bounded backlog (drop oldest, counted), at most `window` chunks in flight, puts with
 congestion control BLOCK (bounded by the window), cumulative acks from the learner on
@@ -10,6 +11,7 @@ congestion control BLOCK (bounded by the window), cumulative acks from the learn
 
 from __future__ import annotations
 
+import secrets
 import time
 from collections import OrderedDict, deque
 from dataclasses import dataclass, field
@@ -23,11 +25,14 @@ from common import keys, wire
 class ChunkBuilder:
     """Collects observation records; `take()` gives the next chunk with seq 0, 1, 2, ..."""
 
-    def __init__(self, actor: str, chunk_steps: int) -> None:
+    def __init__(self, actor: str, chunk_steps: int, incarnation: int | None = None) -> None:
         if chunk_steps < 1:
             raise ValueError(f"chunk_steps must be ≥ 1, got {chunk_steps}")
         self.actor = actor
         self.chunk_steps = chunk_steps
+        # seq restarts at 0 with every builder: a fresh incarnation tells the learner that
+        # this is a new stream, not resends of an earlier start under the same name
+        self.incarnation = secrets.randbits(64) if incarnation is None else incarnation
         self.next_seq = 0
         self._records: list[tuple] = []
         self._version = 0
@@ -63,6 +68,7 @@ class ChunkBuilder:
         chunk = wire.ExpChunk(
             actor=self.actor,
             seq=self.next_seq,
+            incarnation=self.incarnation,
             policy_version=self._version,
             frames=np.stack(frames),  # [N, *frame_shape]
             vecs=np.stack(vecs).astype(np.float32).reshape(len(frames), -1),  # [N, vec_dim]

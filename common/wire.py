@@ -64,7 +64,8 @@ class ExpChunk:
     Record i is an observation; `first[i]` marks a reset observation (no transition into
     it); otherwise record i is s' of (previous record, actions[i], rewards[i],
     terminated[i], truncated[i]). The previous record of record 0 is the last record of
-    this actor's chunk `seq - 1`.
+    this actor's chunk `seq - 1` of the same `incarnation` (a number the actor draws once
+    per start: a restarted actor under the same name is a new stream, its seq from 0).
     """
 
     KIND: ClassVar[str] = "exp"
@@ -78,6 +79,7 @@ class ExpChunk:
     rewards: np.ndarray  # [N] float32
     terminated: np.ndarray  # [N] bool
     truncated: np.ndarray  # [N] bool
+    incarnation: int = 0  # uint64, drawn per actor start; 0 from senders that predate it
 
     def __len__(self) -> int:
         return int(self.first.shape[0])
@@ -88,6 +90,7 @@ class ExpChunk:
             "actor": self.actor,
             "seq": int(self.seq),
             "policy_version": int(self.policy_version),
+            "incarnation": int(self.incarnation),
             **{a: pack_array(getattr(self, a)) for a in arrays},
         }
 
@@ -112,6 +115,8 @@ class ExpChunk:
             rewards=unpack_array(field_of(d, "rewards"), "rewards", ("float32",), shape=(n,)),
             terminated=unpack_array(field_of(d, "terminated"), "terminated", ("bool",), shape=(n,)),
             truncated=unpack_array(field_of(d, "truncated"), "truncated", ("bool",), shape=(n,)),
+            # optional (v1 senders before it: 0); msgpack ints end at uint64
+            incarnation=int_field(d, "incarnation") if "incarnation" in d else 0,
         )
 
 

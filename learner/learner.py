@@ -198,6 +198,7 @@ class Learner:
                 chunk.rewards,
                 chunk.terminated,
                 chunk.truncated,
+                incarnation=chunk.incarnation,
             )
         except ValueError as exc:  # e.g. a chunk larger than the whole buffer
             raise wire.WireError("bad_shape", str(exc)) from None

@@ -51,10 +51,12 @@ class Batch:
 
 @dataclass
 class ActorStream:
-    """Per-actor continuity: the last chunk seq seen and the id of its last stored record."""
+    """Per-actor continuity: the last chunk seq seen and the id of its last stored record,
+    within one incarnation (one start) of the actor."""
 
     last_seq: int = -1
     last_id: int = -1  # -1: broken (start, or a chunk was lost) → wait for the next `first`
+    incarnation: int = 0
 
 
 @dataclass(frozen=True)
@@ -152,14 +154,19 @@ class ReplayBuffer:
         rewards: np.ndarray,  # [N]
         terminated: np.ndarray,  # [N] bool
         truncated: np.ndarray,  # [N] bool
+        incarnation: int = 0,
     ) -> ChunkResult:
-        """Store one experience chunk, keeping per-actor continuity by `seq`."""
+        """Store one experience chunk, keeping per-actor continuity by (`incarnation`, `seq`)."""
         self.check_fits(frames, vecs)
-        if self.is_duplicate(actor, seq):
+        if self.is_duplicate(actor, seq, incarnation):
             return ChunkResult(0, 0, 0, 0, duplicate=True)
         if len(frames) > self.capacity:
             raise ValueError(f"chunk of {len(frames)} records exceeds the capacity {self.capacity}")
-        stream = self.streams.setdefault(actor, ActorStream())
+        stream = self.streams.get(actor)
+        if stream is None or stream.incarnation != incarnation:
+            # a new actor, or one restarted under the same name (its seq from 0 again):
+            # a new baseline, and its chain restarts at its next `first`
+            stream = self.streams[actor] = ActorStream(incarnation=incarnation)
         lost = self._advance_seq(actor, stream, seq)
         first = np.asarray(first, dtype=bool)
         start = 0
@@ -202,10 +209,11 @@ class ReplayBuffer:
         stream.last_seq = seq
         return lost
 
-    def is_duplicate(self, actor: str, seq: int) -> bool:
-        """A chunk at or below the highest seq already taken from `actor` (a resend)."""
+    def is_duplicate(self, actor: str, seq: int, incarnation: int = 0) -> bool:
+        """A chunk at or below the highest seq already taken from this incarnation of
+        `actor` (a resend). Another incarnation's chunk is never one: it starts a stream."""
         stream = self.streams.get(actor)
-        return stream is not None and seq <= stream.last_seq
+        return stream is not None and stream.incarnation == incarnation and seq <= stream.last_seq
 
     # ---- sampling --------------------------------------------------------------------
     def _chains(self, slots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -273,7 +281,7 @@ class ReplayBuffer:
             "total": self.total,
             "floor": self.floor,
             "transitions_added": self.transitions_added,
-            "streams": {a: [s.last_seq, s.last_id] for a, s in self.streams.items()},
+            "streams": {a: [s.last_seq, s.last_id, s.incarnation] for a, s in self.streams.items()},
             "lost_by_actor": dict(self.lost_by_actor),
             "rng": self.rng.bit_generator.state,
         }
@@ -297,7 +305,8 @@ class ReplayBuffer:
             getattr(buf, name)[:n] = arrays[name]
         buf.total, buf.floor = int(meta["total"]), int(meta["floor"])
         buf.transitions_added = int(meta["transitions_added"])
-        buf.streams = {a: ActorStream(int(s), int(i)) for a, (s, i) in meta["streams"].items()}
+        # [last_seq, last_id, incarnation]; checkpoints before the incarnation: 2 items (0)
+        buf.streams = {a: ActorStream(*map(int, v)) for a, v in meta["streams"].items()}
         buf.lost_by_actor = {a: int(v) for a, v in meta["lost_by_actor"].items()}
         buf.rng.bit_generator.state = meta["rng"]
         return buf

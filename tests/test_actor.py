@@ -77,6 +77,8 @@ def test_chunk_builder_records_and_seq():
     assert c.rewards.tolist() == [0.0, 1.5] and c.terminated.tolist() == [False, True]
     assert c.vecs.shape == (2, 0) and b.take() is None
     assert small_chunk(b).seq == 1
+    # one incarnation per builder (per actor start); a restarted actor draws another
+    assert small_chunk(b).incarnation == c.incarnation != ChunkBuilder("a", 3).incarnation
 
 
 def test_credit_window_bounds_in_flight_and_acks_release(pair):

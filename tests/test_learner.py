@@ -131,6 +131,18 @@ def test_ingest_ack_train_reject_and_weights(tmp_path):
         # a lost chunk (seq 20 never sent) is counted, training goes on
         pub.put(wire.encode(chunk("syn", 21)))
         wait_for(lambda: learner_metrics(s).get("lost_chunks") == 1, what="lost chunk counted")
+        # "syn" restarted under its name: seq from 0, a new incarnation → stored, not duplicates
+        before = learner_metrics(s)
+        reborn = [dataclasses.replace(chunk("syn", q), incarnation=5) for q in range(3)]
+        for c in [*reborn, reborn[1]]:  # the last one a resend within the new incarnation
+            pub.put(wire.encode(c))
+        m = wait_for(
+            lambda: (m := learner_metrics(s)).get("chunks") == before["chunks"] + 4 and m,
+            what="the restarted actor's chunks",
+        )
+        assert m["inserts"] == before["inserts"] + sum(len(c) - c.first.sum() for c in reborn)
+        assert m["duplicates"] == before["duplicates"] + 1 and m["lost_chunks"] == 1
+        wait_for(lambda: acks[-1] == 2, what="ack of the new incarnation's seq")
         # the weights queryable answers the latest version, loadable into a fresh net
         replies = [r.ok for r in s.get(keys.weights(RUN), timeout=5.0) if r.ok is not None]
         msg = wire.decode(replies[0].payload.to_bytes(), wire.Weights)

@@ -1,11 +1,14 @@
 """The replay buffer: sampled stacks equal what the actor saw (frames of known content),
 across episode boundaries, chunk boundaries, interleaved actors, lost chunks and ring
-overwrites; termination vs truncation flags; checkpoint state round trip."""
+overwrites; an actor restarted under its name (a new incarnation); termination vs
+truncation flags; checkpoint state round trip."""
+
+import json
 
 import numpy as np
 import pytest
 
-from learner.replay import ReplayBuffer
+from learner.replay import ActorStream, ReplayBuffer
 
 SHAPE = (4, 5)
 
@@ -164,6 +167,40 @@ def test_duplicate_chunk_is_not_stored_twice():
         check_batch(buf.sample(64), seen)
 
 
+def test_restarted_actor_under_the_same_name_is_a_new_stream():
+    rng = np.random.default_rng(12)
+    old_recs, old_seen = simulate_actor(0, 80, rng)
+    new_recs, new_seen = simulate_actor(1, 60, rng)
+    old, new = chunks_of(old_recs, rng), chunks_of(new_recs, rng)
+    buf = ReplayBuffer(capacity=500, frame_shape=SHAPE)
+    for seq, ch in enumerate(old):
+        buf.add_chunk("a", seq, **ch, incarnation=11)
+    # restarted: seq from 0 again, below the old stream's last seq, under a new incarnation
+    results = [buf.add_chunk("a", seq, **ch, incarnation=22) for seq, ch in enumerate(new)]
+    assert not any(r.duplicate for r in results) and sum(r.skipped for r in results) == 0
+    assert buf.total == 140 and buf.transitions_added == len(old_seen) + len(new_seen)
+    assert buf.lost_by_actor == {}  # a new baseline: no loss counted for the restart
+    # resends within one incarnation stay duplicates
+    assert buf.add_chunk("a", 1, **new[1], incarnation=22).duplicate
+    assert (buf.streams["a"].incarnation, buf.streams["a"].last_seq) == (22, len(new) - 1)
+    for _ in range(20):
+        check_batch(buf.sample(64), old_seen | new_seen)
+
+
+def test_new_incarnation_chain_restarts_at_its_next_first():
+    rng = np.random.default_rng(13)
+    old_recs, _ = simulate_actor(0, 40, rng)
+    new_recs, _ = simulate_actor(1, 40, rng)
+    buf = ReplayBuffer(capacity=200, frame_shape=SHAPE)
+    buf.add_chunk("a", 0, **old_recs, incarnation=1)
+    assert buf.streams["a"].last_id == 39  # mid-stream: a next chunk would chain onto it
+    start = int(np.flatnonzero(~new_recs["first"])[0])  # its seq 0 was lost, say
+    res = buf.add_chunk("a", 1, **{k: v[start:] for k, v in new_recs.items()}, incarnation=2)
+    firsts = np.flatnonzero(new_recs["first"][start:])
+    assert (res.duplicate, res.lost_chunks, res.skipped) == (False, 0, firsts[0])
+    assert buf.prev[40] == 40  # its first stored record starts a chain, not the old one's
+
+
 def test_new_actor_mid_episode_waits_for_first():
     rng = np.random.default_rng(5)
     recs, _ = simulate_actor(0, 50, rng)
@@ -254,6 +291,22 @@ def test_state_round_trip_and_settled_floor():
         b = restored.sample(64)
         check_batch(b, seen)  # only records from before the snapshot, all consistent
         assert not set(decode(b.next_obs)[:, -1].tolist()) & set(seen2)
+
+
+def test_state_keeps_incarnations_and_loads_checkpoints_without_them():
+    buf = ReplayBuffer(capacity=100, frame_shape=SHAPE)
+    recs, _ = simulate_actor(0, 20, np.random.default_rng(14))
+    buf.add_chunk("a", 3, **recs, incarnation=2**64 - 1)
+    buf.add_chunk("b", 0, **recs)
+    meta = json.loads(json.dumps(buf.state_meta()))  # as state.json holds it
+    arrays = {k: v.copy() for k, v in buf.state_arrays().items()}
+    restored = ReplayBuffer.from_state(meta, arrays)
+    assert restored.streams == buf.streams and restored.streams["a"].incarnation == 2**64 - 1
+    assert restored.add_chunk("a", 3, **recs, incarnation=2**64 - 1).duplicate
+    # a checkpoint from before the field: [last_seq, last_id] → incarnation 0
+    old = {**meta, "streams": {a: s[:2] for a, s in meta["streams"].items()}}
+    streams = ReplayBuffer.from_state(old, arrays).streams
+    assert streams["a"] == ActorStream(3, 19, 0) and streams["b"] == ActorStream(0, 39, 0)
 
 
 def test_prefault_only_on_a_fresh_buffer():
