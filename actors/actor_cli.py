@@ -1,7 +1,8 @@
 """`oda actor`: launch simulation actors that publish experience.
 
 `oda actor --count N` starts N actor processes (each with `--torch-threads 1` by default)
-and waits for them; `--count 1` runs the actor in this process. Actors on another machine
+and watches them: one that fails stops the others (actors/spawn.py); `--count 1` runs the
+actor in this process. Actors on another machine
 join a running learner with `--connect tcp/HOST:PORT`.
 """
 
