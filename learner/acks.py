@@ -1,7 +1,7 @@
 """Acks for the actors' credit windows (docs/PROTOCOL.md, "learner side").
 
 For every chunk taken from actor A (new or duplicate) the learner owes A an ack of the
-highest seq it has taken. Acks are cumulative, so one `Ack{actor, seq}` per actor per drain
+highest seq taken from A's current stream (incarnation). Acks are cumulative, so one `Ack{actor, seq}` per actor per drain
 of the inbox is enough: `note` while draining, `flush` after.
 """
 
@@ -22,8 +22,8 @@ class AckSender:
         self.sent = 0
 
     def note(self, actor: str, seq: int) -> None:
-        """Chunk `seq` of `actor` was taken."""
-        self._pending[actor] = max(self._pending.get(actor, -1), seq)
+        """`actor`'s stream has now taken every chunk up to `seq` (the latest note wins)."""
+        self._pending[actor] = seq
 
     def flush(self) -> None:
         """Put one cumulative ack per actor noted since the last flush."""

@@ -202,7 +202,9 @@ class Learner:
             )
         except ValueError as exc:  # e.g. a chunk larger than the whole buffer
             raise wire.WireError("bad_shape", str(exc)) from None
-        self.acks.note(actor, chunk.seq)
+        # Ack the highest seq of the actor's current stream (a resend of an older chunk, or
+        # a new incarnation restarting at 0, must not ack more or less than that).
+        self.acks.note(actor, r.streams[actor].last_seq)
         self.stats.chunks += 1
         if res.duplicate:
             self.stats.duplicates += 1
