@@ -10,6 +10,7 @@ import time
 
 import numpy as np
 import pytest
+from waiting import wait_until
 
 from actors.actor import Actor, ActorConfig
 from actors.depth_source import make_depth_source
@@ -59,10 +60,7 @@ def test_svc_source_waits_out_a_service_restart_then_resumes() -> None:
         got: list[np.ndarray] = []
         asking = threading.Thread(target=lambda: got.append(source.frame(obs(50), {})[0]))
         asking.start()  # the service is down: the source keeps asking
-        deadline = time.monotonic() + 10
-        while source.failed_rounds == 0 and time.monotonic() < deadline:
-            time.sleep(0.01)
-        assert source.failed_rounds > 0 and not got
+        assert wait_until(lambda: source.failed_rounds > 0, 10) and not got
         with DepthService(svc_session, tiny_predictor("tiny-v2"), CONFIG):
             asking.join(10)
         source.close()

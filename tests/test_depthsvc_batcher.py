@@ -6,6 +6,7 @@ import threading
 import time
 
 import pytest
+from waiting import wait_until
 
 from depthsvc.batcher import BatcherConfig, DynamicBatcher, Job
 
@@ -101,9 +102,7 @@ def test_queue_is_bounded_and_refuses_past_it() -> None:
     batcher = DynamicBatcher(BatcherConfig(max_batch=1, max_delay_s=0.0, queue_size=3), rec)
     batcher.start()
     assert batcher.submit(0)
-    deadline = time.monotonic() + 5
-    while batcher.depth() > 0 and time.monotonic() < deadline:  # worker took job 0
-        time.sleep(0.005)
+    assert wait_until(lambda: batcher.depth() == 0, 5, 0.005)  # the worker took job 0
     accepted = [batcher.submit(i) for i in range(1, 7)]
     assert accepted == [True, True, True, False, False, False]
     assert batcher.depth() == 3

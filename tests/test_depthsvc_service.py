@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 import pytest
+from waiting import wait_until
 
 from common import keys, wire
 from common.depth_client import DepthClient, DepthClientConfig, DepthUnavailable
@@ -212,14 +213,10 @@ def test_stopping_answers_the_running_batch_and_everything_still_queued() -> Non
         pending = [cli_session.get(key, payload=payloads[0], timeout=10.0)]
         assert gated.entered.wait(5)
         pending += [cli_session.get(key, payload=p, timeout=10.0) for p in payloads[1:]]
-        deadline = time.monotonic() + 5
-        while service.metrics()["queue_depth"] < 2 and time.monotonic() < deadline:
-            time.sleep(0.01)
+        assert wait_until(lambda: service.metrics()["queue_depth"] >= 2, 5)
         stopping = threading.Thread(target=service.__exit__, args=(None, None, None))
         stopping.start()  # the batch in the model is still held
-        deadline = time.monotonic() + 5
-        while not service.stopping and time.monotonic() < deadline:
-            time.sleep(0.005)
+        assert wait_until(lambda: service.stopping, 5, 0.005)
         gated.gate.set()
         replies = [_decode(h.recv()) for h in pending]
         stopping.join(10)

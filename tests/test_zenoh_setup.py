@@ -7,6 +7,7 @@ import threading
 import time
 
 import pytest
+from waiting import wait_until
 
 from common import metrics
 from common import zenoh_setup as zs
@@ -86,9 +87,7 @@ def test_waits_for_a_peer_that_comes_up_late():
         time.sleep(0.7)  # the point of the test: the peer is not up yet
         with zs.open_session(zs.ZenohOptions(listen=(zs.loopback(port),))) as s:
             opened["listener"] = True
-            deadline = time.monotonic() + 10
-            while not opened.get("done") and time.monotonic() < deadline:
-                time.sleep(0.02)
+            wait_until(lambda: opened.get("done"), 10)
             s.info.zid()
 
     t = threading.Thread(target=late_listener)
