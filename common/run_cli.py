@@ -154,7 +154,8 @@ def _run_live(cfg) -> None:
         console.print(f"reward curve: {result.reward_png}")
     where = "" if cfg.runs_dir == Path("runs") else f" --runs-dir {cfg.runs_dir}"
     console.print(
-        f"resume:   oda up --run {cfg.run} --resume --env {cfg.env} --actors {cfg.actors}{where}"
+        f"resume:   oda up --run {cfg.run} --resume --env {cfg.env} --depth {cfg.depth}"
+        f" --actors {cfg.actors}{where}"
     )
     console.print(f"evaluate: oda eval {cfg.run_dir}")
     bad = {k: v for k, v in result.exit_codes.items() if v not in (0, -15)}
