@@ -16,6 +16,9 @@ import typer
 from common.options import (
     ConnectOpt,
     ConnectTimeoutOpt,
+    EpsDecayStepsOpt,
+    EpsEndOpt,
+    EpsStartOpt,
     ListenOpt,
     ModeOpt,
     RunOpt,
@@ -60,20 +63,9 @@ def actor(
             help="linear: thesis eq. 4.12 on the learner's step; apex: fixed per-actor ε.",
         ),
     ] = "linear",
-    eps_start: Annotated[
-        float, typer.Option("--eps-start", min=0.0, max=1.0, help="linear: ε at step 0.")
-    ] = 1.0,
-    eps_end: Annotated[
-        float, typer.Option("--eps-end", min=0.0, max=1.0, help="linear: final ε (table 4.3).")
-    ] = 0.1,
-    eps_decay_steps: Annotated[
-        int,
-        typer.Option(
-            "--eps-decay-steps",
-            min=0,
-            help="linear: learner steps to decay over (as the learner's).",
-        ),
-    ] = 10_000,
+    eps_start: EpsStartOpt = 1.0,
+    eps_end: EpsEndOpt = 0.1,
+    eps_decay_steps: EpsDecayStepsOpt = 10_000,
     chunk_steps: Annotated[
         int,
         typer.Option(

@@ -57,3 +57,19 @@ ConnectTimeoutOpt = Annotated[
         help="Seconds to wait at start for a peer at --connect to come up (0: do not wait).",
     ),
 ]
+
+# The linear ε schedule of eq. 4.12 (table 4.3), spelled the same for learner, actors and up.
+EpsStartOpt = Annotated[
+    float, typer.Option("--eps-start", min=0.0, max=1.0, help="ε at step 0 (eq. 4.12).")
+]
+EpsEndOpt = Annotated[
+    float, typer.Option("--eps-end", min=0.0, max=1.0, help="Final ε (table 4.3).")
+]
+EpsDecayStepsOpt = Annotated[
+    int,
+    typer.Option(
+        "--eps-decay-steps",
+        min=0,
+        help="Learner steps (transitions inserted) over which ε decays linearly (eq. 4.12).",
+    ),
+]

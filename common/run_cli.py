@@ -12,7 +12,14 @@ from typing import Annotated
 
 import typer
 
-from common.options import ConnectOpt, ConnectTimeoutOpt, ModeOpt, RunOpt, ZenohConfigOpt
+from common.options import (
+    ConnectOpt,
+    ConnectTimeoutOpt,
+    EpsDecayStepsOpt,
+    ModeOpt,
+    RunOpt,
+    ZenohConfigOpt,
+)
 
 PassThroughOpt = Annotated[
     list[str] | None,
@@ -56,12 +63,7 @@ def up_command(
     algo: Annotated[
         str, typer.Option("--algo", help="dqn | double | dueling | double-dueling (the learner's).")
     ] = "dqn",
-    eps_decay_steps: Annotated[
-        int,
-        typer.Option(
-            "--eps-decay-steps", min=0, help="Learner steps over which ε decays (eq. 4.12)."
-        ),
-    ] = 10_000,
+    eps_decay_steps: EpsDecayStepsOpt = 10_000,
     resume: Annotated[
         bool, typer.Option("--resume", help="Continue runs/<run> from its checkpoint and buffer.")
     ] = False,

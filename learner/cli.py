@@ -14,6 +14,9 @@ import typer
 from common.options import (
     ConnectOpt,
     ConnectTimeoutOpt,
+    EpsDecayStepsOpt,
+    EpsEndOpt,
+    EpsStartOpt,
     ListenOpt,
     ModeOpt,
     RunOpt,
@@ -70,18 +73,9 @@ def learner(
     capacity: Annotated[
         int, typer.Option("--capacity", min=16, help="Replay capacity in transitions (table 4.3).")
     ] = 60_000,
-    eps_start: Annotated[
-        float, typer.Option("--eps-start", min=0.0, max=1.0, help="ε at step 0 (eq. 4.12).")
-    ] = 1.0,
-    eps_end: Annotated[
-        float, typer.Option("--eps-end", min=0.0, max=1.0, help="Final ε (table 4.3).")
-    ] = 0.1,
-    eps_decay_steps: Annotated[
-        int,
-        typer.Option(
-            "--eps-decay-steps", min=0, help="Env steps over which ε decays linearly (eq. 4.12)."
-        ),
-    ] = 10_000,
+    eps_start: EpsStartOpt = 1.0,
+    eps_end: EpsEndOpt = 0.1,
+    eps_decay_steps: EpsDecayStepsOpt = 10_000,
     target_sync: Annotated[
         int,
         typer.Option("--target-sync", min=1, help="Updates between target-network copies θ⁻ ← θ."),
