@@ -76,17 +76,72 @@ def make_layout(scene: str, rng: np.random.Generator, density: float | None = No
         raise SceneError(f"unknown scene {scene!r}; choose one of {', '.join(SCENES)}")
     dens = check_density(density)
     start, goal = _start_goal(rng)
+    if scene == "train":
+        return _train_layout(rng, dens, start, goal)
     if scene == "crowded":
         columns = _grid_columns(rng, dens)
     elif scene == "horizontal":
         columns = _horizontal_columns(rng, dens)
     else:
         columns = _random_columns(rng, dens, start, goal, moving=scene == "dynamic")
-    walls = SIDE_WALLS + (_train_walls(rng) if scene == "train" else ())
     columns = tuple(c for c in columns if _clear_of(c, start, goal))
-    if scene == "train":
-        columns = tuple(c for c in columns if not any(_column_hits_wall(c, w) for w in walls))
-    return Layout(scene, columns, walls, start, goal)
+    return Layout(scene, columns, SIDE_WALLS, start, goal)
+
+
+# The training scene mixes three layout families, so that a policy meets in training the
+# kinds of structure the validation scenes hold (scattered columns, a grid, a barrier with
+# a gap and a recess) without ever seeing a validation layout: validation seeds are
+# disjoint (docs/EVALUATION.md) and the train families are drawn more widely.
+TRAIN_FAMILIES = (("walls", 0.5), ("grid", 0.15), ("barrier", 0.35))
+
+
+def _train_layout(rng, dens, start, goal) -> Layout:
+    u, family = rng.random(), TRAIN_FAMILIES[-1][0]
+    for name, share in TRAIN_FAMILIES:
+        if u < share:
+            family = name
+            break
+        u -= share
+    walls = SIDE_WALLS
+    if family == "walls":
+        walls = SIDE_WALLS + _train_walls(rng)
+        columns = _random_columns(rng, dens, start, goal, moving=False)
+        columns = [c for c in columns if not any(_column_hits_wall(c, w) for w in walls)]
+    elif family == "grid":
+        columns = _grid_columns(rng, dens * float(rng.uniform(0.7, 1.1)))
+        columns = [c for c in columns if rng.random() > 0.15]  # a few holes
+    else:
+        columns = _train_barrier_columns(rng, dens)
+    columns = tuple(c for c in columns if _clear_of(c, start, goal))
+    return Layout("train", columns, walls, start, goal)
+
+
+def _train_barrier_columns(rng, dens) -> list[Column]:
+    """A barrier across the arena (columns 0.9 m apart) with one gap 2.5–4.5 m wide
+    anywhere, and in half the layouts a U-shaped recess that opens towards the start."""
+    bx = float(rng.uniform(9.0, 19.0))
+    gap_w = float(rng.uniform(2.5, 4.5))
+    gap_c = float(rng.uniform(-HALF_WIDTH_M + gap_w / 2, HALF_WIDTH_M - gap_w / 2))
+    pitch, r = 0.9, 0.3
+    pocket = None
+    if rng.random() < 0.5:
+        pocket_c = float(rng.uniform(-4.5, 4.5))
+        if abs(pocket_c - gap_c) > gap_w / 2 + 2.5:  # the recess must not swallow the gap
+            pocket = (pocket_c, float(rng.uniform(1.5, 2.5)), float(rng.uniform(1.8, 3.0)))
+    ys = np.arange(-HALF_WIDTH_M + 0.6, HALF_WIDTH_M - 0.4, pitch)
+    in_pocket = (lambda y: abs(y - pocket[0]) < pocket[1]) if pocket else (lambda y: False)
+    columns = [
+        Column(bx, float(y), r) for y in ys if abs(y - gap_c) >= gap_w / 2 and not in_pocket(y)
+    ]
+    if pocket:
+        pc, half, depth = pocket
+        for d in np.arange(0.0, depth - 0.4, pitch):
+            columns += [Column(bx + float(d), pc + s * half, r) for s in (-1.0, 1.0)]
+        for y in np.arange(pc - half, pc + half + 0.01, pitch):
+            columns.append(Column(bx + depth, float(y), r))
+    scattered = _random_columns(rng, dens * 0.5, (START_X_M, 0.0, 0.0), (GOAL_X_M, 0.0), False)
+    far = bx + (pocket[2] if pocket else 0.0) + 2.0
+    return columns + [c for c in scattered if not (bx - 2.5 < c.x < far)]
 
 
 def check_density(density: float | None) -> float:

@@ -143,7 +143,7 @@ def test_reset_reuses_pooled_bodies():
     for seed in range(30):
         e.reset(seed=seed)
     bodies = e.world.body_count
-    assert bodies < 60  # 18 columns, 4 walls a layout: reused, not one set per reset
+    assert bodies < 90  # ≤ ~50 columns, 4 walls a layout: reused, not one set per reset
     for seed in range(30):
         e.reset(seed=seed)
     assert e.world.body_count == bodies  # layouts seen before need no new body

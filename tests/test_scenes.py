@@ -74,6 +74,30 @@ def test_horizontal_blocks_the_straight_line_and_leaves_one_way_round():
     assert gaps.max() > 2.5  # the one way through, next to a wall
 
 
+def _barrier_rows(lay):
+    """x positions holding ≥ 8 columns: a barrier across the arena."""
+    xs = [round(c.x, 6) for c in lay.columns]
+    return [x for x in set(xs) if xs.count(x) >= 8]
+
+
+def test_train_mixes_walls_grids_and_barriers_each_passable():
+    kinds = {"walls": 0, "grid": 0, "barrier": 0}
+    for seed in range(200):
+        lay = make_layout("train", np.random.default_rng(seed))
+        rows = _barrier_rows(lay)
+        if len(lay.walls) > 2:
+            kinds["walls"] += 1
+        elif len(rows) == 1:
+            kinds["barrier"] += 1
+            ys = sorted(c.y for c in lay.columns if abs(c.x - rows[0]) < 1e-9)
+            gaps = np.diff([-HALF_WIDTH_M, *ys, HALF_WIDTH_M]) - 0.6  # surface to surface
+            assert gaps.max() >= 2.5 - 0.6 - 1e-6  # a way through the barrier
+        else:
+            kinds["grid"] += 1
+    # shares 0.5 / 0.15 / 0.35: each family well represented in 200 layouts
+    assert kinds["walls"] > 70 and kinds["grid"] > 15 and kinds["barrier"] > 45, kinds
+
+
 def test_dynamic_columns_move_and_others_do_not():
     assert any(c.vx or c.vy for c in make_layout("dynamic", np.random.default_rng(0)).columns)
     assert not any(c.vx or c.vy for c in make_layout("random", np.random.default_rng(0)).columns)
