@@ -73,6 +73,8 @@ def _meta(req: CampaignRequest, policies: Sequence[Policy]) -> dict:
         "code": code_version(),
         "command": " ".join(["oda eval", *req.targets]) + _flags(req),
         "policies": [p.name for p in policies],
+        # which target each policy came from, so `oda compare` finds a run's episode log
+        "sources": {p.name: t for p, t in zip(policies, req.targets, strict=False)},
         "flights": req.flights,
         "seeds": f"{EVAL_SEED_BASE} + i for flight i = 0..{req.flights - 1}",
         "max_steps": req.max_steps,

@@ -2,9 +2,11 @@
 
 Each run folder contributes its validation results (`<run>/eval/results.json`, written by
 `oda eval <run>`) and its training episode log (`<run>/episodes.jsonl`, written by
-`oda up`); a results.json file can be named directly too. The table has one row per
-(run, policy) with success %, mean steps and decision Hz on each scene; a baseline that
-several runs' results carry is listed once. The figure puts the runs' reward curves
+`oda up`); a results.json file can be named directly too — one that `oda eval` wrote for
+several runs finds each run's episode log through the run folders it names. The table has
+one row per (results, policy) with success %, mean steps and decision Hz on each scene; a
+baseline that several results carry is listed once per depth source. When the results
+mix depth sources, every row says its own. The figure puts the policies' reward curves
 (figs. 4.15–4.18) beside their success rates.
 """
 
@@ -35,9 +37,7 @@ def _results_file(path: Path) -> Path:
     raise CompareError(f"{path}: no eval/results.json — run `oda eval {path}` first")
 
 
-def _episode_log(path: Path) -> Path | None:
-    """The run's episode log: in the run folder, or beside/above a named results.json."""
-    folders = [path] if path.is_dir() else [path.parent, path.parent.parent]
+def _log_in(folders: Sequence[Path]) -> Path | None:
     for folder in folders:
         for name in EPISODE_LOG_NAMES:
             if (folder / name).is_file():
@@ -45,15 +45,49 @@ def _episode_log(path: Path) -> Path | None:
     return None
 
 
-def load_run(path: Path) -> tuple[str, list[Summary], Path | None]:
-    """(run label, result rows, episode log or None) of a run folder or results file."""
+def _episode_logs(path: Path, results: Path, doc: dict) -> dict[str, Path]:
+    """Learned policy name → its run's episode log, where one can be found.
+
+    A policy's run is the target `oda eval` was given (meta.sources), else a run folder of
+    the policy's name beside the results' folder (`runs/eval-x/` → `runs/<run>/`); a
+    results file inside a run (`<run>/eval/results.json`) falls back to that run's log.
+    """
+    meta = doc.get("meta") or {}
+    sources = meta.get("sources") or {}
+    learned = [p for p in meta.get("policies", []) if p not in BASELINES]
+    logs = {}
+    for policy in learned:
+        source = sources.get(policy)
+        guesses = [Path(source)] if isinstance(source, str) else []
+        guesses.append(results.parent.parent / policy.split(" ")[0])
+        if log := _log_in(guesses):
+            logs[policy] = log
+    own = _log_in([path] if path.is_dir() else [path.parent, path.parent.parent])
+    if not logs and own is not None:
+        logs = {learned[0] if len(learned) == 1 else _label(path, results): own}
+    return logs
+
+
+def _label(path: Path, results: Path) -> str:
+    """A run folder's name; for a results file, the folder holding it (its run for
+    `<run>/eval*/results.json`)."""
+    if path.is_dir():
+        return path.name
+    folder = results.parent
+    if folder.name.startswith("eval") and _log_in([folder.parent]):
+        folder = folder.parent
+    return folder.name or results.stem
+
+
+def load_run(path: Path) -> tuple[str, list[Summary], dict[str, Path]]:
+    """(label, result rows, learned policy → episode log) of a run folder or results file."""
     results = _results_file(path)
     try:
-        rows = summaries_from_json(json.loads(results.read_text(encoding="utf-8")))
-    except (json.JSONDecodeError, TypeError, KeyError) as exc:
+        doc = json.loads(results.read_text(encoding="utf-8"))
+        rows = summaries_from_json(doc)
+    except (json.JSONDecodeError, TypeError, KeyError, AttributeError) as exc:
         raise CompareError(f"{results}: not an oda eval results file ({exc})") from None
-    label = path.name if path.is_dir() else results.parent.parent.name or results.stem
-    return label, rows, _episode_log(path)
+    return _label(path, results), rows, _episode_logs(path, results, doc)
 
 
 def _fmt(x: float) -> str:
@@ -61,14 +95,19 @@ def _fmt(x: float) -> str:
 
 
 def compare_table(runs: Sequence[tuple[str, list[Summary]]]) -> tuple[str, dict]:
-    """The markdown table and run-policy label → scene → success % (for the figure)."""
+    """The markdown table and row label → scene → success % (for the figure).
+
+    A row label is `label: policy`, a baseline's just its name; with several depth
+    sources among the rows each label ends in its own, e.g. `apf (svc depth)`.
+    """
     scenes: list[str] = []
     grid: dict[str, dict[str, Summary]] = {}
+    depths = {s.depth for _, rows in runs for s in rows}
     for label, rows in runs:
         for s in rows:
             if s.density is not None or s.escape:
                 continue  # the sweep and the escape have their own tables
-            key = s.policy if s.policy in BASELINES else f"{label}: {s.policy}"
+            key = row_label(label, s.policy, s.depth if len(depths) > 1 else None)
             if s.scene not in scenes:
                 scenes.append(s.scene)
             grid.setdefault(key, {}).setdefault(s.scene, s)  # a baseline: the first run's
@@ -88,11 +127,19 @@ def compare_table(runs: Sequence[tuple[str, list[Summary]]]) -> tuple[str, dict]
     return "\n".join(lines) + "\n", success
 
 
+def row_label(label: str, policy: str, depth: str | None) -> str:
+    key = policy if policy in BASELINES else f"{label}: {policy}"
+    return key if depth is None else f"{key} ({depth} depth)"
+
+
 def compare_runs(paths: Sequence[Path], out: Path, window: int = 100) -> dict[str, Path]:
     """Write compare.md and compare.png under `out`; print the table."""
     loaded = [load_run(Path(p)) for p in paths]
     table, success = compare_table([(label, rows) for label, rows, _ in loaded])
-    logs = {label: log for label, _, log in loaded if log is not None}
+    logs = {}
+    for _, _, policy_logs in loaded:
+        for policy, log in policy_logs.items():
+            logs.setdefault(policy, log)  # one curve a policy, however many results
     out.mkdir(parents=True, exist_ok=True)
     md = out / "compare.md"
     curves = ", ".join(f"{k}: {v}" for k, v in logs.items()) or "none found"

@@ -21,7 +21,18 @@ from pathlib import Path
 import numpy as np
 
 _LINESTYLES = ("-", "--", "-.", ":")
-_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
+_COLOURS = (
+    "tab:blue",
+    "tab:orange",
+    "tab:green",
+    "tab:red",
+    "tab:purple",
+    "tab:brown",
+    "tab:pink",
+    "tab:gray",
+    "tab:olive",
+    "tab:cyan",
+)
 
 
 def read_episode_log(path: Path) -> list[dict]:
@@ -240,7 +251,7 @@ def plot_compare(
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(13.0, 4.5), dpi=110)
+    fig = Figure(figsize=(13.0, 4.5 + 0.15 * len(success)), dpi=110)
     FigureCanvasAgg(fig)
     curves, bars = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
     _draw_reward_curves(curves, logs, window)
@@ -256,6 +267,6 @@ def plot_compare(
     bars.set_ylim(0, 100)
     bars.set_title("Validation success")
     bars.grid(True, axis="y", alpha=0.3)
-    if success:
-        bars.legend(loc="upper right", fontsize=8)
+    if success:  # below the bars, so it never hides one
+        bars.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), fontsize=7, ncol=2)
     return _save(fig, out)

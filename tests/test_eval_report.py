@@ -100,3 +100,41 @@ def test_compare_table_lists_a_shared_baseline_once():
         "b: dueling": {"random": 100.0},
     }
     assert "| b: dueling | 100 / 50 / 100 | – |" in table  # success / steps / Hz; no crowded
+
+
+def test_compare_keeps_baselines_of_different_depth_sources_apart():
+    from actors.eval_compare import compare_table
+
+    good, bad = _flights()[:2], _flights()[2:3]
+    gt = [summarize(good, scene="random", policy="apf", max_steps=160, depth="gt")]
+    svc = [summarize(bad, scene="random", policy="apf", max_steps=160, depth="svc")]
+    _, success = compare_table([("a", gt), ("b", svc)])
+    assert success == {"apf (gt depth)": {"random": 100.0}, "apf (svc depth)": {"random": 0.0}}
+
+
+def test_compare_finds_each_runs_episode_log_through_the_eval_sources(tmp_path):
+    from actors.eval_compare import load_run
+    from actors.eval_report import results_json
+
+    runs = {}
+    for name in ("dqn-x", "dueling-x"):
+        (tmp_path / name).mkdir()
+        runs[name] = tmp_path / name / "episodes.jsonl"
+        runs[name].write_text('{"return": 1.0}\n')
+    rows = [
+        summarize(_flights()[:2], scene="random", policy=p, max_steps=160, depth="svc")
+        for p in ("dqn-x (dqn, step 9)", "dueling-x (dueling, step 9)", "apf")
+    ]
+    meta = {
+        "policies": [r.policy for r in rows],
+        "sources": {"dqn-x (dqn, step 9)": str(tmp_path / "dqn-x")},  # dueling-x: by its name
+    }
+    (tmp_path / "eval-x").mkdir()
+    results = tmp_path / "eval-x" / "results.json"
+    results.write_text(json.dumps(results_json(rows, meta)))
+    label, loaded, logs = load_run(results)
+    assert label == "eval-x" and [r.policy for r in loaded] == meta["policies"]
+    assert logs == {
+        "dqn-x (dqn, step 9)": runs["dqn-x"],
+        "dueling-x (dueling, step 9)": runs["dueling-x"],
+    }
