@@ -118,7 +118,8 @@ def _train_layout(rng, dens, start, goal) -> Layout:
 
 def _train_barrier_columns(rng, dens) -> list[Column]:
     """A barrier across the arena (columns 0.9 m apart) with one gap 2.5–4.5 m wide
-    anywhere, and in half the layouts a U-shaped recess that opens towards the start."""
+    anywhere, and in up to half the layouts (where it leaves the gap clear) a U-shaped
+    recess that opens towards the start."""
     bx = float(rng.uniform(9.0, 19.0))
     gap_w = float(rng.uniform(2.5, 4.5))
     gap_c = float(rng.uniform(-HALF_WIDTH_M + gap_w / 2, HALF_WIDTH_M - gap_w / 2))
