@@ -28,6 +28,7 @@ from common import keys, wire
 from common.metrics import serve_metrics
 from common.weights import net_to_bytes
 from learner.acks import AckSender
+from learner.best import BestKeeper
 from learner.broadcast import WeightsBroadcaster
 from learner.checkpoint import (
     CheckpointWriter,
@@ -77,6 +78,7 @@ class Learner:
         self.resumed_from = str(loaded.path) if loaded else None
         self.inbox = Inbox(cfg.inbox_items, cfg.inbox_bytes)
         self.writer = CheckpointWriter(self.ckpt_dir, cfg.keep_checkpoints)
+        self.best = BestKeeper(self.run_dir)
         self._stack = ExitStack()
         self._can_sample = True
 
@@ -220,6 +222,12 @@ class Learner:
         self._episode_log.write(
             json.dumps({**ep.as_json(), "learner_updates": self.agent.updates}) + "\n"
         )
+        rate = self.best.offer(ep.success)
+        if rate is not None:  # the best training window so far: keep these weights
+            meta = {"net": json.dumps(self.agent.net_config), "algo": self.dqn_cfg.algo}
+            meta.update({k: str(v) for k, v in self.counters().items()})
+            meta.update(window_success=f"{rate:.4f}", window_episodes=str(self.best.window))
+            self.best.save(net_to_bytes(self.agent.online, meta))
 
     def _train_slice(self) -> None:
         deadline = time.monotonic() + self.cfg.train_slice_s
@@ -293,6 +301,7 @@ class Learner:
             **{f"rejected/{k}": n for k, n in sorted(rejected.items())},
             inbox=len(self.inbox),
             weights_queries=self.broadcaster.queries if hasattr(self, "broadcaster") else 0,
+            best_window_success=self.best.best if self.best.best >= 0 else None,
             checkpoints=w.written,
             checkpoint_s=w.last_seconds,
             checkpoint_error=w.last_error,

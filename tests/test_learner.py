@@ -6,6 +6,7 @@ and counted while training goes on; weights are broadcast and answered by a quer
 from __future__ import annotations
 
 import dataclasses
+import json
 import threading
 from contextlib import contextmanager
 
@@ -20,7 +21,7 @@ from common import keys, wire
 from common import zenoh_setup as zs
 from common.metrics import collect_metrics
 from common.qnet import build_qnet
-from common.weights import load_net_bytes
+from common.weights import load_net_bytes, read_metadata
 from learner.dqn import DQNConfig
 from learner.learner import Learner, LearnerConfig, LearnerError
 
@@ -150,6 +151,28 @@ def test_ingest_ack_train_reject_and_weights(tmp_path):
         load_net_bytes(build_qnet(msg.net), msg.data)
         ack_sub.undeclare()
         pub.undeclare()
+
+
+def test_best_training_window_keeps_its_weights(tmp_path):
+    port = zs.free_port()
+    with running_learner(tmp_path, port) as learner, client(port) as s:
+        wait_for(lambda: learner_metrics(s).get("episodes") == 0, what="learner metrics")
+        for i in range(150):  # 50 failures, then 100 successes: the second full window wins
+            ok = i >= 50
+            ep = wire.Episode("syn", i, 1.0, 10, "goal" if ok else "collision", ok, 0, 1.0, "t", i)
+            s.put(keys.episodes(RUN, "syn"), wire.encode(ep))
+        m = wait_for(
+            lambda: (m := learner_metrics(s)).get("best_window_success") == 1.0 and m,
+            what="a best window of 100 successes",
+        )
+        assert m["episodes"] == 150
+        best = tmp_path / RUN / "best.safetensors"
+        meta = read_metadata(best.read_bytes())
+        assert meta["window_success"] == "1.0000" and meta["window_episodes"] == "100"
+        assert meta["algo"] == "double" and int(meta["episodes"]) == 150
+        net = build_qnet(json.loads(meta["net"]))
+        load_net_bytes(net, best.read_bytes())  # the online net's weights, loadable
+        assert learner.best.saved >= 2  # the window improved as failures left it
 
 
 def test_weights_broadcast_reaches_subscriber(tmp_path):
