@@ -31,6 +31,7 @@ class BestKeeper:
         self._recent: deque[float] = deque(maxlen=window)
         self.best = self._earlier_best()
         self.saved = 0
+        self.last_error: str | None = None  # the learner's last failed save, for metrics
 
     def _earlier_best(self) -> float:
         try:

@@ -227,7 +227,10 @@ class Learner:
             meta = {"net": json.dumps(self.agent.net_config), "algo": self.dqn_cfg.algo}
             meta.update({k: str(v) for k, v in self.counters().items()})
             meta.update(window_success=f"{rate:.4f}", window_episodes=str(self.best.window))
-            self.best.save(net_to_bytes(self.agent.online, meta))
+            try:
+                self.best.save(net_to_bytes(self.agent.online, meta))
+            except OSError as exc:  # e.g. a full disk: keep training, say so in the metrics
+                self.best.last_error = f"{type(exc).__name__}: {exc}"
 
     def _train_slice(self) -> None:
         deadline = time.monotonic() + self.cfg.train_slice_s
@@ -302,6 +305,7 @@ class Learner:
             inbox=len(self.inbox),
             weights_queries=self.broadcaster.queries if hasattr(self, "broadcaster") else 0,
             best_window_success=self.best.best if self.best.best >= 0 else None,
+            best_error=self.best.last_error,
             checkpoints=w.written,
             checkpoint_s=w.last_seconds,
             checkpoint_error=w.last_error,

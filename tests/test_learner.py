@@ -175,6 +175,23 @@ def test_best_training_window_keeps_its_weights(tmp_path):
         assert learner.best.saved >= 2  # the window improved as failures left it
 
 
+def test_a_best_file_that_cannot_be_written_is_reported_and_training_goes_on(tmp_path):
+    (tmp_path / RUN / "best.safetensors").mkdir(parents=True)  # os.replace onto it fails
+    port = zs.free_port()
+    with running_learner(tmp_path, port), client(port) as s:
+        wait_for(lambda: learner_metrics(s).get("episodes") == 0, what="learner metrics")
+        for i in range(101):
+            ep = wire.Episode("syn", i, 1.0, 10, "goal", True, 0, 1.0, "t", i)
+            s.put(keys.episodes(RUN, "syn"), wire.encode(ep))
+        m = wait_for(
+            lambda: (m := learner_metrics(s)).get("episodes") == 101 and m.get("best_error") and m,
+            what="the failed save in the metrics",
+        )
+        assert "IsADirectoryError" in m["best_error"] or "Errno" in m["best_error"]
+        s.put(keys.episodes(RUN, "syn"), wire.encode(ep))  # the learner is still taking input
+        wait_for(lambda: learner_metrics(s).get("episodes") == 102, what="a later episode")
+
+
 def test_weights_broadcast_reaches_subscriber(tmp_path):
     port = zs.free_port()
     with running_learner(tmp_path, port) as learner, client(port) as s:
