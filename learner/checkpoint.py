@@ -55,6 +55,13 @@ class Snapshot:
     rng: bytes
 
 
+def weights_metadata(agent: DQNAgent, counters: dict[str, Any]) -> dict[str, str]:
+    """What a weights file says of itself, so `oda eval` can load it alone."""
+    meta = {"net": json.dumps(agent.net_config), "algo": agent.config.algo}
+    meta.update({k: str(v) for k, v in counters.items()})
+    return meta
+
+
 def take_snapshot(
     agent: DQNAgent, counters: dict[str, Any], replay: ReplayBuffer | None
 ) -> Snapshot:
@@ -63,8 +70,7 @@ def take_snapshot(
     tensors = {
         f"{i}.{k}": v.detach().clone() for i, st in sd["state"].items() for k, v in st.items()
     }
-    meta = {"net": json.dumps(agent.net_config), "algo": agent.config.algo}
-    meta.update({k: str(counters.get(k, 0)) for k in ("step", "version", "updates")})
+    meta = weights_metadata(agent, {k: counters.get(k, 0) for k in ("step", "version", "updates")})
     state = {
         "created": time.time(),
         "counters": dict(counters),

@@ -36,6 +36,7 @@ from learner.checkpoint import (
     load_checkpoint,
     restore_agent,
     take_snapshot,
+    weights_metadata,
 )
 from learner.config import LearnerConfig
 from learner.dqn import DQNAgent, DQNConfig, updates_due
@@ -224,8 +225,7 @@ class Learner:
         )
         rate = self.best.offer(ep.success)
         if rate is not None:  # the best training window so far: keep these weights
-            meta = {"net": json.dumps(self.agent.net_config), "algo": self.dqn_cfg.algo}
-            meta.update({k: str(v) for k, v in self.counters().items()})
+            meta = weights_metadata(self.agent, self.counters())
             meta.update(window_success=f"{rate:.4f}", window_episodes=str(self.best.window))
             try:
                 self.best.save(net_to_bytes(self.agent.online, meta))

@@ -7,24 +7,26 @@ from collections.abc import Callable
 from typing import Any
 
 
+def _poll(cond: Callable[[], Any], timeout_s: float, poll_s: float) -> Any:
+    """`cond()`'s first truthy value, or its last falsy one once `timeout_s` has passed."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        value = cond()
+        if value or time.monotonic() >= deadline:
+            return value
+        time.sleep(poll_s)
+
+
 def wait_until(cond: Callable[[], Any], timeout_s: float = 10.0, poll_s: float = 0.01) -> bool:
     """Poll `cond` until it is truthy; False after `timeout_s` (for `assert wait_until(...)`)."""
-    deadline = time.monotonic() + timeout_s
-    while not cond():
-        if time.monotonic() >= deadline:
-            return False
-        time.sleep(poll_s)
-    return True
+    return bool(_poll(cond, timeout_s, poll_s))
 
 
 def wait_for(
     cond: Callable[[], Any], timeout_s: float = 30.0, what: str = "condition", poll_s: float = 0.02
 ) -> Any:
     """Poll `cond` until it returns a truthy value and return it; fail the test naming `what`."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = cond()
-        if value:
-            return value
-        time.sleep(poll_s)
-    raise AssertionError(f"timed out after {timeout_s:g} s waiting for {what}")
+    value = _poll(cond, timeout_s, poll_s)
+    if not value:
+        raise AssertionError(f"timed out after {timeout_s:g} s waiting for {what}")
+    return value
