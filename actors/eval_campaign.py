@@ -36,6 +36,7 @@ class CampaignRequest:
     connect: tuple[str, ...] = ()
     mode: str | None = None
     escape_readings: tuple[str, ...] = ("goal-line",)
+    shield: bool = False  # fly every policy bare and inside the depth shield
 
 
 def code_version() -> dict:
@@ -67,14 +68,20 @@ def code_version() -> dict:
 
 
 def _meta(req: CampaignRequest, policies: Sequence[Policy]) -> dict:
+    """What flew: `policies` are the resolved targets then baselines (before the shield)."""
     from actors.evaluate import EVAL_SEED_BASE
+
+    sources = {p.name: t for p, t in zip(policies, req.targets, strict=False)}
+    if req.shield:
+        sources |= {f"{name} + shield": t for name, t in sources.items()}
 
     return {
         "code": code_version(),
         "command": " ".join(["oda eval", *req.targets]) + _flags(req),
-        "policies": [p.name for p in policies],
+        "policies": [p.name for p in policies]
+        + [f"{p.name} + shield" for p in policies] * req.shield,
         # which target each policy came from, so `oda compare` finds a run's episode log
-        "sources": {p.name: t for p, t in zip(policies, req.targets, strict=False)},
+        "sources": sources,
         "flights": req.flights,
         "seeds": f"{EVAL_SEED_BASE} + i for flight i = 0..{req.flights - 1}",
         "max_steps": req.max_steps,
@@ -87,6 +94,7 @@ def _flags(req: CampaignRequest) -> str:
     if not req.density_sweep:
         flags += " --scenes " + ",".join(req.scenes)
     flags += " --escape" * req.escape + " --density-sweep" * req.density_sweep
+    flags += " --shield" * req.shield
     if req.escape and req.escape_readings != ("goal-line",):
         flags += " --escape-reading " + ",".join(req.escape_readings)
     return flags + " --no-baselines" * (not req.baselines)
@@ -100,11 +108,16 @@ def run_campaign(req: CampaignRequest, show_progress: bool = True) -> list[CellR
     from actors.evaluate import make_eval_env
 
     policies = resolve_targets(list(req.targets), req.baselines)
+    flown = policies
+    if req.shield:
+        from actors.shield import ShieldedPolicy
+
+        flown = [q for p in policies for q in (p, ShieldedPolicy(p))]
     cfg = EvalConfig(
         scenes=req.scenes, flights=req.flights, max_steps=req.max_steps, depth=req.depth
     )
     jobs = plan_jobs(
-        policies,
+        flown,
         cfg,
         escape_compare=req.escape,
         density_sweep=req.density_sweep,
@@ -112,7 +125,7 @@ def run_campaign(req: CampaignRequest, show_progress: bool = True) -> list[CellR
     )
     console = Console()
     console.print(
-        f"[bold]oda eval[/]: {len(policies)} policies × {len(jobs) // len(policies)} cells × "
+        f"[bold]oda eval[/]: {len(flown)} policies × {len(jobs) // len(flown)} cells × "
         f"{req.flights} flights, step limit {req.max_steps}, depth {req.depth}, "
         f"seeds {eval_seeds(1)[0]}+i"
     )

@@ -101,6 +101,15 @@ def eval_command(
             "straight at or straight away from the goal), or both, comma-separated.",
         ),
     ] = "goal-line",
+    shield: Annotated[
+        bool,
+        typer.Option(
+            "--shield",
+            help="Fly every policy twice, bare and inside the depth shield (actors/shield.py: "
+            "vetoes actions whose next 3 steps reach a surface the depth frames show, takes "
+            "a safe path onto the goal when one is in reach). Not part of the thesis.",
+        ),
+    ] = False,
     density_sweep: Annotated[
         bool,
         typer.Option(
@@ -145,6 +154,7 @@ def eval_command(
 
     torch.set_num_threads(torch_threads)
     suffix = "-density" if density_sweep else "-escape" if escape else ""
+    suffix += "-shield" * shield
     request = CampaignRequest(
         targets=tuple(targets),
         baselines=baselines,
@@ -160,6 +170,7 @@ def eval_command(
         connect=tuple(connect or ()),
         mode=mode,
         escape_readings=readings,
+        shield=shield,
     )
     try:
         run_campaign(request)

@@ -43,6 +43,7 @@ class FlightResult:
     decide_s: float  # total time spent deciding (see module docstring)
     wall_s: float  # total wall time of the flight, simulator included
     escapes: int = 0  # temporary goals set (0 without --escape)
+    overrides: int = 0  # actions the depth shield changed (0 without --shield)
     columns: int = -1  # columns in the flight's layout (-1: unknown)
     xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)), compare=False)  # [T, 2]
 
@@ -70,6 +71,7 @@ class Summary:
     escape_reading: str | None = None  # "goal-line" or "perpendicular" when escape is on
     density: int | None = None  # columns asked for, in the density sweep
     mean_columns: float = math.nan  # columns the layouts actually held (placement may fall short)
+    overrides_per_flight: float = 0.0  # actions the depth shield changed (actors.shield)
 
 
 def summarize(
@@ -119,6 +121,7 @@ def summarize(
         escape_reading=escape_reading,
         density=density,
         mean_columns=float(np.mean(columns)) if columns else math.nan,
+        overrides_per_flight=sum(f.overrides for f in flights) / n,
     )
 
 

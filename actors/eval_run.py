@@ -115,6 +115,11 @@ def run_jobs(
             progress.console.print(
                 f"{label}: success {s.success_pct:.0f}%, collision {s.collision_pct:.0f}%, "
                 f"out of bounds {s.out_of_bounds_pct:.0f}%, timeout {s.timeout_pct:.0f}%"
+                + (
+                    f", shield overrides {s.overrides_per_flight:.1f}/flight"
+                    if s.overrides_per_flight
+                    else ""
+                )
             )
     return cells
 
@@ -189,5 +194,6 @@ def flight_record(s, f) -> dict:
         "steps": f.steps,
         "return": round(f.ret, 3),
         "escapes": f.escapes,
+        "overrides": f.overrides,
         "columns": f.columns,
     }

@@ -147,6 +147,7 @@ def fly(
         decide_s=decide_s,
         wall_s=time.perf_counter() - t_start,
         escapes=escape.escapes if escape else 0,
+        overrides=getattr(policy, "overrides", 0),  # a ShieldedPolicy counts per flight
         columns=len(layout.columns) if layout is not None else -1,
         xy=np.asarray(xy, dtype=np.float64),
     )

@@ -1,0 +1,216 @@
+"""A depth shield around any policy (`oda eval --shield`): it vetoes actions that lead
+into a surface the camera saw, and takes a safe path onto the goal when one is in reach.
+
+Nearly every failed validation flight ends in a collision, most with a column that was in
+view a step or two before; many of the rest circle or overshoot a goal they are next to.
+The shield uses only what the policy itself gets — the depth frames (simulator or depth
+service) and the goal vector [v, ω, d, θ] — plus the actions it issued:
+
+- **Surface points.** Every pixel of a depth frame is back-projected through the camera's
+  K (the camera flies at 1 m); pixels between `min_height_m` and `max_height_m` above the
+  floor (not the floor, not the sky) and nearer than `max_range_m` are surfaces, and the
+  nearest one in each image column becomes a point in the UAV's frame (x forward, y left).
+- **Memory.** The points of the last `memory_frames` frames are carried along by the
+  motion of the actions issued since (the exact unicycle arc of `actors.geometry`, which is
+  how the env moves), so a column that left the 75° field of view in a turn still counts.
+- **Look-ahead.** Every sequence of `horizon_steps` actions is flown from the current
+  pose (5 cm samples, as the env checks collisions). An action's *margin* is the clearance
+  of its best continuation: the largest, over the sequences that start with it, of the
+  smallest distance from the path to a point. Safe: margin > `clearance_m` (the env's
+  0.5 m collision distance, table 4.2, plus room for depth error).
+- **Choice.** If a safe sequence enters the goal circle (1 m, table 4.2), the first action
+  of the shortest such sequence is taken (the policy's own when it is one of them). Else
+  the policy's action when it is safe; else the safe action it values most (max Q) or,
+  for a policy without action values, the safe action with the largest margin; when no
+  action is safe, the one with the largest margin.
+
+The shield is not part of the thesis's method: `oda eval --shield` flies it beside each
+bare policy on the same seeds, so a table shows what each adds.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from actors.camera import CameraConfig, intrinsics
+from actors.env import CLEARANCE_M, DT_S, GOAL_RADIUS_M, SAMPLES_PER_STEP, SPEED_MPS, YAW_RATES
+from actors.geometry import arc_samples
+from actors.policies import Obs, Policy
+from common.depth_codec import dequantize
+
+N_ACTIONS = len(YAW_RATES)
+
+
+@dataclass(frozen=True)
+class ShieldConfig:
+    """What counts as a surface, how far ahead to look, how close is too close."""
+
+    clearance_m: float = CLEARANCE_M + 0.25
+    """An action is safe when some continuation keeps further than this from every point."""
+    horizon_steps: int = 3
+    """Steps of look-ahead (3: 125 sequences, up to 1.5 m of flight)."""
+    memory_frames: int = 3
+    """Earlier frames whose points are carried along (the stack's other three)."""
+    min_height_m: float = 0.15
+    """Pixels lower than this above the floor are floor."""
+    max_height_m: float = 2.4
+    """Pixels higher than this are above every obstacle (columns 3 m, walls 2.5 m)."""
+    max_range_m: float = 8.0
+    """Surfaces further than this cannot matter within the horizon (the far plane is sky)."""
+    goal_capture: bool = True
+    """Take a safe path onto the goal when one is within the horizon."""
+
+
+def surface_points(
+    depth_u8: np.ndarray, cfg: ShieldConfig = ShieldConfig(), camera: CameraConfig | None = None
+) -> np.ndarray:
+    """One depth frame (uint8 inverse depth, `common.depth_codec`) → the nearest surface in
+    each image column: [N, 2] points (x forward, y left) in metres, N ≤ width. `camera`:
+    the env's camera by default."""
+    camera = camera or CameraConfig()
+    k = intrinsics(camera)
+    f, cx, cy = k[0, 0], k[0, 2], k[1, 2]
+    z = dequantize(depth_u8)  # [H, W]: distance along the optical axis
+    rows = np.arange(z.shape[0], dtype=np.float32)[:, None]
+    height = camera.altitude_m - (rows - cy) / f * z
+    surface = (height > cfg.min_height_m) & (height < cfg.max_height_m) & (z < cfg.max_range_m)
+    nearest = np.where(surface, z, np.inf).min(axis=0)
+    cols = np.flatnonzero(np.isfinite(nearest))
+    x = nearest[cols].astype(np.float64)
+    y = -(cols - cx) / f * x  # image right is the UAV's right (−y)
+    return np.stack([x, y], axis=1)
+
+
+def move_points(points: np.ndarray, omega: float) -> np.ndarray:
+    """Points in the UAV's frame → the same points in its frame one step (yaw rate ω) later."""
+    x, y, yaw = arc_samples(0.0, 0.0, 0.0, SPEED_MPS, omega, DT_S, 1)[-1]
+    c, s = math.cos(yaw), math.sin(yaw)
+    dx, dy = points[:, 0] - x, points[:, 1] - y
+    return np.stack([c * dx + s * dy, -s * dx + c * dy], axis=1)
+
+
+def action_tree(steps: int) -> list[np.ndarray]:
+    """The look-ahead tree: level k (0-based) holds the (k+1)-th step's arc of every
+    sequence of k+1 actions, [A**(k+1), SAMPLES_PER_STEP, 2], in lexicographic order
+    (node i's parent is node i // A of the level above)."""
+    levels, poses = [], [(0.0, 0.0, 0.0)]
+    for _ in range(steps):
+        arcs, next_poses = [], []
+        for pose in poses:
+            for omega in YAW_RATES:
+                arc = arc_samples(*pose, SPEED_MPS, omega, DT_S, SAMPLES_PER_STEP)
+                arcs.append(arc[1:, :2])
+                next_poses.append(tuple(arc[-1]))
+        levels.append(np.stack(arcs))
+        poses = next_poses
+    return levels
+
+
+def _nearest_distance(samples: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """[nodes, S, 2] samples, [N, 2] points → [nodes] smallest sample–point distance."""
+    flat = samples.reshape(-1, 2)
+    d2 = (flat[:, :1] - points[None, :, 0]) ** 2 + (flat[:, 1:] - points[None, :, 1]) ** 2
+    return np.sqrt(d2.min(axis=1)).reshape(len(samples), -1).min(axis=1)
+
+
+class Shield:
+    """Margins (and goal-reaching first actions) for a set of surface points."""
+
+    def __init__(self, cfg: ShieldConfig = ShieldConfig()) -> None:
+        if cfg.horizon_steps < 1:
+            raise ValueError(f"horizon_steps must be ≥ 1, got {cfg.horizon_steps}")
+        self.cfg = cfg
+        self.levels = action_tree(cfg.horizon_steps)
+
+    def clearances(self, points: np.ndarray) -> list[np.ndarray]:
+        """Per level, [A**(k+1)]: the path's smallest distance to a point up to that step."""
+        out: list[np.ndarray] = []
+        for samples in self.levels:
+            here = (
+                _nearest_distance(samples, points) if len(points) else np.full(len(samples), np.inf)
+            )
+            out.append(here if not out else np.minimum(np.repeat(out[-1], N_ACTIONS), here))
+        return out
+
+    def margins(self, points: np.ndarray) -> np.ndarray:
+        """[A] each first action's best continuation's clearance (inf: no points)."""
+        return self.clearances(points)[-1].reshape(N_ACTIONS, -1).max(axis=1)
+
+    def goal_actions(self, points: np.ndarray, goal_xy: np.ndarray) -> list[int]:
+        """First actions of the shortest safe sequences that enter the goal circle ([] if
+        none within the horizon)."""
+        for k, (samples, clear) in enumerate(
+            zip(self.levels, self.clearances(points), strict=True)
+        ):
+            inside = np.hypot(*(samples - goal_xy).transpose(2, 0, 1)).min(axis=1)
+            hits = np.flatnonzero((inside < GOAL_RADIUS_M) & (clear > self.cfg.clearance_m))
+            if len(hits):
+                return sorted({int(i) // N_ACTIONS**k for i in hits})
+        return []
+
+
+class ShieldedPolicy:
+    """A Policy whose choices the Shield checks (see the module docstring).
+
+    Call `reset` at the start of a flight and `act` once per step (it remembers the points
+    and the actions between calls). `overrides` counts this flight's actions that differ
+    from the policy's own; `captures` those that took a path onto the goal."""
+
+    def __init__(self, policy: Policy, cfg: ShieldConfig = ShieldConfig()) -> None:
+        self.policy = policy
+        self.shield = Shield(cfg)
+        self.name = f"{policy.name} + shield"
+        self.overrides = self.captures = 0
+        self._memory: list[np.ndarray] = []  # earlier frames' points, in the current frame
+
+    def reset(self, seed: int) -> None:
+        self.policy.reset(seed)
+        self.overrides = self.captures = 0
+        self._memory = []
+
+    def q_values(self, batch: list[Obs]) -> np.ndarray | None:
+        return self.policy.q_values(batch)
+
+    def act(self, obs: Obs) -> int:
+        cfg = self.shield.cfg
+        newest = surface_points(np.asarray(obs["depth"])[-1], cfg)
+        points = np.concatenate([newest, *self._memory])
+        wanted = self.policy.act(obs)
+        action = self._choose(obs, wanted, points)
+        self.overrides += int(action != wanted)
+        omega = YAW_RATES[action]
+        kept = [newest, *self._memory][: cfg.memory_frames]
+        self._memory = [move_points(p, omega) for p in kept]
+        return action
+
+    def _choose(self, obs: Obs, wanted: int, points: np.ndarray) -> int:
+        cfg = self.shield.cfg
+        if cfg.goal_capture:
+            d, theta = float(obs["goal"][2]), float(obs["goal"][3])
+            goal_xy = np.array([d * math.cos(theta), d * math.sin(theta)])
+            onto_goal = self.shield.goal_actions(points, goal_xy)
+            if onto_goal:
+                self.captures += wanted not in onto_goal
+                return wanted if wanted in onto_goal else self._best(obs, onto_goal)
+        margins = self.shield.margins(points)
+        safe = np.flatnonzero(margins > cfg.clearance_m)
+        if wanted in safe:
+            return wanted
+        if len(safe) == 0:
+            return int(np.argmax(margins))
+        q = self.policy.q_values([obs])
+        if q is None:
+            return int(safe[np.argmax(margins[safe])])
+        return self._best(obs, [int(a) for a in safe], np.asarray(q)[0])
+
+    def _best(self, obs: Obs, actions: list[int], q: np.ndarray | None = None) -> int:
+        """The action of `actions` the policy values most (the first without values)."""
+        if q is None:
+            values = self.policy.q_values([obs])
+            if values is None:
+                return actions[0]
+            q = np.asarray(values)[0]
+        return int(max(actions, key=lambda a: q[a]))
