@@ -13,6 +13,10 @@ service) and the goal vector [v, ω, d, θ] — plus the actions it issued:
 - **Memory.** The points of the last `memory_frames` frames are carried along by the
   motion of the actions issued since (the exact unicycle arc of `actors.geometry`, which is
   how the env moves), so a column that left the 75° field of view in a turn still counts.
+  On learned depth memory is off (`for_depth("svc")`): the model reads 2–3 m surfaces
+  ~20 % near and < 1 m ones far (docs/DEPTH.md), and carried forward those errors become
+  phantom walls beside the UAV — measured on 20 flights of scene-random with Double DQN,
+  3 frames of memory: 3 successes, none: 10 (the bare policy: 6).
 - **Look-ahead.** Every sequence of `horizon_steps` actions is flown from the current
   pose (5 cm samples, as the env checks collisions). An action's *margin* is the clearance
   of its best continuation: the largest, over the sequences that start with it, of the
@@ -62,6 +66,14 @@ class ShieldConfig:
     """Surfaces further than this cannot matter within the horizon (the far plane is sky)."""
     goal_capture: bool = True
     """Take a safe path onto the goal when one is within the horizon."""
+
+    @classmethod
+    def for_depth(cls, source: str) -> ShieldConfig:
+        """The settings for a depth source: "gt" (the simulator's) or "svc" (learned: no
+        memory, see the module docstring)."""
+        if source not in ("gt", "svc"):
+            raise ValueError(f"unknown depth source {source!r}: gt or svc")
+        return cls(memory_frames=3 if source == "gt" else 0)
 
 
 def surface_points(

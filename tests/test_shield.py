@@ -1,0 +1,221 @@
+"""The depth shield (actors/shield.py): geometry on hand-computed numbers, the choice
+rules, and real flights in the real env."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from actors.camera import CameraConfig, intrinsics
+from actors.env import UavNavEnv
+from actors.evaluate import fly
+from actors.shield import (
+    Shield,
+    ShieldConfig,
+    ShieldedPolicy,
+    action_tree,
+    move_points,
+    surface_points,
+)
+from common.cli import app
+from common.depth_codec import dequantize, quantize
+
+torch.set_num_threads(1)
+K = intrinsics(CameraConfig())
+F, CX, CY = K[0, 0], K[0, 2], K[1, 2]
+H, W = 120, 160
+FAR = np.full((H, W), 100.0, np.float32)  # the sky: the far plane
+
+
+def floor_only() -> np.ndarray:
+    """Depth of the bare floor seen from 1 m: rows below the horizon, sky above."""
+    d = FAR.copy()
+    for v in range(H):
+        if v > CY:
+            d[v, :] = 1.0 / ((v - CY) / F)  # the ray meets z = 0 at this forward distance
+    return d
+
+
+def wall(depth_m: float, cols: slice = slice(None)) -> np.ndarray:
+    """The floor, plus a surface `depth_m` ahead filling the image columns `cols`."""
+    d = floor_only()
+    d[:, cols] = np.minimum(d[:, cols], depth_m)
+    return d
+
+
+class Fixed:
+    """A policy that always wants one action and values actions by `q` (or has none)."""
+
+    def __init__(self, action: int, q=None) -> None:
+        self.action, self.q, self.name, self.seeds = action, q, "fixed", []
+
+    def reset(self, seed: int) -> None:
+        self.seeds.append(seed)
+
+    def act(self, obs) -> int:
+        return self.action
+
+    def q_values(self, batch):
+        return None if self.q is None else np.tile(np.asarray(self.q, float), (len(batch), 1))
+
+
+def obs_of(depth_m: np.ndarray, d_goal: float = 20.0, theta: float = 0.0) -> dict:
+    return {
+        "depth": np.stack([quantize(depth_m)] * 4),
+        "goal": np.array([0.5, 0.0, d_goal, theta], np.float32),
+    }
+
+
+def test_a_wall_ahead_becomes_one_point_per_image_column_and_the_floor_none():
+    assert len(surface_points(quantize(floor_only()))) == 0  # floor and sky are not surfaces
+    pts = surface_points(quantize(wall(2.0)))
+    assert len(pts) == W
+    stored = float(dequantize(quantize(np.float32(2.0))))  # 8 cm quantisation steps at 2 m
+    assert stored == pytest.approx(2.0, abs=0.04) and pts[:, 0] == pytest.approx(stored)
+    u = np.arange(W)
+    assert pts[:, 1] == pytest.approx(-(u - CX) / F * pts[:, 0])  # left of centre is +y
+    assert pts[0, 1] == pytest.approx(80 / F * stored)  # the left edge, 1.56 m left
+
+
+def test_points_move_with_the_uav_along_the_exact_arc():
+    ahead = np.array([[2.0, 0.0]])
+    assert move_points(ahead, 0.0) == pytest.approx(np.array([[1.5, 0.0]]))
+    # a hard left turn (π/4 rad/s for 1 s): radius 0.6366 m, end pose (0.4502, 0.1865, 45°)
+    rho = 0.5 / (math.pi / 4)
+    x, y = rho * math.sin(math.pi / 4), rho * (1 - math.cos(math.pi / 4))
+    c = math.cos(math.pi / 4)
+    expected = [c * (2.0 - x) + c * (0.0 - y), -c * (2.0 - x) + c * (0.0 - y)]
+    assert move_points(ahead, math.pi / 4)[0] == pytest.approx(expected)
+    assert expected == pytest.approx([0.9640, -1.2277], abs=1e-4)  # now ahead and to the right
+
+
+def test_the_look_ahead_tree_holds_every_action_sequence():
+    levels = action_tree(2)
+    assert [lv.shape for lv in levels] == [(5, 10, 2), (25, 10, 2)]
+    assert levels[0][2, -1] == pytest.approx([0.5, 0.0])  # straight: 0.5 m
+    assert levels[1][2 * 5 + 2, -1] == pytest.approx([1.0, 0.0])  # straight, straight
+    # node 4·5+0 = hard left then hard right: its second arc starts where the first ended
+    first_end = levels[0][4, -1]
+    start_of_second = levels[1][20, 0]
+    assert np.hypot(*(start_of_second - first_end)) < 0.06  # one 5 cm sample apart
+
+
+def test_margins_veto_flying_at_a_column_and_are_symmetric():
+    point = np.array([[1.5, 0.0]])  # one surface point 1.5 m dead ahead
+    one_step = Shield(ShieldConfig(horizon_steps=1)).margins(point)
+    assert one_step[2] == pytest.approx(1.0)  # straight ends 0.5 m ahead, 1.0 m short of it
+    # hard left ends at (0.4502, 0.1865): √(1.0498² + 0.1865²) = 1.0662 m from the point
+    assert one_step[4] == pytest.approx(1.0662, abs=1e-3)
+
+    shield = Shield(ShieldConfig(horizon_steps=2))
+    assert np.all(np.isinf(shield.margins(np.zeros((0, 2)))))
+    m = shield.margins(point)
+    assert m[0] == pytest.approx(m[4]) and m[1] == pytest.approx(m[3])  # mirror images
+    # straight first leaves no second step that keeps 0.75 m; any turn first does
+    assert m[2] < shield.cfg.clearance_m < m[1] < m[0]
+
+
+def test_goal_actions_are_the_first_moves_of_the_shortest_safe_paths_onto_the_goal():
+    shield = Shield(ShieldConfig(horizon_steps=2))
+    goal = np.array([1.8, 0.0])  # 1.3 m beyond the first step: reachable in two
+    free = shield.goal_actions(np.zeros((0, 2)), goal)
+    assert 2 in free and all(4 - a in free for a in free)  # straight, and mirror-symmetric
+    assert shield.goal_actions(np.zeros((0, 2)), np.array([5.0, 0.0])) == []  # out of reach
+    blocked = shield.goal_actions(np.array([[0.9, 0.0], [0.9, 0.1], [0.9, -0.1]]), goal)
+    assert 2 not in blocked  # straight at the goal is straight through the column
+
+
+def test_an_unsafe_choice_is_replaced_by_the_safe_action_the_policy_values_most():
+    depth = wall(1.5, slice(70, 90))  # a 0.29 m wide surface 1.5 m ahead, in the middle
+    q = [0.5, 3.0, 9.0, 2.0, 1.0]  # the policy loves straight, then the mild turns
+    shielded = ShieldedPolicy(Fixed(2, q))
+    shielded.reset(0)
+    margins = shielded.shield.margins(surface_points(quantize(depth)))
+    safe = [a for a in range(5) if margins[a] > shielded.shield.cfg.clearance_m]
+    assert safe == [0, 4]  # only the hard turns clear it (by 0.94 m; mild ones by 0.73 m)
+    assert margins[0] > margins[4]  # the right edge pixel sits a little off-centre (cx = 80)
+    action = shielded.act(obs_of(depth))
+    assert action == 4  # the safe action the policy values most
+    assert shielded.overrides == 1
+    # without action values: the safe action with the largest margin
+    plain = ShieldedPolicy(Fixed(2))
+    plain.reset(0)
+    assert plain.act(obs_of(depth)) == 0
+
+
+def test_a_safe_choice_is_kept_and_nothing_seen_is_forgotten_after_a_turn():
+    shielded = ShieldedPolicy(Fixed(4))
+    shielded.reset(7)
+    depth = wall(3.0, slice(0, 10))  # a surface 3 m ahead at the left edge only
+    assert shielded.act(obs_of(depth)) == 4 and shielded.overrides == 0
+    seen = surface_points(quantize(depth))
+    (remembered,) = shielded._memory
+    assert remembered == pytest.approx(move_points(seen, math.pi / 4))
+    shielded.reset(8)
+    assert shielded._memory == [] and shielded.policy.seeds == [7, 8]
+
+
+def test_learned_depth_gets_a_shield_without_memory():
+    assert ShieldConfig.for_depth("gt").memory_frames == 3
+    svc = ShieldedPolicy(Fixed(4), ShieldConfig.for_depth("svc"))
+    svc.reset(0)
+    svc.act(obs_of(wall(3.0, slice(0, 10))))
+    assert svc._memory == []  # nothing carried to the next step
+    with pytest.raises(ValueError, match="gt or svc"):
+        ShieldConfig.for_depth("lidar")
+
+
+def test_a_goal_in_reach_is_taken_even_when_the_policy_turns_away():
+    shielded = ShieldedPolicy(Fixed(0, [5.0, 0.0, 1.0, 0.0, 0.0]))  # wants a hard right
+    shielded.reset(0)
+    # the goal 1.45 m ahead: straight or a mild turn enters its 1 m circle in one step
+    assert shielded.shield.goal_actions(np.zeros((0, 2)), np.array([1.45, 0.0])) == [1, 2, 3]
+    action = shielded.act(obs_of(floor_only(), d_goal=1.45, theta=0.0))
+    assert action == 2  # of the three, the one the policy values most
+    assert shielded.overrides == 1 and shielded.captures == 1
+
+
+class TowardGoal(Fixed):
+    """Turns towards the goal bearing θ, blind to obstacles."""
+
+    def __init__(self) -> None:
+        super().__init__(2)
+
+    def act(self, obs) -> int:
+        theta = float(obs["goal"][3])
+        return int(np.clip(np.round(theta / (math.pi / 8)), -2, 2)) + 2
+
+
+def test_the_shield_saves_a_straight_flight_from_the_column_on_its_line(tmp_path):
+    path = tmp_path / "column.json"
+    doc = {"start": [2.0, 0.0, 0.0], "goal": [12.0, 0.0], "columns": [[6.0, 0.0, 0.4]]}
+    path.write_text(json.dumps(doc))
+    env = UavNavEnv(scene_file=str(path), randomize_appearance=False, max_steps=60)
+    try:
+        bare = fly(env, TowardGoal(), seed=0)
+        shielded_policy = ShieldedPolicy(TowardGoal())
+        shielded = fly(env, shielded_policy, seed=0)
+    finally:
+        env.close()
+    assert bare.event == "collision"  # straight into the column 3.1 m ahead
+    assert shielded.event == "goal"  # round it, then back onto the goal
+    assert shielded.overrides == shielded_policy.overrides > 0
+
+
+def test_oda_eval_shield_flies_each_policy_bare_and_shielded_on_the_same_seeds(tmp_path):
+    out = tmp_path / "ev"
+    args = ["eval", "apf", "--no-baselines", "--shield", "--flights", "2", "--max-steps", "6"]
+    result = CliRunner().invoke(app, [*args, "--scenes", "random", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    doc = json.loads((out / "results.json").read_text())
+    assert [r["policy"] for r in doc["rows"]] == ["apf", "apf + shield"]
+    assert doc["rows"][0]["overrides_per_flight"] == 0
+    assert "--shield" in doc["meta"]["command"]
+    seeds = [(f["policy"], f["seed"]) for f in doc["flights"]]
+    assert seeds == [(p, 1_000_000_000 + i) for p in ("apf", "apf + shield") for i in range(2)]
+    assert "| apf + shield |" in (out / "results.md").read_text()
