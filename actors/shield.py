@@ -149,16 +149,29 @@ class Shield:
 
     def margins(self, points: np.ndarray) -> np.ndarray:
         """[A] each first action's best continuation's clearance (inf: no points)."""
-        return self.clearances(points)[-1].reshape(N_ACTIONS, -1).max(axis=1)
+        return self._margins(self.clearances(points))
 
     def goal_actions(self, points: np.ndarray, goal_xy: np.ndarray) -> list[int]:
         """First actions of the shortest safe sequences that enter the goal circle ([] if
         none within the horizon)."""
-        for k, (samples, clear) in enumerate(
-            zip(self.levels, self.clearances(points), strict=True)
-        ):
+        return self._goal_actions(self.clearances(points), np.asarray(goal_xy, float))
+
+    def assess(self, points: np.ndarray, goal_xy: np.ndarray) -> tuple[np.ndarray, list[int]]:
+        """`margins` and `goal_actions` from one pass over the points."""
+        clear = self.clearances(points)
+        return self._margins(clear), self._goal_actions(clear, np.asarray(goal_xy, float))
+
+    @staticmethod
+    def _margins(clear: list[np.ndarray]) -> np.ndarray:
+        return clear[-1].reshape(N_ACTIONS, -1).max(axis=1)
+
+    def _goal_actions(self, clear: list[np.ndarray], goal_xy: np.ndarray) -> list[int]:
+        reach = SPEED_MPS * DT_S * len(self.levels) + GOAL_RADIUS_M
+        if np.hypot(*goal_xy) >= reach:
+            return []  # no sequence gets there
+        for k, (samples, clear_k) in enumerate(zip(self.levels, clear, strict=True)):
             inside = np.hypot(*(samples - goal_xy).transpose(2, 0, 1)).min(axis=1)
-            hits = np.flatnonzero((inside < GOAL_RADIUS_M) & (clear > self.cfg.clearance_m))
+            hits = np.flatnonzero((inside < GOAL_RADIUS_M) & (clear_k > self.cfg.clearance_m))
             if len(hits):
                 return sorted({int(i) // N_ACTIONS**k for i in hits})
         return []
@@ -200,14 +213,13 @@ class ShieldedPolicy:
 
     def _choose(self, obs: Obs, wanted: int, points: np.ndarray) -> int:
         cfg = self.shield.cfg
-        if cfg.goal_capture:
-            d, theta = float(obs["goal"][2]), float(obs["goal"][3])
-            goal_xy = np.array([d * math.cos(theta), d * math.sin(theta)])
-            onto_goal = self.shield.goal_actions(points, goal_xy)
-            if onto_goal:
-                self.captures += wanted not in onto_goal
-                return wanted if wanted in onto_goal else self._best(obs, onto_goal)
-        margins = self.shield.margins(points)
+        d, theta = float(obs["goal"][2]), float(obs["goal"][3])
+        margins, onto_goal = self.shield.assess(points, [d * math.cos(theta), d * math.sin(theta)])
+        if cfg.goal_capture and onto_goal:
+            if wanted in onto_goal:
+                return wanted
+            self.captures += 1
+            return self._best(obs, onto_goal)
         safe = np.flatnonzero(margins > cfg.clearance_m)
         if wanted in safe:
             return wanted
