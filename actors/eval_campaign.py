@@ -110,10 +110,9 @@ def run_campaign(req: CampaignRequest, show_progress: bool = True) -> list[CellR
     policies = resolve_targets(list(req.targets), req.baselines)
     flown = policies
     if req.shield:
-        from actors.shield import ShieldConfig, ShieldedPolicy
+        from actors.shield import ShieldedPolicy
 
-        shield_cfg = ShieldConfig.for_depth(req.depth)
-        flown = [q for p in policies for q in (p, ShieldedPolicy(p, shield_cfg))]
+        flown = [q for p in policies for q in (p, ShieldedPolicy(p))]
     cfg = EvalConfig(
         scenes=req.scenes, flights=req.flights, max_steps=req.max_steps, depth=req.depth
     )

@@ -8,15 +8,18 @@ service) and the goal vector [v, ω, d, θ] — plus the actions it issued:
 
 - **Surface points.** Every pixel of a depth frame is back-projected through the camera's
   K (the camera flies at 1 m); pixels between `min_height_m` and `max_height_m` above the
-  floor (not the floor, not the sky) and nearer than `max_range_m` are surfaces, and the
-  nearest one in each image column becomes a point in the UAV's frame (x forward, y left).
+  floor and nearer than `max_range_m` are surfaces, and the nearest one in each image
+  column becomes a point in the UAV's frame (x forward, y left). The band is the camera's
+  altitude ± 0.5 m: every obstacle (columns 3 m, walls 2.5 m) crosses it, and it keeps
+  out the two places where learned depth invents surfaces — the floor, and the sky, which
+  the depth model reads at 2.4–8.3 m (docs/DEPTH.md). A band of 0.15–2.4 m lets those in:
+  on 20 flights of scene-random with learned depth and Double DQN, 3 successes against
+  15 with 0.5–1.5 m (the bare policy: 6).
 - **Memory.** The points of the last `memory_frames` frames are carried along by the
   motion of the actions issued since (the exact unicycle arc of `actors.geometry`, which is
-  how the env moves), so a column that left the 75° field of view in a turn still counts.
-  On learned depth memory is off (`for_depth("svc")`): the model reads 2–3 m surfaces
-  ~20 % near and < 1 m ones far (docs/DEPTH.md), and carried forward those errors become
-  phantom walls beside the UAV — measured on 20 flights of scene-random with Double DQN,
-  3 frames of memory: 3 successes, none: 10 (the bare policy: 6).
+  how the env moves), so a column that left the 75° field of view in a turn still counts
+  — and one the depth model reads too far once it is within 1 m (docs/DEPTH.md) is still
+  where it was seen from further away.
 - **Look-ahead.** Every sequence of `horizon_steps` actions is flown from the current
   pose (5 cm samples, as the env checks collisions). An action's *margin* is the clearance
   of its best continuation: the largest, over the sequences that start with it, of the
@@ -58,22 +61,14 @@ class ShieldConfig:
     """Steps of look-ahead (3: 125 sequences, up to 1.5 m of flight)."""
     memory_frames: int = 3
     """Earlier frames whose points are carried along (the stack's other three)."""
-    min_height_m: float = 0.15
-    """Pixels lower than this above the floor are floor."""
-    max_height_m: float = 2.4
-    """Pixels higher than this are above every obstacle (columns 3 m, walls 2.5 m)."""
+    min_height_m: float = 0.5
+    """Pixels lower than this above the floor are not looked at (floor)."""
+    max_height_m: float = 1.5
+    """Pixels higher than this are not looked at (sky, which learned depth reads near)."""
     max_range_m: float = 8.0
     """Surfaces further than this cannot matter within the horizon (the far plane is sky)."""
     goal_capture: bool = True
     """Take a safe path onto the goal when one is within the horizon."""
-
-    @classmethod
-    def for_depth(cls, source: str) -> ShieldConfig:
-        """The settings for a depth source: "gt" (the simulator's) or "svc" (learned: no
-        memory, see the module docstring)."""
-        if source not in ("gt", "svc"):
-            raise ValueError(f"unknown depth source {source!r}: gt or svc")
-        return cls(memory_frames=3 if source == "gt" else 0)
 
 
 def surface_points(

@@ -73,6 +73,10 @@ def obs_of(depth_m: np.ndarray, d_goal: float = 20.0, theta: float = 0.0) -> dic
 
 def test_a_wall_ahead_becomes_one_point_per_image_column_and_the_floor_none():
     assert len(surface_points(quantize(floor_only()))) == 0  # floor and sky are not surfaces
+    low = floor_only()
+    kerb_top = int(np.ceil(CY + 0.6 * F / 2.0))  # the row where a 0.4 m kerb 2 m ahead ends
+    low[kerb_top:, :] = np.minimum(low[kerb_top:, :], 2.0)
+    assert len(surface_points(quantize(low))) == 0  # below the 0.5–1.5 m band: not looked at
     pts = surface_points(quantize(wall(2.0)))
     assert len(pts) == W
     stored = float(dequantize(quantize(np.float32(2.0))))  # 8 cm quantisation steps at 2 m
@@ -158,16 +162,6 @@ def test_a_safe_choice_is_kept_and_nothing_seen_is_forgotten_after_a_turn():
     assert remembered == pytest.approx(move_points(seen, math.pi / 4))
     shielded.reset(8)
     assert shielded._memory == [] and shielded.policy.seeds == [7, 8]
-
-
-def test_learned_depth_gets_a_shield_without_memory():
-    assert ShieldConfig.for_depth("gt").memory_frames == 3
-    svc = ShieldedPolicy(Fixed(4), ShieldConfig.for_depth("svc"))
-    svc.reset(0)
-    svc.act(obs_of(wall(3.0, slice(0, 10))))
-    assert svc._memory == []  # nothing carried to the next step
-    with pytest.raises(ValueError, match="gt or svc"):
-        ShieldConfig.for_depth("lidar")
 
 
 def test_a_goal_in_reach_is_taken_even_when_the_policy_turns_away():
