@@ -2,7 +2,8 @@
 
 - `random`, `apf` — the baselines (a uniform random policy; the env engineer's reactive
   artificial-potential-field policy from `actors.baselines`, working from depth alone);
-- a `.safetensors` file — a Q-network, its net config in the file's metadata or beside it;
+- a `.safetensors` file — a Q-network, its net config in the file's metadata or beside it
+  (`runs/<run>/best.safetensors`, the best training window, is labelled `<run> best`);
 - a run folder `runs/<run>/` — its newest checkpoint's online net; a checkpoint folder
   `runs/<run>/checkpoints/ckpt-N/` — that checkpoint (see `find_run_weights`).
 """
@@ -12,6 +13,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from actors.policies import BASELINES, Policy, PolicyError, load_qnet_policy
+
+BEST_WEIGHTS = "best.safetensors"  # learner/best.py's file in a run folder
 
 
 def _checkpoint_model(checkpoints: Path) -> Path | None:
@@ -45,17 +48,21 @@ def find_run_weights(folder: Path) -> Path:
 
 def _folder_label(folder: Path, weights: Path) -> str:
     """`<run> (<algo>, step N)` from the weights' metadata, as far as it tells."""
+    run = folder.parent.parent.name if folder.name.startswith("ckpt-") else folder.name
+    return _labelled(run, weights)
+
+
+def _labelled(name: str, weights: Path) -> str:
     from common.weights import read_metadata
 
     try:
         meta = read_metadata(weights.read_bytes())
     except (OSError, ValueError):
         meta = {}
-    run = folder.parent.parent.name if folder.name.startswith("ckpt-") else folder.name
     details = [meta["algo"]] if meta.get("algo") else []
     if meta.get("step"):
         details.append(f"step {meta['step']}")
-    return f"{run} ({', '.join(details)})" if details else run
+    return f"{name} ({', '.join(details)})" if details else name
 
 
 def baseline_policy(name: str) -> Policy:
@@ -75,6 +82,8 @@ def resolve_target(target: str) -> Policy:
     if path.is_dir():
         weights = find_run_weights(path)
         return load_qnet_policy(weights, name=_folder_label(path, weights))
+    if path.is_file() and path.name == BEST_WEIGHTS:  # the learner's best training window
+        return load_qnet_policy(path, name=_labelled(f"{path.parent.name} best", path))
     if path.is_file():
         return load_qnet_policy(path)
     raise PolicyError(

@@ -73,6 +73,11 @@ def test_a_learner_checkpoint_folder_is_a_target(tmp_path):
     assert policy.name == "myrun (double-dueling, step 800)"
     assert policy.net.dueling  # the net config travelled in the metadata
     assert resolve_target(str(newest.parent)).name == "myrun (double-dueling, step 800)"
+    (run / "best.safetensors").write_bytes(newest.read_bytes())  # learner/best.py's file
+    assert (
+        resolve_target(str(run / "best.safetensors")).name
+        == "myrun best (double-dueling, step 800)"
+    )
     with pytest.raises(PolicyError, match="no Q-network weights"):
         find_run_weights(tmp_path)
 
