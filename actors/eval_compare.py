@@ -97,20 +97,24 @@ def _fmt(x: float) -> str:
 def compare_table(runs: Sequence[tuple[str, list[Summary]]]) -> tuple[str, dict]:
     """The markdown table and row label → scene → success % (for the figure).
 
-    A row label is `label: policy`, a baseline's just its name; with several depth
-    sources among the rows each label ends in its own, e.g. `apf (svc depth)`.
+    A row label is `label: policy`, a baseline's just its name; a policy found in several
+    results on different scenes (an evaluation split by scene) is one row under its name;
+    with several depth sources among the rows each label ends in its own, e.g.
+    `apf (svc depth)`.
     """
     scenes: list[str] = []
     grid: dict[str, dict[str, Summary]] = {}
     depths = {s.depth for _, rows in runs for s in rows}
-    for label, rows in runs:
-        for s in rows:
-            if s.density is not None or s.escape:
-                continue  # the sweep and the escape have their own tables
-            key = row_label(label, s.policy, s.depth if len(depths) > 1 else None)
-            if s.scene not in scenes:
-                scenes.append(s.scene)
-            grid.setdefault(key, {}).setdefault(s.scene, s)  # a baseline: the first run's
+    # the sweep and the escape have their own tables
+    tabled = [(label, s) for label, rows in runs for s in rows if s.density is None]
+    tabled = [(label, s) for label, s in tabled if not s.escape]
+    split = _split_by_scene(tabled)
+    for label, s in tabled:
+        name = s.policy if s.policy in split else label
+        key = row_label(name, s.policy, s.depth if len(depths) > 1 else None)
+        if s.scene not in scenes:
+            scenes.append(s.scene)
+        grid.setdefault(key, {}).setdefault(s.scene, s)  # a baseline: the first run's
     head = "| run: policy | " + " | ".join(f"scene-{s}" for s in scenes) + " |"
     lines = [head, "|---|" + "---|" * len(scenes)]
     for key, per_scene in grid.items():
@@ -128,8 +132,19 @@ def compare_table(runs: Sequence[tuple[str, list[Summary]]]) -> tuple[str, dict]
 
 
 def row_label(label: str, policy: str, depth: str | None) -> str:
-    key = policy if policy in BASELINES else f"{label}: {policy}"
+    key = policy if policy in BASELINES or label == policy else f"{label}: {policy}"
     return key if depth is None else f"{key} ({depth} depth)"
+
+
+def _split_by_scene(tabled: list[tuple[str, Summary]]) -> set[str]:
+    """Policies that several results carry, each on scenes the others do not."""
+    files: dict[str, set[str]] = {}
+    cells: dict[tuple[str, str, str], int] = {}
+    for label, s in tabled:
+        files.setdefault(s.policy, set()).add(label)
+        cells[(s.policy, s.scene, s.depth)] = cells.get((s.policy, s.scene, s.depth), 0) + 1
+    clash = {policy for (policy, _, _), n in cells.items() if n > 1}
+    return {p for p, labels in files.items() if len(labels) > 1 and p not in clash}
 
 
 def compare_runs(paths: Sequence[Path], out: Path, window: int = 100) -> dict[str, Path]:

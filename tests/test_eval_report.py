@@ -102,6 +102,28 @@ def test_compare_table_lists_a_shared_baseline_once():
     assert "| b: dueling | 100 / 50 / 100 | – |" in table  # success / steps / Hz; no crowded
 
 
+def test_compare_joins_an_evaluation_split_by_scene_into_one_row_per_policy():
+    from actors.eval_compare import compare_table
+
+    good, bad = _flights()[:2], _flights()[2:3]
+
+    def row(policy, scene, flights):
+        return summarize(flights, scene=scene, policy=policy, max_steps=160, depth="gt")
+
+    by_scene = [("ev-random", [row("dqn", "random", good), row("apf", "random", bad)])]
+    by_scene.append(("ev-crowded", [row("dqn", "crowded", bad), row("apf", "crowded", good)]))
+    _, success = compare_table(by_scene)
+    assert success == {
+        "dqn": {"random": 100.0, "crowded": 0.0},
+        "apf": {"random": 0.0, "crowded": 100.0},
+    }
+    # the same policy twice on one scene stays two rows, each under its results' label
+    _, success = compare_table([*by_scene, ("again", [row("dqn", "random", bad)])])
+    assert success["ev-random: dqn"] == {"random": 100.0} and success["again: dqn"] == {
+        "random": 0.0
+    }
+
+
 def test_compare_keeps_baselines_of_different_depth_sources_apart():
     from actors.eval_compare import compare_table
 
