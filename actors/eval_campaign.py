@@ -67,19 +67,13 @@ def code_version() -> dict:
     return {"commit": commit, "modified": modified}
 
 
-def _meta(req: CampaignRequest, policies: Sequence[Policy]) -> dict:
-    """What flew: `policies` are the resolved targets then baselines (before the shield)."""
+def _meta(req: CampaignRequest, flown: Sequence[Policy], sources: dict[str, str]) -> dict:
     from actors.evaluate import EVAL_SEED_BASE
-
-    sources = {p.name: t for p, t in zip(policies, req.targets, strict=False)}
-    if req.shield:
-        sources |= {f"{name} + shield": t for name, t in sources.items()}
 
     return {
         "code": code_version(),
         "command": " ".join(["oda eval", *req.targets]) + _flags(req),
-        "policies": [p.name for p in policies]
-        + [f"{p.name} + shield" for p in policies] * req.shield,
+        "policies": [p.name for p in flown],
         # which target each policy came from, so `oda compare` finds a run's episode log
         "sources": sources,
         "flights": req.flights,
@@ -108,11 +102,14 @@ def run_campaign(req: CampaignRequest, show_progress: bool = True) -> list[CellR
     from actors.evaluate import make_eval_env
 
     policies = resolve_targets(list(req.targets), req.baselines)
+    # the target each learned policy came from (baselines come after the targets)
+    sources = {p.name: t for p, t in zip(policies, req.targets, strict=False)}
     flown = policies
     if req.shield:
         from actors.shield import ShieldedPolicy
 
         flown = [q for p in policies for q in (p, ShieldedPolicy(p))]
+        sources |= {q.name: sources[q.policy.name] for q in flown[1::2] if q.policy.name in sources}
     cfg = EvalConfig(
         scenes=req.scenes, flights=req.flights, max_steps=req.max_steps, depth=req.depth
     )
@@ -133,7 +130,7 @@ def run_campaign(req: CampaignRequest, show_progress: bool = True) -> list[CellR
         cells = _run_with_service(req, jobs, make_eval_env, show_progress)
     else:
         cells = run_jobs(jobs, make_eval_env, None, show_progress)
-    written = write_outputs(cells, req.out, _meta(req, policies))
+    written = write_outputs(cells, req.out, _meta(req, flown, sources))
     print(written["md"].read_text(), flush=True)  # the markdown itself: pasteable as is
     for path in written.values():
         console.print(f"wrote {path}")

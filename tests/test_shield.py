@@ -210,6 +210,8 @@ def test_oda_eval_shield_flies_each_policy_bare_and_shielded_on_the_same_seeds(t
     assert [r["policy"] for r in doc["rows"]] == ["apf", "apf + shield"]
     assert doc["rows"][0]["overrides_per_flight"] == 0
     assert "--shield" in doc["meta"]["command"]
+    assert doc["meta"]["policies"] == ["apf", "apf + shield"]
+    assert doc["meta"]["sources"] == {"apf": "apf", "apf + shield": "apf"}  # for oda compare
     seeds = [(f["policy"], f["seed"]) for f in doc["flights"]]
     assert seeds == [(p, 1_000_000_000 + i) for p in ("apf", "apf + shield") for i in range(2)]
     assert "| apf + shield |" in (out / "results.md").read_text()
