@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from actors.eval_run import plan_jobs, run_jobs, write_outputs
-from actors.evaluate import CellResult, EvalConfig, eval_seeds
+from actors.evaluate import EVAL_SEED_BASE, CellResult, EvalConfig, eval_seeds
 from actors.policies import Policy
 
 
@@ -37,6 +37,7 @@ class CampaignRequest:
     mode: str | None = None
     escape_readings: tuple[str, ...] = ("goal-line",)
     shield: bool = False  # fly every policy bare and inside the depth shield
+    seed_base: int = EVAL_SEED_BASE  # flight i flies seed_base + i
 
 
 def code_version() -> dict:
@@ -68,8 +69,6 @@ def code_version() -> dict:
 
 
 def _meta(req: CampaignRequest, flown: Sequence[Policy], sources: dict[str, str]) -> dict:
-    from actors.evaluate import EVAL_SEED_BASE
-
     return {
         "code": code_version(),
         "command": " ".join(["oda eval", *req.targets]) + _flags(req),
@@ -77,7 +76,7 @@ def _meta(req: CampaignRequest, flown: Sequence[Policy], sources: dict[str, str]
         # which target each policy came from, so `oda compare` finds a run's episode log
         "sources": sources,
         "flights": req.flights,
-        "seeds": f"{EVAL_SEED_BASE} + i for flight i = 0..{req.flights - 1}",
+        "seeds": f"{req.seed_base} + i for flight i = 0..{req.flights - 1}",
         "max_steps": req.max_steps,
         "depth": req.depth,
     }
@@ -89,6 +88,8 @@ def _flags(req: CampaignRequest) -> str:
         flags += " --scenes " + ",".join(req.scenes)
     flags += " --escape" * req.escape + " --density-sweep" * req.density_sweep
     flags += " --shield" * req.shield
+    if req.seed_base != CampaignRequest.seed_base:
+        flags += f" --seed-base {req.seed_base}"
     if req.escape and req.escape_readings != ("goal-line",):
         flags += " --escape-reading " + ",".join(req.escape_readings)
     return flags + " --no-baselines" * (not req.baselines)
@@ -111,7 +112,11 @@ def run_campaign(req: CampaignRequest, show_progress: bool = True) -> list[CellR
         flown = [q for p in policies for q in (p, ShieldedPolicy(p))]
         sources |= {q.name: sources[q.policy.name] for q in flown[1::2] if q.policy.name in sources}
     cfg = EvalConfig(
-        scenes=req.scenes, flights=req.flights, max_steps=req.max_steps, depth=req.depth
+        scenes=req.scenes,
+        flights=req.flights,
+        max_steps=req.max_steps,
+        depth=req.depth,
+        seed_base=req.seed_base,
     )
     jobs = plan_jobs(
         flown,
@@ -124,7 +129,7 @@ def run_campaign(req: CampaignRequest, show_progress: bool = True) -> list[CellR
     console.print(
         f"[bold]oda eval[/]: {len(flown)} policies × {len(jobs) // len(flown)} cells × "
         f"{req.flights} flights, step limit {req.max_steps}, depth {req.depth}, "
-        f"seeds {eval_seeds(1)[0]}+i"
+        f"seeds {eval_seeds(1, req.seed_base)[0]}+i"
     )
     if req.depth == "svc":
         cells = _run_with_service(req, jobs, make_eval_env, show_progress)

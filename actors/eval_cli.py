@@ -110,6 +110,17 @@ def eval_command(
             "a safe path onto the goal when one is in reach). Not part of the thesis.",
         ),
     ] = False,
+    seed_base: Annotated[
+        int,
+        typer.Option(
+            "--seed-base",
+            min=1_000_000_000,
+            max=4_000_000_000,
+            help="Flight i flies seed SEED_BASE + i. The default is the validation seeds every "
+            "table here uses; another base (≥ 10⁹, so never a training seed) gives fresh "
+            "layouts for a held-out check of anything tuned on the usual ones.",
+        ),
+    ] = 1_000_000_000,  # actors.evaluate.EVAL_SEED_BASE (not imported: --help stays light)
     density_sweep: Annotated[
         bool,
         typer.Option(
@@ -171,6 +182,7 @@ def eval_command(
         mode=mode,
         escape_readings=readings,
         shield=shield,
+        seed_base=seed_base,
     )
     try:
         run_campaign(request)

@@ -24,7 +24,6 @@ from actors.evaluate import (
     CellResult,
     DepthHook,
     EvalConfig,
-    eval_seeds,
     evaluate_cell,
 )
 from actors.policies import Policy
@@ -175,7 +174,7 @@ def write_outputs(cells: Sequence[CellResult], out_dir: Path, meta: dict) -> dic
             for c in scene_cells
             for f in c.flights[:1]
         ]
-        seed = eval_seeds(1)[0]
+        seed = scene_cells[0].flights[0].seed
         smap = replace(scene_map(scene_cells[0].layout, scene), name=f"{scene} (seed {seed})")
         written[f"traj_{scene}"] = plot_trajectories(smap, flights, out_dir / f"traj_{scene}.png")
     return written

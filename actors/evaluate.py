@@ -2,7 +2,8 @@
 
 **Seed rule.** Flight i (i = 0, 1, …) of every scene, every policy and every density uses
 `reset(seed=EVAL_SEED_BASE + i)`, EVAL_SEED_BASE = 1,000,000,000. Every policy meets the
-very same layouts (a table compares like with like). Training never meets them: actors
+very same layouts (a table compares like with like). `oda eval --seed-base B` flies B + i instead (B ≥ EVAL_SEED_BASE), for a check on
+layouts nobody has looked at. Training never meets them: actors
 train on scene `train` and seed from OS entropy or, with `--seed S`, S + 1000·index +
 episode, far below 10⁹.
 
@@ -38,9 +39,10 @@ ARENA_AREA_M2 = 450.0  # 15 m × 30 m (thesis sec. 4.1 G)
 MAX_GOAL_DISTANCE_M = math.hypot(30.0, 15.0)  # the env's bound on d (its goal Box)
 
 
-def eval_seeds(flights: int) -> list[int]:
-    """The validation seeds: EVAL_SEED_BASE + i for flight i (the module's seed rule)."""
-    return [EVAL_SEED_BASE + i for i in range(flights)]
+def eval_seeds(flights: int, base: int = EVAL_SEED_BASE) -> list[int]:
+    """The validation seeds: base + i for flight i (the module's seed rule; another base,
+    ≥ EVAL_SEED_BASE, gives fresh layouts for a held-out check)."""
+    return [base + i for i in range(flights)]
 
 
 def columns_to_density(columns: int) -> float:
@@ -68,6 +70,8 @@ class EvalConfig:
     """Column count for the density sweep (None: the scene's own density)."""
     keep_paths: int = 1
     """Flights per (scene, policy) whose path is kept for the top-view figures."""
+    seed_base: int = EVAL_SEED_BASE
+    """Flight i flies seed_base + i."""
 
 
 def goal_vector(v: float, omega: float, pose: Sequence[float], goal_xy: Sequence[float]):
@@ -177,7 +181,7 @@ def evaluate_cell(
     escape = TemporaryGoalEscape(escape_cfg, retarget) if cfg.escape else None
     results, layout = [], None
     try:
-        for i, seed in enumerate(eval_seeds(cfg.flights)):
+        for i, seed in enumerate(eval_seeds(cfg.flights, cfg.seed_base)):
             r = fly(env, policy, seed, escape, *hooks)
             if i == 0:
                 layout = getattr(env.unwrapped, "layout", None)

@@ -184,6 +184,19 @@ def test_escape_campaign_flies_off_and_each_reading_on_the_same_seeds(tmp_path):
     assert "| apf + escape |" in md and "| apf + escape (perpendicular) |" in md
 
 
+def test_a_seed_base_flies_fresh_layouts_and_says_so(tmp_path):
+    out = tmp_path / "fresh"
+    args = ["eval", "apf", "--no-baselines", "--flights", "2", "--max-steps", "3"]
+    result = runner.invoke(
+        app, [*args, "--scenes", "random", "--seed-base", "2000000000", "--out", str(out)]
+    )
+    assert result.exit_code == 0, result.output
+    doc = json.loads((out / "results.json").read_text())
+    assert [f["seed"] for f in doc["flights"]] == [2_000_000_000, 2_000_000_001]
+    assert doc["meta"]["seeds"].startswith("2000000000 + i")
+    assert "--seed-base 2000000000" in doc["meta"]["command"]
+
+
 @pytest.mark.parametrize(
     ("args", "named"),
     [
@@ -191,6 +204,7 @@ def test_escape_campaign_flies_off_and_each_reading_on_the_same_seeds(tmp_path):
         (["no/such/run"], "no/such/run"),
         (["--depth", "lidar"], "lidar"),
         (["--escape", "--escape-reading", "diagonal"], "diagonal"),
+        (["--seed-base", "12"], "--seed-base"),  # below 10⁹: could be a training seed
     ],
 )
 def test_bad_input_is_a_clear_error_naming_it(args, named, tmp_path):
