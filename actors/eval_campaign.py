@@ -109,8 +109,9 @@ def run_campaign(req: CampaignRequest, show_progress: bool = True) -> list[CellR
     if req.shield:
         from actors.shield import ShieldedPolicy
 
-        flown = [q for p in policies for q in (p, ShieldedPolicy(p))]
-        sources |= {q.name: sources[q.policy.name] for q in flown[1::2] if q.policy.name in sources}
+        shielded = [ShieldedPolicy(p) for p in policies]
+        flown = [q for pair in zip(policies, shielded, strict=True) for q in pair]
+        sources |= {s.name: sources[s.policy.name] for s in shielded if s.policy.name in sources}
     cfg = EvalConfig(
         scenes=req.scenes,
         flights=req.flights,

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -105,9 +106,9 @@ def compare_table(runs: Sequence[tuple[str, list[Summary]]]) -> tuple[str, dict]
     scenes: list[str] = []
     grid: dict[str, dict[str, Summary]] = {}
     depths = {s.depth for _, rows in runs for s in rows}
-    # the sweep and the escape have their own tables
-    tabled = [(label, s) for label, rows in runs for s in rows if s.density is None]
-    tabled = [(label, s) for label, s in tabled if not s.escape]
+    tabled = [  # the sweep and the escape have their own tables
+        (label, s) for label, rows in runs for s in rows if s.density is None and not s.escape
+    ]
     split = _split_by_scene(tabled)
     for label, s in tabled:
         name = s.policy if s.policy in split else label
@@ -139,10 +140,9 @@ def row_label(label: str, policy: str, depth: str | None) -> str:
 def _split_by_scene(tabled: list[tuple[str, Summary]]) -> set[str]:
     """Policies that several results carry, each on scenes the others do not."""
     files: dict[str, set[str]] = {}
-    cells: dict[tuple[str, str, str], int] = {}
     for label, s in tabled:
         files.setdefault(s.policy, set()).add(label)
-        cells[(s.policy, s.scene, s.depth)] = cells.get((s.policy, s.scene, s.depth), 0) + 1
+    cells = Counter((s.policy, s.scene, s.depth) for _, s in tabled)
     clash = {policy for (policy, _, _), n in cells.items() if n > 1}
     return {p for p, labels in files.items() if len(labels) > 1 and p not in clash}
 
