@@ -45,6 +45,15 @@ class DatasetConfig:
     frames: int = 40  # frames per scene
     dt: float = 0.5  # seconds between frames
     speed: tuple[float, float] = (0.5, 1.0)  # m/s, drawn per scene
+    look_ahead_m: float = 1.5  # the point ahead whose clearance decides a turn away
+    turn_within_m: float = 0.8  # turn away when that point is this close to a surface
+    min_clearance_m: float = 0.6  # no pose closer than this to a surface
+
+    def __post_init__(self) -> None:
+        if self.min_clearance_m <= 0.0:
+            raise ValueError(f"min_clearance_m must be > 0, got {self.min_clearance_m}")
+        if self.look_ahead_m < 0 or self.turn_within_m < 0:
+            raise ValueError("look_ahead_m and turn_within_m must be ≥ 0")
 
 
 def clearance(layout: Layout, x: float, y: float) -> float:
@@ -72,7 +81,9 @@ def camera_pose(x: float, y: float, yaw: float, altitude: float) -> np.ndarray:
 
 
 def fly(layout: Layout, rng: np.random.Generator, cfg: DatasetConfig) -> list[tuple]:
-    """A path of cfg.frames poses (x, y, yaw) that keeps ≥ 0.6 m from every surface."""
+    """A path of cfg.frames poses (x, y, yaw) that keeps ≥ cfg.min_clearance_m from every
+    surface, turning away when the point cfg.look_ahead_m ahead comes within
+    cfg.turn_within_m of one."""
     x, y, yaw = layout.start
     speed = rng.uniform(*cfg.speed)
     rate, drift, path = 0.0, 0.0, []
@@ -81,15 +92,18 @@ def fly(layout: Layout, rng: np.random.Generator, cfg: DatasetConfig) -> list[tu
         if rng.random() < 0.25:
             rate = float(rng.choice(YAW_RATES, p=(0.1, 0.2, 0.4, 0.2, 0.1)))
             drift = float(rng.uniform(-0.3, 0.3))
-        ahead = clearance(layout, x + 1.5 * math.cos(yaw), y + 1.5 * math.sin(yaw))
-        if ahead < 0.8 or abs(y) > HALF_WIDTH_M - 1.5:  # turn away: towards the arena centre
+        look = cfg.look_ahead_m
+        ahead = clearance(layout, x + look * math.cos(yaw), y + look * math.sin(yaw))
+        if (
+            ahead < cfg.turn_within_m or abs(y) > HALF_WIDTH_M - 1.5
+        ):  # turn away: towards the arena centre
             rate = turn_to_centre(x, y, yaw)
         for _ in range(10):  # try the step; on a near miss, turn harder instead
             nyaw = yaw + rate * cfg.dt
             vx = speed * (math.cos(nyaw) - drift * math.sin(nyaw))
             vy = speed * (math.sin(nyaw) + drift * math.cos(nyaw))
             nx, ny = x + vx * cfg.dt, y + vy * cfg.dt
-            if clearance(layout, nx, ny) > 0.6:
+            if clearance(layout, nx, ny) > cfg.min_clearance_m:
                 break
             rate, drift = math.pi / 4 * (1 if rng.random() < 0.5 else -1), 0.0
         else:

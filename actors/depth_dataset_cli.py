@@ -26,13 +26,49 @@ def dataset_command(
     frames: Annotated[
         int, typer.Option("--frames", min=3, max=2000, help="Frames per scene (one flight).")
     ] = 40,
+    look_ahead: Annotated[
+        float,
+        typer.Option(
+            "--look-ahead",
+            min=0.0,
+            help="Metres ahead of the camera whose clearance decides a turn away (smaller: "
+            "flights come closer to surfaces).",
+        ),
+    ] = 1.5,
+    turn_within: Annotated[
+        float,
+        typer.Option(
+            "--turn-within", min=0.0, help="Turn away when the look-ahead point is this close."
+        ),
+    ] = 0.8,
+    min_clearance: Annotated[
+        float,
+        typer.Option(
+            "--min-clearance",
+            min=0.05,
+            help="No frame is taken closer than this to a surface, in metres (the env's "
+            "collision distance is 0.5).",
+        ),
+    ] = 0.6,
 ) -> None:
-    """Render depth training flights: frames, K, poses; GT depth for val/test only."""
+    """Render depth training flights: frames, K, poses; GT depth for val/test only.
+
+    The defaults keep flights ≥ 0.6 m from surfaces and turn at ~2 m; `--look-ahead 0.6
+    --turn-within 0.3 --min-clearance 0.4` renders close approaches (docs/DEPTH.md)."""
     from rich.progress import Progress
 
     from actors.depth_dataset import DatasetConfig, build_dataset, scene_plan
 
-    cfg = DatasetConfig(str(out), train_scenes, val_scenes, test_scenes, frames)
+    cfg = DatasetConfig(
+        str(out),
+        train_scenes,
+        val_scenes,
+        test_scenes,
+        frames,
+        look_ahead_m=look_ahead,
+        turn_within_m=turn_within,
+        min_clearance_m=min_clearance,
+    )
     with Progress() as bar:
         task = bar.add_task("rendering scenes", total=len(scene_plan(cfg)))
         root = build_dataset(cfg, on_scene=lambda _: bar.advance(task))

@@ -15,21 +15,37 @@ service) and the goal vector [v, ω, d, θ] — plus the actions it issued:
   the depth model reads at 2.4–8.3 m (docs/DEPTH.md). A band of 0.15–2.4 m lets those in:
   on 20 flights of scene-random with learned depth and Double DQN, 3 successes against
   15 with 0.5–1.5 m (the bare policy: 6).
+- **Depth behind a surface.** A camera sees only the face of a column turned towards it,
+  and passing a column the UAV swings round to the side it never saw, up to a radius
+  closer than the seen face. So each point stands for `thickness_m` of obstacle behind
+  it along its ray: points are added 0.2 and 0.4 m further out (the columns are
+  0.5–1.0 m across; behind a 0.2 m wall nothing can be reached without seeing it first).
 - **Memory.** The points of the last `memory_frames` frames are carried along by the
   motion of the actions issued since (the exact unicycle arc of `actors.geometry`, which is
   how the env moves), so a column that left the 75° field of view in a turn still counts
   — and one the depth model reads too far once it is within 1 m (docs/DEPTH.md) is still
-  where it was seen from further away.
+  where it was seen from further away. Only points within reach of a path or a way out
+  are looked at, one per 5 cm cell.
 - **Look-ahead.** Every sequence of `horizon_steps` actions is flown from the current
   pose (5 cm samples, as the env checks collisions). An action's *margin* is the clearance
   of its best continuation: the largest, over the sequences that start with it, of the
   smallest distance from the path to a point. Safe: margin > `clearance_m` (the env's
   0.5 m collision distance, table 4.2, plus room for depth error).
+- **Ways out.** The UAV flies at a constant 0.5 m/s and cannot stop, so a path clear for
+  three steps can still end where no turn is wide enough: a U-turn takes four steps at
+  the full 45°/s, and scene-horizontal's recess is too narrow for one. With `way_out` on,
+  a sequence should also end with a way out: one of the two full-turn circles from its
+  last pose (radius 0.5/(π/4) = 0.64 m, the "loiter circle" of fixed-wing collision
+  avoidance) clear by `clearance_m`, or `straight_m` straight on passable (further than
+  `straight_clearance_m` from every point). The circle is where the UAV could stay for
+  ever; the straight is a corridor going on (the grid's 1.9 m corridors hold no circle
+  with its clearance, which would otherwise keep the UAV out of the grid altogether).
 - **Choice.** If a safe sequence enters the goal circle (1 m, table 4.2), the first action
-  of the shortest such sequence is taken (the policy's own when it is one of them). Else
-  the policy's action when it is safe; else the safe action it values most (max Q) or,
-  for a policy without action values, the safe action with the largest margin; when no
-  action is safe, the one with the largest margin.
+  of the shortest such sequence is taken (the policy's own when it is one of them). Else,
+  among the actions with a safe continuation that ends with a way out (or, when there
+  are none, the actions with a safe margin): the policy's action when it is one of them;
+  else the one it values most (max Q) or, for a policy without action values, the one
+  with the largest margin; when no action is safe, the one with the largest margin.
 
 The shield is not part of the thesis's method: `oda eval --shield` flies it beside each
 bare policy on the same seeds, so a table shows what each adds.
@@ -59,16 +75,24 @@ class ShieldConfig:
     """An action is safe when some continuation keeps further than this from every point."""
     horizon_steps: int = 3
     """Steps of look-ahead (3: 125 sequences, up to 1.5 m of flight)."""
-    memory_frames: int = 3
-    """Earlier frames whose points are carried along (the stack's other three)."""
+    memory_frames: int = 8
+    """Earlier frames whose points are carried along (8 s of flight: a U-turn takes 4)."""
     min_height_m: float = 0.5
     """Pixels lower than this above the floor are not looked at (floor)."""
     max_height_m: float = 1.5
     """Pixels higher than this are not looked at (sky, which learned depth reads near)."""
     max_range_m: float = 8.0
     """Surfaces further than this cannot matter within the horizon (the far plane is sky)."""
+    thickness_m: float = 0.4
+    """Obstacle assumed behind each seen point, along its ray (0: the face alone)."""
     goal_capture: bool = True
     """Take a safe path onto the goal when one is within the horizon."""
+    way_out: bool = True
+    """Prefer actions whose continuations end with a way out (see the module docstring)."""
+    straight_m: float = 2.0
+    """A way out straight on must be clear this far (a full-turn circle is the other)."""
+    straight_clearance_m: float = CLEARANCE_M + 0.05
+    """A way out straight on needs only to be passable: this far from every point."""
 
 
 def surface_points(
@@ -89,6 +113,16 @@ def surface_points(
     x = nearest[cols].astype(np.float64)
     y = -(cols - cx) / f * x  # image right is the UAV's right (−y)
     return np.stack([x, y], axis=1)
+
+
+def thicken(points: np.ndarray, depth_m: float, step_m: float = 0.2) -> np.ndarray:
+    """Each point and copies of it every `step_m` up to `depth_m` further along its ray
+    from the camera: [N·(1 + ⌊depth/step⌋), 2]."""
+    if depth_m <= 0 or not len(points):
+        return points
+    ray = points / np.linalg.norm(points, axis=1, keepdims=True)
+    extra = np.arange(1, round(depth_m / step_m) + 1) * step_m
+    return np.concatenate([points, *(points + e * ray for e in extra)])
 
 
 def move_points(points: np.ndarray, omega: float) -> np.ndarray:
@@ -116,6 +150,44 @@ def action_tree(steps: int) -> list[np.ndarray]:
     return levels
 
 
+LOITER_RADIUS_M = SPEED_MPS / max(abs(w) for w in YAW_RATES)  # 0.64 m at the full turn
+
+
+def leaf_poses(steps: int) -> np.ndarray:
+    """[A**steps, 3]: the last pose (x, y, yaw) of every `steps`-action sequence, in the
+    look-ahead tree's order."""
+    poses = np.zeros((1, 3))
+    for _ in range(steps):
+        poses = np.concatenate(
+            [
+                arc_samples(x, y, yaw, SPEED_MPS, omega, DT_S, 1)[-1:]
+                for x, y, yaw in poses
+                for omega in YAW_RATES
+            ]
+        )
+    return poses
+
+
+def way_out_clearances(
+    leaves: np.ndarray, points: np.ndarray, straight_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per leaf pose, two ways out and their clearance to the nearest point: ([leaves] the
+    better of its two full-turn circles, |‖p − c‖ − R|; [leaves] `straight_m` straight on)."""
+    if not len(points):
+        return np.full(len(leaves), np.inf), np.full(len(leaves), np.inf)
+    x, y, yaw = leaves[:, :1], leaves[:, 1:2], leaves[:, 2:]
+    c, s = np.cos(yaw), np.sin(yaw)
+    px, py = points[None, :, 0], points[None, :, 1]
+    circles = [
+        np.abs(np.hypot(px - (x - side * LOITER_RADIUS_M * s), py - (y + side * LOITER_RADIUS_M * c))
+               - LOITER_RADIUS_M).min(axis=1)
+        for side in (1.0, -1.0)
+    ]  # fmt: skip
+    along = np.clip((px - x) * c + (py - y) * s, 0.0, straight_m)  # nearest point on the segment
+    straight = np.hypot(px - (x + along * c), py - (y + along * s)).min(axis=1)
+    return np.maximum(*circles), straight
+
+
 def _nearest_distance(samples: np.ndarray, points: np.ndarray) -> np.ndarray:
     """[nodes, S, 2] samples, [N, 2] points → [nodes] smallest sample–point distance."""
     flat = samples.reshape(-1, 2)
@@ -131,6 +203,18 @@ class Shield:
             raise ValueError(f"horizon_steps must be ≥ 1, got {cfg.horizon_steps}")
         self.cfg = cfg
         self.levels = action_tree(cfg.horizon_steps)
+        self.leaves = leaf_poses(cfg.horizon_steps)
+        # No path sample or way out reaches further than this: points beyond it cannot
+        # change a margin below the clearance that decides.
+        way_out = max(2 * LOITER_RADIUS_M, cfg.straight_m)
+        self.reach_m = SPEED_MPS * DT_S * cfg.horizon_steps + way_out + cfg.clearance_m
+
+    def nearby(self, points: np.ndarray, cell_m: float = 0.05) -> np.ndarray:
+        """The points within reach, one per `cell_m` grid cell (frames seen from nearby
+        poses repeat the same surfaces)."""
+        points = points[np.hypot(points[:, 0], points[:, 1]) < self.reach_m + cell_m]
+        _, first = np.unique(np.floor(points / cell_m), axis=0, return_index=True)
+        return points[np.sort(first)]
 
     def clearances(self, points: np.ndarray) -> list[np.ndarray]:
         """Per level, [A**(k+1)]: the path's smallest distance to a point up to that step."""
@@ -151,14 +235,29 @@ class Shield:
         none within the horizon)."""
         return self._goal_actions(self.clearances(points), np.asarray(goal_xy, float))
 
-    def assess(self, points: np.ndarray, goal_xy: np.ndarray) -> tuple[np.ndarray, list[int]]:
-        """`margins` and `goal_actions` from one pass over the points."""
+    def with_way_out(self, points: np.ndarray) -> np.ndarray:
+        """[A] bool: whether some continuation of the action is safe and ends with a way out
+        clearer than `way_out_clearance_m`."""
+        return self._with_way_out(self.clearances(points), points)
+
+    def assess(
+        self, points: np.ndarray, goal_xy: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, list[int]]:
+        """`margins`, `with_way_out` and `goal_actions` from one pass over the points."""
         clear = self.clearances(points)
-        return self._margins(clear), self._goal_actions(clear, np.asarray(goal_xy, float))
+        goal = self._goal_actions(clear, np.asarray(goal_xy, float))
+        return self._margins(clear), self._with_way_out(clear, points), goal
 
     @staticmethod
     def _margins(clear: list[np.ndarray]) -> np.ndarray:
         return clear[-1].reshape(N_ACTIONS, -1).max(axis=1)
+
+    def _with_way_out(self, clear: list[np.ndarray], points: np.ndarray) -> np.ndarray:
+        cfg = self.cfg
+        circle, straight = way_out_clearances(self.leaves, points, cfg.straight_m)
+        ways_out = (circle > cfg.clearance_m) | (straight > cfg.straight_clearance_m)
+        ok = (clear[-1] > cfg.clearance_m) & ways_out
+        return ok.reshape(N_ACTIONS, -1).any(axis=1)
 
     def _goal_actions(self, clear: list[np.ndarray], goal_xy: np.ndarray) -> list[int]:
         reach = SPEED_MPS * DT_S * len(self.levels) + GOAL_RADIUS_M
@@ -196,8 +295,8 @@ class ShieldedPolicy:
 
     def act(self, obs: Obs) -> int:
         cfg = self.shield.cfg
-        newest = surface_points(np.asarray(obs["depth"])[-1], cfg)
-        points = np.concatenate([newest, *self._memory])
+        newest = thicken(surface_points(np.asarray(obs["depth"])[-1], cfg), cfg.thickness_m)
+        points = self.shield.nearby(np.concatenate([newest, *self._memory]))
         wanted = self.policy.act(obs)
         action = self._choose(obs, wanted, points)
         self.overrides += int(action != wanted)
@@ -209,13 +308,16 @@ class ShieldedPolicy:
     def _choose(self, obs: Obs, wanted: int, points: np.ndarray) -> int:
         cfg = self.shield.cfg
         d, theta = float(obs["goal"][2]), float(obs["goal"][3])
-        margins, onto_goal = self.shield.assess(points, [d * math.cos(theta), d * math.sin(theta)])
+        goal_xy = [d * math.cos(theta), d * math.sin(theta)]
+        margins, way_out, onto_goal = self.shield.assess(points, goal_xy)
         if cfg.goal_capture and onto_goal:
             if wanted in onto_goal:
                 return wanted
             self.captures += 1
             return self._best(obs, onto_goal)
         safe = np.flatnonzero(margins > cfg.clearance_m)
+        if cfg.way_out and way_out.any():
+            safe = np.flatnonzero(way_out)
         if wanted in safe:
             return wanted
         if len(safe) == 0:

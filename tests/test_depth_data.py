@@ -64,6 +64,21 @@ def test_flights_keep_clear_and_splits_are_disjoint():
         assert min(clearance(layout, x, y) for x, y, _ in path) > 0.6
 
 
+def test_close_approach_flights_come_nearer_but_never_inside_their_clearance():
+    close = DatasetConfig("unused", look_ahead_m=0.6, turn_within_m=0.3, min_clearance_m=0.4)
+    near = {"default": [], "close": []}
+    for name, cfg in (("default", DatasetConfig("unused")), ("close", close)):
+        for _, seed, _, kind in scene_plan(DatasetConfig("unused", train_scenes=8))[:8]:
+            layout = make_layout(kind, np.random.default_rng(seed))
+            path = fly(layout, np.random.default_rng(seed + 1), cfg)
+            near[name] += [clearance(layout, x, y) for x, y, _ in path]
+    assert min(near["close"]) > 0.4
+    frac = {k: float(np.mean(np.array(v) < 0.8)) for k, v in near.items()}
+    assert frac["close"] > 1.3 * frac["default"]  # more frames within 0.8 m of a surface
+    with pytest.raises(ValueError, match="min_clearance_m"):
+        DatasetConfig("unused", min_clearance_m=0.0)
+
+
 def test_ground_truth_poses_and_depth_explain_the_next_frame(tiny):
     sc = load_split(tiny, "test", need_depth=True)[0]
     assert sc.rgb.shape == (5, 120, 160, 3) and sc.depth.shape == (5, 120, 160)

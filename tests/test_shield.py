@@ -19,8 +19,11 @@ from actors.shield import (
     ShieldConfig,
     ShieldedPolicy,
     action_tree,
+    leaf_poses,
     move_points,
     surface_points,
+    thicken,
+    way_out_clearances,
 )
 from common.cli import app
 from common.depth_codec import dequantize, quantize
@@ -124,6 +127,58 @@ def test_margins_veto_flying_at_a_column_and_are_symmetric():
     assert m[2] < shield.cfg.clearance_m < m[1] < m[0]
 
 
+def test_each_seen_point_stands_for_obstacle_behind_it_along_its_ray():
+    thick = thicken(np.array([[3.0, 4.0]]), 0.4)  # 5 m out along (0.6, 0.8)
+    assert thick == pytest.approx(np.array([[3.0, 4.0], [3.12, 4.16], [3.24, 4.32]]))
+    assert thicken(np.array([[3.0, 4.0]]), 0.0).shape == (1, 2)
+    shield = Shield()
+    near = np.array([[1.0, 0.0], [1.01, 0.01], [1.04, 0.0], [6.0, 0.0]])
+    # one point per 5 cm cell, none beyond reach (1.5 m of path + 2 m straight + 0.75 m)
+    assert shield.reach_m == pytest.approx(4.25)
+    assert shield.nearby(near) == pytest.approx(np.array([[1.0, 0.0]]))
+
+
+def test_a_way_out_is_a_clear_full_turn_circle_or_a_clear_straight():
+    assert leaf_poses(1)[2] == pytest.approx([0.5, 0.0, 0.0])  # straight: 0.5 m on
+    here = np.zeros((1, 3))
+    # a point 1.5 m to the left: the left circle (centre (0, 0.6366)) passes 0.2268 m from
+    # it, the right circle and the straight keep 1.5 m: the best way out has 1.5 m
+    circle, straight = way_out_clearances(here, np.array([[0.0, 1.5]]), 2.0)
+    assert circle == pytest.approx([1.5]) and straight == pytest.approx([1.5])
+    # a point 1 m dead ahead blocks the straight; both circles keep √(1 + 0.6366²) − 0.6366
+    circle, straight = way_out_clearances(here, np.array([[1.0, 0.0]]), 2.0)
+    assert circle == pytest.approx([0.5488], abs=1e-3) and straight == pytest.approx([0.0])
+    # 0.6 m beside the straight's far end: the straight is passable (0.6 > 0.55)
+    _, straight = way_out_clearances(here, np.array([[2.0, 0.6]]), 2.0)
+    assert straight == pytest.approx([0.6])
+    assert all(np.isinf(w).all() for w in way_out_clearances(here, np.zeros((0, 2)), 2.0))
+
+
+def pocket(x0: float) -> np.ndarray:
+    """Surface points of a U-shaped recess 2.4 m wide and 2 m deep whose mouth is x0 ahead."""
+    xs = np.arange(x0, x0 + 2.0, 0.05)
+    sides = [np.stack([xs, np.full_like(xs, side)], 1) for side in (1.2, -1.2)]
+    back = np.stack([np.full(49, x0 + 2.0), np.linspace(-1.2, 1.2, 49)], 1)
+    return np.concatenate([*sides, back])
+
+
+def test_the_shield_turns_away_before_a_recess_too_narrow_to_turn_round_in():
+    # 2.4 m is clear for three steps, but a U-turn needs 1.27 m + 2 × 0.75 m and the back
+    # wall closes every straight: no way out inside
+    points = pocket(1.5)
+    shield = Shield()
+    assert (shield.margins(points) > shield.cfg.clearance_m).all()  # every path: clear
+    assert shield.with_way_out(points).tolist() == [True, False, False, False, True]
+    q = [1.0, 3.0, 9.0, 3.0, 2.0]  # the policy wants straight in
+    assert ShieldedPolicy(Fixed(2, q))._choose(obs_of(floor_only()), 2, points) == 4
+    plain = ShieldedPolicy(Fixed(2, q), ShieldConfig(way_out=False))
+    assert plain._choose(obs_of(floor_only()), 2, points) == 2  # the plain shield flies in
+    # with no way out anywhere, the plain margins decide (straight stays)
+    deep = pocket(1.0)
+    assert not shield.with_way_out(deep).any()
+    assert ShieldedPolicy(Fixed(2, q))._choose(obs_of(floor_only()), 2, deep) == 2
+
+
 def test_goal_actions_are_the_first_moves_of_the_shortest_safe_paths_onto_the_goal():
     shield = Shield(ShieldConfig(horizon_steps=2))
     goal = np.array([1.8, 0.0])  # 1.3 m beyond the first step: reachable in two
@@ -159,7 +214,7 @@ def test_a_safe_choice_is_kept_and_nothing_seen_is_forgotten_after_a_turn():
     assert shielded.act(obs_of(depth)) == 4 and shielded.overrides == 0
     seen = surface_points(quantize(depth))
     (remembered,) = shielded._memory
-    assert remembered == pytest.approx(move_points(seen, math.pi / 4))
+    assert remembered == pytest.approx(move_points(thicken(seen, 0.4), math.pi / 4))
     shielded.reset(8)
     assert shielded._memory == [] and shielded.policy.seeds == [7, 8]
 
