@@ -24,8 +24,10 @@ service) and the goal vector [v, ω, d, θ] — plus the actions it issued:
   motion of the actions issued since (the exact unicycle arc of `actors.geometry`, which is
   how the env moves), so a column that left the 75° field of view in a turn still counts
   — and one the depth model reads too far once it is within 1 m (docs/DEPTH.md) is still
-  where it was seen from further away. Only points within reach of a path or a way out
-  are looked at, one per 5 cm cell.
+  where it was seen from further away. Three frames, not more: with simulator depth 8
+  frames flew scene-horizontal a little better (25 against 20 of 30 tuning flights), but
+  with learned depth they let errors pile up (Double DQN: 0 against 7 of 20). Only points
+  within reach of a path or a way out are looked at, one per 5 cm cell.
 - **Look-ahead.** Every sequence of `horizon_steps` actions is flown from the current
   pose (5 cm samples, as the env checks collisions). An action's *margin* is the clearance
   of its best continuation: the largest, over the sequences that start with it, of the
@@ -75,8 +77,8 @@ class ShieldConfig:
     """An action is safe when some continuation keeps further than this from every point."""
     horizon_steps: int = 3
     """Steps of look-ahead (3: 125 sequences, up to 1.5 m of flight)."""
-    memory_frames: int = 8
-    """Earlier frames whose points are carried along (8 s of flight: a U-turn takes 4)."""
+    memory_frames: int = 3
+    """Earlier frames whose points are carried along (the stack's other three)."""
     min_height_m: float = 0.5
     """Pixels lower than this above the floor are not looked at (floor)."""
     max_height_m: float = 1.5
