@@ -9,12 +9,13 @@ service) and the goal vector [v, ω, d, θ] — plus the actions it issued:
 - **Surface points.** Every pixel of a depth frame is back-projected through the camera's
   K (the camera flies at 1 m); pixels between `min_height_m` and `max_height_m` above the
   floor and nearer than `max_range_m` are surfaces, and the nearest one in each image
-  column becomes a point in the UAV's frame (x forward, y left). The band is the camera's
-  altitude ± 0.5 m: every obstacle (columns 3 m, walls 2.5 m) crosses it, and it keeps
-  out the two places where learned depth invents surfaces — the floor, and the sky, which
-  the depth model reads at 2.4–8.3 m (docs/DEPTH.md). A band of 0.15–2.4 m lets those in:
-  on 20 flights of scene-random with learned depth and Double DQN, 3 successes against
-  15 with 0.5–1.5 m (the bare policy: 6).
+  column becomes a point in the UAV's frame (x forward, y left). The band is 0.5–1.0 m,
+  from half the camera's altitude up to the horizon: every obstacle (columns 3 m, walls
+  2.5 m) crosses it, and it keeps out the two places where learned depth invents
+  surfaces — the floor, and the sky, which lies only above the horizon, so no depth the
+  model gives it can bring it below 1 m. (The close-approach depth model reads the top
+  rows of sky at 1–3 m; with a band up to 1.5 m its shield margins came out 1.7 m short
+  on average, with 1.0 m 0.05 m short, over 8 flights of scene-random.)
 - **Depth behind a surface.** A camera sees only the face of a column turned towards it,
   and passing a column the UAV swings round to the side it never saw, up to a radius
   closer than the seen face. So each point stands for `thickness_m` of obstacle behind
@@ -81,8 +82,9 @@ class ShieldConfig:
     """Earlier frames whose points are carried along (the stack's other three)."""
     min_height_m: float = 0.5
     """Pixels lower than this above the floor are not looked at (floor)."""
-    max_height_m: float = 1.5
-    """Pixels higher than this are not looked at (sky, which learned depth reads near)."""
+    max_height_m: float = 1.0
+    """Pixels higher than this are not looked at: the sky, which learned depth reads near,
+    lies above the horizon, i.e. higher than the camera (1 m) whatever depth it is given."""
     max_range_m: float = 8.0
     """Surfaces further than this cannot matter within the horizon (the far plane is sky)."""
     thickness_m: float = 0.4

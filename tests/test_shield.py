@@ -89,6 +89,20 @@ def test_a_wall_ahead_becomes_one_point_per_image_column_and_the_floor_none():
     assert pts[0, 1] == pytest.approx(80 / F * stored)  # the left edge, 1.56 m left
 
 
+def test_sky_read_near_never_becomes_a_surface():
+    # the close-approach depth model reads the top rows of sky at ~1.2 m; a sky pixel 20
+    # rows above the horizon would then sit at 1 + 20/f · 1.2 = 1.23 m: above the band
+    sky_near = floor_only()
+    sky_near[: int(CY)] = 1.2
+    assert len(surface_points(quantize(sky_near))) == 0
+    wide = ShieldConfig(max_height_m=1.5)  # the band this replaced lets it in
+    assert len(surface_points(quantize(sky_near), wide)) == W
+    # simulator depth: a vertical surface gives the same points with either band
+    assert surface_points(quantize(wall(2.0))) == pytest.approx(
+        surface_points(quantize(wall(2.0)), wide)
+    )
+
+
 def test_points_move_with_the_uav_along_the_exact_arc():
     ahead = np.array([[2.0, 0.0]])
     assert move_points(ahead, 0.0) == pytest.approx(np.array([[1.5, 0.0]]))
