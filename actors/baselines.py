@@ -48,7 +48,11 @@ class RandomPolicy:
 class ApfConfig:
     influence_m: float = 4.0  # R₀: surfaces farther than this do not push
     repulsion: float = 6.0  # gain of the repulsive force relative to the unit goal pull
-    rows: tuple[int, int] = (20, 60)  # image rows above the horizon (floor excluded)
+    # The ten image rows just above the horizon (row 59): every obstacle crosses them and the
+    # floor does not. Higher rows add nothing on simulator depth (a vertical surface has the
+    # same depth in every row) but hold the sky, which the close-approach depth model reads
+    # at 1–3 m in the top rows (docs/DEPTH.md): rows 20–60 made APF collide in every flight.
+    rows: tuple[int, int] = (50, 60)
     fx: float = 103.923  # camera focal length in pixels (actors.camera.intrinsics)
     cx: float = 80.0
 

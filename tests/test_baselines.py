@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from actors.baselines import ApfPolicy, RandomPolicy, make_policy
+from actors.baselines import ApfConfig, ApfPolicy, RandomPolicy, make_policy
 from actors.fly import fly
 from common.cli import app
 from common.depth_codec import quantize
@@ -35,6 +35,14 @@ def test_apf_steers_away_from_a_near_obstacle_on_the_left():
     _, fy = ApfPolicy().force(observation(depth, 0.0))
     assert fy < 0  # pushed to the right
     assert ApfPolicy().act(observation(depth, 0.0)) in (0, 1)
+
+
+def test_apf_ignores_sky_that_learned_depth_reads_near():
+    depth = np.full((120, 160), 50.0, np.float32)
+    depth[:45, :80] = 1.0  # the top rows of sky read 1 m away, on the left half
+    assert ApfPolicy().act(observation(depth, 0.0)) == 2  # still straight on
+    high = ApfPolicy(ApfConfig(rows=(20, 60)))  # the rows it used to read
+    assert high.act(observation(depth, 0.0)) in (0, 1)  # pushed right by the sky
 
 
 def test_apf_ignores_the_floor_below_the_horizon():
