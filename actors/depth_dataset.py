@@ -3,8 +3,10 @@
 Each scene is one layout (scene type, columns, walls), texture bank and lighting drawn from
 its scene seed, flown along a plausible path: forward at a speed drawn per scene, yaw
 rates of table 4.1 held for a few frames, a slow sideways drift (a quadrotor can
-crab), steering away from anything closer than 1.5 m ahead. Frames are written every `dt`
-seconds with the camera pose and K; the val/test splits also keep ground-truth depth.
+crab), steering away when the point 1.5 m ahead comes within 0.8 m of a surface (the
+defaults; `--look-ahead`, `--turn-within` and `--min-clearance` render closer approaches).
+Frames are written every `dt` seconds with the camera pose and K; the val/test splits
+also keep ground-truth depth.
 
 Splits are by scene seed (train 0…, val 100000…, test 200000…); the test split also uses
 a texture bank (seed 999) that no training scene wears, so the numbers measure
@@ -94,9 +96,8 @@ def fly(layout: Layout, rng: np.random.Generator, cfg: DatasetConfig) -> list[tu
             drift = float(rng.uniform(-0.3, 0.3))
         look = cfg.look_ahead_m
         ahead = clearance(layout, x + look * math.cos(yaw), y + look * math.sin(yaw))
-        if (
-            ahead < cfg.turn_within_m or abs(y) > HALF_WIDTH_M - 1.5
-        ):  # turn away: towards the arena centre
+        near_side = abs(y) > HALF_WIDTH_M - 1.5
+        if ahead < cfg.turn_within_m or near_side:  # turn away: towards the arena centre
             rate = turn_to_centre(x, y, yaw)
         for _ in range(10):  # try the step; on a near miss, turn harder instead
             nyaw = yaw + rate * cfg.dt

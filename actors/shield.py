@@ -27,7 +27,8 @@ service) and the goal vector [v, ω, d, θ] — plus the actions it issued:
   — and one the depth model reads too far once it is within 1 m (docs/DEPTH.md) is still
   where it was seen from further away. Three frames, not more: with simulator depth 8
   frames flew scene-horizontal a little better (25 against 20 of 30 tuning flights), but
-  with learned depth they let errors pile up (Double DQN: 0 against 7 of 20). Only points
+  with learned depth (the 2400-step model) they let errors pile up (Double DQN: 0
+  against 7 of 20). Only points
   within reach of a path or a way out are looked at, one per 5 cm cell.
 - **Look-ahead.** Every sequence of `horizon_steps` actions is flown from the current
   pose (5 cm samples, as the env checks collisions). An action's *margin* is the clearance
@@ -121,7 +122,7 @@ def surface_points(
 
 def thicken(points: np.ndarray, depth_m: float, step_m: float = 0.2) -> np.ndarray:
     """Each point and copies of it every `step_m` up to `depth_m` further along its ray
-    from the camera: [N·(1 + ⌊depth/step⌋), 2]."""
+    from the camera: [N·(1 + round(depth/step)), 2]."""
     if depth_m <= 0 or not len(points):
         return points
     ray = points / np.linalg.norm(points, axis=1, keepdims=True)
@@ -241,7 +242,8 @@ class Shield:
 
     def with_way_out(self, points: np.ndarray) -> np.ndarray:
         """[A] bool: whether some continuation of the action is safe and ends with a way out
-        clearer than `way_out_clearance_m`."""
+        (a full-turn circle clear by `clearance_m`, or a straight clear by
+        `straight_clearance_m`)."""
         return self._with_way_out(self.clearances(points), points)
 
     def assess(
