@@ -151,10 +151,13 @@ def compare_runs(paths: Sequence[Path], out: Path, window: int = 100) -> dict[st
     """Write compare.md and compare.png under `out`; print the table."""
     loaded = [load_run(Path(p)) for p in paths]
     table, success = compare_table([(label, rows) for label, rows, _ in loaded])
-    logs = {}
+    logs: dict[str, Path] = {}
     for _, _, policy_logs in loaded:
         for policy, log in policy_logs.items():
-            logs.setdefault(policy, log)  # one curve a policy, however many results
+            # one curve a training run, however many results or rows (bare and shielded
+            # rows of one run share its log; the first named, the bare one, draws it)
+            if policy not in logs and log not in logs.values():
+                logs[policy] = log
     out.mkdir(parents=True, exist_ok=True)
     md = out / "compare.md"
     curves = ", ".join(f"{k}: {v}" for k, v in logs.items()) or "none found"

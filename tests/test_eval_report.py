@@ -160,3 +160,24 @@ def test_compare_finds_each_runs_episode_log_through_the_eval_sources(tmp_path):
         "dqn-x (dqn, step 9)": runs["dqn-x"],
         "dueling-x (dueling, step 9)": runs["dueling-x"],
     }
+
+
+def test_compare_draws_one_reward_curve_for_a_run_flown_bare_and_shielded(tmp_path):
+    from actors.eval_compare import compare_runs
+    from actors.eval_report import results_json
+
+    (tmp_path / "dqn-x").mkdir()
+    (tmp_path / "dqn-x" / "episodes.jsonl").write_text('{"return": 1.0}\n{"return": 2.0}\n')
+    names = ("dqn-x (dqn, step 9)", "dqn-x (dqn, step 9) + shield")
+    rows = [
+        summarize(_flights()[:2], scene="random", policy=p, max_steps=200, depth="gt")
+        for p in names
+    ]
+    meta = {"policies": list(names), "sources": dict.fromkeys(names, str(tmp_path / "dqn-x"))}
+    (tmp_path / "eval-x").mkdir()
+    results = tmp_path / "eval-x" / "results.json"
+    results.write_text(json.dumps(results_json(rows, meta)))
+    out = compare_runs([results], tmp_path / "cmp", window=1)
+    md = out["md"].read_text()
+    assert f"Reward curves from: {names[0]}: {tmp_path / 'dqn-x' / 'episodes.jsonl'}\n" in md
+    assert "+ shield |" in md  # the shielded row is still in the table
