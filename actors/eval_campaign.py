@@ -37,6 +37,7 @@ class CampaignRequest:
     mode: str | None = None
     escape_readings: tuple[str, ...] = ("goal-line",)
     shield: bool = False  # fly every policy bare and inside the depth shield
+    guide: bool = False  # and inside the shield with the map-guided goal (actors.guide)
     seed_base: int = EVAL_SEED_BASE  # flight i flies seed_base + i
 
 
@@ -87,7 +88,7 @@ def _flags(req: CampaignRequest) -> str:
     if not req.density_sweep:
         flags += " --scenes " + ",".join(req.scenes)
     flags += " --escape" * req.escape + " --density-sweep" * req.density_sweep
-    flags += " --shield" * req.shield
+    flags += " --shield" * req.shield + " --guide" * req.guide
     if req.seed_base != CampaignRequest.seed_base:
         flags += f" --seed-base {req.seed_base}"
     if req.escape and req.escape_readings != ("goal-line",):
@@ -105,13 +106,13 @@ def run_campaign(req: CampaignRequest, show_progress: bool = True) -> list[CellR
     policies = resolve_targets(list(req.targets), req.baselines)
     # the target each learned policy came from (baselines come after the targets)
     sources = {p.name: t for p, t in zip(policies, req.targets, strict=False)}
-    flown = policies
-    if req.shield:
-        from actors.shield import ShieldedPolicy
-
-        shielded = [ShieldedPolicy(p) for p in policies]
-        flown = [q for pair in zip(policies, shielded, strict=True) for q in pair]
-        sources |= {s.name: sources[s.policy.name] for s in shielded if s.policy.name in sources}
+    flown = _variants(policies, req.shield, req.guide)
+    for variant in flown:  # a shielded or guided policy comes from its bare one's target
+        bare = variant
+        while hasattr(bare, "policy"):
+            bare = bare.policy
+        if bare.name in sources:
+            sources[variant.name] = sources[bare.name]
     cfg = EvalConfig(
         scenes=req.scenes,
         flights=req.flights,
@@ -141,6 +142,22 @@ def run_campaign(req: CampaignRequest, show_progress: bool = True) -> list[CellR
     for path in written.values():
         console.print(f"wrote {path}")
     return cells
+
+
+def _variants(policies: Sequence[Policy], shield: bool, guide: bool) -> list[Policy]:
+    """Each policy bare, then inside the shield (`shield`), then inside the shield with the
+    map-guided goal (`guide`): side by side in the tables, on the same seeds."""
+    from actors.guide import GuidedPolicy
+    from actors.shield import ShieldedPolicy
+
+    flown: list[Policy] = []
+    for p in policies:
+        flown.append(p)
+        if shield:
+            flown.append(ShieldedPolicy(p))
+        if guide:
+            flown.append(GuidedPolicy(ShieldedPolicy(p)))
+    return flown
 
 
 def _run_with_service(req: CampaignRequest, jobs, make_env, show_progress) -> list[CellResult]:

@@ -110,6 +110,16 @@ def eval_command(
             "a safe path onto the goal when one is in reach). Not part of the thesis.",
         ),
     ] = False,
+    guide: Annotated[
+        bool,
+        typer.Option(
+            "--guide",
+            help="Also fly every policy inside the shield with a map-guided goal "
+            "(actors/guide.py: a map of the surfaces seen so far, and a planned route whose "
+            "next leg replaces the goal vector while a surface lies on the line to the "
+            "goal). Not part of the thesis; cannot be combined with --escape.",
+        ),
+    ] = False,
     seed_base: Annotated[
         int,
         typer.Option(
@@ -152,6 +162,12 @@ def eval_command(
             f"unknown escape reading {escape_reading!r}; goal-line, perpendicular or both",
             param_hint="--escape-reading",
         )
+    if guide and escape:
+        raise typer.BadParameter(
+            "--guide and --escape both replace the goal vector (a planned route, a temporary "
+            "goal); fly them in separate runs",
+            param_hint="--guide",
+        )
     targets = list(targets or [])
     if not targets and not baselines:
         raise typer.BadParameter("nothing to fly: give a target or drop --no-baselines")
@@ -165,7 +181,7 @@ def eval_command(
 
     torch.set_num_threads(torch_threads)
     suffix = "-density" if density_sweep else "-escape" if escape else ""
-    suffix += "-shield" * shield
+    suffix += "-shield" * shield + "-guide" * guide
     request = CampaignRequest(
         targets=tuple(targets),
         baselines=baselines,
@@ -182,6 +198,7 @@ def eval_command(
         mode=mode,
         escape_readings=readings,
         shield=shield,
+        guide=guide,
         seed_base=seed_base,
     )
     try:

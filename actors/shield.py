@@ -106,6 +106,18 @@ def surface_points(
     """One depth frame (uint8 inverse depth, `common.depth_codec`) → the nearest surface in
     each image column: [N, 2] points (x forward, y left) in metres, N ≤ width. `camera`:
     the env's camera by default."""
+    nearest, lateral = column_surfaces(depth_u8, cfg, camera)
+    cols = np.flatnonzero(np.isfinite(nearest))
+    x = nearest[cols]
+    return np.stack([x, lateral[cols] * x], axis=1)
+
+
+def column_surfaces(
+    depth_u8: np.ndarray, cfg: ShieldConfig = ShieldConfig(), camera: CameraConfig | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per image column: the forward distance x of its nearest surface in the height band
+    (inf where none is nearer than `max_range_m`) and the ray's y/x (left positive), both
+    [W] float64 — the point is (x, lateral·x) in the UAV's frame."""
     camera = camera or CameraConfig()
     k = intrinsics(camera)
     f, cx, cy = k[0, 0], k[0, 2], k[1, 2]
@@ -113,11 +125,9 @@ def surface_points(
     rows = np.arange(z.shape[0], dtype=np.float32)[:, None]
     height = camera.altitude_m - (rows - cy) / f * z
     surface = (height > cfg.min_height_m) & (height < cfg.max_height_m) & (z < cfg.max_range_m)
-    nearest = np.where(surface, z, np.inf).min(axis=0)
-    cols = np.flatnonzero(np.isfinite(nearest))
-    x = nearest[cols].astype(np.float64)
-    y = -(cols - cx) / f * x  # image right is the UAV's right (−y)
-    return np.stack([x, y], axis=1)
+    nearest = np.where(surface, z, np.inf).min(axis=0).astype(np.float64)
+    lateral = -(np.arange(z.shape[1]) - cx) / f  # image right is the UAV's right (−y)
+    return nearest, lateral
 
 
 def thicken(points: np.ndarray, depth_m: float, step_m: float = 0.2) -> np.ndarray:

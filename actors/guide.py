@@ -1,0 +1,320 @@
+"""A map-guided goal (`oda eval --guide`): a memory of where the surfaces are, and a
+planned route that points the policy round what lies between it and the goal.
+
+The policy sees four frames and a goal vector; the shield adds three frames of memory.
+Neither remembers a barrier once it is out of view, so on scene-horizontal the UAV sweeps
+back and forth along the barrier's face, or returns to the recess it has just left, until
+its 200 steps run out. The thesis's temporary goal (actors.escape) turns it aside for a
+while, but to a side it guesses. This module keeps the memory instead, and turns it into
+a goal the policy already knows how to fly to — the thesis's temporary goal, chosen from a
+map rather than at 60–90° off the goal line:
+
+- **Pose**, from what the policy itself gets: the heading is the sum of the yaw rates
+  issued (the env flies the exact unicycle arc, `actors.geometry`), the position follows
+  from the goal vector (the goal stands still: position = goal − d·(cos, sin)(heading + θ)).
+  The map's frame is the UAV's frame at the start of the flight.
+- **Map**: an occupancy grid (`cell_m` cells) round the start and the goal. Each frame's
+  nearest surface in every image column (the shield's height band, `column_surfaces`)
+  marks its cell as hit; the cells its ray crossed before it, and the whole ray up to
+  `max_range_m` where it met nothing, as passed. A cell is occupied while its hits
+  outweigh its passes (`hit_score`, `pass_score`, clipped to [`min_score`, `max_score`]),
+  so a surface learned depth put where there is none is erased once looked through.
+- **Route**: A* over the grid from the UAV's cell to the goal's, 8-connected. Cells within
+  `blocked_m` of an occupied one (the env's 0.5 m collision distance) are impassable;
+  within `near_m` they cost `near_cost` more per metre. Cells never seen are free: the
+  route is the shortest one the map does not rule out (the optimism of planning in unknown
+  terrain, as D* Lite does), and it changes as the UAV sees more. A route is kept while it
+  stays passable and the UAV stays within `off_route_m` of it; else it is planned again.
+- **Goal**: while the straight line to the goal crosses no impassable cell, the policy
+  gets the real goal vector, unchanged. Otherwise it gets a virtual goal: the bearing of
+  the furthest route cell within `lookahead_m` (along the route) that the UAV sees in a
+  straight line, at the route's remaining length.
+
+Flown inside the shield (the guide plans; the shield keeps each step safe), beside the
+bare and the shielded policy on the same seeds. Not part of the thesis's method.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from actors.camera import CameraConfig
+from actors.env import DT_S, YAW_RATES
+from actors.policies import Obs, Policy
+from actors.shield import ShieldConfig, column_surfaces
+
+MAX_GOAL_DISTANCE_M = math.hypot(30.0, 15.0)  # the env's bound on d (its goal Box)
+_SQRT2 = math.sqrt(2.0)
+_MOVES = ((-1, 0, 1.0), (1, 0, 1.0), (0, -1, 1.0), (0, 1, 1.0),
+          (-1, -1, _SQRT2), (-1, 1, _SQRT2), (1, -1, _SQRT2), (1, 1, _SQRT2))  # fmt: skip
+
+
+@dataclass(frozen=True)
+class GuideConfig:
+    """The map's extent and evidence, the route's costs, the virtual goal's reach."""
+
+    cell_m: float = 0.25
+    """Grid resolution (the grid's corridors are 1.9 m wide: 7 cells)."""
+    margin_m: float = 10.0
+    """The map reaches this far beyond the box round the start and the goal."""
+    max_range_m: float = 6.0
+    """Surfaces and free space are mapped up to this distance (learned depth's error
+    grows with distance, docs/DEPTH.md)."""
+    hit_score: int = 2
+    """Added to a cell where a frame saw a surface."""
+    pass_score: int = 1
+    """Taken from a cell a ray passed through."""
+    min_score: int = -3
+    max_score: int = 6
+    blocked_m: float = 0.5
+    """Cells this near an occupied one are impassable (table 4.2's collision distance)."""
+    near_m: float = 1.0
+    """Cells this near an occupied one cost `near_cost` more per metre."""
+    near_cost: float = 2.0
+    lookahead_m: float = 3.0
+    """The virtual goal's bearing: the furthest route cell within this, in sight."""
+    off_route_m: float = 1.0
+    """Plan again when the UAV is further than this from its route."""
+
+
+def dilate(mask: np.ndarray, radius_cells: float) -> np.ndarray:
+    """Every cell within `radius_cells` (centre to centre) of a True cell."""
+    r = math.floor(radius_cells)
+    h, w = mask.shape
+    padded = np.pad(mask, r)
+    out = np.zeros_like(mask)
+    for di in range(-r, r + 1):
+        for dj in range(-r, r + 1):
+            if di * di + dj * dj <= radius_cells * radius_cells:
+                out |= padded[r + di : r + di + h, r + dj : r + dj + w]
+    return out
+
+
+def astar(cost: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) -> list | None:
+    """Cheapest 8-connected path of cells from start to goal (both included); a move costs
+    its length (1 or √2) times the cost of the cell it enters, inf = impassable. None when
+    the goal cannot be reached."""
+    h, w = cost.shape
+    gi, gj = goal
+    best = {start: 0.0}
+    parent: dict[tuple[int, int], tuple[int, int] | None] = {start: None}
+    heap = [(0.0, 0.0, start)]
+    closed: set[tuple[int, int]] = set()
+    while heap:
+        _, g, cell = heapq.heappop(heap)
+        if cell == goal:
+            path = []
+            while cell is not None:
+                path.append(cell)
+                cell = parent[cell]
+            return path[::-1]
+        if cell in closed:
+            continue
+        closed.add(cell)
+        i, j = cell
+        for di, dj, length in _MOVES:
+            ni, nj = i + di, j + dj
+            if not (0 <= ni < h and 0 <= nj < w):
+                continue
+            c = cost[ni, nj]
+            if c == math.inf:
+                continue
+            ng = g + length * c
+            nxt = (ni, nj)
+            if ng < best.get(nxt, math.inf):
+                best[nxt], parent[nxt] = ng, cell
+                a, b = abs(ni - gi), abs(nj - gj)
+                octile = max(a, b) + (_SQRT2 - 1.0) * min(a, b)  # admissible: costs ≥ 1
+                heapq.heappush(heap, (ng + octile, ng, nxt))
+    return None
+
+
+class OccupancyMap:
+    """A score per cell over a rectangle of the flight's frame (see the module docstring)."""
+
+    def __init__(self, lo: np.ndarray, hi: np.ndarray, cfg: GuideConfig) -> None:
+        self.cfg = cfg
+        self.origin = np.asarray(lo, dtype=np.float64)
+        shape = np.ceil((np.asarray(hi) - self.origin) / cfg.cell_m).astype(int) + 1
+        self.score = np.zeros(tuple(shape), dtype=np.int16)  # [x cells, y cells]
+
+    def cell(self, xy) -> tuple[int, int]:
+        """The cell holding a point (clamped to the map)."""
+        ij = np.floor((np.asarray(xy, dtype=np.float64) - self.origin) / self.cfg.cell_m)
+        ij = np.clip(ij, 0, np.asarray(self.score.shape) - 1).astype(int)
+        return int(ij[0]), int(ij[1])
+
+    def centre(self, cell) -> np.ndarray:
+        return self.origin + (np.asarray(cell, dtype=np.float64) + 0.5) * self.cfg.cell_m
+
+    def _cells(self, xy: np.ndarray) -> np.ndarray:
+        """[N, 2] points → flat indices of the cells inside the map."""
+        ij = np.floor((xy - self.origin) / self.cfg.cell_m).astype(np.int64)
+        inside = np.all((ij >= 0) & (ij < np.asarray(self.score.shape)), axis=1)
+        return np.ravel_multi_index(ij[inside].T, self.score.shape)
+
+    def observe(self, pose, nearest: np.ndarray, lateral: np.ndarray) -> None:
+        """One frame's column surfaces (`column_surfaces`), seen from pose (x, y, yaw)."""
+        cfg = self.cfg
+        x, y, yaw = pose
+        seen = nearest * np.sqrt(1.0 + lateral**2)  # along each ray, in the floor plane
+        heading = yaw + np.arctan(lateral)
+        hit = seen < cfg.max_range_m
+        reach = np.where(hit, seen - cfg.cell_m, cfg.max_range_m)
+        steps = np.arange(cfg.cell_m, cfg.max_range_m, cfg.cell_m / 2)  # [S]
+        along = np.where(steps[None, :] < reach[:, None], steps[None, :], np.nan)  # [W, S]
+        ok = np.isfinite(along)
+        passed = np.stack(
+            [
+                x + (along * np.cos(heading)[:, None])[ok],
+                y + (along * np.sin(heading)[:, None])[ok],
+            ],
+            axis=1,
+        )
+        surfaces = np.stack(
+            [x + seen[hit] * np.cos(heading[hit]), y + seen[hit] * np.sin(heading[hit])], axis=1
+        )
+        hit_cells = np.unique(self._cells(surfaces))
+        pass_cells = np.setdiff1d(self._cells(passed), hit_cells)
+        flat = self.score.reshape(-1)
+        flat[pass_cells] -= cfg.pass_score
+        flat[hit_cells] += cfg.hit_score
+        np.clip(self.score, cfg.min_score, cfg.max_score, out=self.score)
+
+    @property
+    def occupied(self) -> np.ndarray:
+        return self.score > 0
+
+    def costs(self, free_at=None) -> np.ndarray:
+        """Per cell: inf (impassable), 1 + near_cost (near a surface) or 1; `free_at`: a
+        point round which nothing is impassable (the UAV's own position)."""
+        cfg = self.cfg
+        occupied = self.occupied
+        blocked = dilate(occupied, cfg.blocked_m / cfg.cell_m)
+        if free_at is not None:
+            i, j = self.cell(free_at)
+            r = math.ceil(cfg.blocked_m / cfg.cell_m)
+            blocked[max(i - r, 0) : i + r + 1, max(j - r, 0) : j + r + 1] = False
+        cost = np.where(dilate(occupied, cfg.near_m / cfg.cell_m), 1.0 + cfg.near_cost, 1.0)
+        cost[blocked] = np.inf
+        return cost
+
+    def in_sight(self, cost: np.ndarray, a, b) -> bool:
+        """Whether the straight segment a → b crosses no impassable cell."""
+        a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+        n = max(2, int(np.hypot(*(b - a)) / (self.cfg.cell_m / 2)) + 1)
+        pts = a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)
+        ij = np.floor((pts - self.origin) / self.cfg.cell_m).astype(int)
+        inside = np.all((ij >= 0) & (ij < np.asarray(cost.shape)), axis=1)
+        return bool(np.all(np.isfinite(cost[ij[inside, 0], ij[inside, 1]])))
+
+
+class GuidedPolicy:
+    """A Policy that flies `policy` towards a map-guided goal (see the module docstring).
+
+    Call `reset` at the start of a flight and `act` once per step. Counts per flight:
+    `guided` decisions that got a virtual goal, `plans` routes planned. `pose`: where it
+    puts the UAV at the latest decision, in the frame of the flight's first pose."""
+
+    def __init__(
+        self,
+        policy: Policy,
+        cfg: GuideConfig = GuideConfig(),
+        band: ShieldConfig | None = None,
+        camera: CameraConfig | None = None,
+    ) -> None:
+        self.policy = policy
+        self.cfg, self.camera = cfg, camera
+        self.band = band or ShieldConfig()  # which pixels are surfaces: the shield's band
+        self.name = f"{policy.name} + guide"
+        self.map: OccupancyMap | None = None
+        self.route: list[np.ndarray] = []  # cell centres, from near the UAV to the goal
+        self.guided = self.plans = 0
+        self.pose = (0.0, 0.0, 0.0)
+        self._yaw = 0.0
+        self._goal = np.zeros(2)
+
+    @property
+    def overrides(self) -> int:
+        return getattr(self.policy, "overrides", 0)  # the shield's, when it is inside
+
+    def reset(self, seed: int) -> None:
+        self.policy.reset(seed)
+        self.map, self.route = None, []
+        self.guided = self.plans = 0
+        self.pose = (0.0, 0.0, 0.0)
+        self._yaw = 0.0
+
+    def q_values(self, batch: list[Obs]) -> np.ndarray | None:
+        return self.policy.q_values(batch)
+
+    def act(self, obs: Obs) -> int:
+        d, theta = float(obs["goal"][2]), float(obs["goal"][3])
+        if self.map is None:  # the first decision: the map's frame is this pose
+            self._goal = np.array([d * math.cos(theta), d * math.sin(theta)])
+            lo = np.minimum(self._goal, 0.0) - self.cfg.margin_m
+            hi = np.maximum(self._goal, 0.0) + self.cfg.margin_m
+            self.map = OccupancyMap(lo, hi, self.cfg)
+        bearing = self._yaw + theta
+        xy = self._goal - d * np.array([math.cos(bearing), math.sin(bearing)])
+        self.pose = (float(xy[0]), float(xy[1]), self._yaw)
+        self.map.observe((xy[0], xy[1], self._yaw), *column_surfaces(
+            np.asarray(obs["depth"])[-1], self.band, self.camera
+        ))  # fmt: skip
+        target = self._target(xy)
+        acting = obs
+        if target is not None:
+            self.guided += 1
+            acting = {**obs, "goal": self._goal_vector(obs, xy, *target)}
+        action = self.policy.act(acting)
+        self._yaw = math.remainder(self._yaw + YAW_RATES[action] * DT_S, math.tau)
+        return action
+
+    def _target(self, xy: np.ndarray) -> tuple[np.ndarray, float] | None:
+        """(virtual goal point, remaining route length), or None to fly at the real goal."""
+        cost = self.map.costs(free_at=xy)
+        if self.map.in_sight(cost, xy, self._goal):
+            self.route = []
+            return None
+        if not self._route_holds(cost, xy):
+            cells = astar(cost, self.map.cell(xy), self.map.cell(self._goal))
+            self.plans += 1
+            if cells is None:  # the map rules every route out: trust the policy
+                self.route = []
+                return None
+            self.route = [self.map.centre(c) for c in cells[1:]] or [self._goal]
+        route = np.asarray(self.route)
+        seg = np.hypot(*np.diff(np.vstack([xy, route]), axis=0).T)
+        along = np.cumsum(seg)
+        pick = 0
+        for k in range(len(route)):
+            if along[k] > self.cfg.lookahead_m:
+                break
+            if self.map.in_sight(cost, xy, route[k]):
+                pick = k
+        remaining = float(np.hypot(*(route[pick] - xy))) + float(along[-1] - along[pick])
+        return route[pick], remaining
+
+    def _route_holds(self, cost: np.ndarray, xy: np.ndarray) -> bool:
+        """Drop the route cells already passed; whether the rest is still worth flying."""
+        if not self.route:
+            return False
+        route = np.asarray(self.route)
+        gaps = np.hypot(*(route - xy).T)
+        k = int(np.argmin(gaps))
+        if gaps[k] > self.cfg.off_route_m:
+            return False
+        self.route = self.route[k:]
+        ij = [self.map.cell(p) for p in self.route]
+        return all(math.isfinite(cost[i, j]) for i, j in ij)
+
+    def _goal_vector(self, obs: Obs, xy: np.ndarray, point: np.ndarray, dist: float):
+        bearing = math.atan2(point[1] - xy[1], point[0] - xy[0])
+        theta = math.remainder(bearing - self._yaw, math.tau)
+        goal = np.asarray(obs["goal"], dtype=np.float32).copy()
+        goal[2], goal[3] = min(dist, MAX_GOAL_DISTANCE_M), theta
+        return goal

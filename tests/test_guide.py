@@ -1,0 +1,187 @@
+"""The map-guided goal (actors/guide.py): grid geometry and A* on hand-computed numbers,
+the map's evidence, the pose it keeps, and real flights in the real env."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from actors.env import UavNavEnv
+from actors.evaluate import fly
+from actors.guide import GuideConfig, GuidedPolicy, OccupancyMap, astar, dilate
+from actors.shield import ShieldedPolicy
+from common.cli import app
+
+SQ2 = math.sqrt(2.0)
+
+
+class TowardGoal:
+    """Turns as hard as it may towards the goal vector's bearing; no action values."""
+
+    name = "toward"
+
+    def __init__(self) -> None:
+        self.goals: list[np.ndarray] = []
+
+    def reset(self, seed: int) -> None:
+        self.goals.clear()
+
+    def q_values(self, batch):
+        return None
+
+    def act(self, obs) -> int:
+        self.goals.append(np.asarray(obs["goal"]).copy())
+        theta = float(obs["goal"][3])
+        return int(np.clip(np.round(theta / (math.pi / 8)), -2, 2)) + 2
+
+
+def test_dilate_grows_a_cell_by_a_disc_of_centre_distances():
+    mask = np.zeros((7, 7), bool)
+    mask[3, 3] = True
+    assert dilate(mask, 1.0).sum() == 5  # the cell and its four edge neighbours
+    assert dilate(mask, 1.5).sum() == 9  # corners at √2 ≈ 1.41 join
+    assert dilate(mask, 2.0).sum() == 13  # (±2, 0) and (0, ±2) too
+    assert not dilate(mask, 2.0)[1, 2]  # √5 > 2
+
+
+def test_astar_goes_round_a_wall_through_its_gap_at_the_cheapest_cost():
+    cost = np.ones((5, 5))
+    cost[2, :4] = np.inf  # a wall across row 2, open at column 4
+    path = astar(cost, (0, 0), (4, 0))
+    assert path[0] == (0, 0) and path[-1] == (4, 0)
+    assert (2, 4) in path and all(np.isfinite(cost[c]) for c in path)
+    steps = [math.hypot(a[0] - b[0], a[1] - b[1]) for a, b in itertools.pairwise(path)]
+    # to the gap (2, 4): 2 diagonals and 2 straight moves, and the same on to (4, 0)
+    assert sum(steps) == pytest.approx(4 * SQ2 + 4)
+    cost[2, 4] = np.inf
+    assert astar(cost, (0, 0), (4, 0)) is None  # sealed off
+
+
+def test_astar_pays_the_cost_of_the_cells_it_enters():
+    cost = np.ones((3, 5))
+    cost[1, 1:4] = 10.0  # the straight line is dear; the detour through row 0 is not
+    path = astar(cost, (1, 0), (1, 4))
+    assert all(c[0] != 1 for c in path[1:-1])
+    total = sum(math.hypot(a[0] - b[0], a[1] - b[1]) * cost[b] for a, b in itertools.pairwise(path))
+    assert total == pytest.approx(2 * SQ2 + 2)  # up, two along, down
+
+
+def test_a_frame_marks_its_surface_and_clears_the_ray_before_it():
+    cfg = GuideConfig(cell_m=0.25, max_range_m=6.0)
+    m = OccupancyMap(np.array([-1.0, -1.0]), np.array([7.0, 4.0]), cfg)
+    # two image columns: a surface 2 m straight ahead, and one ray that meets nothing
+    nearest, lateral = np.array([2.0, np.inf]), np.array([0.0, 0.5])
+    m.observe((0.0, 0.0, 0.0), nearest, lateral)
+    assert m.score[m.cell((2.0, 0.0))] == cfg.hit_score
+    assert m.score[m.cell((1.0, 0.0))] == -cfg.pass_score  # passed on the way there
+    assert m.score[m.cell((2.6, 0.0))] == 0  # behind the surface: unknown
+    far = 4.0 / math.sqrt(1.25) * np.array([1.0, 0.5])  # 4 m along the empty ray
+    assert m.score[m.cell(far)] == -cfg.pass_score
+    assert m.occupied.sum() == 1
+
+
+def test_a_surface_seen_through_often_enough_is_erased():
+    cfg = GuideConfig()
+    m = OccupancyMap(np.array([-1.0, -1.0]), np.array([7.0, 1.0]), cfg)
+    m.observe((0.0, 0.0, 0.0), np.array([2.0]), np.array([0.0]))
+    assert m.occupied[m.cell((2.0, 0.0))]
+    m.observe((0.0, 0.0, 0.0), np.array([3.0]), np.array([0.0]))  # it was not there
+    assert m.occupied[m.cell((2.0, 0.0))]  # 2 − 1: one look through is not enough
+    m.observe((0.0, 0.0, 0.0), np.array([3.0]), np.array([0.0]))
+    assert not m.occupied[m.cell((2.0, 0.0))]
+    assert m.score[m.cell((3.0, 0.0))] == 2 * cfg.hit_score
+
+
+def test_costs_block_near_surfaces_but_never_round_the_uav():
+    cfg = GuideConfig(cell_m=0.25, blocked_m=0.5, near_m=1.0, near_cost=2.0)
+    m = OccupancyMap(np.array([0.0, 0.0]), np.array([4.0, 4.0]), cfg)
+    m.score[m.cell((2.1, 2.1))] = 1
+    cost = m.costs()
+    assert cost[m.cell((2.1, 2.1))] == math.inf
+    assert cost[m.cell((2.1 + 0.5, 2.1))] == math.inf  # two cells away: still within 0.5 m
+    assert cost[m.cell((2.1 + 0.75, 2.1))] == 3.0  # within 1 m: near
+    assert cost[m.cell((2.1 + 1.25, 2.1))] == 1.0
+    assert np.isfinite(m.costs(free_at=(2.1, 2.1))[m.cell((2.1, 2.1))])
+
+
+def wall_scene(tmp_path) -> str:
+    """A wall across the arena at x = 9, open only for y > 4, with a recess in front of
+    it round the start–goal line: a greedy flight goes in and cannot turn round."""
+    doc = {
+        "start": [2.0, 0.0, 0.0],
+        "goal": [14.0, 0.0],
+        "columns": [],
+        "walls": [[9.0, -7.5, 9.0, 4.0], [6.0, -2.0, 9.0, -2.0], [6.0, 2.0, 9.0, 2.0]],
+    }
+    path = tmp_path / "recess.json"
+    path.write_text(json.dumps(doc))
+    return str(path)
+
+
+def test_the_guide_leads_round_a_barrier_the_shield_alone_circles_in_front_of(tmp_path):
+    env = UavNavEnv(scene_file=wall_scene(tmp_path), randomize_appearance=False, max_steps=120)
+    try:
+        shielded = fly(env, ShieldedPolicy(TowardGoal()), seed=0)
+        guided_policy = GuidedPolicy(ShieldedPolicy(TowardGoal()))
+        guided = fly(env, guided_policy, seed=0)
+    finally:
+        env.close()
+    assert shielded.event == "timeout"  # in and out of the recess until the steps run out
+    assert guided.event == "goal"
+    assert guided.steps < 60  # round the open end (≈ 26 m), not a search of the arena
+    assert guided_policy.guided > 0 and guided_policy.plans > 0
+    assert guided.xy[:, 1].max() > 4.0  # it went through the opening
+
+
+def test_the_guide_keeps_the_true_pose_and_leaves_a_clear_line_alone(tmp_path):
+    doc = {"start": [3.0, -1.0, 0.3], "goal": [20.0, 2.0], "columns": [[8.0, 4.0, 0.4]]}
+    path = tmp_path / "open.json"
+    path.write_text(json.dumps(doc))
+    env = UavNavEnv(scene_file=str(path), randomize_appearance=False, max_steps=80)
+    inner = TowardGoal()
+    guided = GuidedPolicy(inner)
+    errors = []
+    try:
+        guided.reset(0)
+        obs, info = env.reset(seed=0)
+        x0, y0, yaw0 = doc["start"]
+        for _ in range(30):
+            action = guided.act(obs)
+            gx, gy, gyaw = guided.pose
+            truth = info["pose"]  # the pose the decision was made at
+            wx = x0 + gx * math.cos(yaw0) - gy * math.sin(yaw0)
+            wy = y0 + gx * math.sin(yaw0) + gy * math.cos(yaw0)
+            errors.append(
+                max(
+                    abs(wx - truth[0]),
+                    abs(wy - truth[1]),
+                    abs(math.remainder(gyaw + yaw0 - truth[2], math.tau)),
+                )
+            )
+            np.testing.assert_array_equal(inner.goals[-1], obs["goal"])  # the real goal
+            obs, _, terminated, truncated, info = env.step(action)
+            if terminated or truncated:
+                break
+    finally:
+        env.close()
+    assert max(errors) < 1e-3
+    assert guided.guided == 0 and guided.plans == 0  # nothing ever lay on the line
+
+
+def test_oda_eval_guide_flies_bare_and_guided_and_refuses_the_escape_beside_it(tmp_path):
+    out = tmp_path / "ev"
+    args = ["eval", "apf", "--no-baselines", "--guide", "--flights", "2", "--max-steps", "6"]
+    result = CliRunner().invoke(app, [*args, "--scenes", "horizontal", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    doc = json.loads((out / "results.json").read_text())
+    assert [r["policy"] for r in doc["rows"]] == ["apf", "apf + shield + guide"]
+    assert doc["meta"]["sources"]["apf + shield + guide"] == "apf"
+    assert "--guide" in doc["meta"]["command"]
+    both = CliRunner().invoke(app, [*args, "--escape", "--out", str(out)])
+    assert both.exit_code != 0
+    assert "--guide and --escape" in both.output
