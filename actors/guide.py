@@ -12,9 +12,13 @@ map rather than at 60–90° off the goal line:
 - **Pose**, from what the policy itself gets: the heading is the sum of the yaw rates
   issued (the env flies the exact unicycle arc, `actors.geometry`), the position follows
   from the goal vector (the goal stands still: position = goal − d·(cos, sin)(heading + θ)).
-  The map's frame is the UAV's frame at the start of the flight.
-- **Map**: an occupancy grid (`cell_m` cells) round the start and the goal. Each frame's
-  nearest surface in every image column (the shield's height band, `column_surfaces`)
+  The map's frame has the start at its origin and the goal on its x axis.
+- **Map**: an occupancy grid (`cell_m` cells) over the flight's corridor: `corridor_m`
+  either side of the start–goal line, `overshoot_m` past its ends — the airspace a flight
+  plan is granted, and what keeps a route from leading out of the arena through space
+  never seen (the scenes' arenas are 15 m wide round that line). Each frame's
+  nearest surface in every image column (the shield's height band, `column_surfaces`,
+  with the blends learned depth draws at a silhouette's edge moved onto its near side)
   marks its cell as hit; the cells its ray crossed before it, and the whole ray up to
   `max_range_m` where it met nothing, as passed. A cell is occupied while its hits
   outweigh its passes (`hit_score`, `pass_score`, clipped to [`min_score`, `max_score`]),
@@ -59,8 +63,17 @@ class GuideConfig:
 
     cell_m: float = 0.25
     """Grid resolution (the grid's corridors are 1.9 m wide: 7 cells)."""
-    margin_m: float = 10.0
-    """The map reaches this far beyond the box round the start and the goal."""
+    corridor_m: float = 7.0
+    """The map, and so every route, reaches this far either side of the start–goal line..."""
+    overshoot_m: float = 2.0
+    """...and this far behind the start and beyond the goal."""
+    edge_px: int = 2
+    """At a depth edge learned depth blends the near surface into the far one, and the blend
+    would map as a streak of surface behind every column's silhouette: a column whose
+    surface lies between the nearest and the furthest within this many columns either side
+    is moved onto the nearest (`deblend`)..."""
+    edge_tol: float = 0.15
+    """...when it is more than this ratio from both."""
     max_range_m: float = 6.0
     """Surfaces and free space are mapped up to this distance (learned depth's error
     grows with distance, docs/DEPTH.md)."""
@@ -92,6 +105,19 @@ def dilate(mask: np.ndarray, radius_cells: float) -> np.ndarray:
             if di * di + dj * dj <= radius_cells * radius_cells:
                 out |= padded[r + di : r + di + h, r + dj : r + dj + w]
     return out
+
+
+def deblend(nearest: np.ndarray, px: int, tol: float) -> np.ndarray:
+    """[W] per-column distances with the blends at depth edges moved onto the near side: a
+    column whose distance lies between the nearest and the furthest within `px` columns
+    either side (by more than the ratio 1 + `tol` from each) takes the nearest."""
+    if px <= 0:
+        return nearest
+    padded = np.pad(nearest, px, mode="edge")
+    windows = np.lib.stride_tricks.sliding_window_view(padded, 2 * px + 1)
+    lo, hi = windows.min(axis=1), windows.max(axis=1)
+    blend = (nearest > lo * (1 + tol)) & (nearest < hi / (1 + tol))
+    return np.where(blend, lo, nearest)
 
 
 def astar(cost: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) -> list | None:
@@ -218,7 +244,8 @@ class GuidedPolicy:
 
     Call `reset` at the start of a flight and `act` once per step. Counts per flight:
     `guided` decisions that got a virtual goal, `plans` routes planned. `pose`: where it
-    puts the UAV at the latest decision, in the frame of the flight's first pose."""
+    puts the UAV at the latest decision, in the map's frame (start at the origin, goal on
+    the x axis)."""
 
     def __init__(
         self,
@@ -254,17 +281,20 @@ class GuidedPolicy:
 
     def act(self, obs: Obs) -> int:
         d, theta = float(obs["goal"][2]), float(obs["goal"][3])
-        if self.map is None:  # the first decision: the map's frame is this pose
-            self._goal = np.array([d * math.cos(theta), d * math.sin(theta)])
-            lo = np.minimum(self._goal, 0.0) - self.cfg.margin_m
-            hi = np.maximum(self._goal, 0.0) + self.cfg.margin_m
+        if self.map is None:  # the first decision: the start, and the goal on the x axis
+            self._goal, self._yaw = np.array([d, 0.0]), -theta
+            lo = np.array([-self.cfg.overshoot_m, -self.cfg.corridor_m])
+            hi = np.array([d + self.cfg.overshoot_m, self.cfg.corridor_m])
             self.map = OccupancyMap(lo, hi, self.cfg)
         bearing = self._yaw + theta
         xy = self._goal - d * np.array([math.cos(bearing), math.sin(bearing)])
         self.pose = (float(xy[0]), float(xy[1]), self._yaw)
-        self.map.observe((xy[0], xy[1], self._yaw), *column_surfaces(
-            np.asarray(obs["depth"])[-1], self.band, self.camera
-        ))  # fmt: skip
+        nearest, lateral = column_surfaces(np.asarray(obs["depth"])[-1], self.band, self.camera)
+        self.map.observe(
+            (xy[0], xy[1], self._yaw),
+            deblend(nearest, self.cfg.edge_px, self.cfg.edge_tol),
+            lateral,
+        )
         target = self._target(xy)
         acting = obs
         if target is not None:

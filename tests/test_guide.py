@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 
 from actors.env import UavNavEnv
 from actors.evaluate import fly
-from actors.guide import GuideConfig, GuidedPolicy, OccupancyMap, astar, dilate
+from actors.guide import GuideConfig, GuidedPolicy, OccupancyMap, astar, deblend, dilate
 from actors.shield import ShieldedPolicy
 from common.cli import app
 
@@ -47,6 +47,17 @@ def test_dilate_grows_a_cell_by_a_disc_of_centre_distances():
     assert dilate(mask, 1.5).sum() == 9  # corners at √2 ≈ 1.41 join
     assert dilate(mask, 2.0).sum() == 13  # (±2, 0) and (0, ±2) too
     assert not dilate(mask, 2.0)[1, 2]  # √5 > 2
+
+
+def test_deblend_moves_an_edge_blend_onto_the_near_surface_and_keeps_the_rest():
+    inf = math.inf
+    nearest = np.array([5.0, 5.0, 3.2, 2.0, 2.0, inf, inf, inf, 4.0])
+    np.testing.assert_array_equal(
+        deblend(nearest, 1, 0.15), [5.0, 5.0, 2.0, 2.0, 2.0, inf, inf, inf, 4.0]
+    )  # 3.2 m between a column at 2 m and a wall at 5 m was neither
+    np.testing.assert_array_equal(deblend(nearest, 0, 0.15), nearest)
+    ramp = np.array([2.0, 2.1, 2.2, 2.3, 2.4])  # a wall seen at a slant: no edge
+    np.testing.assert_array_equal(deblend(ramp, 1, 0.15), ramp)
 
 
 def test_astar_goes_round_a_wall_through_its_gap_at_the_cheapest_cost():
@@ -149,18 +160,19 @@ def test_the_guide_keeps_the_true_pose_and_leaves_a_clear_line_alone(tmp_path):
     try:
         guided.reset(0)
         obs, info = env.reset(seed=0)
-        x0, y0, yaw0 = doc["start"]
+        x0, y0, _ = doc["start"]
+        line = math.atan2(2.0 - y0, 20.0 - x0)  # the map's x axis: start → goal
         for _ in range(30):
             action = guided.act(obs)
             gx, gy, gyaw = guided.pose
             truth = info["pose"]  # the pose the decision was made at
-            wx = x0 + gx * math.cos(yaw0) - gy * math.sin(yaw0)
-            wy = y0 + gx * math.sin(yaw0) + gy * math.cos(yaw0)
+            wx = x0 + gx * math.cos(line) - gy * math.sin(line)
+            wy = y0 + gx * math.sin(line) + gy * math.cos(line)
             errors.append(
                 max(
                     abs(wx - truth[0]),
                     abs(wy - truth[1]),
-                    abs(math.remainder(gyaw + yaw0 - truth[2], math.tau)),
+                    abs(math.remainder(gyaw + line - truth[2], math.tau)),
                 )
             )
             np.testing.assert_array_equal(inner.goals[-1], obs["goal"])  # the real goal
