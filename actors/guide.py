@@ -24,13 +24,16 @@ map rather than at 60–90° off the goal line:
   outweigh its passes (`hit_score`, `pass_score`, clipped to [`min_score`, `max_score`]),
   so a surface learned depth put where there is none is erased once looked through.
 - **Route**: A* over the grid from the UAV's cell to the goal's, 8-connected. Cells within
-  `blocked_m` of an occupied one (the env's 0.5 m collision distance) are impassable;
+  `blocked_m` of an occupied one are impassable (less than the env's 0.5 m collision
+  distance: a route only gives a direction, the shield keeps the margin);
   within `near_m` they cost `near_cost` more per metre. Cells never seen are free: the
   route is the shortest one the map does not rule out (the optimism of planning in unknown
   terrain, as D* Lite does), and it changes as the UAV sees more. A route is kept while it
   stays passable and the UAV stays within `off_route_m` of it; else it is planned again.
-- **Goal**: while the straight line to the goal crosses no impassable cell, the policy
-  gets the real goal vector, unchanged. Otherwise it gets a virtual goal: the bearing of
+- **Goal**: while the straight line to the goal crosses no impassable cell, or the
+  route is less than `detour_m` longer than it (a column on the line, which the policy
+  goes round itself), the policy gets the real goal vector, unchanged. Otherwise it gets
+  a virtual goal: the bearing of
   the furthest route cell within `lookahead_m` (along the route) that the UAV sees in a
   straight line, at the route's remaining length.
 
@@ -83,11 +86,16 @@ class GuideConfig:
     """Taken from a cell a ray passed through."""
     min_score: int = -3
     max_score: int = 6
-    blocked_m: float = 0.5
-    """Cells this near an occupied one are impassable (table 4.2's collision distance)."""
+    blocked_m: float = 0.35
+    """Cells this near an occupied one are impassable. With 0.5 m, the collision distance,
+    the grid's 1.9 m corridors closed on maps from learned depth (routes then led round
+    the whole grid); the barrier's 0.3 m gaps stay closed with 0.35."""
     near_m: float = 1.0
     """Cells this near an occupied one cost `near_cost` more per metre."""
     near_cost: float = 2.0
+    detour_m: float = 1.0
+    """The guide takes over only while the route is this much longer than the straight
+    line: a column on the line is the policy's to go round, a barrier is not."""
     lookahead_m: float = 3.0
     """The virtual goal's bearing: the furthest route cell within this, in sight."""
     off_route_m: float = 1.0
@@ -231,12 +239,20 @@ class OccupancyMap:
 
     def in_sight(self, cost: np.ndarray, a, b) -> bool:
         """Whether the straight segment a → b crosses no impassable cell."""
+        return self.first_blocked(cost, a, b) is None
+
+    def first_blocked(self, cost: np.ndarray, a, b) -> float | None:
+        """How far along the straight segment a → b its first impassable cell lies (None:
+        there is none; cells outside the map do not count)."""
         a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-        n = max(2, int(np.hypot(*(b - a)) / (self.cfg.cell_m / 2)) + 1)
-        pts = a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)
-        ij = np.floor((pts - self.origin) / self.cfg.cell_m).astype(int)
+        length = float(np.hypot(*(b - a)))
+        n = max(2, int(length / (self.cfg.cell_m / 2)) + 1)
+        t = np.linspace(0.0, 1.0, n)
+        ij = np.floor((a + t[:, None] * (b - a) - self.origin) / self.cfg.cell_m).astype(int)
         inside = np.all((ij >= 0) & (ij < np.asarray(cost.shape)), axis=1)
-        return bool(np.all(np.isfinite(cost[ij[inside, 0], ij[inside, 1]])))
+        blocked = np.zeros(n, dtype=bool)
+        blocked[inside] = ~np.isfinite(cost[ij[inside, 0], ij[inside, 1]])
+        return float(t[np.argmax(blocked)] * length) if blocked.any() else None
 
 
 class GuidedPolicy:
@@ -326,6 +342,8 @@ class GuidedPolicy:
                 break
             if self.map.in_sight(cost, xy, route[k]):
                 pick = k
+        if along[-1] - np.hypot(*(self._goal - xy)) < self.cfg.detour_m:
+            return None  # the way round is short: the policy's (the route is kept)
         remaining = float(np.hypot(*(route[pick] - xy))) + float(along[-1] - along[pick])
         return route[pick], remaining
 
