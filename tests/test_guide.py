@@ -197,3 +197,16 @@ def test_oda_eval_guide_flies_bare_and_guided_and_refuses_the_escape_beside_it(t
     both = CliRunner().invoke(app, [*args, "--escape", "--out", str(out)])
     assert both.exit_code != 0
     assert "--guide and --escape" in both.output
+
+
+def test_with_shield_and_guide_each_policy_flies_bare_shielded_then_guided():
+    from actors.eval_campaign import _variants
+
+    a, b = TowardGoal(), TowardGoal()
+    b.name = "other"
+    names = [p.name for p in _variants([a, b], shield=True, guide=True)]
+    assert names == [
+        "toward", "toward + shield", "toward + shield + guide",
+        "other", "other + shield", "other + shield + guide",
+    ]  # fmt: skip
+    assert [p.name for p in _variants([a], shield=False, guide=False)] == ["toward"]
