@@ -22,20 +22,19 @@ map rather than at 60–90° off the goal line:
   marks its cell as hit; the cells its ray crossed before it, and the whole ray up to
   `max_range_m` where it met nothing, as passed. A cell is occupied while its hits
   outweigh its passes (`hit_score`, `pass_score`, clipped to [`min_score`, `max_score`]),
-  so a surface learned depth put where there is none is erased once looked through.
+  so a surface learned depth put where there is none is erased once looked through twice.
 - **Route**: A* over the grid from the UAV's cell to the goal's, 8-connected. Cells within
   `blocked_m` of an occupied one are impassable (less than the env's 0.5 m collision
-  distance: a route only gives a direction, the shield keeps the margin);
-  within `near_m` they cost `near_cost` more per metre. Cells never seen are free: the
-  route is the shortest one the map does not rule out (the optimism of planning in unknown
+  distance: a route only gives a direction, the shield keeps the margin); within
+  `near_m` they cost `near_cost` more per metre. Cells never seen are free: the route is
+  the shortest one the map does not rule out (the optimism of planning in unknown
   terrain, as D* Lite does), and it changes as the UAV sees more. A route is kept while it
   stays passable and the UAV stays within `off_route_m` of it; else it is planned again.
-- **Goal**: while the straight line to the goal crosses no impassable cell, or the
-  route is less than `detour_m` longer than it (a column on the line, which the policy
-  goes round itself), the policy gets the real goal vector, unchanged. Otherwise it gets
-  a virtual goal: the bearing of
-  the furthest route cell within `lookahead_m` (along the route) that the UAV sees in a
-  straight line, at the route's remaining length.
+- **Goal**: while the straight line to the goal crosses no impassable cell, or the route
+  is less than `detour_m` longer than that line (a column on it, which the policy goes
+  round itself), the policy gets the real goal vector, unchanged. Otherwise it gets a
+  virtual goal: the bearing of the furthest route cell within `lookahead_m` (along the
+  route) that the UAV sees in a straight line, at the route's remaining length.
 
 Flown inside the shield (the guide plans; the shield keeps each step safe), beside the
 bare and the shielded policy on the same seeds. Not part of the thesis's method.
@@ -50,11 +49,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from actors.camera import CameraConfig
-from actors.env import DT_S, YAW_RATES
+from actors.env import DT_S, MAX_GOAL_DISTANCE_M, YAW_RATES
 from actors.policies import Obs, Policy
 from actors.shield import ShieldConfig, column_surfaces
 
-MAX_GOAL_DISTANCE_M = math.hypot(30.0, 15.0)  # the env's bound on d (its goal Box)
 _SQRT2 = math.sqrt(2.0)
 _MOVES = ((-1, 0, 1.0), (1, 0, 1.0), (0, -1, 1.0), (0, 1, 1.0),
           (-1, -1, _SQRT2), (-1, 1, _SQRT2), (1, -1, _SQRT2), (1, 1, _SQRT2))  # fmt: skip
@@ -238,21 +236,14 @@ class OccupancyMap:
         return cost
 
     def in_sight(self, cost: np.ndarray, a, b) -> bool:
-        """Whether the straight segment a → b crosses no impassable cell."""
-        return self.first_blocked(cost, a, b) is None
-
-    def first_blocked(self, cost: np.ndarray, a, b) -> float | None:
-        """How far along the straight segment a → b its first impassable cell lies (None:
-        there is none; cells outside the map do not count)."""
+        """Whether the straight segment a → b crosses no impassable cell (cells outside the
+        map do not count)."""
         a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-        length = float(np.hypot(*(b - a)))
-        n = max(2, int(length / (self.cfg.cell_m / 2)) + 1)
-        t = np.linspace(0.0, 1.0, n)
-        ij = np.floor((a + t[:, None] * (b - a) - self.origin) / self.cfg.cell_m).astype(int)
+        n = max(2, int(np.hypot(*(b - a)) / (self.cfg.cell_m / 2)) + 1)
+        pts = a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)
+        ij = np.floor((pts - self.origin) / self.cfg.cell_m).astype(int)
         inside = np.all((ij >= 0) & (ij < np.asarray(cost.shape)), axis=1)
-        blocked = np.zeros(n, dtype=bool)
-        blocked[inside] = ~np.isfinite(cost[ij[inside, 0], ij[inside, 1]])
-        return float(t[np.argmax(blocked)] * length) if blocked.any() else None
+        return bool(np.all(np.isfinite(cost[ij[inside, 0], ij[inside, 1]])))
 
 
 class GuidedPolicy:
@@ -334,16 +325,15 @@ class GuidedPolicy:
                 return None
             self.route = [self.map.centre(c) for c in cells[1:]] or [self._goal]
         route = np.asarray(self.route)
-        seg = np.hypot(*np.diff(np.vstack([xy, route]), axis=0).T)
-        along = np.cumsum(seg)
+        along = np.cumsum(np.hypot(*np.diff(np.vstack([xy, route]), axis=0).T))
+        if along[-1] - np.hypot(*(self._goal - xy)) < self.cfg.detour_m:
+            return None  # the way round is short: the policy's (the route is kept)
         pick = 0
         for k in range(len(route)):
             if along[k] > self.cfg.lookahead_m:
                 break
             if self.map.in_sight(cost, xy, route[k]):
                 pick = k
-        if along[-1] - np.hypot(*(self._goal - xy)) < self.cfg.detour_m:
-            return None  # the way round is short: the policy's (the route is kept)
         remaining = float(np.hypot(*(route[pick] - xy))) + float(along[-1] - along[pick])
         return route[pick], remaining
 
