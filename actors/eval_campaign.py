@@ -37,7 +37,7 @@ class CampaignRequest:
     mode: str | None = None
     escape_readings: tuple[str, ...] = ("goal-line",)
     shield: bool = False  # fly every policy bare and inside the depth shield
-    guide: bool = False  # and inside the shield with the map-guided goal (actors.guide)
+    guide: bool = False  # and guided by a map, inside the shield (actors.guide)
     seed_base: int = EVAL_SEED_BASE  # flight i flies seed_base + i
 
 
@@ -145,8 +145,8 @@ def run_campaign(req: CampaignRequest, show_progress: bool = True) -> list[CellR
 
 
 def _variants(policies: Sequence[Policy], shield: bool, guide: bool) -> list[Policy]:
-    """Each policy bare, then inside the shield (`shield`), then inside the shield with the
-    map-guided goal (`guide`): side by side in the tables, on the same seeds."""
+    """Each policy bare, then inside the shield (`shield`), then guided by the map inside
+    the shield (`guide`): side by side in the tables, on the same seeds."""
     from actors.guide import GuidedPolicy
     from actors.shield import ShieldedPolicy
 
@@ -156,7 +156,7 @@ def _variants(policies: Sequence[Policy], shield: bool, guide: bool) -> list[Pol
         if shield:
             flown.append(ShieldedPolicy(p))
         if guide:
-            flown.append(GuidedPolicy(ShieldedPolicy(p)))
+            flown.append(ShieldedPolicy(GuidedPolicy(p)))
     return flown
 
 

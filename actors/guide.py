@@ -10,7 +10,7 @@ a goal the policy already knows how to fly to — the thesis's temporary goal, c
 map rather than at 60–90° off the goal line:
 
 - **Pose**, from what the policy itself gets: the heading is the sum of the yaw rates
-  issued (the env flies the exact unicycle arc, `actors.geometry`), the position follows
+  flown (the goal vector's ω; the env flies the exact unicycle arc), the position follows
   from the goal vector (the goal stands still: position = goal − d·(cos, sin)(heading + θ)).
   The map's frame has the start at its origin and the goal on its x axis.
 - **Map**: an occupancy grid (`cell_m` cells) over the flight's corridor: `corridor_m`
@@ -34,10 +34,15 @@ map rather than at 60–90° off the goal line:
   is less than `detour_m` longer than that line (a column on it, which the policy goes
   round itself), the policy gets the real goal vector, unchanged. Otherwise it gets a
   virtual goal: the bearing of the furthest route cell within `lookahead_m` (along the
-  route) that the UAV sees in a straight line, at the route's remaining length.
+  route) that the UAV sees in a straight line (at most `max_bearing_rad` round), at the
+  route's remaining length.
 
-Flown inside the shield (the guide plans; the shield keeps each step safe), beside the
-bare and the shielded policy on the same seeds. Not part of the thesis's method.
+- **Steering**: where the virtual goal lies more than `steer_beyond_rad` round and the
+  policy does not turn towards it, the guide turns for it.
+
+Flown inside the shield (the guide plans, the shield keeps each step safe and ranks the
+safe actions by the policy's values for the virtual goal), beside the bare and the
+shielded policy on the same seeds. Not part of the thesis's method.
 """
 
 from __future__ import annotations
@@ -96,6 +101,13 @@ class GuideConfig:
     line: a column on the line is the policy's to go round, a barrier is not."""
     lookahead_m: float = 3.0
     """The virtual goal's bearing: the furthest route cell within this, in sight."""
+    max_bearing_rad: float = math.pi / 2
+    """A virtual goal further round than this is shown at this bearing, on its side: the
+    policies turn hard for a goal abeam, but some fly straight on for one dead astern."""
+    steer_beyond_rad: float = math.pi / 3
+    """While the virtual goal lies further round than this and the policy does not turn
+    towards it, the guide turns for it (full rate): along a wall, a policy may fly straight
+    on whatever the goal's bearing (Double DQN by the side wall of scene-horizontal)."""
     off_route_m: float = 1.0
     """Plan again when the UAV is further than this from its route."""
 
@@ -247,12 +259,14 @@ class OccupancyMap:
 
 
 class GuidedPolicy:
-    """A Policy that flies `policy` towards a map-guided goal (see the module docstring).
+    """A Policy that flies `policy` towards a map-guided goal (see the module docstring);
+    fly it inside the shield, `ShieldedPolicy(GuidedPolicy(policy))`, which checks what it
+    asks for.
 
     Call `reset` at the start of a flight and `act` once per step. Counts per flight:
-    `guided` decisions that got a virtual goal, `plans` routes planned. `pose`: where it
-    puts the UAV at the latest decision, in the map's frame (start at the origin, goal on
-    the x axis)."""
+    `guided` decisions that got a virtual goal, `steered` those where the guide turned
+    for the policy, `plans` routes planned. `pose`: where it puts the UAV at the latest
+    decision, in the map's frame (start at the origin, goal on the x axis)."""
 
     def __init__(
         self,
@@ -267,32 +281,34 @@ class GuidedPolicy:
         self.name = f"{policy.name} + guide"
         self.map: OccupancyMap | None = None
         self.route: list[np.ndarray] = []  # cell centres, from near the UAV to the goal
-        self.guided = self.plans = 0
+        self.guided = self.steered = self.plans = 0
         self.pose = (0.0, 0.0, 0.0)
         self._yaw = 0.0
         self._goal = np.zeros(2)
-
-    @property
-    def overrides(self) -> int:
-        return getattr(self.policy, "overrides", 0)  # the shield's, when it is inside
+        self._virtual: np.ndarray | None = None  # this decision's goal vector, if virtual
 
     def reset(self, seed: int) -> None:
         self.policy.reset(seed)
-        self.map, self.route = None, []
-        self.guided = self.plans = 0
+        self.map, self.route, self._virtual = None, [], None
+        self.guided = self.steered = self.plans = 0
         self.pose = (0.0, 0.0, 0.0)
         self._yaw = 0.0
 
     def q_values(self, batch: list[Obs]) -> np.ndarray | None:
+        """The policy's values for the goal it is flying to: the virtual one while guided."""
+        if self._virtual is not None:
+            batch = [{**o, "goal": self._virtual} for o in batch]
         return self.policy.q_values(batch)
 
     def act(self, obs: Obs) -> int:
-        d, theta = float(obs["goal"][2]), float(obs["goal"][3])
+        omega, d, theta = (float(v) for v in np.asarray(obs["goal"])[1:4])
         if self.map is None:  # the first decision: the start, and the goal on the x axis
             self._goal, self._yaw = np.array([d, 0.0]), -theta
             lo = np.array([-self.cfg.overshoot_m, -self.cfg.corridor_m])
             hi = np.array([d + self.cfg.overshoot_m, self.cfg.corridor_m])
             self.map = OccupancyMap(lo, hi, self.cfg)
+        else:  # ω is the yaw rate of the step just flown, whoever chose it
+            self._yaw = math.remainder(self._yaw + omega * DT_S, math.tau)
         bearing = self._yaw + theta
         xy = self._goal - d * np.array([math.cos(bearing), math.sin(bearing)])
         self.pose = (float(xy[0]), float(xy[1]), self._yaw)
@@ -303,12 +319,16 @@ class GuidedPolicy:
             lateral,
         )
         target = self._target(xy)
-        acting = obs
-        if target is not None:
-            self.guided += 1
-            acting = {**obs, "goal": self._goal_vector(obs, xy, *target)}
-        action = self.policy.act(acting)
-        self._yaw = math.remainder(self._yaw + YAW_RATES[action] * DT_S, math.tau)
+        if target is None:
+            self._virtual = None
+            return self.policy.act(obs)
+        self.guided += 1
+        self._virtual = self._goal_vector(obs, xy, *target)
+        action = self.policy.act({**obs, "goal": self._virtual})
+        turn = float(self._virtual[3])
+        if abs(turn) > self.cfg.steer_beyond_rad and YAW_RATES[action] * turn <= 0:
+            self.steered += 1  # the route turns far round and the policy will not follow
+            action = int(np.argmax(YAW_RATES)) if turn > 0 else int(np.argmin(YAW_RATES))
         return action
 
     def _target(self, xy: np.ndarray) -> tuple[np.ndarray, float] | None:
@@ -353,6 +373,7 @@ class GuidedPolicy:
     def _goal_vector(self, obs: Obs, xy: np.ndarray, point: np.ndarray, dist: float):
         bearing = math.atan2(point[1] - xy[1], point[0] - xy[0])
         theta = math.remainder(bearing - self._yaw, math.tau)
+        theta = max(-self.cfg.max_bearing_rad, min(self.cfg.max_bearing_rad, theta))
         goal = np.asarray(obs["goal"], dtype=np.float32).copy()
         goal[2], goal[3] = min(dist, MAX_GOAL_DISTANCE_M), theta
         return goal

@@ -138,8 +138,8 @@ def test_the_guide_leads_round_a_barrier_the_shield_alone_circles_in_front_of(tm
     env = UavNavEnv(scene_file=wall_scene(tmp_path), randomize_appearance=False, max_steps=120)
     try:
         shielded = fly(env, ShieldedPolicy(TowardGoal()), seed=0)
-        guided_policy = GuidedPolicy(ShieldedPolicy(TowardGoal()))
-        guided = fly(env, guided_policy, seed=0)
+        guided_policy = GuidedPolicy(TowardGoal())
+        guided = fly(env, ShieldedPolicy(guided_policy), seed=0)
     finally:
         env.close()
     assert shielded.event == "timeout"  # in and out of the recess until the steps run out
@@ -191,8 +191,8 @@ def test_oda_eval_guide_flies_bare_and_guided_and_refuses_the_escape_beside_it(t
     result = CliRunner().invoke(app, [*args, "--scenes", "horizontal", "--out", str(out)])
     assert result.exit_code == 0, result.output
     doc = json.loads((out / "results.json").read_text())
-    assert [r["policy"] for r in doc["rows"]] == ["apf", "apf + shield + guide"]
-    assert doc["meta"]["sources"]["apf + shield + guide"] == "apf"
+    assert [r["policy"] for r in doc["rows"]] == ["apf", "apf + guide + shield"]
+    assert doc["meta"]["sources"]["apf + guide + shield"] == "apf"
     assert "--guide" in doc["meta"]["command"]
     both = CliRunner().invoke(app, [*args, "--escape", "--out", str(out)])
     assert both.exit_code != 0
@@ -206,7 +206,7 @@ def test_with_shield_and_guide_each_policy_flies_bare_shielded_then_guided():
     b.name = "other"
     names = [p.name for p in _variants([a, b], shield=True, guide=True)]
     assert names == [
-        "toward", "toward + shield", "toward + shield + guide",
-        "other", "other + shield", "other + shield + guide",
+        "toward", "toward + shield", "toward + guide + shield",
+        "other", "other + shield", "other + guide + shield",
     ]  # fmt: skip
     assert [p.name for p in _variants([a], shield=False, guide=False)] == ["toward"]
