@@ -55,7 +55,7 @@ def main() -> None:
 
     torch.set_num_threads(1)
     net = load_qnet_policy(ROOT / "docs" / "policies" / "dueling-gt.safetensors")
-    variants = {"shielded": ShieldedPolicy(net), "guided": GuidedPolicy(ShieldedPolicy(net))}
+    variants = {"shielded": ShieldedPolicy(net), "guided": ShieldedPolicy(GuidedPolicy(net))}
     env = make_eval_env("horizontal", EvalConfig(max_steps=200))
     times: dict[str, list[float]] = {name: [] for name in variants}
     events: dict[str, list[str]] = {name: [] for name in variants}
