@@ -114,10 +114,10 @@ def eval_command(
         bool,
         typer.Option(
             "--guide",
-            help="Also fly every policy inside the shield with a map-guided goal "
-            "(actors/guide.py: a map of the surfaces seen so far, and a planned route whose "
-            "next leg replaces the goal vector while a surface lies on the line to the "
-            "goal). Not part of the thesis; cannot be combined with --escape.",
+            help="Also fly every policy guided by a map, inside the shield (actors/guide.py: "
+            "a map of the surfaces seen so far, and a planned route whose next leg replaces "
+            "the goal vector while the way round what lies on the line to the goal is long). "
+            "Not part of the thesis; cannot be combined with --escape.",
         ),
     ] = False,
     seed_base: Annotated[
