@@ -55,6 +55,7 @@ import numpy as np
 
 from actors.camera import CameraConfig
 from actors.env import DT_S, MAX_GOAL_DISTANCE_M, YAW_RATES
+from actors.evaluate import goal_vector
 from actors.policies import Obs, Policy
 from actors.shield import ShieldConfig, column_surfaces
 
@@ -371,9 +372,9 @@ class GuidedPolicy:
         return all(math.isfinite(cost[i, j]) for i, j in ij)
 
     def _goal_vector(self, obs: Obs, xy: np.ndarray, point: np.ndarray, dist: float):
-        bearing = math.atan2(point[1] - xy[1], point[0] - xy[0])
-        theta = math.remainder(bearing - self._yaw, math.tau)
-        theta = max(-self.cfg.max_bearing_rad, min(self.cfg.max_bearing_rad, theta))
-        goal = np.asarray(obs["goal"], dtype=np.float32).copy()
-        goal[2], goal[3] = min(dist, MAX_GOAL_DISTANCE_M), theta
+        """The goal vector [v, ω, d, θ] for `point`, d the route's length `dist`."""
+        v, omega = (float(g) for g in np.asarray(obs["goal"])[:2])
+        goal = goal_vector(v, omega, (xy[0], xy[1], self._yaw), point)
+        limit = self.cfg.max_bearing_rad
+        goal[2], goal[3] = min(dist, MAX_GOAL_DISTANCE_M), np.clip(goal[3], -limit, limit)
         return goal
