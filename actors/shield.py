@@ -30,6 +30,13 @@ service) and the goal vector [v, ω, d, θ] — plus the actions it issued:
   with learned depth (the 2400-step model) they let errors pile up (Double DQN: 0
   against 7 of 20). Only points
   within reach of a path or a way out are looked at, one per 5 cm cell.
+- **Side memory.** Three frames are 1.5 m of flight; in scene-crowded's 1.9 m corridors
+  a column the UAV passed leaves the view and, three steps later, the memory, while it
+  is still beside the UAV — and the next turn meets it. So frames up to
+  `side_memory_frames` old are carried too, but only their points now outside the
+  camera's field of view: what the camera sees again its newest frame tells better, so
+  errors cannot pile up in view. With learned depth (DQN, 30 tuning flights) 6 frames
+  took scene-crowded from 17 to 25 goals and scene-horizontal from 27 to 30.
 - **Look-ahead.** Every sequence of `horizon_steps` actions is flown from the current
   pose (5 cm samples, as the env checks collisions). An action's *margin* is the clearance
   of its best continuation: the largest, over the sequences that start with it, of the
@@ -81,6 +88,9 @@ class ShieldConfig:
     """Steps of look-ahead (3: 125 sequences, up to 1.5 m of flight)."""
     memory_frames: int = 3
     """Earlier frames whose points are carried along (the stack's other three)."""
+    side_memory_frames: int = 6
+    """Frames whose points are carried along while they are out of the camera's view
+    (≤ memory_frames: no side memory)."""
     min_height_m: float = 0.5
     """Pixels lower than this above the floor are not looked at (floor)."""
     max_height_m: float = 1.0
@@ -138,6 +148,15 @@ def thicken(points: np.ndarray, depth_m: float, step_m: float = 0.2) -> np.ndarr
     ray = points / np.linalg.norm(points, axis=1, keepdims=True)
     extra = np.arange(1, round(depth_m / step_m) + 1) * step_m
     return np.concatenate([points, *(points + e * ray for e in extra)])
+
+
+def out_of_view(points: np.ndarray, camera: CameraConfig | None = None) -> np.ndarray:
+    """[N] bool: the points (UAV frame) outside the camera's horizontal field of view."""
+    camera = camera or CameraConfig()
+    k = intrinsics(camera)
+    half_width = camera.width / 2 / k[0, 0]  # tan of half the horizontal FOV
+    x, y = points[:, 0], points[:, 1]
+    return (x <= 0) | (np.abs(y) > half_width * x)
 
 
 def move_points(points: np.ndarray, omega: float) -> np.ndarray:
@@ -312,14 +331,22 @@ class ShieldedPolicy:
     def act(self, obs: Obs) -> int:
         cfg = self.shield.cfg
         newest = thicken(surface_points(np.asarray(obs["depth"])[-1], cfg), cfg.thickness_m)
-        points = self.shield.nearby(np.concatenate([newest, *self._memory]))
+        points = self.shield.nearby(np.concatenate([newest, *self.remembered()]))
         wanted = self.policy.act(obs)
         action = self._choose(obs, wanted, points)
         self.overrides += int(action != wanted)
         omega = YAW_RATES[action]
-        kept = [newest, *self._memory][: cfg.memory_frames]
+        kept = [newest, *self._memory][: max(cfg.memory_frames, cfg.side_memory_frames)]
         self._memory = [move_points(p, omega) for p in kept]
         return action
+
+    def remembered(self) -> list[np.ndarray]:
+        """Earlier frames' points, in the current frame: all of the last `memory_frames`,
+        and of the frames before those (up to `side_memory_frames`) the points now out of
+        view — what the camera sees again, its newest frame tells better."""
+        cfg = self.shield.cfg
+        recent, older = self._memory[: cfg.memory_frames], self._memory[cfg.memory_frames :]
+        return recent + [p[out_of_view(p)] for p in older]
 
     def _choose(self, obs: Obs, wanted: int, points: np.ndarray) -> int:
         cfg = self.shield.cfg

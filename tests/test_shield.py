@@ -21,6 +21,7 @@ from actors.shield import (
     action_tree,
     leaf_poses,
     move_points,
+    out_of_view,
     surface_points,
     thicken,
     way_out_clearances,
@@ -284,3 +285,25 @@ def test_oda_eval_shield_flies_each_policy_bare_and_shielded_on_the_same_seeds(t
     seeds = [(f["policy"], f["seed"]) for f in doc["flights"]]
     assert seeds == [(p, 1_000_000_000 + i) for p in ("apf", "apf + shield") for i in range(2)]
     assert "| apf + shield |" in (out / "results.md").read_text()
+
+
+def test_side_memory_keeps_what_left_the_view_and_drops_what_is_back_in_it():
+    # frame 0 sees a point 3 m ahead at the left edge (image column 0) and one 5 m dead
+    # ahead; then four empty frames; five steps straight on, 2.5 m in all
+    depth = floor_only()
+    depth[:, 0] = np.minimum(depth[:, 0], 3.0)
+    depth[:, 80] = np.minimum(depth[:, 80], 5.0)
+    seen = surface_points(quantize(depth), ShieldConfig())
+    edge = seen[np.argmax(seen[:, 1])]  # ≈ (3.0, 2.31): bearing 37.6°, just in view
+    ahead = seen[np.argmin(np.abs(seen[:, 1]))]
+    assert not out_of_view(np.array([edge, ahead])).any()
+    for side, kept_edge in ((3, False), (6, True)):
+        shielded = ShieldedPolicy(Fixed(2), ShieldConfig(thickness_m=0.0, side_memory_frames=side))
+        shielded.reset(0)
+        for frame in [depth] + [floor_only()] * 4:
+            assert shielded.act(obs_of(frame)) == 2
+        old = np.concatenate(shielded.remembered()[3:] or [np.zeros((0, 2))])
+        # 2.5 m on, the edge point is at (0.5, 2.28): bearing 78°, out of view, remembered
+        # only with side memory; the point ahead, now 2.5 m ahead, is in view and dropped
+        assert (np.hypot(*(old - edge + [2.5, 0.0]).T).min(initial=9) < 1e-6) == kept_edge
+        assert np.hypot(*(old - ahead + [2.5, 0.0]).T).min(initial=9) > 1.0
