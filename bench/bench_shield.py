@@ -2,8 +2,9 @@
 
 Observations are recorded once from real flights of the env (simulator depth, scene-
 random, the shipped Dueling DQN weights), then the same observations are decided by the
-bare Q-network and by the shielded one, interleaved block by block so that load on this
-noisy machine falls on both alike; the figure to read is the ratio.
+bare Q-network, by the shielded one and by one shielded without side memory (points out
+of view from frames 4–6 back), interleaved block by block so that load on this noisy
+machine falls on all alike; the figures to read are the ratios.
 
     .venv/bin/python bench/bench_shield.py       # writes docs/bench_shield.json
 """
@@ -56,23 +57,27 @@ def main() -> None:
     import torch
 
     from actors.policies import load_qnet_policy
-    from actors.shield import ShieldedPolicy
+    from actors.shield import ShieldConfig, ShieldedPolicy
 
     torch.set_num_threads(1)
     observations = record(args.decisions)
     bare = load_qnet_policy(ROOT / "docs" / "policies" / "dueling-gt.safetensors")
     shielded = ShieldedPolicy(bare)
+    no_side = ShieldedPolicy(bare, ShieldConfig(side_memory_frames=0))
+    arms = {"bare": bare, "shielded": shielded, "no_side_memory": no_side}
     shielded.reset(0)
-    times: dict[str, list[float]] = {"bare": [], "shielded": []}
+    no_side.reset(0)
+    times: dict[str, list[float]] = {name: [] for name in arms}
     for start in range(0, len(observations), args.block):
         block = observations[start : start + args.block]
-        for name, policy in (("bare", bare), ("shielded", shielded)):
+        for name, policy in arms.items():
             t0 = time.process_time()
             for obs in block:
                 policy.act(obs)
             times[name].append((time.process_time() - t0) / len(block))
     bare_ms = 1000 * float(np.median(times["bare"]))
     shield_ms = 1000 * float(np.median(times["shielded"]))
+    no_side_ms = 1000 * float(np.median(times["no_side_memory"]))
     doc = {
         "command": "python bench/bench_shield.py",
         "machine": f"{os.cpu_count()} vCPU, torch threads 1, CPU",
@@ -82,6 +87,8 @@ def main() -> None:
         "shielded_ms_per_decision": shield_ms,
         "shield_overhead_ms": shield_ms - bare_ms,
         "ratio": shield_ms / bare_ms,
+        "no_side_memory_ms_per_decision": no_side_ms,
+        "side_memory_ratio": shield_ms / no_side_ms,
         "note": "CPU time per decision, median over blocks; the shield adds its look-ahead "
         "over 125 action sequences to one Q-network forward pass",
     }
