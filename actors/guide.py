@@ -3,9 +3,8 @@ planned route that points the policy round what lies between it and the goal.
 
 The policy sees four frames and a goal vector; the shield adds three frames of memory
 (six for what has left the view). Neither remembers a barrier for long once it is out of
-view, so on scene-horizontal the UAV sweeps
-back and forth along the barrier's face, or returns to the recess it has just left, until
-its 200 steps run out. The thesis's temporary goal (actors.escape) turns it aside for a
+view, so on scene-horizontal the UAV sweeps back and forth along the barrier's face, or
+returns to the recess it has just left, until its 200 steps run out. The thesis's temporary goal (actors.escape) turns it aside for a
 while, but to a side it guesses. This module keeps the memory instead, and turns it into
 a goal the policy already knows how to fly to — the thesis's temporary goal, chosen from a
 map rather than at 60–90° off the goal line:
