@@ -16,6 +16,7 @@ from actors.evaluate import fly
 from actors.guide import GuideConfig, GuidedPolicy, OccupancyMap, astar, deblend, dilate
 from actors.shield import ShieldedPolicy
 from common.cli import app
+from tests.eval_cli import eval_results
 
 SQ2 = math.sqrt(2.0)
 
@@ -187,14 +188,12 @@ def test_the_guide_keeps_the_true_pose_and_leaves_a_clear_line_alone(tmp_path):
 
 def test_oda_eval_guide_flies_bare_and_guided_and_refuses_the_escape_beside_it(tmp_path):
     out = tmp_path / "ev"
-    args = ["eval", "apf", "--no-baselines", "--guide", "--flights", "2", "--max-steps", "6"]
-    result = CliRunner().invoke(app, [*args, "--scenes", "horizontal", "--out", str(out)])
-    assert result.exit_code == 0, result.output
-    doc = json.loads((out / "results.json").read_text())
+    args = ["apf", "--no-baselines", "--guide", "--flights", "2", "--max-steps", "6"]
+    doc = eval_results(out, *args, "--scenes", "horizontal")
     assert [r["policy"] for r in doc["rows"]] == ["apf", "apf + guide + shield"]
     assert doc["meta"]["sources"]["apf + guide + shield"] == "apf"
     assert "--guide" in doc["meta"]["command"]
-    both = CliRunner().invoke(app, [*args, "--escape", "--out", str(out)])
+    both = CliRunner().invoke(app, ["eval", *args, "--escape", "--out", str(out)])
     assert both.exit_code != 0
     assert "--guide and --escape" in both.output
 

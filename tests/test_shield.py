@@ -9,7 +9,6 @@ import math
 import numpy as np
 import pytest
 import torch
-from typer.testing import CliRunner
 
 from actors.camera import CameraConfig, intrinsics
 from actors.env import UavNavEnv
@@ -26,8 +25,8 @@ from actors.shield import (
     thicken,
     way_out_clearances,
 )
-from common.cli import app
 from common.depth_codec import dequantize, quantize
+from tests.eval_cli import eval_results
 
 torch.set_num_threads(1)
 K = intrinsics(CameraConfig())
@@ -273,10 +272,10 @@ def test_the_shield_saves_a_straight_flight_from_the_column_on_its_line(tmp_path
 
 def test_oda_eval_shield_flies_each_policy_bare_and_shielded_on_the_same_seeds(tmp_path):
     out = tmp_path / "ev"
-    args = ["eval", "apf", "--no-baselines", "--shield", "--flights", "2", "--max-steps", "6"]
-    result = CliRunner().invoke(app, [*args, "--scenes", "random", "--out", str(out)])
-    assert result.exit_code == 0, result.output
-    doc = json.loads((out / "results.json").read_text())
+    doc = eval_results(
+        out, "apf", "--no-baselines", "--shield", "--flights", "2", "--max-steps", "6",
+        "--scenes", "random",
+    )  # fmt: skip
     assert [r["policy"] for r in doc["rows"]] == ["apf", "apf + shield"]
     assert doc["rows"][0]["overrides_per_flight"] == 0
     assert "--shield" in doc["meta"]["command"]
