@@ -25,20 +25,28 @@ map rather than at 60–90° off the goal line:
   so a surface learned depth put where there is none is erased once looked through twice.
 - **Route**: A* over the grid from the UAV's cell to the goal's, 8-connected. Cells within
   `blocked_m` of an occupied one are impassable (less than the env's 0.5 m collision
-  distance: a route only gives a direction, the shield keeps the margin); within
-  `near_m` they cost `near_cost` more per metre. Cells never seen are free: the route is
+  distance: a route only gives a direction, the shield keeps the margin). Nearer than
+  `near_m` to one, a cell costs up to `near_cost` more per metre, falling off linearly
+  with the distance (the inflation layer of a navigation costmap): routes keep to the
+  middle of a corridor and run into it straight on — the UAV, whose tightest turn is
+  0.64 m round, cannot turn from one of scene-crowded's 1.9 m corridors into a crossing
+  one with room to spare, so it must enter the right one aligned. Cells never seen are free: the route is
   the shortest one the map does not rule out (the optimism of planning in unknown
   terrain, as D* Lite does), and it changes as the UAV sees more. A route is kept while it
   stays passable and the UAV stays within `off_route_m` of it; else it is planned again.
-- **Goal**: while the straight line to the goal crosses no impassable cell, or the route
-  is less than `detour_m` longer than that line (a column on it, which the policy goes
-  round itself), the policy gets the real goal vector, unchanged. Otherwise it gets a
+- **Goal**: while the straight line to the goal crosses no impassable cell (or the route
+  is less than `detour_m` longer than that line, 0 by default), the policy gets the real
+  goal vector, unchanged. Otherwise it gets a
   virtual goal: the bearing of the furthest route cell within `lookahead_m` (along the
   route) that the UAV sees in a straight line (at most `max_bearing_rad` round), at the
   route's remaining length.
 
 - **Steering**: where the virtual goal lies more than `steer_beyond_rad` round and the
   policy does not turn towards it, the guide turns for it.
+- **Fence**: the airspace's two ends, `overshoot_m` behind the start and past the goal,
+  are open (no wall for the camera to see) and leaving there ends a flight out of bounds;
+  `fence_points` hands them to the shield, which keeps its clearance from them as from
+  any surface (a geofence).
 
 Flown inside the shield (the guide plans, the shield keeps each step safe and ranks the
 safe actions by the policy's values for the virtual goal), beside the bare and the
@@ -94,12 +102,18 @@ class GuideConfig:
     """Cells this near an occupied one are impassable. With 0.5 m, the collision distance,
     the grid's 1.9 m corridors closed on maps from learned depth (routes then led round
     the whole grid); the barrier's 0.3 m gaps stay closed with 0.35."""
-    near_m: float = 1.0
-    """Cells this near an occupied one cost `near_cost` more per metre."""
+    near_m: float = 1.25
+    """Cells nearer than this to an occupied one cost more per metre (half the grid's
+    2.5 m pitch: the middle of its corridors costs least)..."""
     near_cost: float = 2.0
-    detour_m: float = 1.0
+    """...up to this much more, next to it..."""
+    near_falloff: bool = True
+    """...falling off linearly to nothing at `near_m` (False: `near_cost` all the way)."""
+    detour_m: float = 0.0
     """The guide takes over only while the route is this much longer than the straight
-    line: a column on the line is the policy's to go round, a barrier is not."""
+    line. With 1 m, a column on the line was the policy's to go round, and in
+    scene-crowded, where a row of columns can stand on the line, its way round turned
+    it into a corridor across the grid and on to the side wall."""
     lookahead_m: float = 3.0
     """The virtual goal's bearing: the furthest route cell within this, in sight."""
     max_bearing_rad: float = math.pi / 2
@@ -111,6 +125,8 @@ class GuideConfig:
     on whatever the goal's bearing (Double DQN by the side wall of scene-horizontal)."""
     off_route_m: float = 1.0
     """Plan again when the UAV is further than this from its route."""
+    fence_ends: bool = True
+    """Hand the shield the airspace's two open ends (`fence_points`) as surfaces."""
 
 
 def dilate(mask: np.ndarray, radius_cells: float) -> np.ndarray:
@@ -235,8 +251,9 @@ class OccupancyMap:
         return self.score > 0
 
     def costs(self, free_at=None) -> np.ndarray:
-        """Per cell: inf (impassable), 1 + near_cost (near a surface) or 1; `free_at`: a
-        point round which nothing is impassable (the UAV's own position)."""
+        """Per cell, the cost of a metre through it: inf (impassable), more near a surface
+        (distances in whole cells, rounded up), else 1; `free_at`: a point round which
+        nothing is impassable (the UAV's own position)."""
         cfg = self.cfg
         occupied = self.occupied
         blocked = dilate(occupied, cfg.blocked_m / cfg.cell_m)
@@ -244,7 +261,13 @@ class OccupancyMap:
             i, j = self.cell(free_at)
             r = math.ceil(cfg.blocked_m / cfg.cell_m)
             blocked[max(i - r, 0) : i + r + 1, max(j - r, 0) : j + r + 1] = False
-        cost = np.where(dilate(occupied, cfg.near_m / cfg.cell_m), 1.0 + cfg.near_cost, 1.0)
+        if cfg.near_falloff:
+            dist = np.where(occupied, 0.0, np.inf)
+            for k in range(1, math.floor(cfg.near_m / cfg.cell_m) + 1):
+                dist[np.isinf(dist) & dilate(occupied, k)] = k * cfg.cell_m
+            cost = 1.0 + cfg.near_cost * np.clip(1.0 - dist / cfg.near_m, 0.0, 1.0)
+        else:
+            cost = np.where(dilate(occupied, cfg.near_m / cfg.cell_m), 1.0 + cfg.near_cost, 1.0)
         cost[blocked] = np.inf
         return cost
 
@@ -286,6 +309,7 @@ class GuidedPolicy:
         self.pose = (0.0, 0.0, 0.0)
         self._yaw = 0.0
         self._goal = np.zeros(2)
+        self._airspace = (np.zeros(2), np.zeros(2))  # the map's corners (lo, hi)
         self._virtual: np.ndarray | None = None  # this decision's goal vector, if virtual
 
     def reset(self, seed: int) -> None:
@@ -307,7 +331,7 @@ class GuidedPolicy:
             self._goal, self._yaw = np.array([d, 0.0]), -theta
             lo = np.array([-self.cfg.overshoot_m, -self.cfg.corridor_m])
             hi = np.array([d + self.cfg.overshoot_m, self.cfg.corridor_m])
-            self.map = OccupancyMap(lo, hi, self.cfg)
+            self.map, self._airspace = OccupancyMap(lo, hi, self.cfg), (lo, hi)
         else:  # ω is the yaw rate of the step just flown, whoever chose it
             self._yaw = math.remainder(self._yaw + omega * DT_S, math.tau)
         bearing = self._yaw + theta
@@ -331,6 +355,23 @@ class GuidedPolicy:
             self.steered += 1  # the route turns far round and the policy will not follow
             action = int(np.argmax(YAW_RATES)) if turn > 0 else int(np.argmin(YAW_RATES))
         return action
+
+    def fence_points(self, reach_m: float, spacing_m: float = 0.05) -> np.ndarray:
+        """The airspace's two ends — `overshoot_m` behind the start and past the goal, across
+        its whole width — within `reach_m` of the UAV, as [N, 2] points in its frame (x
+        forward, y left); [0, 2] before the first decision or with `fence_ends` off."""
+        if self.map is None or not self.cfg.fence_ends:
+            return np.zeros((0, 2))
+        lo, hi = self._airspace
+        across = np.arange(lo[1], hi[1] + spacing_m / 2, spacing_m)
+        ends = np.concatenate(
+            [np.stack([np.full_like(across, x), across], 1) for x in (lo[0], hi[0])]
+        )
+        x, y, yaw = self.pose
+        ends = ends[np.hypot(ends[:, 0] - x, ends[:, 1] - y) < reach_m]
+        c, s = math.cos(yaw), math.sin(yaw)
+        dx, dy = ends[:, 0] - x, ends[:, 1] - y
+        return np.stack([c * dx + s * dy, -s * dx + c * dy], axis=1)
 
     def _target(self, xy: np.ndarray) -> tuple[np.ndarray, float] | None:
         """(virtual goal point, remaining route length), or None to fly at the real goal."""

@@ -37,6 +37,9 @@ service) and the goal vector [v, ω, d, θ] — plus the actions it issued:
   camera's field of view: what the camera sees again its newest frame tells better, so
   errors cannot pile up in view. With learned depth (DQN, 30 tuning flights) 6 frames
   took scene-crowded from 17 to 25 goals and scene-horizontal from 27 to 30.
+- **Fence.** A policy that knows its airspace (the guide, `actors.guide`) hands over the
+  points of its open ends (`fence_points`) each step; they count as surfaces, though no
+  camera sees them, and are not remembered (they come anew from the pose).
 - **Look-ahead.** Every sequence of `horizon_steps` actions is flown from the current
   pose (5 cm samples, as the env checks collisions). An action's *margin* is the clearance
   of its best continuation: the largest, over the sequences that start with it, of the
@@ -56,7 +59,11 @@ service) and the goal vector [v, ω, d, θ] — plus the actions it issued:
   among the actions with a safe continuation that ends with a way out (or, when there
   are none, the actions with a safe margin): the policy's action when it is one of them;
   else the one it values most (max Q) or, for a policy without action values, the one
-  with the largest margin; when no action is safe, the one with the largest margin.
+  with the largest margin. When no action is safe, the same choice among the actions
+  that keep `fallback_clearances_m` (0.6 m: learned depth sets the grid's columns
+  0.1–0.2 m short, so in its 1.9 m corridors nothing may clear 0.75 m, and taking the
+  largest margin there, whatever the policy wants, turned the UAV away from the grid);
+  when none keeps even that, the one with the largest margin.
 
 The shield is not part of the thesis's method: `oda eval --shield` flies it beside each
 bare policy on the same seeds, so a table shows what each adds.
@@ -84,6 +91,9 @@ class ShieldConfig:
 
     clearance_m: float = CLEARANCE_M + 0.25
     """An action is safe when some continuation keeps further than this from every point."""
+    fallback_clearances_m: tuple[float, ...] = (0.6,)
+    """Where no action is safe, these clearances are tried in turn (the policy's choice
+    among the actions that keep one) before the action with the largest margin."""
     horizon_steps: int = 3
     """Steps of look-ahead (3: 125 sequences, up to 1.5 m of flight)."""
     memory_frames: int = 3
@@ -269,11 +279,11 @@ class Shield:
         none within the horizon)."""
         return self._goal_actions(self.clearances(points), np.asarray(goal_xy, float))
 
-    def with_way_out(self, points: np.ndarray) -> np.ndarray:
+    def with_way_out(self, points: np.ndarray, clearance_m: float | None = None) -> np.ndarray:
         """[A] bool: whether some continuation of the action is safe and ends with a way out
         (a full-turn circle clear by `clearance_m`, or a straight clear by
-        `straight_clearance_m`)."""
-        return self._with_way_out(self.clearances(points), points)
+        `straight_clearance_m`); `clearance_m`: the config's by default."""
+        return self._with_way_out(self.clearances(points), points, clearance_m)
 
     def assess(
         self, points: np.ndarray, goal_xy: np.ndarray
@@ -287,11 +297,14 @@ class Shield:
     def _margins(clear: list[np.ndarray]) -> np.ndarray:
         return clear[-1].reshape(N_ACTIONS, -1).max(axis=1)
 
-    def _with_way_out(self, clear: list[np.ndarray], points: np.ndarray) -> np.ndarray:
+    def _with_way_out(
+        self, clear: list[np.ndarray], points: np.ndarray, clearance_m: float | None = None
+    ) -> np.ndarray:
         cfg = self.cfg
+        clearance_m = cfg.clearance_m if clearance_m is None else clearance_m
         circle, straight = way_out_clearances(self.leaves, points, cfg.straight_m)
-        ways_out = (circle > cfg.clearance_m) | (straight > cfg.straight_clearance_m)
-        ok = (clear[-1] > cfg.clearance_m) & ways_out
+        ways_out = (circle > clearance_m) | (straight > cfg.straight_clearance_m)
+        ok = (clear[-1] > clearance_m) & ways_out
         return ok.reshape(N_ACTIONS, -1).any(axis=1)
 
     def _goal_actions(self, clear: list[np.ndarray], goal_xy: np.ndarray) -> list[int]:
@@ -331,8 +344,10 @@ class ShieldedPolicy:
     def act(self, obs: Obs) -> int:
         cfg = self.shield.cfg
         newest = thicken(surface_points(np.asarray(obs["depth"])[-1], cfg), cfg.thickness_m)
-        points = self.shield.nearby(np.concatenate([newest, *self.remembered()]))
         wanted = self.policy.act(obs)
+        fence = getattr(self.policy, "fence_points", None)  # a guide's airspace ends
+        fenced = [fence(self.shield.reach_m)] if fence is not None else []
+        points = self.shield.nearby(np.concatenate([newest, *self.remembered(), *fenced]))
         action = self._choose(obs, wanted, points)
         self.overrides += int(action != wanted)
         omega = YAW_RATES[action]
@@ -361,6 +376,13 @@ class ShieldedPolicy:
         safe = np.flatnonzero(margins > cfg.clearance_m)
         if cfg.way_out and way_out.any():
             safe = np.flatnonzero(way_out)
+        for clearance_m in cfg.fallback_clearances_m:
+            if len(safe):
+                break
+            safe = np.flatnonzero(margins > clearance_m)
+            if cfg.way_out and len(safe):
+                way_out = self.shield.with_way_out(points, clearance_m)
+                safe = np.flatnonzero(way_out) if way_out.any() else safe
         if wanted in safe:
             return wanted
         if len(safe) == 0:

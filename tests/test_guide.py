@@ -6,6 +6,7 @@ from __future__ import annotations
 import itertools
 import json
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -16,6 +17,7 @@ from actors.evaluate import fly
 from actors.guide import GuideConfig, GuidedPolicy, OccupancyMap, astar, deblend, dilate
 from actors.shield import ShieldedPolicy
 from common.cli import app
+from common.depth_codec import quantize
 from tests.eval_cli import eval_results
 
 SQ2 = math.sqrt(2.0)
@@ -39,6 +41,21 @@ class TowardGoal:
         self.goals.append(np.asarray(obs["goal"]).copy())
         theta = float(obs["goal"][3])
         return int(np.clip(np.round(theta / (math.pi / 8)), -2, 2)) + 2
+
+
+class Straight:
+    """Flies straight on whatever it sees; no action values."""
+
+    name = "straight"
+
+    def reset(self, seed: int) -> None:
+        pass
+
+    def q_values(self, batch):
+        return None
+
+    def act(self, obs) -> int:
+        return 2
 
 
 def test_dilate_grows_a_cell_by_a_disc_of_centre_distances():
@@ -116,9 +133,32 @@ def test_costs_block_near_surfaces_but_never_round_the_uav():
     cost = m.costs()
     assert cost[m.cell((2.1, 2.1))] == math.inf
     assert cost[m.cell((2.1 + 0.5, 2.1))] == math.inf  # two cells away: still within 0.5 m
-    assert cost[m.cell((2.1 + 0.75, 2.1))] == 3.0  # within 1 m: near
+    # near: 1 + 2·(1 − d/1 m) per metre, d in whole cells (diagonals rounded up)
+    assert cost[m.cell((2.1 + 0.75, 2.1))] == pytest.approx(1.5)
+    assert cost[m.cell((2.1 + 0.5, 2.1 + 0.5))] == pytest.approx(1.5)  # 2√2 cells → 3
+    assert cost[m.cell((2.1 + 1.0, 2.1))] == 1.0  # at near_m: nothing added
     assert cost[m.cell((2.1 + 1.25, 2.1))] == 1.0
     assert np.isfinite(m.costs(free_at=(2.1, 2.1))[m.cell((2.1, 2.1))])
+    stepped = OccupancyMap(m.origin, np.array([4.0, 4.0]), replace(cfg, near_falloff=False))
+    stepped.score[:] = m.score
+    assert stepped.costs()[m.cell((2.1 + 0.75, 2.1))] == 3.0  # the whole near band alike
+
+
+def test_routes_keep_to_the_middle_of_a_corridor_where_the_cost_falls_off():
+    # a corridor between two walls, 2.25 m apart centre to centre; start and goal off-centre
+    routes = {}
+    for falloff in (True, False):
+        m = OccupancyMap(
+            np.array([0.0, 0.0]), np.array([8.0, 2.5]), GuideConfig(near_falloff=falloff)
+        )
+        for x in np.arange(0.0, 8.0, 0.25):
+            m.score[m.cell((x, 0.1))] = m.score[m.cell((x, 2.4))] = 1  # cells j = 0 and 9
+        cells = astar(m.costs(), m.cell((0.5, 0.8)), m.cell((7.5, 0.8)))
+        routes[falloff] = {j for _, j in cells[2:-2]}
+        if falloff:  # 1.25 m falloff: 1 + 2·(1 − d/1.25) for d = 0.5, 0.75, 1.0 m
+            np.testing.assert_allclose(m.costs()[10, 2:8], [2.2, 1.8, 1.4, 1.4, 1.8, 2.2])
+    assert routes[True] == {4}  # into the cheapest cells, the corridor's middle
+    assert routes[False] == {3}  # the whole corridor costs alike: straight on, off-centre
 
 
 def wall_scene(tmp_path) -> str:
@@ -209,3 +249,46 @@ def test_with_shield_and_guide_each_policy_flies_bare_shielded_then_guided():
         "other", "other + shield", "other + guide + shield",
     ]  # fmt: skip
     assert [p.name for p in _variants([a], shield=False, guide=False)] == ["toward"]
+
+
+def test_the_fence_is_the_airspace_ends_in_the_uav_frame():
+    guided = GuidedPolicy(Straight())
+    guided.reset(0)
+    assert guided.fence_points(100.0).shape == (0, 2)  # no airspace before the first decision
+    sky = quantize(np.full((120, 160), 100.0, np.float32))
+    guided.act({"depth": np.stack([sky] * 4), "goal": np.array([0.5, 0, 10.0, 0], np.float32)})
+    # the airspace: x from 2 m behind the start to 2 m past the goal (−2…12), y within ±7
+    behind = guided.fence_points(3.0)  # from the start only the near end is within 3 m
+    np.testing.assert_allclose(behind[:, 0], -2.0)
+    assert len(behind) == 89  # y = −2.2 … 2.2 every 5 cm: √(3² − 2²) = 2.24
+    assert np.abs(behind[:, 1]).max() == pytest.approx(2.2)
+    guided.pose = (11.0, 0.0, math.pi / 2)  # 1 m short of the far end, heading for +y
+    ahead = guided.fence_points(1.5)  # |y| < √(1.5² − 1²) = 1.12: 45 points
+    assert len(ahead) == 45
+    np.testing.assert_allclose(ahead[:, 1], -1.0, atol=1e-12)  # 1 m to its right
+    assert ahead[:, 0].min() == pytest.approx(-1.1) and ahead[:, 0].max() == pytest.approx(1.1)
+    off = GuidedPolicy(Straight(), GuideConfig(fence_ends=False))
+    off.reset(0)
+    off.act({"depth": np.stack([sky] * 4), "goal": np.array([0.5, 0, 10.0, 0], np.float32)})
+    assert off.fence_points(100.0).shape == (0, 2)
+
+
+def test_the_shield_keeps_a_guided_flight_inside_the_airspace_ends(tmp_path):
+    # nothing in the way, the goal 2.5 m off the straight line: flying straight on misses it
+    doc = {"start": [2.0, 0.0, 0.0], "goal": [18.0, 2.5], "columns": []}
+    path = tmp_path / "open.json"
+    path.write_text(json.dumps(doc))
+    line = math.atan2(2.5, 16.0)
+    fence = math.hypot(16.0, 2.5) + GuideConfig().overshoot_m  # the far end, along the line
+    env = UavNavEnv(scene_file=str(path), randomize_appearance=False, max_steps=80)
+    try:
+        fenced = fly(env, ShieldedPolicy(GuidedPolicy(Straight())), seed=0)
+        unfenced = fly(
+            env, ShieldedPolicy(GuidedPolicy(Straight(), GuideConfig(fence_ends=False))), seed=0
+        )
+    finally:
+        env.close()
+    along = lambda xy: (xy[:, 0] - 2.0) * math.cos(line) + xy[:, 1] * math.sin(line)  # noqa: E731
+    assert unfenced.event == "out_of_bounds" and along(unfenced.xy).max() > fence
+    assert fenced.event != "out_of_bounds"
+    assert along(fenced.xy).max() < fence - 0.5  # turned back before the end, with room

@@ -306,3 +306,43 @@ def test_side_memory_keeps_what_left_the_view_and_drops_what_is_back_in_it():
         # only with side memory; the point ahead, now 2.5 m ahead, is in view and dropped
         assert (np.hypot(*(old - edge + [2.5, 0.0]).T).min(initial=9) < 1e-6) == kept_edge
         assert np.hypot(*(old - ahead + [2.5, 0.0]).T).min(initial=9) > 1.0
+
+
+class Fenced(Fixed):
+    """Fixed, with an airspace end 1.6 m ahead across the view (what a guide hands over)."""
+
+    def fence_points(self, reach_m: float) -> np.ndarray:
+        y = np.arange(-3.0, 3.0 + 1e-9, 0.05)
+        return np.stack([np.full_like(y, 1.6), y], axis=1)
+
+
+def test_the_shield_treats_the_policys_fence_as_a_surface():
+    # the camera sees only the floor: straight on is safe, but not through a fence at 1.6 m
+    # (straight, then two full turns, ends 1.14 m ahead: 0.46 m from it); the hard turns
+    # clear it by 0.96 m and end beside a clear full-turn circle
+    assert ShieldedPolicy(Fixed(2)).act(obs_of(floor_only())) == 2
+    fenced = ShieldedPolicy(Fenced(2))
+    assert fenced.act(obs_of(floor_only())) in (0, 4)
+    assert fenced.overrides == 1
+    assert fenced._memory[0].shape == (0, 2)  # the fence is handed over anew, not remembered
+
+
+def test_with_no_safe_action_the_policys_choice_among_the_next_clearance_wins():
+    # a corridor 0.65 m to the right and 0.9 m to the left of the UAV: nothing clears 0.75 m
+    along = np.arange(-1.0, 5.0, 0.05)
+    points = np.concatenate(
+        [
+            np.stack([along, np.full_like(along, 0.9)], 1),
+            np.stack([along, np.full_like(along, -0.65)], 1),
+        ]
+    )
+    obs = obs_of(floor_only())
+    legacy = ShieldedPolicy(Fixed(2), ShieldConfig(fallback_clearances_m=()))
+    margins = legacy.shield.margins(points)
+    assert margins.max() < 0.75 and margins[2] == pytest.approx(0.65)  # straight on: 0.65 m
+    assert int(np.argmax(margins)) == 3  # a mild left edges it, by a millimetre
+    assert legacy._choose(obs, 2, points) == 3  # the largest margin, whatever the policy
+    tiered = ShieldedPolicy(Fixed(2))  # 0.6 m next: straight and the mild left keep it
+    assert tiered._choose(obs, 2, points) == 2  # the policy's own choice
+    # a hard left (0.53 m) is not among them: the one of them the policy values most
+    assert ShieldedPolicy(Fixed(4, [0, 0, 5.0, 1.0, 9.0]))._choose(obs, 4, points) == 2
