@@ -30,9 +30,9 @@ map rather than at 60–90° off the goal line:
   with the distance (the inflation layer of a navigation costmap): routes keep to the
   middle of a corridor and run into it straight on — the UAV, whose tightest turn is
   0.64 m round, cannot turn from one of scene-crowded's 1.9 m corridors into a crossing
-  one with room to spare, so it must enter the right one aligned. Cells never seen are free: the route is
-  the shortest one the map does not rule out (the optimism of planning in unknown
-  terrain, as D* Lite does), and it changes as the UAV sees more. A route is kept while it
+  one with room to spare, so it must enter the right one aligned. Cells never seen are
+  free: the route is the shortest one the map does not rule out (the optimism of
+  planning in unknown terrain, as D* Lite does), and it changes as the UAV sees more. A route is kept while it
   stays passable and the UAV stays within `off_route_m` of it; else it is planned again.
 - **Goal**: while the straight line to the goal crosses no impassable cell (or the route
   is less than `detour_m` longer than that line, 0 by default), the policy gets the real
