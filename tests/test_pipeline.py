@@ -100,11 +100,20 @@ def assert_none_lost_silently(net: Net, actor: str) -> None:
     """Every chunk is acked, pending, or dropped by the actor's full backlog (counted), and
     the learner's seq gaps are only those drops: nothing vanished in transit. (CartPole
     outruns a learner on a shared CPU, so a full backlog is possible here.)"""
-    m = net.metrics("actor", actor)
-    settled = m["chunks_acked"] + m["chunks_dropped"] + m["chunks_abandoned"]
-    assert (
-        m["chunks_acked"] >= 1 and settled + m["backlog"] + m["in_flight"] == m["chunks_submitted"]
-    )
+
+    def balanced():
+        m = net.metrics("actor", actor)
+        settled = m["chunks_acked"] + m["chunks_dropped"] + m["chunks_abandoned"]
+        ok = (
+            m["chunks_acked"] >= 1
+            and settled + m["backlog"] + m["in_flight"] == m["chunks_submitted"]
+        )
+        return m if ok else None
+
+    # The actor keeps flying while its metrics are read, and one snapshot can catch a chunk
+    # between two counters (off by one, once in a CI run); a chunk really lost stays missing
+    # from every snapshot, so the books must balance in one within the timeout.
+    m = wait_for(balanced, 20, f"{actor}'s chunk counts to balance")
     assert m["chunks_abandoned"] == 0
     lost = net.metrics("learner").get(f"lost_chunks/{actor}", 0)
     assert lost <= net.metrics("actor", actor)["chunks_dropped"]
