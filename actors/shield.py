@@ -239,6 +239,32 @@ def _nearest_distance(samples: np.ndarray, points: np.ndarray) -> np.ndarray:
     return np.sqrt(d2.min(axis=1)).reshape(len(samples), -1).min(axis=1)
 
 
+@dataclass(frozen=True)
+class Assessment:
+    """What one pass over a set of points says of each action (`Shield.assess`): kept
+    whole so that a fallback clearance needs no second pass."""
+
+    margins: np.ndarray
+    """[A] each first action's best continuation's clearance (inf: no points)."""
+    onto_goal: list[int]
+    """First actions of the shortest safe sequences into the goal circle ([]: none)."""
+    path_clearances: np.ndarray
+    """[A**H] each action sequence's smallest distance to a point."""
+    circle_clearances: np.ndarray
+    """[A**H] the better full-turn circle's clearance from each sequence's last pose."""
+    straight_clearances: np.ndarray
+    """[A**H] the clearance of the straight on from each sequence's last pose."""
+    straight_clearance_m: float
+
+    def with_way_out(self, clearance_m: float) -> np.ndarray:
+        """[A] bool: some continuation clears `clearance_m` and ends with a way out."""
+        ways_out = (self.circle_clearances > clearance_m) | (
+            self.straight_clearances > self.straight_clearance_m
+        )
+        ok = (self.path_clearances > clearance_m) & ways_out
+        return ok.reshape(N_ACTIONS, -1).any(axis=1)
+
+
 class Shield:
     """Margins (and goal-reaching first actions) for a set of surface points."""
 
@@ -272,7 +298,7 @@ class Shield:
 
     def margins(self, points: np.ndarray) -> np.ndarray:
         """[A] each first action's best continuation's clearance (inf: no points)."""
-        return self._margins(self.clearances(points))
+        return self.clearances(points)[-1].reshape(N_ACTIONS, -1).max(axis=1)
 
     def goal_actions(self, points: np.ndarray, goal_xy: np.ndarray) -> list[int]:
         """First actions of the shortest safe sequences that enter the goal circle ([] if
@@ -283,29 +309,23 @@ class Shield:
         """[A] bool: whether some continuation of the action is safe and ends with a way out
         (a full-turn circle clear by `clearance_m`, or a straight clear by
         `straight_clearance_m`); `clearance_m`: the config's by default."""
-        return self._with_way_out(self.clearances(points), points, clearance_m)
+        clearance_m = self.cfg.clearance_m if clearance_m is None else clearance_m
+        return self.assess(points).with_way_out(clearance_m)
 
-    def assess(
-        self, points: np.ndarray, goal_xy: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, list[int]]:
-        """`margins`, `with_way_out` and `goal_actions` from one pass over the points."""
+    def assess(self, points: np.ndarray, goal_xy: np.ndarray | None = None) -> Assessment:
+        """Margins, ways out and (with `goal_xy`) goal-reaching first actions, from one
+        pass over the points."""
         clear = self.clearances(points)
-        goal = self._goal_actions(clear, np.asarray(goal_xy, float))
-        return self._margins(clear), self._with_way_out(clear, points), goal
-
-    @staticmethod
-    def _margins(clear: list[np.ndarray]) -> np.ndarray:
-        return clear[-1].reshape(N_ACTIONS, -1).max(axis=1)
-
-    def _with_way_out(
-        self, clear: list[np.ndarray], points: np.ndarray, clearance_m: float | None = None
-    ) -> np.ndarray:
-        cfg = self.cfg
-        clearance_m = cfg.clearance_m if clearance_m is None else clearance_m
-        circle, straight = way_out_clearances(self.leaves, points, cfg.straight_m)
-        ways_out = (circle > clearance_m) | (straight > cfg.straight_clearance_m)
-        ok = (clear[-1] > clearance_m) & ways_out
-        return ok.reshape(N_ACTIONS, -1).any(axis=1)
+        circle, straight = way_out_clearances(self.leaves, points, self.cfg.straight_m)
+        onto_goal = [] if goal_xy is None else self._goal_actions(clear, np.asarray(goal_xy, float))
+        return Assessment(
+            margins=clear[-1].reshape(N_ACTIONS, -1).max(axis=1),
+            onto_goal=onto_goal,
+            path_clearances=clear[-1],
+            circle_clearances=circle,
+            straight_clearances=straight,
+            straight_clearance_m=self.cfg.straight_clearance_m,
+        )
 
     def _goal_actions(self, clear: list[np.ndarray], goal_xy: np.ndarray) -> list[int]:
         reach = SPEED_MPS * DT_S * len(self.levels) + GOAL_RADIUS_M
@@ -367,13 +387,15 @@ class ShieldedPolicy:
         cfg = self.shield.cfg
         d, theta = float(obs["goal"][2]), float(obs["goal"][3])
         goal_xy = [d * math.cos(theta), d * math.sin(theta)]
-        margins, way_out, onto_goal = self.shield.assess(points, goal_xy)
-        if cfg.goal_capture and onto_goal:
-            if wanted in onto_goal:
+        seen = self.shield.assess(points, goal_xy)
+        if cfg.goal_capture and seen.onto_goal:
+            if wanted in seen.onto_goal:
                 return wanted
             self.captures += 1
-            return self._best(obs, onto_goal)
+            return self._best(obs, seen.onto_goal)
+        margins = seen.margins
         safe = np.flatnonzero(margins > cfg.clearance_m)
+        way_out = seen.with_way_out(cfg.clearance_m)
         if cfg.way_out and way_out.any():
             safe = np.flatnonzero(way_out)
         for clearance_m in cfg.fallback_clearances_m:
@@ -381,7 +403,7 @@ class ShieldedPolicy:
                 break
             safe = np.flatnonzero(margins > clearance_m)
             if cfg.way_out and len(safe):
-                way_out = self.shield.with_way_out(points, clearance_m)
+                way_out = seen.with_way_out(clearance_m)
                 safe = np.flatnonzero(way_out) if way_out.any() else safe
         if wanted in safe:
             return wanted

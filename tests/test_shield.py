@@ -193,6 +193,22 @@ def test_the_shield_turns_away_before_a_recess_too_narrow_to_turn_round_in():
     assert ShieldedPolicy(Fixed(2, q))._choose(obs_of(floor_only()), 2, deep) == 2
 
 
+def test_one_assessment_answers_every_clearance_and_the_goal():
+    # the fallback asks again at a lower clearance without a second pass over the points
+    points, shield = pocket(1.5), Shield()
+    seen = shield.assess(points)
+    assert seen.onto_goal == [] and seen.margins.tolist() == shield.margins(points).tolist()
+    assert seen.with_way_out(shield.cfg.clearance_m).tolist() == [True, False, False, False, True]
+    # at 0.6 m the gentle turns (1, 3) find room for a full-turn circle in the 2.4 m
+    # recess, straight in still ends too deep; at 0.05 m everything has room
+    assert seen.with_way_out(0.6).tolist() == [True, True, False, True, True]
+    assert seen.with_way_out(0.05).all() and not seen.with_way_out(1.3).any()  # margins ≤ 1.2
+    goal = np.array([1.8, 0.0])
+    assert shield.assess(np.zeros((0, 2)), goal).onto_goal == shield.goal_actions(
+        np.zeros((0, 2)), goal
+    )
+
+
 def test_goal_actions_are_the_first_moves_of_the_shortest_safe_paths_onto_the_goal():
     shield = Shield(ShieldConfig(horizon_steps=2))
     goal = np.array([1.8, 0.0])  # 1.3 m beyond the first step: reachable in two
