@@ -23,9 +23,9 @@ import zenoh
 from actors.depth_source import DepthSource, SourceStopped, make_depth_source
 from actors.experience import ChunkBuilder, CreditSender
 from actors.exploration import Exploration
+from actors.frame_stack import FrameStack
 from actors.weights_client import WeightsClient
 from common import keys, wire
-from common.frame_stack import FrameStack
 from common.metrics import serve_metrics
 
 SUCCESS_EVENT = "goal"
@@ -76,7 +76,7 @@ def make_env(env_id: str, scene: str, obs_mode: str | None) -> Any:
 
     try:
         if env_id.startswith("oda/"):
-            import actors  # noqa: F401  (registers oda/UavNav-v0)
+            import actors.sim  # noqa: F401  (registers oda/UavNav-v0)
 
             kwargs = {"scene": scene} | ({"obs_mode": obs_mode} if obs_mode else {})
             env = gym.make(env_id, **kwargs)

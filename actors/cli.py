@@ -1,6 +1,234 @@
-"""The actors package's commands: `oda sim ...` (sim_cli) and `oda actor` (actor_cli)."""
+"""`oda actor`: launch simulation actors that publish experience.
 
-from actors.actor_cli import actor_app
-from actors.sim_cli import sim_app
+`oda actor --count N` starts N actor processes (each with `--torch-threads 1` by default)
+and watches them: one that fails stops the others (actors/spawn.py); `--count 1` runs the
+actor in this process. Actors on another machine
+join a running learner with `--connect tcp/HOST:PORT`.
+"""
 
-__all__ = ["actor_app", "sim_app"]
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from common.options import (
+    ConnectOpt,
+    ConnectTimeoutOpt,
+    EpsDecayStepsOpt,
+    EpsEndOpt,
+    EpsStartOpt,
+    ListenOpt,
+    ModeOpt,
+    RunOpt,
+    ThreadsOpt,
+    ZenohConfigOpt,
+)
+
+actor_app = typer.Typer()
+
+EPSILON_MODES = ("linear", "apex")
+
+
+def _check_choice(value: str, choices: tuple[str, ...] | list[str], option: str) -> str:
+    if value not in choices:
+        raise typer.BadParameter(f"{value!r} is not one of {', '.join(choices)}", param_hint=option)
+    return value
+
+
+@actor_app.callback(invoke_without_command=True)
+def actor(
+    count: Annotated[int, typer.Option("--count", min=1, help="Actor processes to start.")] = 1,
+    run: RunOpt = "default",
+    env: Annotated[
+        str, typer.Option("--env", help="Gymnasium env id (oda/UavNav-v0 or e.g. CartPole-v1).")
+    ] = "oda/UavNav-v0",
+    scene: Annotated[str, typer.Option("--scene", help="UavNav scene to train in.")] = "train",
+    depth: Annotated[
+        str, typer.Option("--depth", help="Depth source: gt (simulator) or svc (depth service).")
+    ] = "gt",
+    depth_outage: Annotated[
+        float,
+        typer.Option(
+            "--depth-outage",
+            min=0.0,
+            help="svc: seconds without any depth-service answer before the actor gives up.",
+        ),
+    ] = 60.0,
+    epsilon_mode: Annotated[
+        str,
+        typer.Option(
+            "--epsilon-mode",
+            help="linear: thesis eq. 4.12 on the learner's step; apex: fixed per-actor ε.",
+        ),
+    ] = "linear",
+    eps_start: EpsStartOpt = 1.0,
+    eps_end: EpsEndOpt = 0.1,
+    eps_decay_steps: EpsDecayStepsOpt = 10_000,
+    chunk_steps: Annotated[
+        int,
+        typer.Option(
+            "--chunk-steps",
+            min=1,
+            max=1024,
+            help="Records per experience chunk (≤ 1024: a UavNav chunk stays ≤ 20 MB).",
+        ),
+    ] = 8,
+    window: Annotated[
+        int, typer.Option("--window", min=1, help="Chunks in flight without an ack (credit).")
+    ] = 8,
+    backlog: Annotated[
+        int, typer.Option("--backlog", min=1, help="Chunks kept while the learner is away.")
+    ] = 256,
+    index: Annotated[
+        int, typer.Option("--index", min=0, help="Index of the first actor started here (Ape-X ε).")
+    ] = 0,
+    of: Annotated[
+        int | None,
+        typer.Option(
+            "--of", min=1, help="Actors in the whole run, all machines (default: --count)."
+        ),
+    ] = None,
+    name: Annotated[
+        str | None, typer.Option("--name", help="Actor id (one actor only); default a<i>-<hex>.")
+    ] = None,
+    seed: Annotated[
+        int | None, typer.Option("--seed", help="Base seed (actor i: seed + 1000·i).")
+    ] = None,
+    max_steps: Annotated[
+        int | None, typer.Option("--max-steps", min=1, help="Stop each actor after N env steps.")
+    ] = None,
+    max_episodes: Annotated[
+        int | None, typer.Option("--max-episodes", min=1, help="Stop each actor after N episodes.")
+    ] = None,
+    torch_threads: ThreadsOpt = 1,
+    zenoh_config: ZenohConfigOpt = None,
+    connect: ConnectOpt = None,
+    listen: ListenOpt = None,
+    mode: ModeOpt = None,
+    connect_timeout: ConnectTimeoutOpt = 30.0,
+) -> None:
+    """Run simulation actors: act ε-greedily, publish experience, adopt new weights."""
+    _check_choice(epsilon_mode, EPSILON_MODES, "--epsilon-mode")
+    if name is not None and count > 1:
+        raise typer.BadParameter(
+            "--name names one actor; drop it with --count > 1", param_hint="--name"
+        )
+    zopts = _zenoh_options(zenoh_config, connect, listen, mode, connect_timeout)
+    if count > 1:
+        from actors.spawn import spawn_actors
+
+        shared = [
+            *("--run", run, "--env", env, "--scene", scene, "--depth", depth),
+            *("--depth-outage", str(depth_outage)),
+            *("--epsilon-mode", epsilon_mode, "--chunk-steps", str(chunk_steps)),
+            *("--eps-start", str(eps_start), "--eps-end", str(eps_end)),
+            *("--eps-decay-steps", str(eps_decay_steps)),
+            *("--window", str(window), "--backlog", str(backlog)),
+            *("--torch-threads", str(torch_threads), "--connect-timeout", str(connect_timeout)),
+            *_optional("--max-steps", max_steps),
+            *_optional("--max-episodes", max_episodes),
+            *_optional("--zenoh-config", zenoh_config),
+            *_optional("--mode", mode),
+            *[a for e in connect or () for a in ("--connect", e)],
+            *[a for e in listen or () for a in ("--listen", e)],
+        ]
+        raise typer.Exit(spawn_actors(shared, count, index, of or count, seed))
+    from actors.actor import ActorConfig
+    from actors.depth_source import source_names
+    from actors.exploration import Exploration
+
+    _check_choice(depth, source_names(), "--depth")
+    _check_env(env, scene)
+    cfg = ActorConfig(
+        run=run,
+        name=name or "",
+        index=index,
+        count=of or max(index + 1, count),
+        env_id=env,
+        scene=scene,
+        depth=depth,
+        depth_outage_s=depth_outage,
+        exploration=Exploration(
+            mode=epsilon_mode,
+            start=eps_start,
+            end=eps_end,
+            decay_steps=eps_decay_steps,
+            index=index,
+            count=of or max(index + 1, count),
+        ),
+        chunk_steps=chunk_steps,
+        window=window,
+        backlog=backlog,
+        seed=seed,
+        max_env_steps=max_steps,
+        max_episodes=max_episodes,
+    )
+    _run_one(cfg, zopts, torch_threads)
+
+
+def _check_env(env: str, scene: str) -> None:
+    """Unknown env ids and scenes fail here, before the actor waits for its learner."""
+    import gymnasium as gym
+
+    import actors.sim  # noqa: F401  (registers oda/UavNav-v0)
+
+    try:
+        gym.spec(env)
+    except gym.error.Error as exc:
+        raise typer.BadParameter(f"{env!r}: {exc}", param_hint="--env") from None
+    if env.startswith("oda/"):
+        from actors.sim.scenes import SCENES
+
+        _check_choice(scene, list(SCENES), "--scene")
+
+
+def _optional(flag: str, value: object) -> list[str]:
+    return [] if value is None else [flag, str(value)]
+
+
+def _zenoh_options(zenoh_config: Path | None, connect, listen, mode, timeout: float):
+    from common.zenoh_setup import DEFAULT_ENDPOINT, ZenohOptions, ZenohSetupError
+
+    try:
+        return ZenohOptions.from_cli(
+            zenoh_config, connect, listen, mode, timeout, default_connect=(DEFAULT_ENDPOINT,)
+        )
+    except ZenohSetupError as exc:
+        raise typer.BadParameter(str(exc)) from None
+
+
+def _run_one(cfg, zopts, torch_threads: int) -> None:
+    import signal
+    import threading
+
+    import torch
+
+    from actors.actor import Actor, ActorSetupError
+    from common.depth_client import DepthUnavailable
+    from common.zenoh_setup import ZenohSetupError, open_session
+
+    torch.set_num_threads(torch_threads)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    try:
+        with open_session(zopts) as session:
+            actor = Actor(cfg, session, stop)
+            typer.echo(
+                f"actor {actor.name}: {cfg.env_id} ({actor.source.name}) on run {cfg.run!r}",
+                err=True,
+            )
+            final = actor.run()
+    except (ZenohSetupError, ActorSetupError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    except DepthUnavailable as exc:  # the outage limit passed: a runtime failure, not bad input
+        typer.echo(f"error: actor {actor.name}: {exc}", err=True)
+        raise typer.Exit(1) from None
+    typer.echo(
+        f"actor {actor.name}: {final.get('env_steps')} steps, {final.get('episodes')} episodes, "
+        f"chunks acked {final.get('chunks_acked')}/{final.get('chunks_submitted')}",
+        err=True,
+    )

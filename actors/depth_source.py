@@ -2,7 +2,7 @@
 
 A source turns the env's (obs, info) into `(frame, vec)`: the one new frame of this step
 (uint8 inverse depth for oda/UavNav, DESIGN.md) and the vector part (the goal; [0] for
-generic Gymnasium envs). The actor stacks the frames itself (common/frame_stack.py), so
+generic Gymnasium envs). The actor stacks the frames itself (actors/frame_stack.py), so
 every source yields the same thing the learner rebuilds from the frame sequence.
 
 - `gt`: the simulator's own depth (the newest frame of the env's depth stack).

@@ -1,4 +1,4 @@
-"""Policies the evaluator flies: a trained Q-network here, the baselines in actors.baselines.
+"""Policies the evaluator flies: a trained Q-network here, the baselines in actors.sim.baselines.
 
 Every policy has the same three methods, so the evaluator treats them alike:
 - `reset(seed)` — a new flight (a random policy reseeds, so flights are reproducible);
@@ -20,7 +20,7 @@ from typing import Any, Protocol
 import numpy as np
 
 Obs = dict[str, np.ndarray]
-BASELINES = ("random", "apf")  # actors.baselines, by the env engineer
+BASELINES = ("random", "apf")  # actors.sim.baselines, by the env engineer
 
 
 class Policy(Protocol):

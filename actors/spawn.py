@@ -1,6 +1,6 @@
 """Start N actor processes from one `oda actor --count N` and watch them.
 
-Each child is `python -m common.cli actor --count 1 --index i --of N --name a<i>-<hex> ...`
+Each child is `python -m common.app.cli actor --count 1 --index i --of N --name a<i>-<hex> ...`
 with the parent's options (torch threads 1 by default, so N actors share a machine); the
 parent picks the names so that it can name a child in its messages. SIGINT/SIGTERM to the
 parent is passed on to every child, which drains its backlog and exits (exit 0). A child
@@ -25,7 +25,7 @@ def actor_command(
     shared: list[str], index: int, of: int, seed: int | None, name: str | None = None
 ) -> list[str]:
     """The command line of one actor process."""
-    cmd = [sys.executable, "-m", "common.cli", "actor", "--count", "1", *shared]
+    cmd = [sys.executable, "-m", "common.app.cli", "actor", "--count", "1", *shared]
     cmd += ["--index", str(index), "--of", str(of)]
     if name is not None:
         cmd += ["--name", name]

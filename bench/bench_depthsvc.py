@@ -35,9 +35,9 @@ from rich.table import Table
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
+from actors.frame_stack import FrameStack  # noqa: E402
 from common.depth_client import DepthClient, DepthClientConfig  # noqa: E402
 from common.depth_codec import quantize  # noqa: E402
-from common.frame_stack import FrameStack  # noqa: E402
 from common.qnet import build_qnet, uav_net_config  # noqa: E402
 from common.zenoh_setup import ZenohOptions, build_config, free_port, loopback  # noqa: E402
 from depthsvc.checkpoint import DepthMeta, read_meta, save_model  # noqa: E402
@@ -213,7 +213,7 @@ def decision_frequency(session, rgb: np.ndarray, seconds: float, service: psutil
 
 
 def start_service(checkpoint: Path, endpoint: str, log: Path) -> subprocess.Popen:
-    argv = [sys.executable, "-m", "common.cli", "depthsvc", "--run", RUN, "--replica", "bench"]
+    argv = [sys.executable, "-m", "common.app.cli", "depthsvc", "--run", RUN, "--replica", "bench"]
     argv += ["--checkpoint", str(checkpoint), "--connect", endpoint, "--torch-threads", "1"]
     argv += ["--max-batch", str(MAX_BATCH), "--max-delay-ms", str(MAX_DELAY_MS)]
     argv += ["--queue-size", str(QUEUE)]

@@ -32,7 +32,8 @@ import numpy as np
 import psutil
 import pybullet as p
 
-import actors
+import actors.sim  # noqa: F401  (registers oda/UavNav-v0)
+from actors.sim.spec import ENV_ID
 
 ACTIONS = (2, 2, 3, 2, 1, 2, 4, 2, 0)  # a wandering flight; resets when it ends
 
@@ -163,7 +164,7 @@ def main() -> None:
     blocks, block = (20, 25) if args.quick else (80, 25)
     episodes = args.episodes or (1_000 if args.quick else 10_000)
     load_start = os.getloadavg()[0]  # the machine is shared: wall times depend on it
-    env = gym.make(actors.ENV_ID, scene=args.scene)
+    env = gym.make(ENV_ID, scene=args.scene)
     rates = step_rates(env, blocks, block)
     resets = reset_times(env, 200 if args.quick else 1000)
     memory = rss_growth(env, episodes)

@@ -1,4 +1,4 @@
-"""Decision cost of the map guide (actors/guide.py) beside the shield alone.
+"""Decision cost of the map guide (actors/avoid/guide.py) beside the shield alone.
 
 The guide keeps state a recorded observation cannot replay (its map, its route, the pose
 it integrates from the actions it issued), so this flies: the same validation seeds of
@@ -48,10 +48,10 @@ def main() -> None:
 
     import torch
 
-    from actors.evaluate import EvalConfig, eval_seeds, make_eval_env
-    from actors.guide import GuidedPolicy
+    from actors.avoid.guide import GuidedPolicy
+    from actors.avoid.shield import ShieldedPolicy
+    from actors.eval.flights import EvalConfig, eval_seeds, make_eval_env
     from actors.policies import load_qnet_policy
-    from actors.shield import ShieldedPolicy
 
     torch.set_num_threads(1)
     net = load_qnet_policy(ROOT / "docs" / "policies" / "dueling-gt.safetensors")

@@ -31,7 +31,8 @@ import zenoh
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from common import certs, keys, security  # noqa: E402
+from common import keys  # noqa: E402
+from common.app import certs, security  # noqa: E402
 from common.zenoh_setup import ZenohOptions, build_config  # noqa: E402
 
 RUN = "bench-router"
@@ -75,7 +76,7 @@ def _start_router(proto: str, args: list[str], tmp: Path) -> tuple[subprocess.Po
     conf.write_text(json.dumps(NO_SHM))
     argv = ["router", "--listen", f"{proto}/127.0.0.1:0", "--zenoh-config", str(conf), *args]
     proc = subprocess.Popen(
-        [sys.executable, "-m", "common.cli", *argv],
+        [sys.executable, "-m", "common.app.cli", *argv],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,

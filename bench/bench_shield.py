@@ -1,4 +1,4 @@
-"""Decision cost of the depth shield (actors/shield.py) beside the bare policy.
+"""Decision cost of the depth shield (actors/avoid/shield.py) beside the bare policy.
 
 Observations are recorded once from real flights of the env (simulator depth, scene-
 random, the shipped Dueling DQN weights), then the same observations are decided by the
@@ -26,8 +26,8 @@ sys.path.insert(0, str(ROOT))
 
 def record(n: int) -> list[dict]:
     """n observations from flights of the APF baseline (it survives long enough)."""
-    from actors.baselines import ApfPolicy
-    from actors.evaluate import EvalConfig, eval_seeds, make_eval_env
+    from actors.eval.flights import EvalConfig, eval_seeds, make_eval_env
+    from actors.sim.baselines import ApfPolicy
 
     env = make_eval_env("random", EvalConfig(max_steps=200))
     policy, out = ApfPolicy(), []
@@ -56,8 +56,8 @@ def main() -> None:
 
     import torch
 
+    from actors.avoid.shield import ShieldConfig, ShieldedPolicy
     from actors.policies import load_qnet_policy
-    from actors.shield import ShieldConfig, ShieldedPolicy
 
     torch.set_num_threads(1)
     observations = record(args.decisions)

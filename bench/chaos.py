@@ -58,7 +58,7 @@ class Cluster:
 
     def start(self, name: str, argv: list[str]) -> subprocess.Popen:
         log = open(self.tmp / f"{name}.log", "a")  # noqa: SIM115 (the process owns it)
-        cmd = ["nice", "-n", "10", sys.executable, "-m", "common.cli", *argv]
+        cmd = ["nice", "-n", "10", sys.executable, "-m", "common.app.cli", *argv]
         self.procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
         return self.procs[name]
 

@@ -17,6 +17,7 @@ import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, safe_open, save_file
 
+from common.depth_codec import DEPTH_MAX_M, DEPTH_MIN_M
 from depthsvc.networks import DepthNet, DepthNetConfig
 
 FORMAT = "oda-depth"
@@ -36,8 +37,8 @@ class DepthMeta:
     net: DepthNetConfig = field(default_factory=DepthNetConfig)
     height: int = 120  # input size the network was trained on
     width_px: int = 160
-    min_depth: float = 0.2  # eq. 3.26 range, metres (= common/depth_codec.py)
-    max_depth: float = 40.0
+    min_depth: float = DEPTH_MIN_M  # eq. 3.26 range, metres: the range actors quantise in
+    max_depth: float = DEPTH_MAX_M
     version: str = "untrained"
     arch: str = ARCH
     extra: dict = field(default_factory=dict)  # free-form: loss weights, steps, data set

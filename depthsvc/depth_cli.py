@@ -1,6 +1,6 @@
 """`oda depth ...`: train and evaluate the self-supervised depth model.
 
-(`oda depth dataset` renders the data set; it lives in actors/, registered by common/cli.py.)
+(`oda depth dataset` renders the data set; it lives in actors/, registered by common/app/cli.py.)
 Only typer is imported at module level; torch is imported inside the commands.
 """
 

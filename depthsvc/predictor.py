@@ -14,7 +14,7 @@ import torch
 import torch.nn.functional as F
 
 from depthsvc.checkpoint import CheckpointError, DepthMeta, load_model
-from depthsvc.losses import disp_to_depth
+from depthsvc.layers import disp_to_depth
 
 SHIPPED_WEIGHTS = Path(__file__).resolve().parent / "weights" / "depth.safetensors"
 

@@ -17,7 +17,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from depthsvc import checkpoint, losses
+from common.depth_codec import DEPTH_MAX_M, DEPTH_MIN_M
+from depthsvc import checkpoint, layers, losses
 from depthsvc.data import TripletSampler, color_augment, flip_batch, load_split, read_index
 from depthsvc.networks import DepthNet, DepthNetConfig, PoseNet
 
@@ -39,8 +40,8 @@ class TrainConfig:
     lr: float = 2e-4  # sec. 3.2 B: 2e-4 for the first 5/6 of training, then 1e-4
     lr_late: float = 1e-4
     seed: int = 0
-    min_depth: float = 0.2  # eq. 3.26 range = common/depth_codec.py
-    max_depth: float = 40.0
+    min_depth: float = DEPTH_MIN_M  # eq. 3.26 range: the range actors quantise in
+    max_depth: float = DEPTH_MAX_M
     save_every: int = 250  # steps between resumable checkpoints
     torch_threads: int = 1
 
@@ -62,9 +63,9 @@ def scale_loss(
     b, _, h, w = disp.shape
     small = F.interpolate(frames.flatten(0, 1), size=(h, w), mode="area").view(b, 3, 3, h, w)
     target, refs = small[:, 1], (small[:, 0], small[:, 2])
-    k_s = losses.scale_intrinsics(k, h / frames.shape[-2], w / frames.shape[-1])
-    depth = losses.disp_to_depth(disp, *depth_range)
-    warped = [losses.warp(ref, depth, t_tr, k_s) for ref, t_tr in zip(refs, poses, strict=True)]
+    k_s = layers.scale_intrinsics(k, h / frames.shape[-2], w / frames.shape[-1])
+    depth = layers.disp_to_depth(disp, *depth_range)
+    warped = [layers.warp(ref, depth, t_tr, k_s) for ref, t_tr in zip(refs, poses, strict=True)]
     reproj = losses.min_reprojection([losses.photometric_error(x, target) for x in warped])
     identity = losses.min_reprojection([losses.photometric_error(r, target) for r in refs])
     identity = identity + 1e-5 * torch.randn_like(identity)  # break exact ties (Monodepth2)
@@ -87,7 +88,7 @@ def batch_loss(
     disps = depth_net(inputs[:, 1])  # 4 × [B,1,h,w], coarsest first
     if pose_source == "net":  # fig. 3.7: direction and rotation learnt, |t| known
         poses = [
-            losses.pose_to_matrix(pose_net(inputs[:, 1], inputs[:, r]), batch["t_norm"][:, j])
+            layers.pose_to_matrix(pose_net(inputs[:, 1], inputs[:, r]), batch["t_norm"][:, j])
             for j, r in enumerate((0, 2))
         ]
     else:  # the UAV's odometry gives the whole relative motion (no depth ground truth)

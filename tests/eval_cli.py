@@ -7,7 +7,7 @@ from pathlib import Path
 
 from typer.testing import CliRunner
 
-from common.cli import app
+from common.app.cli import app
 
 
 def eval_results(out: Path, *args: str) -> dict:

@@ -1,7 +1,7 @@
 """Stand-in learner / actor / depth service / attacker processes for the multi-host test.
 
 They speak the real keys over a real, secured Zenoh client session (common.zenoh_setup +
-common.security) but carry tiny msgpack payloads, so that a 2-core machine can run five
+common.app.security) but carry tiny msgpack payloads, so that a 2-core machine can run five
 of them while the test cuts links. Each writes its counters to a JSON status file
 (atomically) that the test reads.
 
@@ -22,7 +22,8 @@ from pathlib import Path
 import msgpack
 import zenoh
 
-from common import keys, security
+from common import keys
+from common.app import security
 from common.zenoh_setup import ZenohOptions, build_config
 
 RUN = "mh"

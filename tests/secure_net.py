@@ -8,8 +8,8 @@ from pathlib import Path
 
 import zenoh
 
-from common import certs, security
-from common.router import RouterOptions, listening_locators, open_router
+from common.app import certs, security
+from common.app.router import RouterOptions, listening_locators, open_router
 from common.zenoh_setup import ZenohOptions, build_config
 
 RUN = "t"

@@ -11,9 +11,9 @@ from waiting import wait_until
 from actors.actor import Actor, ActorConfig
 from actors.experience import ChunkBuilder, CreditSender
 from actors.exploration import Exploration, apex_epsilon
+from actors.frame_stack import FrameStack
 from common import keys, wire
 from common import zenoh_setup as zs
-from common.frame_stack import FrameStack
 
 RUN = "t-actor"
 
@@ -241,7 +241,7 @@ def test_frame_stack_over_gt_depth_equals_the_envs_own_stack():
 def test_oda_actor_bad_options_are_named_errors(args, message):
     from typer.testing import CliRunner
 
-    from common.cli import app
+    from common.app.cli import app
 
     result = CliRunner().invoke(app, ["actor", *args])
     assert result.exit_code == 2 and message in " ".join(result.output.split()), result.output

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from actors.baselines import ApfConfig, ApfPolicy, RandomPolicy, make_policy
-from actors.fly import fly
-from common.cli import app
+from actors.sim.baselines import ApfConfig, ApfPolicy, RandomPolicy, make_policy
+from actors.sim.fly import fly
+from common.app.cli import app
 from common.depth_codec import quantize
 
 

@@ -1,4 +1,4 @@
-"""The depth data set (rendered by actors/depth_dataset.py), its errors, and a tiny
+"""The depth data set (rendered by actors/sim/dataset.py), its errors, and a tiny
 end-to-end training + evaluation run."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from actors.depth_dataset import (
+from actors.sim.dataset import (
     TEST_TEXTURE_SEED,
     DatasetConfig,
     build_dataset,
@@ -19,8 +19,8 @@ from actors.depth_dataset import (
     fly,
     scene_plan,
 )
-from actors.scenes import make_layout
-from depthsvc import checkpoint, losses
+from actors.sim.scenes import make_layout
+from depthsvc import checkpoint, layers, losses
 from depthsvc.data import (
     DatasetError,
     TripletSampler,
@@ -85,7 +85,7 @@ def test_ground_truth_poses_and_depth_explain_the_next_frame(tiny):
     img = lambda i: torch.from_numpy(sc.rgb[i]).permute(2, 0, 1)[None].float() / 255  # noqa: E731
     depth = torch.from_numpy(sc.depth[2])[None, None].clamp(max=40)
     pose = torch.from_numpy(relative_pose(sc.poses, 2, 3))[None]
-    warped = losses.warp(img(3), depth, pose, torch.from_numpy(sc.k)[None])
+    warped = layers.warp(img(3), depth, pose, torch.from_numpy(sc.k)[None])
     valid = (depth < 40) & (warped.sum(1, keepdim=True) > 0)
     err = lambda a: (a - img(2)).abs().mean(1, keepdim=True)[valid].mean().item()  # noqa: E731
     assert err(warped) < err(img(3))  # the recorded geometry is consistent with the frames
@@ -136,7 +136,7 @@ def test_flip_mirrors_the_known_motion_with_the_frames(tiny):
     depth = depth.clamp(max=40)
 
     def error(b, d):
-        warped = losses.warp(b["frames"][:, 2], d, b["T_known"][:, 1], b["K"])
+        warped = layers.warp(b["frames"][:, 2], d, b["T_known"][:, 1], b["K"])
         return (warped - b["frames"][:, 1]).abs().mean().item()
 
     flipped = flip_batch(batch, np.random.default_rng(0), p=1.0)

@@ -7,7 +7,7 @@ import math
 import pytest
 import torch
 
-from depthsvc import losses
+from depthsvc import layers, losses
 
 K = torch.tensor([[[100.0, 0.0, 15.5], [0.0, 100.0, 11.5], [0.0, 0.0, 1.0]]])  # 32×24 image
 
@@ -39,7 +39,7 @@ def test_warp_with_identity_pose_reproduces_the_image():
     img = torch.rand(2, 3, 24, 32)
     depth = torch.rand(2, 1, 24, 32) * 10 + 1
     eye = torch.eye(4).repeat(2, 1, 1)
-    out = losses.warp(img, depth, eye, K.repeat(2, 1, 1))
+    out = layers.warp(img, depth, eye, K.repeat(2, 1, 1))
     assert torch.allclose(out, img, atol=1e-5)
 
 
@@ -48,10 +48,10 @@ def test_sideways_motion_shifts_by_f_t_over_z_pixels():
     img = torch.rand(1, 3, 24, 32)
     t = torch.eye(4)[None].clone()
     t[0, 0, 3] = 0.1
-    out = losses.warp(img, torch.full((1, 1, 24, 32), 10.0), t, K)
+    out = layers.warp(img, torch.full((1, 1, 24, 32), 10.0), t, K)
     assert torch.allclose(out[..., :-1], img[..., 1:], atol=1e-5)
     t[0, 0, 3] = 0.05  # half a pixel: the bilinear sampler averages the two neighbours
-    out = losses.warp(img, torch.full((1, 1, 24, 32), 10.0), t, K)
+    out = layers.warp(img, torch.full((1, 1, 24, 32), 10.0), t, K)
     assert torch.allclose(out[..., :-1], (img[..., :-1] + img[..., 1:]) / 2, atol=1e-5)
 
 
@@ -90,22 +90,22 @@ def test_scale_weights_and_the_multiscale_sum():
 
 
 def test_disp_to_depth_spans_the_range():
-    d = losses.disp_to_depth(torch.tensor([0.0, 0.5, 1.0]), 0.2, 40.0)
+    d = layers.disp_to_depth(torch.tensor([0.0, 0.5, 1.0]), 0.2, 40.0)
     assert d.tolist() == pytest.approx([40.0, 1 / (0.5 * (5 - 0.025) + 0.025), 0.2], rel=1e-5)
 
 
 def test_pose_takes_the_known_translation_magnitude():
     pose = torch.tensor([[0.0, 0.0, math.pi / 2, 3.0, 4.0, 0.0]])
-    t = losses.pose_to_matrix(pose, torch.tensor([1.0]))
+    t = layers.pose_to_matrix(pose, torch.tensor([1.0]))
     assert t[0, :3, 3].tolist() == pytest.approx([0.6, 0.8, 0.0], abs=1e-6)
     assert (t[0, :3, :3] @ torch.tensor([1.0, 0.0, 0.0])).tolist() == pytest.approx(
         [0, 1, 0], abs=1e-6
     )
-    assert losses.pose_to_matrix(pose)[0, :3, 3].tolist() == pytest.approx([3.0, 4.0, 0.0])
+    assert layers.pose_to_matrix(pose)[0, :3, 3].tolist() == pytest.approx([3.0, 4.0, 0.0])
 
 
 def test_scale_intrinsics_keeps_pixel_centres():
     k = torch.tensor([[[103.9, 0.0, 79.5], [0.0, 103.9, 59.5], [0.0, 0.0, 1.0]]])
-    half = losses.scale_intrinsics(k, 0.5, 0.5)
+    half = layers.scale_intrinsics(k, 0.5, 0.5)
     expect = [51.95, 0, 39.5, 0, 51.95, 29.5, 0, 0, 1]
     assert half[0].flatten().tolist() == pytest.approx(expect, rel=1e-6)

@@ -113,7 +113,7 @@ def test_actor_flies_on_service_depth_end_to_end() -> None:
 
 
 def _svc_actor(name: str, endpoint: str, outage_s: float) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "common.cli", "actor", "--run", RUN, "--name", name]
+    cmd = [sys.executable, "-m", "common.app.cli", "actor", "--run", RUN, "--name", name]
     cmd += ["--depth", "svc", "--depth-outage", str(outage_s), "--connect", endpoint]
     cmd += ["--connect-timeout", "20", "--torch-threads", "1"]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -45,10 +45,10 @@ def test_default_replica_is_host_and_pid() -> None:
 
 
 def test_oda_up_starts_one_depth_replica_on_its_endpoint() -> None:
-    from common.run_cli import _depthsvc_command
+    from common.app.run_cli import _depthsvc_command
 
     cmd = _depthsvc_command("r1", "tcp/127.0.0.1:7447")
-    assert cmd[:4] == [sys.executable, "-m", "common.cli", "depthsvc"]
+    assert cmd[:4] == [sys.executable, "-m", "common.app.cli", "depthsvc"]
     for opt, value in (("--run", "r1"), ("--connect", "tcp/127.0.0.1:7447"), ("--replica", "up-0")):
         assert cmd[cmd.index(opt) + 1] == value
 

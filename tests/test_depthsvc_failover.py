@@ -46,7 +46,7 @@ def checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def start_replica(name: str, endpoint: str, checkpoint: Path, logs: Path) -> subprocess.Popen:
-    argv = [sys.executable, "-m", "common.cli", "depthsvc", "--run", RUN, "--replica", name]
+    argv = [sys.executable, "-m", "common.app.cli", "depthsvc", "--run", RUN, "--replica", name]
     argv += ["--checkpoint", str(checkpoint), "--connect", endpoint, "--max-delay-ms", "2"]
     log = (logs / f"{name}-{time.monotonic_ns()}.log").open("w")
     env = {**os.environ, "OMP_NUM_THREADS": "1"}

@@ -9,14 +9,15 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import actors
-from actors.env import UavNavEnv
+import actors.sim  # noqa: F401  (registers oda/UavNav-v0)
+from actors.sim.env import UavNavEnv
+from actors.sim.spec import ENV_ID
 from common.depth_codec import quantize
 
 
 @pytest.fixture(scope="module")
 def env():
-    e = gym.make(actors.ENV_ID, scene="random")
+    e = gym.make(ENV_ID, scene="random")
     yield e
     e.close()
 
@@ -114,7 +115,7 @@ def test_goal_vector_geometry(env):
 
 
 def test_module_form_id_for_worker_processes():
-    e = gym.make("actors.env:oda/UavNav-v0", scene="crowded")
+    e = gym.make("actors.sim.env:oda/UavNav-v0", scene="crowded")
     obs, _ = e.reset(seed=0)
     assert obs["depth"].shape == (4, 120, 160)
     assert e.spec.max_episode_steps == 80
@@ -129,13 +130,13 @@ def test_top_view_render_shows_obstacles_goal_and_trajectory():
         e.step(2)
     later = e.render()
     assert first.shape == later.shape and first.dtype == np.uint8 and first.ndim == 3
-    from actors.topview import COLUMN, GOAL, PATH
+    from actors.sim.topview import COLUMN, GOAL, PATH
 
     for colour in (COLUMN, GOAL):
         assert np.all(first == colour, axis=-1).any()
     assert np.all(later == PATH, axis=-1).sum() > np.all(first == PATH, axis=-1).sum()
     e.close()
-    check_env(gym.make(actors.ENV_ID, scene="crowded", render_mode="rgb_array").unwrapped)
+    check_env(gym.make(ENV_ID, scene="crowded", render_mode="rgb_array").unwrapped)
 
 
 def test_reset_reuses_pooled_bodies():

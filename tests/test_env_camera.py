@@ -1,4 +1,4 @@
-"""actors.camera.Camera on its own: what the depth data set renders with."""
+"""actors.sim.camera.Camera on its own: what the depth data set renders with."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from actors.camera import Camera
-from actors.env import UavNavEnv
+from actors.sim.camera import Camera
+from actors.sim.env import UavNavEnv
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from actors.env import UavNavEnv
+from actors.sim.env import UavNavEnv
 
 
 def scene(tmp_path, start, goal=(28.0, 0.0), columns=(), walls=()):

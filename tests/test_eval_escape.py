@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from actors.escape import (
+from actors.avoid.escape import (
     EscapeConfig,
     TemporaryGoalEscape,
     area_extent,
@@ -111,7 +111,7 @@ def test_without_action_values_a_seeded_random_candidate_is_used():
 
 
 def test_perpendicular_reading_offsets_hand_computed():
-    from actors.escape import candidate_offsets_deg
+    from actors.avoid.escape import candidate_offsets_deg
 
     # φ = 60° from the left perpendicular (+90°): towards the goal +30°, away +150°
     cfg = EscapeConfig(angles_deg=(60.0, 90.0), reading="perpendicular")

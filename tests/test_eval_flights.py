@@ -8,20 +8,20 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
-import actors
-from actors.baselines import ApfPolicy, RandomPolicy
-from actors.escape import EscapeConfig
-from actors.eval_depth import SimulatorDepthFromRgb
-from actors.evaluate import (
+import actors.sim  # noqa: F401  (registers oda/UavNav-v0)
+from actors.avoid.escape import EscapeConfig
+from actors.eval.depth import SimulatorDepthFromRgb
+from actors.eval.flights import (
     EVAL_SEED_BASE,
     EvalConfig,
     evaluate_cell,
     fly,
-    goal_vector,
     make_eval_env,
     retarget,
 )
-from common.cli import app
+from actors.sim.baselines import ApfPolicy, RandomPolicy
+from actors.sim.spec import ENV_ID, goal_vector
+from common.app.cli import app
 
 torch.set_num_threads(1)
 
@@ -71,8 +71,8 @@ def test_escape_sets_temporary_goals_when_judged_trapped():
 
 
 def test_rgb_path_rebuilds_the_depth_observation_exactly():
-    depth_env = gym.make(actors.ENV_ID, scene="crowded")
-    rgb_env = gym.make(actors.ENV_ID, scene="crowded", obs_mode="rgb")
+    depth_env = gym.make(ENV_ID, scene="crowded")
+    rgb_env = gym.make(ENV_ID, scene="crowded", obs_mode="rgb")
     hooks = SimulatorDepthFromRgb()
     try:
         want, _ = depth_env.reset(seed=EVAL_SEED_BASE + 2)

@@ -57,7 +57,7 @@ def test_weights_without_config_or_garbage_are_named(tmp_path):
 
 def test_a_learner_checkpoint_folder_is_a_target(tmp_path):
     """The run folder layout the learner writes (learner/checkpoint.py), read by oda eval."""
-    from actors.eval_targets import find_run_weights, resolve_target
+    from actors.eval.targets import find_run_weights, resolve_target
     from learner.checkpoint import take_snapshot, write_checkpoint
     from learner.dqn import DQNAgent, DQNConfig
 

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from actors.eval_report import (
+from actors.eval.report import (
     FlightResult,
     markdown_tables,
     results_json,
@@ -84,7 +84,7 @@ def test_flight_xy_is_not_part_of_equality():
 
 
 def test_compare_table_lists_a_shared_baseline_once():
-    from actors.eval_compare import compare_table
+    from actors.eval.compare import compare_table
 
     def row(policy, scene, flights):
         return summarize(flights, scene=scene, policy=policy, max_steps=160, depth="gt")
@@ -103,7 +103,7 @@ def test_compare_table_lists_a_shared_baseline_once():
 
 
 def test_compare_joins_an_evaluation_split_by_scene_into_one_row_per_policy():
-    from actors.eval_compare import compare_table
+    from actors.eval.compare import compare_table
 
     good, bad = _flights()[:2], _flights()[2:3]
 
@@ -125,7 +125,7 @@ def test_compare_joins_an_evaluation_split_by_scene_into_one_row_per_policy():
 
 
 def test_compare_keeps_baselines_of_different_depth_sources_apart():
-    from actors.eval_compare import compare_table
+    from actors.eval.compare import compare_table
 
     good, bad = _flights()[:2], _flights()[2:3]
     gt = [summarize(good, scene="random", policy="apf", max_steps=160, depth="gt")]
@@ -135,8 +135,8 @@ def test_compare_keeps_baselines_of_different_depth_sources_apart():
 
 
 def test_compare_finds_each_runs_episode_log_through_the_eval_sources(tmp_path):
-    from actors.eval_compare import load_run
-    from actors.eval_report import results_json
+    from actors.eval.compare import load_run
+    from actors.eval.report import results_json
 
     runs = {}
     for name in ("dqn-x", "dueling-x"):
@@ -163,8 +163,8 @@ def test_compare_finds_each_runs_episode_log_through_the_eval_sources(tmp_path):
 
 
 def test_compare_draws_one_reward_curve_for_a_run_flown_bare_and_shielded(tmp_path):
-    from actors.eval_compare import compare_runs
-    from actors.eval_report import results_json
+    from actors.eval.compare import compare_runs
+    from actors.eval.report import results_json
 
     (tmp_path / "dqn-x").mkdir()
     (tmp_path / "dqn-x" / "episodes.jsonl").write_text('{"return": 1.0}\n{"return": 2.0}\n')

@@ -8,9 +8,9 @@ import torch
 from depthsvc_support import loopback_sessions
 from typer.testing import CliRunner
 
-from actors.eval_depth import ServiceDepth
-from actors.evaluate import EVAL_SEED_BASE, EvalConfig, make_eval_env
-from common.cli import app
+from actors.eval.depth import ServiceDepth
+from actors.eval.flights import EVAL_SEED_BASE, EvalConfig, make_eval_env
+from common.app.cli import app
 from common.depth_client import DepthClient, DepthClientConfig
 from common.depth_codec import quantize
 from depthsvc.service import DepthService, ServiceConfig

@@ -1,4 +1,4 @@
-"""The map-guided goal (actors/guide.py): grid geometry and A* on hand-computed numbers,
+"""The map-guided goal (actors/avoid/guide.py): grid geometry and A* on hand-computed numbers,
 the map's evidence, the pose it keeps, and real flights in the real env."""
 
 from __future__ import annotations
@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from actors.env import UavNavEnv
-from actors.evaluate import fly
-from actors.guide import GuideConfig, GuidedPolicy, OccupancyMap, astar, deblend, dilate
-from actors.shield import ShieldedPolicy
-from common.cli import app
+from actors.avoid.guide import GuideConfig, GuidedPolicy, OccupancyMap, astar, deblend, dilate
+from actors.avoid.shield import ShieldedPolicy
+from actors.eval.flights import fly
+from actors.sim.env import UavNavEnv
+from common.app.cli import app
 from common.depth_codec import quantize
 from tests.eval_cli import eval_results
 
@@ -239,7 +239,7 @@ def test_oda_eval_guide_flies_bare_and_guided_and_refuses_the_escape_beside_it(t
 
 
 def test_with_shield_and_guide_each_policy_flies_bare_shielded_then_guided():
-    from actors.eval_campaign import _variants
+    from actors.eval.campaign import _variants
 
     a, b = TowardGoal(), TowardGoal()
     b.name = "other"

@@ -3,7 +3,7 @@
 from typer.testing import CliRunner
 
 from common import zenoh_setup as zs
-from common.cli import app
+from common.app.cli import app
 
 runner = CliRunner()
 

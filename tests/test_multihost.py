@@ -18,7 +18,7 @@ import pytest
 from netns_lab import Lab, unavailable_reason
 from waiting import wait_until
 
-from common import certs, security
+from common.app import certs, security
 
 pytestmark = pytest.mark.slow
 ROLES = Path(__file__).with_name("multihost_roles.py")
@@ -56,7 +56,7 @@ def _start_router(lab: Lab, tmp: Path, pairs: dict) -> str:
         [
             sys.executable,
             "-m",
-            "common.cli",
+            "common.app.cli",
             "router",
             "--listen",
             endpoint,
@@ -167,7 +167,7 @@ LEARNER_ARGS = (
 
 def _start_real_processes(lab: Lab, tmp: Path, conf: dict[str, str]) -> dict[str, subprocess.Popen]:
     """`oda learner` on A, `oda depthsvc` on B, two `oda actor --depth svc` on C; logs in tmp."""
-    oda = [sys.executable, "-m", "common.cli"]
+    oda = [sys.executable, "-m", "common.app.cli"]
 
     def start(host: str, name: str, *args: str) -> subprocess.Popen:
         log = open(tmp / f"{name}.log", "w")  # noqa: SIM115 (the process writes it)

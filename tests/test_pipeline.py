@@ -30,7 +30,7 @@ LEARNER_ARGS += ("--weights-every", "5", "--capacity", "5000")  # small: quick t
 
 def oda(*args: str, log=None) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "common.cli", *args], stdout=log, stderr=subprocess.STDOUT
+        [sys.executable, "-m", "common.app.cli", *args], stdout=log, stderr=subprocess.STDOUT
     )
 
 

@@ -17,8 +17,8 @@ from typer.testing import CliRunner
 from waiting import wait_until
 
 from common import keys
-from common.cli import app
-from common.router import RouterOptions, router_config, run_router
+from common.app.cli import app
+from common.app.router import RouterOptions, router_config, run_router
 from common.zenoh_setup import ZenohOptions, free_port, loopback, open_session
 
 DEPLOY = Path(__file__).resolve().parents[1] / "deploy"
@@ -26,7 +26,7 @@ DEPLOY = Path(__file__).resolve().parents[1] / "deploy"
 
 def _start_router_process(*args: str) -> tuple[subprocess.Popen, str]:
     proc = subprocess.Popen(
-        [sys.executable, "-m", "common.cli", "router", *args],
+        [sys.executable, "-m", "common.app.cli", "router", *args],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
@@ -154,7 +154,7 @@ def _deployed(tmp: Path, name: str, passwords: dict[str, str]) -> Path:
 
 def _config_files(tmp: Path, source: str) -> tuple[Path, Path, Path]:
     """(router, learner, actor) configs: the deploy/ templates filled in, or `oda certs` bundles."""
-    from common import bundles, certs, security
+    from common.app import bundles, certs, security
 
     pairs = certs.make_site(tmp, ["router", "learner", "depthsvc", "actor-0"])
     pw = security.write_users_file(tmp / "users.txt", ["learner", "depthsvc", "actor-0"])

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from actors.scenes import (
+from actors.sim.scenes import (
     CLEAR_RADIUS_M,
     HALF_WIDTH_M,
     SCENES,
@@ -18,7 +18,7 @@ from actors.scenes import (
     make_layout,
 )
 
-EXAMPLE = Path(__file__).parents[1] / "actors" / "scenes" / "slalom.json"
+EXAMPLE = Path(__file__).parents[1] / "actors" / "sim" / "scenes" / "slalom.json"
 
 
 @pytest.mark.parametrize("name", SCENES)
@@ -147,7 +147,7 @@ def test_missing_scene_file_is_a_clear_error(tmp_path):
 
 
 def test_env_uses_the_scene_file(tmp_path):
-    from actors.env import UavNavEnv
+    from actors.sim.env import UavNavEnv
 
     path = tmp_path / "mine.json"
     path.write_text(json.dumps({"start": [3, 1, 0.5], "goal": [20, -2], "columns": [[10, 0, 1]]}))

@@ -10,7 +10,8 @@ from cryptography import x509
 from secure_net import RUN, cannot_connect, client, router, site, tls_of
 from waiting import wait_until
 
-from common import certs, keys, security
+from common import keys
+from common.app import certs, security
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""The depth shield (actors/shield.py): geometry on hand-computed numbers, the choice
+"""The depth shield (actors/avoid/shield.py): geometry on hand-computed numbers, the choice
 rules, and real flights in the real env."""
 
 from __future__ import annotations
@@ -10,10 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from actors.camera import CameraConfig, intrinsics
-from actors.env import UavNavEnv
-from actors.evaluate import fly
-from actors.shield import (
+from actors.avoid.shield import (
     Shield,
     ShieldConfig,
     ShieldedPolicy,
@@ -25,6 +22,9 @@ from actors.shield import (
     thicken,
     way_out_clearances,
 )
+from actors.eval.flights import fly
+from actors.sim.env import UavNavEnv
+from actors.sim.spec import CameraConfig, intrinsics
 from common.depth_codec import dequantize, quantize
 from tests.eval_cli import eval_results
 

@@ -26,7 +26,7 @@ class Parent:
     """`oda actor --count 2` against an endpoint where no learner listens."""
 
     def __init__(self) -> None:
-        cmd = [sys.executable, "-m", "common.cli", "actor", "--count", "2"]
+        cmd = [sys.executable, "-m", "common.app.cli", "actor", "--count", "2"]
         cmd += ["--env", "CartPole-v1", "--run", "spawn-test", "--connect-timeout", "0"]
         cmd += ["--connect", zs.loopback(zs.free_port())]
         self.proc = subprocess.Popen(cmd, cwd=REPO, stderr=subprocess.PIPE, text=True)

@@ -11,10 +11,10 @@ from rich.console import Console
 from typer.testing import CliRunner
 
 from common import zenoh_setup as zs
-from common.cli import app
+from common.app.cli import app
+from common.app.progress import EpisodeTally, fmt, metrics_table, progress_table, summarize
+from common.app.up import UpConfig, actors_command, learner_command, run_up
 from common.metrics import ComponentMetrics, collect_metrics, serve_metrics
-from common.progress import EpisodeTally, fmt, metrics_table, progress_table, summarize
-from common.up import UpConfig, actors_command, learner_command, run_up
 from depthsvc.service_stats import ServiceStats
 
 runner = CliRunner()
@@ -186,7 +186,7 @@ def test_up_stops_everything_in_order_when_the_depth_service_dies(tmp_path):
 
 
 def test_oda_up_flies_the_monocular_pipeline_by_default_on_uavnav(monkeypatch):
-    import common.run_cli as run_cli
+    import common.app.run_cli as run_cli
 
     seen = []
     monkeypatch.setattr(run_cli, "_run_live", seen.append)

@@ -1,0 +1,230 @@
+"""`oda eval` and `oda compare`: validation flights and the thesis's tables 4.4–4.6.
+
+Imports only typer at module level (so `oda --help` stays fast); the evaluation code,
+torch and pybullet load inside the commands.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from common.options import ConnectOpt, ModeOpt, RunOpt, ThreadsOpt, ZenohConfigOpt
+
+DEPTH_SOURCES = ("gt", "svc")
+ESCAPE_READINGS = ("goal-line", "perpendicular")
+
+TargetsArg = Annotated[
+    list[str] | None,
+    typer.Argument(
+        help="What to fly: a run folder (runs/<run>/, its newest weights), a .safetensors "
+        "weights file, or a baseline name (random, apf). Several make one table.",
+        show_default=False,
+    ),
+]
+FlightsOpt = Annotated[
+    int, typer.Option("--flights", min=1, help="Validation flights per scene and policy.")
+]
+ScenesOpt = Annotated[
+    str,
+    typer.Option(
+        "--scenes", help="Comma-separated validation scenes (random, crowded, horizontal, dynamic)."
+    ),
+]
+MaxStepsOpt = Annotated[
+    int,
+    typer.Option(
+        "--max-steps",
+        min=1,
+        help="Step limit of a validation flight (default 200: training's 80 is too short; "
+        "the thesis's scene-horizontal means exceed 80).",
+    ),
+]
+DepthOpt = Annotated[
+    str,
+    typer.Option(
+        "--depth", help="Depth source: gt (the simulator's depth) or svc (the depth service)."
+    ),
+]
+OutOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--out",
+        help="Output folder (default: <run>/eval[-escape|-density] for one run folder, "
+        "else runs/eval[...]).",
+    ),
+]
+
+
+def _parse_scenes(scenes: str) -> tuple[str, ...]:
+    from actors.sim.scenes import SCENES
+
+    names = tuple(s.strip() for s in scenes.split(",") if s.strip())
+    bad = [s for s in names if s not in SCENES]
+    if bad or not names:
+        raise typer.BadParameter(
+            f"unknown scene {bad[0] if bad else scenes!r}; choose from {', '.join(SCENES)}",
+            param_hint="--scenes",
+        )
+    return names
+
+
+def _default_out(targets: list[str], suffix: str) -> Path:
+    run_dirs = [Path(t) for t in targets if Path(t).is_dir()]
+    if len(run_dirs) == 1:
+        return run_dirs[0] / f"eval{suffix}"
+    return Path("runs") / f"eval{suffix}"
+
+
+def eval_command(
+    targets: TargetsArg = None,
+    flights: FlightsOpt = 100,
+    scenes: ScenesOpt = "random,crowded,horizontal",
+    max_steps: MaxStepsOpt = 200,
+    depth: DepthOpt = "gt",
+    escape: Annotated[
+        bool,
+        typer.Option(
+            "--escape",
+            help="Fly every policy with and without the temporary-goal escape (thesis "
+            "sec. 4.2); use with --scenes horizontal for the thesis's case.",
+        ),
+    ] = False,
+    escape_reading: Annotated[
+        str,
+        typer.Option(
+            "--escape-reading",
+            help="With --escape: how the thesis's '60–90° from the perpendicular' is read: "
+            "goal-line (60–90° off the goal bearing, sideways), perpendicular (within 30° of "
+            "straight at or straight away from the goal), or both, comma-separated.",
+        ),
+    ] = "goal-line",
+    shield: Annotated[
+        bool,
+        typer.Option(
+            "--shield",
+            help="Fly every policy twice, bare and inside the depth shield (actors/avoid/shield.py: "
+            "vetoes actions whose next 3 steps reach a surface the depth frames show, takes "
+            "a safe path onto the goal when one is in reach). Not part of the thesis.",
+        ),
+    ] = False,
+    guide: Annotated[
+        bool,
+        typer.Option(
+            "--guide",
+            help="Also fly every policy guided by a map, inside the shield (actors/avoid/guide.py: "
+            "a map of the surfaces seen so far, and a planned route whose next leg replaces "
+            "the goal vector while the way round what lies on the line to the goal is long). "
+            "Not part of the thesis; cannot be combined with --escape.",
+        ),
+    ] = False,
+    seed_base: Annotated[
+        int,
+        typer.Option(
+            "--seed-base",
+            min=1_000_000_000,
+            max=4_000_000_000,
+            help="Flight i flies seed SEED_BASE + i. The default is the validation seeds every "
+            "table here uses; another base (≥ 10⁹, so never a training seed) gives fresh "
+            "layouts for a held-out check of anything tuned on the usual ones.",
+        ),
+    ] = 1_000_000_000,  # actors.eval.flights.EVAL_SEED_BASE (not imported: --help stays light)
+    density_sweep: Annotated[
+        bool,
+        typer.Option(
+            "--density-sweep",
+            help="Instead of the validation scenes: scene-random with 10, 20, 30, 40 columns.",
+        ),
+    ] = False,
+    baselines: Annotated[
+        bool,
+        typer.Option(
+            "--baselines/--no-baselines",
+            help="Add the random and APF baselines to the table (same seeds).",
+        ),
+    ] = True,
+    out: OutOpt = None,
+    run: RunOpt = "default",
+    zenoh_config: ZenohConfigOpt = None,
+    connect: ConnectOpt = None,
+    mode: ModeOpt = None,
+    torch_threads: ThreadsOpt = 1,
+) -> None:
+    """Validation flights on fixed seeds (disjoint from training): the tables 4.4–4.6."""
+    if depth not in DEPTH_SOURCES:
+        raise typer.BadParameter(f"unknown depth source {depth!r}; gt or svc", param_hint="--depth")
+    scene_names = _parse_scenes(scenes)
+    readings = tuple(r.strip() for r in escape_reading.split(",") if r.strip())
+    if not readings or any(r not in ESCAPE_READINGS for r in readings):
+        raise typer.BadParameter(
+            f"unknown escape reading {escape_reading!r}; goal-line, perpendicular or both",
+            param_hint="--escape-reading",
+        )
+    if guide and escape:
+        raise typer.BadParameter(
+            "--guide and --escape both replace the goal vector (a planned route, a temporary "
+            "goal); fly them in separate runs",
+            param_hint="--guide",
+        )
+    targets = list(targets or [])
+    if not targets and not baselines:
+        raise typer.BadParameter("nothing to fly: give a target or drop --no-baselines")
+
+    import torch
+
+    from actors.eval.campaign import CampaignRequest, run_campaign
+    from actors.policies import PolicyError
+    from common.depth_client import DepthRejected, DepthUnavailable
+    from common.zenoh_setup import ZenohSetupError
+
+    torch.set_num_threads(torch_threads)
+    suffix = "-density" if density_sweep else "-escape" if escape else ""
+    suffix += "-shield" * shield + "-guide" * guide
+    request = CampaignRequest(
+        targets=tuple(targets),
+        baselines=baselines,
+        flights=flights,
+        scenes=scene_names,
+        max_steps=max_steps,
+        depth=depth,
+        escape=escape,
+        density_sweep=density_sweep,
+        out=out or _default_out(targets, suffix),
+        run=run,
+        zenoh_config=zenoh_config,
+        connect=tuple(connect or ()),
+        mode=mode,
+        escape_readings=readings,
+        shield=shield,
+        guide=guide,
+        seed_base=seed_base,
+    )
+    try:
+        run_campaign(request)
+    except (PolicyError, DepthUnavailable, DepthRejected, ZenohSetupError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+
+
+def compare_command(
+    runs: Annotated[
+        list[str],
+        typer.Argument(help="Run folders (runs/<run>/) or eval results.json files to compare."),
+    ],
+    out: Annotated[
+        Path, typer.Option("--out", help="Folder for compare.md and compare.png.")
+    ] = Path("runs/compare"),
+    window: Annotated[
+        int, typer.Option("--window", min=1, help="Episodes in the reward-curve window.")
+    ] = 100,
+) -> None:
+    """One table and one figure across runs: their eval results and reward curves."""
+    from actors.eval.compare import CompareError, compare_runs
+
+    try:
+        compare_runs([Path(r) for r in runs], out, window)
+    except CompareError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None

@@ -1,0 +1,222 @@
+"""`oda up` (the main job on one machine) and `oda metrics` (every component's metrics).
+
+Only typer at module level: the library code (common/app/up.py, common/app/progress.py, Zenoh)
+is imported inside the commands so `oda --help` stays fast.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from common.options import (
+    ConnectOpt,
+    ConnectTimeoutOpt,
+    EpsDecayStepsOpt,
+    ModeOpt,
+    RunOpt,
+    ZenohConfigOpt,
+)
+
+PassThroughOpt = Annotated[
+    list[str] | None,
+    typer.Option(
+        help="One extra option for that command, repeatable, e.g. --learner-arg=--algo=double."
+    ),
+]
+
+
+def _depthsvc_command(run: str, endpoint: str) -> list[str]:
+    """The depth service for `oda up --depth svc`: one replica, the shipped model, one torch
+    thread (it shares the machine with the learner and the actors)."""
+    from common.app.up import oda_command
+
+    args = ("--run", run, "--replica", "up-0", "--connect", endpoint, "--torch-threads", "1")
+    return oda_command("depthsvc", *args)
+
+
+def up_command(
+    actors: Annotated[int, typer.Option("--actors", min=1, help="Actor processes to start.")] = 2,
+    minutes: Annotated[
+        float, typer.Option("--minutes", min=0.05, help="Stop after this many minutes.")
+    ] = 14.0,
+    episodes: Annotated[
+        int | None, typer.Option("--episodes", min=1, help="Stop after this many episodes.")
+    ] = None,
+    run: Annotated[
+        str | None, typer.Option("--run", help="Run name (default: up-<date>-<time>).")
+    ] = None,
+    env: Annotated[str, typer.Option("--env", help="Gymnasium env id.")] = "oda/UavNav-v0",
+    scene: Annotated[str, typer.Option("--scene", help="UavNav training scene.")] = "train",
+    depth: Annotated[
+        str | None,
+        typer.Option(
+            "--depth",
+            help="Depth source: svc (starts the depth service with the shipped model: the full "
+            "monocular pipeline; the default for oda/UavNav-v0) or gt (the simulator's depth; "
+            "the default for other envs).",
+        ),
+    ] = None,
+    algo: Annotated[
+        str, typer.Option("--algo", help="dqn | double | dueling | double-dueling (the learner's).")
+    ] = "dqn",
+    eps_decay_steps: EpsDecayStepsOpt = 10_000,
+    resume: Annotated[
+        bool, typer.Option("--resume", help="Continue runs/<run> from its checkpoint and buffer.")
+    ] = False,
+    port: Annotated[
+        int,
+        typer.Option("--port", min=0, max=65535, help="Learner's loopback port (0: a free one)."),
+    ] = 0,
+    runs_dir: Annotated[Path, typer.Option("--runs-dir", help="Where runs/<run>/ goes.")] = Path(
+        "runs"
+    ),
+    listen: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--listen",
+            help="Also let the learner listen here (e.g. tcp/0.0.0.0:7447) so actors on other "
+            "machines can join with `oda actor --connect tcp/<this host>:7447`. Repeatable.",
+        ),
+    ] = None,
+    learner_arg: PassThroughOpt = None,
+    actor_arg: PassThroughOpt = None,
+) -> None:
+    """Train on this machine: the learner and N actors on loopback, with live progress."""
+    if depth is None:  # the shipped depth checkpoint makes the monocular pipeline the default
+        depth = "svc" if env.startswith("oda/") else "gt"
+    if depth not in ("gt", "svc"):
+        raise typer.BadParameter(f"{depth!r} is not gt or svc", param_hint="--depth")
+    if resume and run is None:
+        raise typer.BadParameter(
+            "--resume needs --run NAME (the run to continue)", param_hint="--resume"
+        )
+    from common import keys
+    from common.app.up import UpConfig
+    from common.zenoh_setup import ZenohSetupError, check_endpoint
+
+    try:
+        extra_listen = tuple(check_endpoint(e) for e in listen or ())
+    except ZenohSetupError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--listen") from None
+
+    name = run or time.strftime("up-%Y%m%d-%H%M%S")
+    try:
+        keys.check_name(name, "run")
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--run") from None
+    if resume and not (runs_dir / name).is_dir():
+        raise typer.BadParameter(f"no run folder {runs_dir / name} to resume", param_hint="--run")
+    cfg = UpConfig(
+        run=name, actors=actors, minutes=minutes, episodes=episodes,
+        env=env, scene=scene, depth=depth, algo=algo, eps_decay_steps=eps_decay_steps,
+        port=port, runs_dir=runs_dir, resume=resume, extra_listen=extra_listen,
+        learner_args=tuple(learner_arg or ()), actor_args=tuple(actor_arg or ()),
+        services=(("depthsvc", _depthsvc_command),) if depth == "svc" else (),
+    )  # fmt: skip
+    _run_live(cfg)
+
+
+def _run_live(cfg) -> None:
+    import signal
+    import threading
+
+    from rich.console import Console
+    from rich.live import Live
+
+    from common.app.progress import progress_table
+    from common.app.up import UpError, run_up
+
+    console = Console()
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    budget = f"{cfg.minutes:g} min" + (f" or {cfg.episodes} episodes" if cfg.episodes else "")
+    console.print(
+        f"oda up: run [bold]{cfg.run}[/] → {cfg.run_dir}/ ({cfg.actors} actors, {budget})"
+    )
+    with Live(console=console, refresh_per_second=2) as live:
+
+        def tick(row: dict, elapsed: float) -> None:
+            live.update(progress_table(row, f"{cfg.run} · {elapsed / 60:.1f}/{cfg.minutes:g} min"))
+
+        try:
+            result = run_up(cfg, tick, stop)
+        except UpError as exc:
+            console.print(f"[red]error:[/] {exc}")  # it names the child and its log
+            raise typer.Exit(1) from None
+    console.print()  # the live table's last line ends without a newline
+    console.print(
+        f"stopped after {result.elapsed_s / 60:.1f} min: {result.reason}; {result.episodes} episodes"
+    )
+    console.print(f"run folder: {cfg.run_dir}/ (up.json, episodes.jsonl, checkpoints, logs/)")
+    if result.reward_png:
+        console.print(f"reward curve: {result.reward_png}")
+    where = "" if cfg.runs_dir == Path("runs") else f" --runs-dir {cfg.runs_dir}"
+    console.print(
+        f"resume:   oda up --run {cfg.run} --resume --env {cfg.env} --depth {cfg.depth}"
+        f" --actors {cfg.actors}{where}"
+    )
+    console.print(f"evaluate: oda eval {cfg.run_dir}")
+    if (cfg.run_dir / "best.safetensors").is_file():
+        console.print(f"          oda eval {cfg.run_dir}/best.safetensors  (best training window)")
+    bad = {k: v for k, v in result.exit_codes.items() if v not in (0, -15)}
+    if bad:
+        console.print(f"[yellow]exit codes:[/] {bad} (see {cfg.run_dir}/logs/)")
+    if result.failed:  # a child died on its own: the rest were stopped, the run is not done
+        console.print(f"[red]error:[/] {result.reason}")
+        raise typer.Exit(1)
+
+
+def metrics_command(
+    run: RunOpt = "default",
+    watch: Annotated[
+        bool, typer.Option("--watch", help="Refresh every --interval seconds.")
+    ] = False,
+    interval: Annotated[
+        float, typer.Option("--interval", min=0.2, help="Seconds between refreshes.")
+    ] = 2.0,
+    zenoh_config: ZenohConfigOpt = None,
+    connect: ConnectOpt = None,
+    mode: ModeOpt = None,
+    connect_timeout: ConnectTimeoutOpt = 5.0,
+) -> None:
+    """Every component's metrics (oda/<run>/metrics/**) as one table."""
+    from rich.console import Console
+    from rich.live import Live
+
+    from common.app.progress import metrics_table
+    from common.metrics import collect_metrics
+    from common.zenoh_setup import (
+        DEFAULT_ENDPOINT,
+        ZenohOptions,
+        ZenohSetupError,
+        open_session,
+        wait_for_peer,
+    )  # fmt: skip
+
+    try:
+        zopts = ZenohOptions.from_cli(
+            zenoh_config, connect, None, mode, connect_timeout, default_connect=(DEFAULT_ENDPOINT,)
+        )
+        with open_session(zopts) as session:
+            wait_for_peer(session, 1.0)
+            time.sleep(0.3)  # let gossip link the other peers before the first query
+            title = f"oda metrics · run {run}"
+            if not watch:
+                comps = collect_metrics(session, run)
+                Console().print(
+                    metrics_table(comps, title) if comps else f"no component answers on run {run!r}"
+                )
+                return
+            with Live(refresh_per_second=1) as live:
+                while True:
+                    live.update(metrics_table(collect_metrics(session, run), title))
+                    time.sleep(interval)
+    except ZenohSetupError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    except KeyboardInterrupt:
+        pass

@@ -1,0 +1,275 @@
+"""`oda up`: the learner and N actors on one machine, on loopback, with live progress.
+
+The embedded default: no router to install. The learner listens on
+tcp/127.0.0.1:<port>; the actors (one `oda actor --count N` process tree), any extra
+services (the depth service with `--depth svc`, through `UpConfig.services`) and this
+process connect to it. This process subscribes to the episode summaries (the episode log,
+`runs/<run>/episodes.jsonl`), reads every component's metrics queryable once a second for
+the live table, stops everything on the budget (`--minutes`, `--episodes`) — actors first,
+so their backlogs drain into the learner, then the learner, which checkpoints — and
+writes the reward-curve PNG. Any child that exits on its own (the learner, a service,
+the actors) is a failure: the rest are stopped in that same order and the result says
+which one died and where its log is.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from common import keys, wire
+from common.app.progress import EpisodeTally, summarize
+from common.metrics import collect_metrics
+from common.zenoh_setup import ZenohOptions, free_port, has_peer, loopback, open_session
+
+LEARNER_START_S = 120.0  # how long the learner may take to come up (buffer allocation)
+ServiceCommand = Callable[[str, str], list[str]]  # (run, endpoint) → command line
+
+
+@dataclass(frozen=True)
+class UpConfig:
+    """One `oda up` run (saved as runs/<run>/up.json)."""
+
+    run: str
+    actors: int = 2
+    minutes: float = 14.0
+    episodes: int | None = None
+    env: str = "oda/UavNav-v0"
+    scene: str = "train"
+    depth: str = "gt"
+    algo: str = "dqn"
+    eps_decay_steps: int = 10_000
+    """The ε schedule's length (eq. 4.12), given to the learner and the actors alike."""
+    port: int = 0
+    """Loopback port for the learner (0: a free one)."""
+    runs_dir: Path = Path("runs")
+    extra_listen: tuple[str, ...] = ()
+    """More learner endpoints (e.g. tcp/0.0.0.0:7447) for actors on other machines."""
+    resume: bool = False
+    learner_args: tuple[str, ...] = ()
+    """Extra `oda learner` options, passed through (e.g. --algo double)."""
+    actor_args: tuple[str, ...] = ()
+    """Extra `oda actor` options, passed through (e.g. --epsilon-mode apex)."""
+    services: tuple[tuple[str, ServiceCommand], ...] = field(default=(), repr=False)
+    """Extra processes (name, command builder), e.g. the depth service for --depth svc."""
+
+    @property
+    def run_dir(self) -> Path:
+        return self.runs_dir / self.run
+
+
+def oda_command(*args: str) -> list[str]:
+    return [sys.executable, "-m", "common.app.cli", *args]
+
+
+def learner_command(cfg: UpConfig, endpoint: str) -> list[str]:
+    args = ["learner", "--run", cfg.run, "--env", cfg.env, "--listen", endpoint, "--algo", cfg.algo]
+    args += ["--eps-decay-steps", str(cfg.eps_decay_steps)]
+    args += [a for e in cfg.extra_listen for a in ("--listen", e)]
+    args += ["--runs-dir", str(cfg.runs_dir), "--torch-threads", "1"]
+    if cfg.resume:
+        args += ["--resume", cfg.run]
+    return oda_command(*args, *cfg.learner_args)
+
+
+def actors_command(cfg: UpConfig, endpoint: str) -> list[str]:
+    args = ["actor", "--count", str(cfg.actors), "--run", cfg.run, "--env", cfg.env]
+    args += ["--scene", cfg.scene, "--depth", cfg.depth, "--connect", endpoint]
+    args += ["--torch-threads", "1", "--eps-decay-steps", str(cfg.eps_decay_steps)]
+    args += ["--connect-timeout", str(LEARNER_START_S)]  # they start beside the learner
+    return oda_command(*args, *cfg.actor_args)
+
+
+class EpisodeLog:
+    """Episode summaries → runs/<run>/episodes.jsonl; the Zenoh callback only enqueues."""
+
+    def __init__(self, session, run: str, path: Path) -> None:
+        self.path, self.tally, self.rejected = path, EpisodeTally(), 0
+        self._inbox: deque[bytes] = deque(maxlen=100_000)
+        self._file = path.open("a", encoding="utf-8")
+        self._sub = session.declare_subscriber(
+            keys.episodes_all(run), lambda s: self._inbox.append(s.payload.to_bytes())
+        )
+
+    def flush(self) -> None:
+        """Decode and append what arrived (the caller's thread)."""
+        while self._inbox:
+            try:
+                ep = wire.decode(self._inbox.popleft(), wire.Episode)
+            except wire.WireError:
+                self.rejected += 1
+                continue
+            self._file.write(json.dumps(ep.as_json()) + "\n")
+            self.tally.add(ep.return_, ep.success)
+        self._file.flush()
+
+    def close(self) -> None:
+        self._sub.undeclare()
+        self.flush()
+        self._file.close()
+
+
+class Processes:
+    """The child processes, each logging to runs/<run>/logs/<name>.log."""
+
+    def __init__(self, log_dir: Path) -> None:
+        self.log_dir = log_dir
+        self.procs: dict[str, subprocess.Popen] = {}
+        log_dir.mkdir(parents=True, exist_ok=True)
+
+    def start(self, name: str, cmd: list[str]) -> None:
+        log = (self.log_dir / f"{name}.log").open("ab")
+        # A session of its own: Ctrl-C reaches only `oda up`, which stops them in order.
+        self.procs[name] = subprocess.Popen(
+            cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
+        )
+
+    def exited(self, name: str) -> int | None:
+        return self.procs[name].poll()
+
+    def first_exited(self) -> tuple[str, int] | None:
+        """(name, exit code) of a child that is no longer running, if any."""
+        for name, p in self.procs.items():
+            if p.poll() is not None:
+                return name, p.returncode
+        return None
+
+    def log_path(self, name: str) -> Path:
+        return self.log_dir / f"{name}.log"
+
+    def stop(self, name: str, timeout_s: float) -> int:
+        """SIGTERM, wait up to timeout_s, then SIGKILL. Returns the exit code."""
+        p = self.procs[name]
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+            try:
+                return p.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                p.kill()
+        return p.wait()
+
+
+@dataclass
+class UpResult:
+    reason: str
+    elapsed_s: float
+    episodes: int
+    last_row: dict
+    exit_codes: dict[str, int]
+    reward_png: Path | None
+    failed: bool = False
+    """A child exited on its own (the reason names it and its log)."""
+
+
+def write_config(cfg: UpConfig, endpoint: str, commands: dict[str, list[str]]) -> Path:
+    cfg.run_dir.mkdir(parents=True, exist_ok=True)
+    doc = {k: v for k, v in asdict(cfg).items() if k != "services"}
+    doc |= {"runs_dir": str(cfg.runs_dir), "endpoint": endpoint, "commands": commands}
+    path = cfg.run_dir / "up.json"
+    path.write_text(json.dumps(doc, indent=2, default=str))
+    return path
+
+
+def _died(procs: Processes) -> str | None:
+    """Why the run cannot go on: a child that exited unexpectedly, named with its log."""
+    if (gone := procs.first_exited()) is None:
+        return None
+    name, code = gone
+    return f"{name} exited unexpectedly (code {code}); see {procs.log_path(name)}"
+
+
+def _stop_reason(cfg: UpConfig, start: float, log: EpisodeLog) -> str | None:
+    if cfg.episodes is not None and log.tally.count >= cfg.episodes:
+        return f"{cfg.episodes} episodes"
+    if time.monotonic() - start >= cfg.minutes * 60:
+        return f"{cfg.minutes:g} minutes"
+    return None
+
+
+def _wait_for_learner(session, procs: Processes, timeout_s: float) -> None:
+    """Until the learner's endpoint answers; fail fast if any child process dies."""
+    deadline = time.monotonic() + timeout_s
+    while not has_peer(session):
+        if (died := _died(procs)) is not None:
+            raise UpError(f"at start, {died}")
+        if time.monotonic() >= deadline:
+            raise UpError(
+                f"the learner did not come up within {timeout_s:g} s; "
+                f"see {procs.log_path('learner')}"
+            )
+        time.sleep(0.05)
+
+
+class UpError(RuntimeError):
+    """oda up could not start (the message says what and where to look)."""
+
+
+def run_up(
+    cfg: UpConfig,
+    on_tick: Callable[[dict, float], None] | None = None,
+    stop: threading.Event | None = None,
+) -> UpResult:
+    """Start everything, watch until the budget is spent (or `stop`), stop it all in order."""
+    stop = stop or threading.Event()
+    endpoint = loopback(cfg.port or free_port())
+    commands = {"learner": learner_command(cfg, endpoint), "actors": actors_command(cfg, endpoint)}
+    commands |= {name: build(cfg.run, endpoint) for name, build in cfg.services}
+    write_config(cfg, endpoint, commands)
+    procs = Processes(cfg.run_dir / "logs")
+    for name, cmd in commands.items():  # the learner first; the others wait for it
+        procs.start(name, cmd)
+    start, row, reason, codes, episodes, failed = time.monotonic(), {}, "stopped", {}, 0, False
+    try:
+        with open_session(ZenohOptions(connect=(endpoint,), connect_timeout_s=0)) as session:
+            log = EpisodeLog(session, cfg.run, cfg.run_dir / "episodes.jsonl")
+            try:
+                _wait_for_learner(session, procs, LEARNER_START_S)
+                while not stop.is_set():
+                    log.flush()
+                    row = summarize(collect_metrics(session, cfg.run, timeout_s=1.0), log.tally)
+                    if on_tick:
+                        on_tick(row, time.monotonic() - start)
+                    if (died := _died(procs)) is not None:
+                        reason, failed = died, True
+                        break
+                    if (why := _stop_reason(cfg, start, log)) is not None:
+                        reason = why
+                        break
+                    stop.wait(1.0)
+                codes = _stop_all(procs, commands)
+            finally:
+                log.close()
+                episodes = log.tally.count
+    finally:
+        for name in _stop_order(commands):  # after an error: whatever still runs, in order
+            procs.stop(name, 5)
+    png = _plot(cfg)
+    return UpResult(reason, time.monotonic() - start, episodes, row, codes, png, failed)
+
+
+def _stop_order(commands: dict) -> list[str]:
+    """Actors first (they drain into the learner), services next, the learner last."""
+    return ["actors", *(n for n in commands if n not in ("actors", "learner")), "learner"]
+
+
+def _stop_all(procs: Processes, commands: dict) -> dict[str, int]:
+    # The learner writes its checkpoint on SIGTERM; the actors drain their backlogs.
+    limits = {"actors": 20, "learner": 60}
+    return {name: procs.stop(name, limits.get(name, 10)) for name in _stop_order(commands)}
+
+
+def _plot(cfg: UpConfig) -> Path | None:
+    log = cfg.run_dir / "episodes.jsonl"
+    if not log.exists():
+        return None
+    from common.plots import plot_reward_curves
+
+    return plot_reward_curves({cfg.run: log}, cfg.run_dir / "reward_curve.png")
