@@ -8,13 +8,12 @@ every source yields the same thing the learner rebuilds from the frame sequence.
 - `gt`: the simulator's own depth (the newest frame of the env's depth stack).
 - `obs`: generic Gymnasium envs: the observation itself is the frame (vector float32 or
   image uint8), no vector part.
-- `svc` (the depth service) is registered by the depth-service code through
-  `register_source("svc", factory)`; the factory receives the same keyword arguments.
+- `svc`: the depth service (actors/svc_depth.py), imported only when asked for, so an
+  actor on simulator depth never loads the depth client.
 """
 
 from __future__ import annotations
 
-import contextlib
 from collections.abc import Callable
 from typing import Any, Protocol
 
@@ -80,28 +79,21 @@ class ObservationFrame:
         pass
 
 
-SourceFactory = Callable[..., DepthSource]
-_SOURCES: dict[str, SourceFactory] = {
+def _service_depth(**kwargs: Any) -> DepthSource:
+    from actors.svc_depth import ServiceDepth
+
+    return ServiceDepth(**kwargs)
+
+
+SOURCES: dict[str, Callable[..., DepthSource]] = {
     "gt": lambda **_: GroundTruthDepth(),
     "obs": lambda **_: ObservationFrame(),
+    "svc": _service_depth,
 }
 
 
-def register_source(name: str, factory: SourceFactory) -> None:
-    """Add a source (e.g. "svc") that `make_depth_source` can build."""
-    _SOURCES[name] = factory
-
-
 def source_names() -> list[str]:
-    _load_optional_sources()
-    return sorted(_SOURCES)
-
-
-def _load_optional_sources() -> None:
-    """Sources other packages provide (the depth-service client registers "svc")."""
-    if "svc" not in _SOURCES:
-        with contextlib.suppress(ImportError):
-            import actors.svc_depth  # noqa: F401  (registers "svc" on import)
+    return sorted(SOURCES)
 
 
 def make_depth_source(name: str, *, oda_env: bool, **kwargs: Any) -> DepthSource:
@@ -112,7 +104,6 @@ def make_depth_source(name: str, *, oda_env: bool, **kwargs: Any) -> DepthSource
     """
     if not oda_env:
         return ObservationFrame()
-    _load_optional_sources()
-    if name not in _SOURCES:
-        raise ValueError(f"unknown depth source {name!r}: one of {', '.join(sorted(_SOURCES))}")
-    return _SOURCES[name](**kwargs)
+    if name not in SOURCES:
+        raise ValueError(f"unknown depth source {name!r}: one of {', '.join(sorted(SOURCES))}")
+    return SOURCES[name](**kwargs)

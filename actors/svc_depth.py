@@ -2,8 +2,8 @@
 
 RGB observation → depth service (common/depth_client.py, no torch) → metric depth →
 `common.depth_codec.quantize` → the actor's 4-frame stack → Q-network. The env runs in
-`obs_mode="rgb"`; the simulator's depth is never read. Importing this module registers
-"svc" with actors/depth_source.py.
+`obs_mode="rgb"`; the simulator's depth is never read. The validation flights use the same
+source (actors/eval/depth.py).
 
 While no replica answers (a restart, say) the source keeps asking, so the actor pauses
 and resumes on its own; past `outage_s` of continuous silence it raises
@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from actors.depth_source import SourceStopped, register_source
+from actors.depth_source import SourceStopped
 from common.depth_client import DepthClient, DepthClientConfig, DepthUnavailable
 from common.depth_codec import quantize
 
@@ -57,13 +57,13 @@ class ServiceDepth:
         self.failed_rounds = 0  # rounds in which no replica answered
         self.outages = 0
         self.model_version = ""
-        self._rtt_ms: deque[float] = deque(maxlen=RTT_WINDOW)
+        self.round_trip_ms: deque[float] = deque(maxlen=RTT_WINDOW)  # the latest requests
 
     def frame(self, obs: Any, info: dict) -> tuple[np.ndarray, np.ndarray]:
         """(uint8 inverse-depth frame [120, 160], goal [4]) for this step's RGB observation."""
         goal = np.asarray(obs["goal"], dtype=np.float32)
         result = self._ask(np.asarray(obs["rgb"], dtype=np.uint8))
-        self._rtt_ms.append(result.round_trip_ms)
+        self.round_trip_ms.append(result.round_trip_ms)
         self.model_version = result.model_version
         return quantize(result.depth), goal
 
@@ -85,7 +85,7 @@ class ServiceDepth:
                     raise SourceStopped(f"stopped during a depth outage ({exc})") from None
 
     def snapshot(self) -> dict:
-        rtt = np.fromiter(self._rtt_ms, dtype=np.float64)
+        rtt = np.fromiter(self.round_trip_ms, dtype=np.float64)
         return {
             "depth_requests": self.requests,
             "depth_failed_rounds": self.failed_rounds,
@@ -97,6 +97,3 @@ class ServiceDepth:
 
     def close(self) -> None:
         self.client.close()
-
-
-register_source("svc", lambda **kwargs: ServiceDepth(**kwargs))

@@ -10,7 +10,7 @@ from typer.testing import CliRunner
 
 import actors.sim  # noqa: F401  (registers oda/UavNav-v0)
 from actors.avoid.escape import EscapeConfig
-from actors.eval.depth import SimulatorDepthFromRgb
+from actors.eval.depth import simulator_depth_from_rgb
 from actors.eval.flights import (
     EVAL_SEED_BASE,
     EvalConfig,
@@ -73,7 +73,7 @@ def test_escape_sets_temporary_goals_when_judged_trapped():
 def test_rgb_path_rebuilds_the_depth_observation_exactly():
     depth_env = gym.make(ENV_ID, scene="crowded")
     rgb_env = gym.make(ENV_ID, scene="crowded", obs_mode="rgb")
-    hooks = SimulatorDepthFromRgb()
+    hooks = simulator_depth_from_rgb()
     try:
         want, _ = depth_env.reset(seed=EVAL_SEED_BASE + 2)
         raw, info = rgb_env.reset(seed=EVAL_SEED_BASE + 2)

@@ -8,10 +8,10 @@ import torch
 from depthsvc_support import loopback_sessions
 from typer.testing import CliRunner
 
-from actors.eval.depth import ServiceDepth
+from actors.eval.depth import StackedDepth
 from actors.eval.flights import EVAL_SEED_BASE, EvalConfig, make_eval_env
+from actors.svc_depth import ServiceDepth
 from common.app.cli import app
-from common.depth_client import DepthClient, DepthClientConfig
 from common.depth_codec import quantize
 from depthsvc.service import DepthService, ServiceConfig
 
@@ -33,9 +33,9 @@ def test_service_depth_hooks_build_the_observation_from_the_reply():
     with (
         loopback_sessions(2) as (_, (svc_session, eval_session)),
         DepthService(svc_session, ConstantDepth(), ServiceConfig(run=RUN)),
-        DepthClient(eval_session, "eval", DepthClientConfig(run=RUN)) as client,
     ):
-        source = ServiceDepth(client)
+        service = ServiceDepth(eval_session, RUN, "eval")
+        source = StackedDepth(service)
         raw, info = env.reset(seed=EVAL_SEED_BASE)
         obs = source.reset(raw, info)
         assert obs["depth"].shape == (4, 120, 160) and obs["depth"].dtype == np.uint8
@@ -43,7 +43,8 @@ def test_service_depth_hooks_build_the_observation_from_the_reply():
         np.testing.assert_array_equal(obs["goal"], raw["goal"])
         raw, *_, info = env.step(2)
         obs = source.step(raw, info)
-        assert len(source.round_trip_ms) == 2 and all(ms > 0 for ms in source.round_trip_ms)
+        assert len(service.round_trip_ms) == 2 and all(ms > 0 for ms in service.round_trip_ms)
+        service.close()
     env.close()
 
 

@@ -162,18 +162,19 @@ def _variants(policies: Sequence[Policy], shield: bool, guide: bool) -> list[Pol
 
 def _run_with_service(req: CampaignRequest, jobs, make_env, show_progress) -> list[CellResult]:
     """Fly with depth from the depth service over one Zenoh session (closed at the end)."""
-    from actors.eval.depth import ServiceDepth
-    from common.depth_client import DepthClient, DepthClientConfig
+    from actors.eval.depth import StackedDepth
+    from actors.svc_depth import ServiceDepth
     from common.zenoh_setup import ZenohOptions, open_session
 
     opts = ZenohOptions.from_cli(req.zenoh_config, list(req.connect), None, req.mode)
-    with (
-        open_session(opts) as session,
-        DepthClient(session, "eval", DepthClientConfig(run=req.run)) as client,
-    ):
+    with open_session(opts) as session:
+        source = ServiceDepth(session, req.run, "eval")
+        try:
 
-        def hooks_for(_cfg: EvalConfig):
-            source = ServiceDepth(client)
-            return source.reset, source.step
+            def hooks_for(_cfg: EvalConfig):
+                hooks = StackedDepth(source)  # a fresh stack per cell, one client for all
+                return hooks.reset, hooks.step
 
-        return run_jobs(jobs, make_env, hooks_for, show_progress)
+            return run_jobs(jobs, make_env, hooks_for, show_progress)
+        finally:
+            source.close()

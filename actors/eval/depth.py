@@ -1,55 +1,39 @@
-"""Depth for validation flights from the depth service (`oda eval --depth svc`).
+"""Depth for validation flights: reset/step hooks over an actor's depth source.
 
-The env flies in `obs_mode="rgb"`; each RGB frame goes to the depth service through the
-torch-free `common.depth_client`, its metric depth is quantised exactly like the
-simulator's (`common.depth_codec.quantize`) and stacked oldest→newest like the env's own
-observation (`actors.frame_stack`), so the policy sees the same kind of state either way.
-The time these hooks take counts as decision time (a real UAV must estimate depth before
-it can decide).
+`oda eval --depth svc` flies the env in `obs_mode="rgb"` and asks the depth service for
+every frame through the same source the actors train with (actors/svc_depth.py); the
+simulator's depth in rgb mode is `GroundTruthDepth`. Either way the newest frame is
+stacked oldest→newest like the env's own observation (actors/frame_stack.py), so the
+policy sees the same kind of state. The time these hooks take counts as decision time (a
+real UAV must estimate depth before it can decide).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import numpy as np
-
+from actors.depth_source import DepthSource, GroundTruthDepth
 from actors.frame_stack import FrameStack
-from common.depth_codec import quantize
+from actors.sim.spec import STACK
 
 
 @dataclass
-class ServiceDepth:
-    """reset/step hooks turning RGB observations into thesis observations via `client`."""
+class StackedDepth:
+    """Hooks turning raw observations into thesis observations {"depth", "goal"}."""
 
-    client: object  # common.depth_client.DepthClient (anything with .depth(rgb).depth)
-    stack: FrameStack = field(default_factory=lambda: FrameStack(4))
-    round_trip_ms: list[float] = field(default_factory=list)
-
-    def _frame(self, raw: dict) -> np.ndarray:
-        result = self.client.depth(raw["rgb"])
-        self.round_trip_ms.append(float(getattr(result, "round_trip_ms", float("nan"))))
-        return quantize(result.depth)  # [120, 160] uint8
+    source: DepthSource
+    stack: FrameStack = field(default_factory=lambda: FrameStack(STACK))
 
     def reset(self, raw: dict, info: dict) -> dict:
-        return {"depth": self.stack.reset(self._frame(raw)), "goal": raw["goal"]}
+        frame, goal = self.source.frame(raw, info)
+        return {"depth": self.stack.reset(frame), "goal": goal}  # depth [STACK, 120, 160]
 
     def step(self, raw: dict, info: dict) -> dict:
-        return {"depth": self.stack.push(self._frame(raw)), "goal": raw["goal"]}
+        frame, goal = self.source.frame(raw, info)
+        return {"depth": self.stack.push(frame), "goal": goal}
 
 
-@dataclass
-class SimulatorDepthFromRgb:
-    """The same hooks fed by the env's ground-truth `info["depth_m"]` in rgb mode.
-
-    Used by the tests to check that the rgb path reproduces the depth observation exactly,
-    and as the reference when comparing the service's depth against the simulator's.
-    """
-
-    stack: FrameStack = field(default_factory=lambda: FrameStack(4))
-
-    def reset(self, raw: dict, info: dict) -> dict:
-        return {"depth": self.stack.reset(quantize(info["depth_m"])), "goal": raw["goal"]}
-
-    def step(self, raw: dict, info: dict) -> dict:
-        return {"depth": self.stack.push(quantize(info["depth_m"])), "goal": raw["goal"]}
+def simulator_depth_from_rgb() -> StackedDepth:
+    """The hooks fed by the env's ground-truth `info["depth_m"]` in rgb mode: what the
+    tests check the rgb path against, and the reference for the service's depth."""
+    return StackedDepth(GroundTruthDepth())
