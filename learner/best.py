@@ -1,6 +1,6 @@
 """Keep the weights of the best training window: `runs/<run>/best.safetensors`.
 
-A run's returns wander after they peak (docs/RESULTS.md: Double and Dueling fell back),
+A run's returns wander after they peak (docs/HISTORY.md: Double and Dueling fell back),
 so the newest checkpoint need not be the best policy. After each episode summary the
 learner offers the success rate of the last `window` episodes; when it beats every
 earlier full window of this run, the online weights are written (atomically, with the
