@@ -13,9 +13,8 @@ service) and the goal vector [v, ω, d, θ] — plus the actions it issued:
   from half the camera's altitude up to the horizon: every obstacle (columns 3 m, walls
   2.5 m) crosses it, and it keeps out the two places where learned depth invents
   surfaces — the floor, and the sky, which lies only above the horizon, so no depth the
-  model gives it can bring it below 1 m. (The close-approach depth model reads the top
-  rows of sky at 1–3 m; with a band up to 1.5 m its shield margins came out 1.7 m short
-  on average, with 1.0 m 0.05 m short, over 8 flights of scene-random.)
+  model gives it can bring it below 1 m (the close-approach depth model reads the top
+  rows of sky at 1–3 m).
 - **Depth behind a surface.** A camera sees only the face of a column turned towards it,
   and passing a column the UAV swings round to the side it never saw, up to a radius
   closer than the seen face. So each point stands for `thickness_m` of obstacle behind
@@ -25,18 +24,15 @@ service) and the goal vector [v, ω, d, θ] — plus the actions it issued:
   motion of the actions issued since (the exact unicycle arc of `actors.sim.geometry`, which is
   how the env moves), so a column that left the 75° field of view in a turn still counts
   — and one the depth model reads too far once it is within 1 m (docs/DEPTH.md) is still
-  where it was seen from further away. Three frames, not more: with simulator depth 8
-  frames flew scene-horizontal a little better (25 against 20 of 30 tuning flights), but
-  with learned depth (the 2400-step model) they let errors pile up (Double DQN: 0
-  against 7 of 20). Only points
-  within reach of a path or a way out are looked at, one per 5 cm cell.
+  where it was seen from further away. Three frames, not more: longer memory lets
+  learned depth's errors pile up in view. Only points within reach of a path or a way out
+  are looked at, one per 5 cm cell.
 - **Side memory.** Three frames are 1.5 m of flight; in scene-crowded's 1.9 m corridors
   a column the UAV passed leaves the view and, three steps later, the memory, while it
   is still beside the UAV — and the next turn meets it. So frames up to
   `side_memory_frames` old are carried too, but only their points now outside the
   camera's field of view: what the camera sees again its newest frame tells better, so
-  errors cannot pile up in view. With learned depth (DQN, 30 tuning flights) 6 frames
-  took scene-crowded from 17 to 25 goals and scene-horizontal from 27 to 30.
+  errors cannot pile up in view.
 - **Fence.** A policy that knows its airspace (the guide, `actors.avoid.guide`) hands over the
   points of its open ends (`fence_points`) each step; they count as surfaces, though no
   camera sees them, and are not remembered (they come anew from the pose).
