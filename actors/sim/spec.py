@@ -1,5 +1,8 @@
 """The task's fixed numbers: one home for each (thesis ch. 4, tables 4.1–4.3).
 
+The few that other processes need too (env id, frame size, stack, goal width, action
+count) live in common/task.py and are re-exported here.
+
 Pure Python and numpy: the avoidance layers, the evaluation and the actors read the task
 from here without importing PyBullet or the env.
 """
@@ -12,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-ENV_ID = "oda/UavNav-v0"
+from common.task import ENV_ID, FRAME_SHAPE, GOAL_DIM, N_ACTIONS, STACK  # noqa: F401  (re-exported)
 
 # ---- the arena (sec. 4.1 G): x ∈ [0, 30] along the flight, y ∈ [−7.5, 7.5] across it
 ARENA_LENGTH_M = 30.0  # x extent
@@ -23,7 +26,7 @@ MAX_GOAL_DISTANCE_M = math.hypot(ARENA_LENGTH_M, ARENA_WIDTH_M)
 # ---- motion (table 4.1)
 SPEED_MPS = 0.5  # always 0.5 m/s
 YAW_RATES = (-math.pi / 4, -math.pi / 8, 0.0, math.pi / 8, math.pi / 4)  # rad/s
-N_ACTIONS = len(YAW_RATES)
+assert len(YAW_RATES) == N_ACTIONS
 DT_S = 1.0  # control period: 80 steps fly 40 m for a ≈ 26 m start–goal line
 SAMPLES_PER_STEP = 10  # path checked every 5 cm (0.5 m per step)
 
@@ -35,15 +38,11 @@ REWARD_COLLISION, REWARD_OUT, REWARD_GOAL = -100.0, -100.0, 1000.0
 STEP_PENALTY = 0.2
 PROGRESS_GAIN = 10.0
 
-# ---- the observation (sec. 4.1 F.i): the last STACK depth frames and the goal vector
-STACK = 4
-GOAL_DIM = 4  # [v, ω, d, θ]
-
 
 @dataclass(frozen=True)
 class CameraConfig:
-    width: int = 160
-    height: int = 120
+    width: int = FRAME_SHAPE[1]
+    height: int = FRAME_SHAPE[0]
     vfov_deg: float = 60.0  # vertical; horizontal is 2·atan(4/3·tan 30°) ≈ 75.2°
     altitude_m: float = 1.0  # the UAV's fixed flight altitude (thesis sec. 4.1 G)
     near_m: float = 0.05
@@ -55,8 +54,7 @@ class CameraConfig:
         return (self.height, self.width)
 
 
-CAMERA = CameraConfig()
-FRAME_SHAPE = CAMERA.shape  # (120, 160)
+CAMERA = CameraConfig(width=FRAME_SHAPE[1], height=FRAME_SHAPE[0])
 
 
 def intrinsics(cfg: CameraConfig = CAMERA) -> np.ndarray:
