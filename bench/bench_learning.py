@@ -1,0 +1,259 @@
+"""Success on unseen layouts against training CPU-hours: oda's recipes beside SB3's DQN.
+
+Each configuration trains on this machine for the same CPU budget (CPU-seconds of its
+whole process tree, read with psutil, so a busy machine changes the wall time, not the
+budget), checkpointing as it goes; afterwards every checkpoint flies `--flights` bare
+flights per validation scene on the bench's own seed base (docs/RESULTS.md names it; no
+setting is tuned on it) with the simulator's depth, and the curve of success against the
+CPU-hours spent up to that checkpoint is plotted:
+
+    .venv/bin/python bench/bench_learning.py --budget-cpu-h 0.5 --configs thesis,recipe,sb3
+
+- `thesis`: `oda up --depth gt` with the learner's defaults (thesis table 4.3, 1-step,
+  uniform replay), one actor;
+- `recipe`: the same plus the switches of the learning issue given in `RECIPE` (n-step,
+  prioritized replay, augmentation, a teacher actor, the training shield);
+- `sb3`: Stable-Baselines3's DQN on `oda/UavNav-v0`, one process (MultiInputPolicy,
+  its Atari-style defaults scaled to this budget), the peer a user would pick instead.
+
+Writes docs/bench_learning.json and docs/figures/learning_per_cpu_hour.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import psutil
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+BENCH_SEED_BASE = 3_000_000_000  # the bench's layouts: never tuned on (docs/RESULTS.md)
+SCENES = ("random", "crowded", "horizontal")
+CONFIGS: dict[str, list[str]] = {
+    "thesis": [],
+    # the learning issue's switches; flags the learner or actor does not know make
+    # `oda up` fail at once, so a renamed option shows here rather than training silently
+    "recipe": [
+        "--learner-arg=--n-step",
+        "--learner-arg=3",
+        "--learner-arg=--prioritized",
+        "--learner-arg=--augment",
+        "--learner-arg=--demo-fraction",
+        "--learner-arg=0.25",
+        "--learner-arg=--replay-ratio",
+        "--learner-arg=16",
+        "--teachers",
+        "1",
+    ],
+}
+
+
+def tree_cpu_s(proc: psutil.Process) -> float:
+    """CPU-seconds (user + system) of a process and every live descendant."""
+    total = 0.0
+    for p in [proc, *proc.children(recursive=True)]:
+        try:
+            t = p.cpu_times()
+            total += t.user + t.system + t.children_user + t.children_system
+        except psutil.Error:
+            pass
+    return total
+
+
+def train_oda(name: str, flags: list[str], budget_s: float, runs: Path, ckpt_every_s: int):
+    """`oda up --run name` until its tree has used `budget_s` CPU-seconds; returns the CPU samples."""
+    cmd = [
+        str(ROOT / ".venv/bin/oda"), "up", "--run", name, "--runs-dir", str(runs),
+        "--depth", "gt", "--actors", "1", "--minutes", "600",
+        f"--learner-arg=--checkpoint-every={ckpt_every_s}", *flags,
+    ]  # fmt: skip
+    log = open(runs / f"{name}.log", "w")  # noqa: SIM115  (closed below)
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env, cwd=ROOT)
+    ps, samples, peak = psutil.Process(proc.pid), [], 0.0
+    try:
+        while proc.poll() is None:
+            peak = max(peak, tree_cpu_s(ps))  # children that exit take their time along
+            samples.append((time.time(), peak))
+            if peak >= budget_s:
+                proc.send_signal(signal.SIGINT)  # actors drain, the learner checkpoints
+                proc.wait(timeout=300)
+                break
+            time.sleep(5)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        log.close()
+    if proc.returncode not in (0, -signal.SIGINT, 130) and peak < budget_s:
+        raise RuntimeError(f"{name}: oda up exited {proc.returncode} early; see {log.name}")
+    return samples
+
+
+def oda_checkpoints(run_dir: Path, samples: list[tuple[float, float]]):
+    """(cpu_s, model path) for every checkpoint, its CPU read off the samples at its mtime."""
+    times = np.array([t for t, _ in samples])
+    cpus = np.array([c for _, c in samples])
+    out = []
+    for ckpt in sorted((run_dir / "checkpoints").glob("ckpt-*")):
+        model = ckpt / "model.safetensors"
+        if model.is_file():
+            out.append((float(np.interp(model.stat().st_mtime, times, cpus)), model))
+    return out
+
+
+def fly_policy(policy, flights: int, seed_base: int) -> dict[str, float]:
+    """Bare success % per validation scene, simulator depth."""
+    from actors.eval.flights import EvalConfig, evaluate_cell, make_eval_env
+
+    cfg = EvalConfig(scenes=SCENES, flights=flights, seed_base=seed_base, keep_paths=0)
+    return {s: evaluate_cell(make_eval_env, policy, s, cfg).summary.success_pct for s in SCENES}
+
+
+class Sb3Policy:
+    """An SB3 model as an oda evaluation policy (greedy)."""
+
+    def __init__(self, model, name: str) -> None:
+        self.model, self.name = model, name
+
+    def reset(self, seed: int) -> None:
+        pass
+
+    def act(self, obs) -> int:
+        action, _ = self.model.predict(obs, deterministic=True)
+        return int(action)
+
+    def q_values(self, batch):
+        return None
+
+
+def train_sb3(budget_s: float, points: int, flights: int, seed_base: int) -> list[dict]:
+    """SB3 DQN in this process; evaluated in-process at `points` CPU marks (the flights'
+    own CPU is not charged to the budget)."""
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import DQN
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    import actors.eval.flights  # noqa: F401  (imported now: the code may change on disk meanwhile)
+    import actors.sim  # noqa: F401  (registers oda/UavNav-v0)
+    from actors.sim.spec import ENV_ID
+
+    torch.set_num_threads(1)
+    env = gym.make(ENV_ID, scene="train")
+    model = DQN(
+        "MultiInputPolicy", env, buffer_size=60_000, learning_starts=2_000, batch_size=64,
+        learning_rate=1e-4, gamma=0.99, target_update_interval=1_000, train_freq=4,
+        exploration_fraction=0.1, exploration_final_eps=0.1, verbose=0, seed=0,
+    )  # fmt: skip
+    marks = [budget_s * (i + 1) / points for i in range(points)]
+    rows: list[dict] = []
+
+    class Marks(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.charged = 0.0  # CPU spent flying, not training
+            self.t0 = time.process_time()
+
+        def _on_step(self) -> bool:
+            spent = time.process_time() - self.t0 - self.charged
+            if marks and spent >= marks[0]:
+                marks.pop(0)
+                t = time.process_time()
+                success = fly_policy(Sb3Policy(self.model, "sb3"), flights, seed_base)
+                self.charged += time.process_time() - t
+                rows.append({"cpu_h": spent / 3600, "success": success,
+                             "env_steps": int(self.num_timesteps)})  # fmt: skip
+                print(f"sb3 at {spent / 3600:.2f} CPU-h: {success}", flush=True)
+            return bool(marks)
+
+    model.learn(total_timesteps=10**9, callback=Marks())
+    return rows
+
+
+def plot(results: dict[str, list[dict]], out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 4, figsize=(16, 3.6), sharey=True)
+    for name, rows in results.items():
+        x = [r["cpu_h"] for r in rows]
+        mean = [np.mean(list(r["success"].values())) for r in rows]
+        axes[0].plot(x, mean, "o-", label=name)
+        for ax, s in zip(axes[1:], SCENES, strict=True):
+            ax.plot(x, [r["success"][s] for r in rows], "o-", label=name)
+    for ax, title in zip(axes, ("mean of the three scenes", *SCENES), strict=True):
+        ax.set_title(title)
+        ax.set_xlabel("training CPU-hours")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("bare success % (unseen layouts)")
+    axes[0].legend()
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--configs", default="thesis,recipe,sb3", help="comma-separated")
+    ap.add_argument("--budget-cpu-h", type=float, default=0.5, help="CPU-hours each")
+    ap.add_argument("--points", type=int, default=3, help="checkpoints evaluated per config")
+    ap.add_argument("--flights", type=int, default=30, help="flights per scene and point")
+    ap.add_argument("--seed-base", type=int, default=BENCH_SEED_BASE)
+    ap.add_argument("--runs-dir", type=Path, default=ROOT / "runs" / "bench-learning")
+    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "bench_learning.json")
+    ap.add_argument(
+        "--figure", type=Path, default=ROOT / "docs" / "figures" / "learning_per_cpu_hour.png"
+    )
+    args = ap.parse_args()
+    import torch
+
+    torch.set_num_threads(1)
+    budget_s = args.budget_cpu_h * 3600
+    args.runs_dir.mkdir(parents=True, exist_ok=True)
+    results: dict[str, list[dict]] = {}
+    if args.out.is_file():  # configs already measured stay (rerun one at a time)
+        results = json.loads(args.out.read_text()).get("results", {})
+    for name in args.configs.split(","):
+        if name == "sb3":
+            results[name] = train_sb3(budget_s, args.points, args.flights, args.seed_base)
+        else:
+            from actors.policies import load_qnet_policy
+
+            run = f"bench-{name}-{int(time.time())}"
+            every = max(30, int(budget_s / 2 / args.points))  # wall ≈ CPU / 2 cores
+            samples = train_oda(run, CONFIGS[name], budget_s, args.runs_dir, every)
+            ckpts = oda_checkpoints(args.runs_dir / run, samples)
+            picks = [ckpts[round(i)] for i in np.linspace(0, len(ckpts) - 1, args.points)]
+            results[name] = []
+            for cpu_s, model in dict.fromkeys(picks):
+                success = fly_policy(load_qnet_policy(model), args.flights, args.seed_base)
+                results[name].append(
+                    {"cpu_h": cpu_s / 3600, "success": success, "checkpoint": str(model)}
+                )
+                print(f"{name} at {cpu_s / 3600:.2f} CPU-h: {success}", flush=True)
+        doc = {
+            "command": "python bench/bench_learning.py " + " ".join(sys.argv[1:]),
+            "budget_cpu_h": args.budget_cpu_h,
+            "flights_per_scene": args.flights,
+            "seed_base": args.seed_base,
+            "depth": "gt (simulator)",
+            "results": results,
+        }
+        args.out.write_text(json.dumps(doc, indent=1))
+        plot(results, args.figure)
+    print(json.dumps(results, indent=1))
+
+
+if __name__ == "__main__":
+    main()
