@@ -10,6 +10,7 @@ the learner by itself. Metrics queryable + liveliness token for `oda metrics`.
 
 from __future__ import annotations
 
+import os
 import secrets
 import threading
 import time
@@ -21,7 +22,7 @@ import numpy as np
 import zenoh
 
 from actors.depth_source import DepthSource, SourceStopped, make_depth_source
-from actors.experience import ChunkBuilder, CreditSender
+from actors.experience import ADAPTIVE, ChunkBuilder, CreditSender
 from actors.exploration import Exploration
 from actors.frame_stack import FrameStack
 from actors.weights_client import WeightsClient
@@ -55,6 +56,15 @@ class ActorConfig:
     backlog: int = 256
     """Chunks kept while the learner is away (oldest dropped beyond, counted)."""
     ack_timeout_s: float = 2.0
+    """The resend timer's start (adaptive: RTO starts at half of it, then follows the ack
+    round trip; fixed: the timeout itself)."""
+    delivery: str = field(default_factory=lambda: os.environ.get("ODA_DELIVERY", ADAPTIVE))
+    """adaptive (issue 18) or fixed (the delivery before it, for side-by-side benchmarks;
+    bench/bench_up.py sets ODA_DELIVERY=fixed in the children's environment)."""
+    pace_backlog: int = 16
+    """Adaptive: with this many chunks waiting and no credit, the env loop waits."""
+    pace_timeout_s: float = 1.0
+    """Longest single pacing wait (the loop then steps once and may wait again)."""
     seed: int | None = None
     max_env_steps: int | None = None
     """Stop after this many env steps (tests, benches); None: run until stopped."""
@@ -113,8 +123,10 @@ class Actor:
         self.rng = np.random.default_rng(cfg.seed)
         self.builder = ChunkBuilder(self.name, cfg.chunk_steps)
         self.sender = sender or CreditSender(
-            session, cfg.run, self.name, cfg.window, cfg.backlog, cfg.ack_timeout_s
-        )
+            session, cfg.run, self.name, cfg.window, cfg.backlog, cfg.ack_timeout_s,
+            delivery=cfg.delivery, pace_backlog=cfg.pace_backlog,
+        )  # fmt: skip
+        self.paced_s = 0.0  # env-loop time spent waiting for credit (issue 18, part 2)
         self.episodes_pub = session.declare_publisher(
             keys.episodes(cfg.run, self.name), congestion_control=zenoh.CongestionControl.BLOCK
         )
@@ -180,6 +192,8 @@ class Actor:
         if self.builder.full:
             self.sender.submit(self.builder.take())
         self.sender.pump()
+        if self.sender.needs_pacing():  # the learner is behind: wait rather than drop
+            self.paced_s += self.sender.wait_for_room(self.cfg.pace_timeout_s, self.stop)
         t0, s0, _ = self._rate
         now = time.monotonic()
         if now - t0 >= 1.0:
@@ -222,6 +236,7 @@ class Actor:
             "epsilon": round(self.epsilon, 4),
             "env": self.cfg.env_id,
             "depth": self.source.name,
+            "paced_s": round(self.paced_s, 3),
             **self.sender.snapshot(),
             **self.source.snapshot(),
         }

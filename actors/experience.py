@@ -6,15 +6,20 @@ actor start (TEAM.md "Experience chunk"; docs/PROTOCOL.md). `CreditSender` deliv
 reliably without ever making the env loop wait for the network (docs/PROTOCOL.md):
 a bounded backlog (drop oldest, counted), at most `window` chunks in flight, puts with
 congestion control BLOCK (bounded by the window), cumulative acks from the learner on
-`oda/<run>/ack/<actor>`, and resends after `ack_timeout_s` without an ack.
+`oda/<run>/ack/<actor>` that mean "received" and may carry the learner's `credit`, and
+resends on a timer that follows the measured ack round trip (RFC 6298, `RtoEstimator`).
+When the learner gives no credit and the backlog reaches `pace_backlog`, the env loop
+waits (`wait_for_room`) instead of generating chunks that would be dropped (issue 18).
 """
 
 from __future__ import annotations
 
 import secrets
+import threading
 import time
-from collections import OrderedDict, deque
+from collections import deque
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 import zenoh
@@ -84,9 +89,57 @@ class ChunkBuilder:
 
 
 @dataclass
+class RtoEstimator:
+    """The resend timer of RFC 6298 (TCP's retransmission timer), in seconds.
+
+    Each RTT sample R (never from a resent chunk: Karn's rule, §3) updates, §2.2–2.3,
+
+        first sample:  SRTT = R,  RTTVAR = R / 2
+        then:          RTTVAR = (1 − β)·RTTVAR + β·|SRTT − R|,  SRTT = (1 − α)·SRTT + α·R
+
+    with α = 1/8, β = 1/4 (RTTVAR first, from the old SRTT), and RTO = SRTT + max(G, K·RTTVAR),
+    K = 4, clamped to [min_s, max_s]. Each timeout doubles RTO (§5.5, "back off the timer");
+    the next sample recomputes it from SRTT and RTTVAR. RFC 6298's floor of 1 s is for the
+    Internet; oda's acks come from one learner loop, so the floor is lower (0.2 s).
+    """
+
+    initial_s: float = 1.0
+    min_s: float = 0.2
+    max_s: float = 30.0
+    granularity_s: float = 0.001
+    srtt: float | None = None
+    rttvar: float | None = None
+    rto: float = 1.0
+    samples: int = 0
+
+    ALPHA: ClassVar[float] = 1 / 8
+    BETA: ClassVar[float] = 1 / 4
+    K: ClassVar[float] = 4.0
+
+    def __post_init__(self) -> None:
+        self.rto = self._clamp(self.initial_s)
+
+    def _clamp(self, x: float) -> float:
+        return min(self.max_s, max(self.min_s, x))
+
+    def sample(self, r: float) -> None:
+        if self.srtt is None or self.rttvar is None:
+            self.srtt, self.rttvar = r, r / 2
+        else:
+            self.rttvar = (1 - self.BETA) * self.rttvar + self.BETA * abs(self.srtt - r)
+            self.srtt = (1 - self.ALPHA) * self.srtt + self.ALPHA * r
+        self.rto = self._clamp(self.srtt + max(self.granularity_s, self.K * self.rttvar))
+        self.samples += 1
+
+    def backoff(self) -> None:
+        self.rto = self._clamp(2 * self.rto)
+
+
+@dataclass
 class _Pending:
     seq: int
     payload: bytes
+    records: int = 0
     sends: int = 0
     sent_at: float = 0.0
 
@@ -100,12 +153,27 @@ class SenderStats:
     resent: int = 0
     acked: int = 0
     dropped: int = 0  # backlog full: the oldest chunk made room
+    records_dropped: int = 0  # the transitions in those chunks
     abandoned: int = 0  # sent max_resends + 1 times without an ack
+    timeouts: int = 0  # resend timer expiries
     acks_rejected: dict[str, int] = field(default_factory=dict)
 
 
+ADAPTIVE, FIXED = "adaptive", "fixed"
+DELIVERY_MODES = (ADAPTIVE, FIXED)
+
+
 class CreditSender:
-    """Reliable, non-blocking chunk delivery with an application-level credit window."""
+    """Reliable, non-blocking chunk delivery with an application-level credit window.
+
+    `delivery="adaptive"` (issue 18): the resend timer is `RtoEstimator`'s; a timeout
+    resends only the oldest chunk in flight (a probe), and when its ack shows that the
+    chunks sent before it did not arrive either, those are resent at once (Zenoh delivers
+    one publisher's puts in order, so that ack is proof); the learner's `credit` caps the
+    chunks in flight. `delivery="fixed"`: the delivery before issue 18, for side-by-side
+    benchmarks: a fixed `ack_timeout_s` after which every chunk in flight is resent,
+    credit ignored.
+    """
 
     def __init__(
         self,
@@ -115,44 +183,88 @@ class CreditSender:
         window: int = 8,
         backlog: int = 256,
         ack_timeout_s: float = 2.0,
-        max_resends: int = 3,
+        max_resends: int | None = None,
+        delivery: str = ADAPTIVE,
+        pace_backlog: int = 16,
     ) -> None:
         if window < 1 or backlog < 1:
             raise ValueError(f"window and backlog must be ≥ 1, got {window}, {backlog}")
+        if delivery not in DELIVERY_MODES:
+            raise ValueError(f"delivery must be one of {DELIVERY_MODES}, got {delivery!r}")
         self.actor, self.window, self.max_backlog = actor, window, backlog
-        self.ack_timeout_s, self.max_resends = ack_timeout_s, max_resends
+        self.delivery, self.pace_backlog = delivery, max(1, min(pace_backlog, backlog))
+        self.ack_timeout_s = ack_timeout_s
+        # adaptive: backed-off resends reach minutes before a chunk is given up
+        self.max_resends = (
+            max_resends if max_resends is not None else (10 if delivery == ADAPTIVE else 3)
+        )
+        self.rto = RtoEstimator(initial_s=ack_timeout_s / 2)
         self._pub = session.declare_publisher(
             keys.exp(run, actor), congestion_control=zenoh.CongestionControl.BLOCK
         )
-        # Acks are cumulative, so a small ring that keeps only the newest loses nothing.
-        self._acks = session.declare_subscriber(
-            keys.ack(run, actor), zenoh.handlers.RingChannel(64)
-        )
+        # Acks are cumulative, so keeping only the newest 64 loses nothing. The callback
+        # only enqueues and notifies (Zenoh thread); the env loop decodes them.
+        self._ack_bytes: deque[bytes] = deque(maxlen=64)
+        self._ack_cond = threading.Condition()
+        self._acks = session.declare_subscriber(keys.ack(run, actor), self._on_ack)
         self._backlog: deque[_Pending] = deque()
-        self._in_flight: OrderedDict[int, _Pending] = OrderedDict()
-        self._last_progress = time.monotonic()
+        self._in_flight: dict[int, _Pending] = {}  # seq → chunk; at most `window`
+        self._timer_start = time.monotonic()
+        self._probe: tuple[int, float] | None = None  # (seq, resent at) after a timeout
+        self.credit: int | None = None  # None: no credit heard (a learner before issue 18)
         self.stats = SenderStats()
 
     # ------------------------------------------------------------ the env loop's side
 
     def submit(self, chunk: wire.ExpChunk) -> None:
         """Queue a chunk (never blocks); the oldest queued chunk is dropped when full."""
-        self._backlog.append(_Pending(chunk.seq, wire.encode(chunk)))
+        self._backlog.append(_Pending(chunk.seq, wire.encode(chunk), len(chunk)))
         self.stats.submitted += 1
         while len(self._backlog) > self.max_backlog:
-            self._backlog.popleft()
+            self.stats.records_dropped += self._backlog.popleft().records
             self.stats.dropped += 1
 
     def pump(self) -> None:
         """Take acks, resend on timeout, send while there is credit. Call once per env step."""
         self._take_acks()
-        self._check_timeout()
-        if not self._backlog or len(self._in_flight) >= self.window:
+        matching = self._pub.matching_status.matching
+        if not matching:  # no learner: keep everything, and the timer does not run
+            self._timer_start = time.monotonic()
             return
-        if not self._pub.matching_status.matching:  # no learner: keep it in the backlog
-            return
-        while self._backlog and len(self._in_flight) < self.window:
+        if self.delivery == FIXED:
+            self._check_timeout_fixed()
+        else:
+            self._check_timeout()
+        while self._backlog and len(self._in_flight) < self._limit():
             self._send(self._backlog.popleft())
+
+    def _limit(self) -> int:
+        if self.delivery == FIXED or self.credit is None:
+            return self.window
+        return min(self.window, self.credit)
+
+    def needs_pacing(self) -> bool:
+        """The backlog is at its pacing bound while a learner is there but gives no credit:
+        generating more now would only push chunks off the backlog (issue 18, part 2)."""
+        return (
+            self.delivery == ADAPTIVE
+            and len(self._backlog) >= self.pace_backlog
+            and self._pub.matching_status.matching
+        )
+
+    def wait_for_room(self, timeout_s: float, stop: threading.Event | None = None) -> float:
+        """Pump until `needs_pacing()` is over, `stop` is set or `timeout_s` passes; wakes on
+        each ack. Returns the seconds waited."""
+        t0 = time.monotonic()
+        deadline = t0 + timeout_s
+        while (now := time.monotonic()) < deadline and not (stop and stop.is_set()):
+            self.pump()
+            if not self.needs_pacing():
+                break
+            with self._ack_cond:
+                if not self._ack_bytes:
+                    self._ack_cond.wait(min(deadline - now, 0.05))
+        return time.monotonic() - t0
 
     def drain(self, timeout_s: float) -> bool:
         """Pump until every chunk is acked (True) or `timeout_s` passes (False): shutdown."""
@@ -161,7 +273,9 @@ class CreditSender:
             if time.monotonic() >= deadline:
                 return False
             self.pump()
-            time.sleep(0.005)
+            with self._ack_cond:
+                if not self._ack_bytes:
+                    self._ack_cond.wait(0.005)
         return True
 
     @property
@@ -176,9 +290,15 @@ class CreditSender:
             "chunks_resent": s.resent,
             "chunks_acked": s.acked,
             "chunks_dropped": s.dropped,
+            "transitions_dropped": s.records_dropped,
             "chunks_abandoned": s.abandoned,
+            "resend_timeouts": s.timeouts,
             "backlog": len(self._backlog),
             "in_flight": len(self._in_flight),
+            "credit": self.credit,
+            "rto_s": round(self.rto.rto, 4) if self.delivery == ADAPTIVE else self.ack_timeout_s,
+            "srtt_s": None if self.rto.srtt is None else round(self.rto.srtt, 4),
+            "delivery": self.delivery,
             "acks_rejected": dict(s.acks_rejected),
         }
 
@@ -188,47 +308,98 @@ class CreditSender:
 
     # ------------------------------------------------------------ internals
 
+    def _on_ack(self, sample: zenoh.Sample) -> None:  # Zenoh thread: enqueue + notify only
+        with self._ack_cond:
+            self._ack_bytes.append(sample.payload.to_bytes())
+            self._ack_cond.notify_all()
+
     def _send(self, p: _Pending) -> None:
+        if not self._in_flight:
+            self._timer_start = time.monotonic()  # RFC 6298 §5.1: start the timer
+        self._put(p)
+        self._in_flight[p.seq] = p
+
+    def _put(self, p: _Pending) -> None:
         self._pub.put(p.payload)  # BLOCK: never dropped locally; bounded by the window
         if p.sends:
             self.stats.resent += 1
         p.sends += 1
         p.sent_at = time.monotonic()
-        if not self._in_flight:
-            self._last_progress = p.sent_at
-        self._in_flight[p.seq] = p
         self.stats.sent += 1
 
     def _take_acks(self) -> None:
-        while (sample := self._acks.try_recv()) is not None:
+        while True:
+            with self._ack_cond:
+                if not self._ack_bytes:
+                    return
+                payload = self._ack_bytes.popleft()
             try:
-                ack = wire.decode(sample.payload.to_bytes(), wire.Ack)
+                ack = wire.decode(payload, wire.Ack)
                 if ack.actor != self.actor:
                     raise wire.WireError("bad_value", f"ack for {ack.actor!r}")
             except wire.WireError as err:
                 r = self.stats.acks_rejected
                 r[err.reason] = r.get(err.reason, 0) + 1
                 continue
+            if ack.credit is not None:
+                self.credit = ack.credit
             self._release(ack.seq)
 
     def _release(self, seq: int) -> None:
         """A cumulative ack: every chunk ≤ seq is done (in flight, or requeued for resend)."""
-        released = 0
-        while self._in_flight and next(iter(self._in_flight)) <= seq:
-            self._in_flight.popitem(last=False)
+        now = time.monotonic()
+        released, newest_once = 0, None
+        for s in sorted(k for k in self._in_flight if k <= seq):
+            p = self._in_flight.pop(s)
             released += 1
+            if p.sends == 1:
+                newest_once = p
         while self._backlog and self._backlog[0].seq <= seq and self._backlog[0].sends:
             self._backlog.popleft()
             released += 1
-        if released:
-            self.stats.acked += released
-            self._last_progress = time.monotonic()
+        if not released:
+            return
+        self.stats.acked += released
+        self._timer_start = now  # §5.3: new data acknowledged, restart the timer
+        if newest_once is not None:  # Karn: only chunks sent once give an RTT sample
+            self.rto.sample(now - newest_once.sent_at)
+        if self._probe is not None and seq >= self._probe[0]:
+            probe_seq, probe_at = self._probe
+            self._probe = None
+            # An ack of exactly the probe, a round trip after it: the chunks put before the
+            # probe did not arrive either (in-order delivery), so resend them now rather
+            # than one timeout each. (An ack sooner than that is the original's, late.)
+            if seq != probe_seq or now - probe_at < 0.5 * (self.rto.srtt or 0.0):
+                return
+            lost = [p for p in self._in_flight.values() if p.sent_at < probe_at]
+            for p in sorted(lost, key=lambda p: p.seq):
+                self._resend_or_abandon(p)
+
+    def _resend_or_abandon(self, p: _Pending) -> None:
+        if p.sends > self.max_resends:
+            del self._in_flight[p.seq]
+            self.stats.abandoned += 1
+        else:
+            self._put(p)
 
     def _check_timeout(self) -> None:
-        """No ack for ack_timeout_s with chunks in flight: requeue them at the head."""
-        if not self._in_flight or time.monotonic() - self._last_progress < self.ack_timeout_s:
+        """RFC 6298 §5.4–5.6: on expiry resend the oldest chunk in flight, back off, restart."""
+        now = time.monotonic()
+        if not self._in_flight or now - self._timer_start < self.rto.rto:
             return
-        for p in reversed(self._in_flight.values()):
+        self.stats.timeouts += 1
+        self.rto.backoff()
+        oldest = self._in_flight[min(self._in_flight)]
+        self._resend_or_abandon(oldest)
+        self._timer_start = now
+        self._probe = (oldest.seq, now) if oldest.seq in self._in_flight else None
+
+    def _check_timeout_fixed(self) -> None:
+        """Before issue 18: no ack for ack_timeout_s with chunks in flight: requeue them all."""
+        if not self._in_flight or time.monotonic() - self._timer_start < self.ack_timeout_s:
+            return
+        self.stats.timeouts += 1
+        for p in sorted(self._in_flight.values(), key=lambda p: -p.seq):
             if p.sends > self.max_resends:
                 self.stats.abandoned += 1
             else:

@@ -66,6 +66,7 @@ class ExpChunk:
     terminated[i], truncated[i]). The previous record of record 0 is the last record of
     this actor's chunk `seq - 1` of the same `incarnation` (a number the actor draws once
     per start: a restarted actor under the same name is a new stream, its seq from 0).
+    `demo` marks a chunk of demonstrations (DQfD): the learner keeps them apart.
     """
 
     KIND: ClassVar[str] = "exp"
@@ -80,6 +81,7 @@ class ExpChunk:
     terminated: np.ndarray  # [N] bool
     truncated: np.ndarray  # [N] bool
     incarnation: int = 0  # uint64, drawn per actor start; 0 from senders that predate it
+    demo: bool = False  # a demonstration (a teacher flew it); absent on the wire: False
 
     def __len__(self) -> int:
         return int(self.first.shape[0])
@@ -91,6 +93,7 @@ class ExpChunk:
             "seq": int(self.seq),
             "policy_version": int(self.policy_version),
             "incarnation": int(self.incarnation),
+            **({"demo": True} if self.demo else {}),
             **{a: pack_array(getattr(self, a)) for a in arrays},
         }
 
@@ -117,6 +120,7 @@ class ExpChunk:
             truncated=unpack_array(field_of(d, "truncated"), "truncated", ("bool",), shape=(n,)),
             # optional (v1 senders before it: 0); msgpack ints end at uint64
             incarnation=int_field(d, "incarnation") if "incarnation" in d else 0,
+            demo=bool_field(d, "demo") if "demo" in d else False,  # optional: absent = False
         )
 
 
@@ -196,18 +200,33 @@ class Weights:
 
 @dataclass(frozen=True)
 class Ack:
-    """Credit-window acknowledgement: the learner has taken every chunk ≤ `seq` it got."""
+    """Credit-window acknowledgement: the learner has *received* every chunk ≤ `seq` of the
+    actor's current stream (received, not yet trained on: issue 18 — an ack that waited for
+    training made a slow learner look like a lossy network).
+
+    `credit` (optional on the wire; None from learners that predate it) is how many chunks
+    beyond `seq` the actor may have in flight: the learner's staging room for it. 0 tells
+    the actor to hold its chunks (and, its backlog at a bound, to pace its env loop).
+    """
 
     KIND: ClassVar[str] = "ack"
+    MAX_CREDIT: ClassVar[int] = 1 << 16
     actor: str
     seq: int
+    credit: int | None = None
 
     def to_wire(self) -> dict:
-        return {"actor": self.actor, "seq": int(self.seq)}
+        d = {"actor": self.actor, "seq": int(self.seq)}
+        if self.credit is not None:
+            d["credit"] = int(self.credit)
+        return d
 
     @classmethod
     def from_wire(cls, d: dict) -> Ack:
-        return cls(actor=str_field(d, "actor"), seq=int_field(d, "seq"))
+        credit = int_field(d, "credit") if d.get("credit") is not None else None
+        if credit is not None and credit > cls.MAX_CREDIT:
+            raise WireError("bad_value", f"credit={credit} > {cls.MAX_CREDIT}")
+        return cls(actor=str_field(d, "actor"), seq=int_field(d, "seq"), credit=credit)
 
 
 DEPTH_FRAME_SHAPE = (120, 160)

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from learner.dqn import DQNConfig
 from learner.envspec import ODA_ENV
+
+ADAPTIVE, FIXED = "adaptive", "fixed"  # LearnerConfig.delivery
 
 
 @dataclass(frozen=True)
@@ -35,13 +38,31 @@ class LearnerConfig:
     """Complete checkpoints kept; older ones are deleted."""
     metrics_every_s: float = 0.5
     """How often the metrics snapshot is refreshed."""
-    train_slice_s: float = 0.01
-    """Longest stretch of updates before the inbox is drained (and acks sent) again."""
+    train_slice_s: float = 0.1
+    """Time bound of a stretch of updates before the inbox is drained (and acks sent)
+    again: the first update of a slice always runs, a further one only if its expected
+    cost (a running mean) fits before the bound; otherwise it is deferred to the next."""
+    ingest_slice_s: float = 0.02
+    """Time bound of one drain of the inbox (decode, validate, stage, ack) before training
+    gets its turn: neither starves the other (issue 18, part 5)."""
     max_update_lag: int | None = 32
-    """Updates the learner may fall behind the replay ratio before it stops taking
-    experience until it catches up: backpressure through the actors' credit windows keeps
-    samples per insert at the ratio however many actors there are. None: never stop (the
-    achieved ratio then falls when actors outrun the learner)."""
+    """Updates the learner may fall behind the replay ratio before it stops inserting
+    experience until it catches up: received chunks wait in the staging queue (acked) and
+    the actors' credit shrinks, so samples per insert stay at the ratio however many actors
+    there are. None: never stop (the achieved ratio then falls when actors outrun the
+    learner)."""
+    delivery: str = field(default_factory=lambda: os.environ.get("ODA_DELIVERY", ADAPTIVE))
+    """adaptive (issue 18: ack on receipt, staging, credit) or fixed (the delivery before
+    it: the inbox is not drained while behind, acks after insertion, no credit), kept for
+    side-by-side benchmarks (bench/bench_up.py sets ODA_DELIVERY in the environment)."""
+    staging_chunks: int = 256
+    """Received, acked chunks waiting for the replay ratio to let them in (≈ 40 MB of
+    UavNav chunks); the bound on the sum of all actors' credit."""
+    credit_per_actor: int = 16
+    """Most chunks one actor may have staged or in flight (≥ its window of 8)."""
+    ack_refresh_s: float = 1.0
+    """Every this often each recent actor's ack is put again with its current credit, so a
+    credit that reopened is heard even if an ack was lost."""
     inbox_items: int = 4096
     """Messages the inbox holds before it drops (actors resend unacked chunks)."""
     inbox_bytes: int = 512 * 2**20

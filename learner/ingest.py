@@ -92,3 +92,87 @@ def decode_chunk(
     if len(acts) and (acts.min() < 0 or acts.max() >= n_actions):
         raise wire.WireError("bad_value", f"action outside 0..{n_actions - 1}")
     return chunk
+
+
+NEW, DUPLICATE, FULL = "new", "duplicate", "full"
+
+
+@dataclass
+class _Stream:
+    incarnation: int
+    last_seq: int  # highest seq received (staged or inserted) from this incarnation
+    staged: int = 0  # its chunks waiting in the staging queue
+    seen_at: float = 0.0
+
+
+class Staging:
+    """Decoded chunks between the inbox and the replay buffer (issue 18, part 1).
+
+    The learner decodes and acks every chunk as soon as it arrives ("received"), then
+    inserts from here only as fast as the replay ratio allows. So a learner behind on
+    training never leaves a chunk unacked (no resends), and what bounds the actors is
+    their `credit`: for actor A, `quota − staged(A)` chunks beyond its acked seq, where
+    quota = min(per_actor, max_chunks // actors seen in the last `active_s`), at least 1.
+    The queue holds at most `max_chunks`; a chunk beyond that is refused (not acked, the
+    actor resends it), which a credit-respecting actor never causes.
+
+    Duplicates are found here: a seq at or below the highest received from the same
+    incarnation (`known` answers for streams that only the replay buffer knows, e.g.
+    after `--resume`).
+    """
+
+    def __init__(self, max_chunks: int = 256, per_actor: int = 16, active_s: float = 30.0):
+        if max_chunks < 1 or per_actor < 1:
+            raise ValueError(f"max_chunks and per_actor must be ≥ 1: {max_chunks}, {per_actor}")
+        self.max_chunks, self.per_actor, self.active_s = max_chunks, per_actor, active_s
+        self._queue: deque[tuple[str, wire.ExpChunk]] = deque()
+        self._streams: dict[str, _Stream] = {}
+        self.refused = 0
+
+    def offer(self, actor: str, chunk: wire.ExpChunk, known_duplicate: bool, now: float) -> str:
+        """NEW (queued), DUPLICATE (a resend: drop, ack again) or FULL (refused, no ack)."""
+        st = self._streams.get(actor)
+        same = st is not None and st.incarnation == chunk.incarnation
+        if (same and chunk.seq <= st.last_seq) or (not same and known_duplicate):
+            if st is not None:
+                st.seen_at = now
+            return DUPLICATE
+        if len(self._queue) >= self.max_chunks:
+            self.refused += 1
+            return FULL
+        if not same:  # a new actor or a new incarnation: its own stream from here
+            staged = st.staged if st is not None else 0
+            st = self._streams[actor] = _Stream(chunk.incarnation, chunk.seq, staged)
+        st.last_seq, st.seen_at = chunk.seq, now
+        st.staged += 1
+        self._queue.append((actor, chunk))
+        return NEW
+
+    def pop(self) -> tuple[str, wire.ExpChunk] | None:
+        """The oldest staged chunk (FIFO across actors), for the replay buffer."""
+        if not self._queue:
+            return None
+        actor, chunk = self._queue.popleft()
+        self._streams[actor].staged -= 1
+        return actor, chunk
+
+    def acked_seq(self, actor: str) -> int:
+        """What the ack to `actor` says: the highest seq received from its current stream."""
+        return self._streams[actor].last_seq
+
+    def credit(self, actor: str, now: float) -> int:
+        active = sum(1 for s in self._streams.values() if now - s.seen_at <= self.active_s)
+        quota = max(1, min(self.per_actor, self.max_chunks // max(1, active)))
+        return max(0, quota - self._streams[actor].staged)
+
+    def actors(self, now: float) -> list[str]:
+        """Actors heard from within `active_s` (they get periodic credit refreshes)."""
+        return [a for a, s in self._streams.items() if now - s.seen_at <= self.active_s]
+
+    def forget_idle(self, now: float, idle_s: float = 600.0) -> None:
+        """Drop the books of actors silent for `idle_s` with nothing staged (bounded memory)."""
+        for a in [a for a, s in self._streams.items() if not s.staged and now - s.seen_at > idle_s]:
+            del self._streams[a]
+
+    def __len__(self) -> int:
+        return len(self._queue)

@@ -38,10 +38,20 @@ from learner.checkpoint import (
     take_snapshot,
     weights_metadata,
 )
-from learner.config import LearnerConfig
+from learner.config import FIXED, LearnerConfig
 from learner.dqn import DQNAgent, DQNConfig, updates_due
 from learner.envspec import net_config_for_env
-from learner.ingest import EPISODE, EXP, Inbox, Message, decode_chunk
+from learner.ingest import (
+    DUPLICATE,
+    EPISODE,
+    EXP,
+    FULL,
+    NEW,
+    Inbox,
+    Message,
+    Staging,
+    decode_chunk,
+)
 from learner.replay import ReplayBuffer
 from learner.stats import LearnerStats
 
@@ -78,6 +88,8 @@ class Learner:
         self.version = int(counters.get("version", -1))
         self.resumed_from = str(loaded.path) if loaded else None
         self.inbox = Inbox(cfg.inbox_items, cfg.inbox_bytes)
+        self.staging = Staging(cfg.staging_chunks, cfg.credit_per_actor)
+        self._next_ack_refresh = 0.0
         self.writer = CheckpointWriter(self.ckpt_dir, cfg.keep_checkpoints)
         self.best = BestKeeper(self.run_dir)
         self._stack = ExitStack()
@@ -98,6 +110,7 @@ class Learner:
             vec_dim=net["vec_dim"],
             stack=net["stack"],
             seed=self.dqn_cfg.seed,
+            **self.dqn_cfg.replay_options(),  # n-step, prioritized, demonstrations
         )
 
     def __enter__(self) -> Learner:
@@ -150,10 +163,10 @@ class Learner:
         next_metrics, next_ckpt = now, now + (self.cfg.checkpoint_every_s or float("inf"))
         while not stop.is_set() and not self._budget_spent():
             due = self._due() if self._can_sample else 0  # nothing to sample: wait for data
-            lag = self.cfg.max_update_lag
-            if lag is None or due <= lag:  # else: catch up first (backpressure)
-                for msg in self.inbox.take(max_items=512, timeout_s=0.0 if due else 0.02):
-                    self._handle(msg)
+            if self.cfg.delivery != FIXED or not self._behind():
+                self._drain(timeout_s=0.0 if due else 0.02)  # adaptive: always, time-bounded
+            self._insert_staged()
+            self._refresh_acks()
             self.acks.flush()
             self._train_slice()
             now = time.monotonic()
@@ -163,6 +176,8 @@ class Learner:
             if now >= next_ckpt:
                 self.checkpoint(block=False)
                 next_ckpt = now + self.cfg.checkpoint_every_s
+        while item := self.staging.pop():  # acked chunks are kept: into the last checkpoint
+            self._insert(*item)
         self._publish_metrics()
 
     def _budget_spent(self) -> bool:
@@ -170,6 +185,48 @@ class Learner:
 
     def _due(self) -> int:
         return updates_due(self.stats.inserted, self.agent.updates, self.dqn_cfg)
+
+    def _behind(self) -> bool:
+        """More than `max_update_lag` updates behind the replay ratio: insert nothing now."""
+        lag = self.cfg.max_update_lag
+        return lag is not None and self._can_sample and self._due() > lag
+
+    def _drain(self, timeout_s: float) -> None:
+        """Decode, validate, stage and ack what the inbox holds, for at most ingest_slice_s."""
+        t0 = time.monotonic()
+        deadline = t0 + self.cfg.ingest_slice_s
+        while msgs := self.inbox.take(max_items=16, timeout_s=timeout_s):
+            timeout_s = 0.0
+            for msg in msgs:
+                self._handle(msg)
+            if time.monotonic() >= deadline:
+                break
+        self.stats.ingest_s += time.monotonic() - t0
+
+    def _insert_staged(self) -> None:
+        """Staged chunks into the replay buffer while the replay ratio allows (fixed: all)."""
+        while len(self.staging) and (self.cfg.delivery == FIXED or not self._behind()):
+            actor, chunk = self.staging.pop()
+            try:
+                self._insert(actor, chunk)
+            except wire.WireError as err:
+                self.stats.reject(err.reason)
+            if self.cfg.delivery != FIXED:  # its credit grew: say so (flush skips repeats)
+                self._note_ack(actor, force=False)
+
+    def _note_ack(self, actor: str, force: bool) -> None:
+        st, now = self.staging, time.monotonic()
+        credit = None if self.cfg.delivery == FIXED else st.credit(actor, now)
+        self.acks.note(actor, st.acked_seq(actor), credit, force=force)
+
+    def _refresh_acks(self) -> None:
+        now = time.monotonic()
+        if self.cfg.delivery == FIXED or now < self._next_ack_refresh:
+            return
+        self._next_ack_refresh = now + self.cfg.ack_refresh_s
+        for actor in self.staging.actors(now):
+            self._note_ack(actor, force=True)
+        self.staging.forget_idle(now)
 
     def _handle(self, msg: Message) -> None:
         try:
@@ -183,6 +240,7 @@ class Learner:
             self.stats.reject("internal")
 
     def _ingest(self, msg: Message) -> None:
+        """Decode and validate a chunk, stage it and ack it as received (issue 18)."""
         r = self.replay
         chunk = decode_chunk(
             msg.payload, r.frame_shape, r.frame_dtype, r.vec_dim, self.agent.net_config["n_actions"]
@@ -190,26 +248,27 @@ class Learner:
         actor = keys.last_chunk(msg.key)
         if chunk.actor != actor:
             raise wire.WireError("bad_value", f"actor {chunk.actor!r} on key of {actor!r}")
-        try:
-            res = r.add_chunk(
-                actor,
-                chunk.seq,
-                chunk.frames,
-                chunk.vecs,
-                chunk.first,
-                chunk.actions,
-                chunk.rewards,
-                chunk.terminated,
-                chunk.truncated,
-                incarnation=chunk.incarnation,
-            )
-        except ValueError as exc:  # e.g. a chunk larger than the whole buffer
-            raise wire.WireError("bad_shape", str(exc)) from None
+        known = r.is_duplicate(actor, chunk.seq, chunk.incarnation)
+        verdict = self.staging.offer(actor, chunk, known, time.monotonic())
+        if verdict == FULL:  # not acked: the actor resends it once there is room
+            self.stats.reject("staging_full")
+            return
+        self.stats.chunks += 1
+        if verdict == DUPLICATE:
+            self.stats.duplicates += 1
+        if self.cfg.delivery == FIXED and verdict == NEW:  # before issue 18: insert, then ack
+            self._insert(*self.staging.pop())
         # Ack the highest seq of the actor's current stream (a resend of an older chunk, or
         # a new incarnation restarting at 0, must not ack more or less than that).
-        self.acks.note(actor, r.streams[actor].last_seq)
-        self.stats.chunks += 1
-        if res.duplicate:
+        self._note_ack(actor, force=True)
+
+    def _insert(self, actor: str, chunk: wire.ExpChunk) -> None:
+        r = self.replay
+        try:
+            res = r.add_chunk(chunk)
+        except ValueError as exc:  # e.g. a chunk larger than the whole buffer
+            raise wire.WireError("bad_shape", str(exc)) from None
+        if res.duplicate:  # staging lets none through; counted if one ever is
             self.stats.duplicates += 1
             return
         self.stats.inserted += res.transitions
@@ -233,21 +292,31 @@ class Learner:
                 self.best.last_error = f"{type(exc).__name__}: {exc}"
 
     def _train_slice(self) -> None:
-        deadline = time.monotonic() + self.cfg.train_slice_s
+        """Updates for at most train_slice_s: the first always runs (training never starves
+        behind ingest); a further one only if its expected cost fits, else it is deferred
+        (ingest never starves behind training)."""
+        t0 = time.monotonic()
+        deadline, done = t0 + self.cfg.train_slice_s, 0
         while self._due() > 0 and not self._budget_spent():
+            start = time.monotonic()
+            if done and start + self.stats.update_s_mean > deadline:
+                self.stats.deferred += 1
+                break
             try:
                 batch = self.replay.sample(self.dqn_cfg.batch_size)
             except ValueError:  # too few valid transitions yet (e.g. all chains broken)
                 self._can_sample = False  # until the next chunk stores something
                 return
             st = self.agent.update(batch)
+            self.replay.update_priorities(batch.indices, st.td_abs)  # no-op unless PER
             self.stats.updates = self.agent.updates
             self.stats.losses.append(st.loss)
             self.stats.mean_qs.append(st.mean_q)
             if self.agent.updates % self.dqn_cfg.weights_every == 0:
                 self.broadcast()
-            if time.monotonic() >= deadline:
-                return
+            done += 1
+            self.stats.note_update_s(time.monotonic() - start)
+        self.stats.train_s += time.monotonic() - t0
 
     # ---- outputs -----------------------------------------------------------------------
     def broadcast(self) -> None:
@@ -303,6 +372,9 @@ class Learner:
             rejected=sum(rejected.values()),
             **{f"rejected/{k}": n for k, n in sorted(rejected.items())},
             inbox=len(self.inbox),
+            staged=len(self.staging),
+            delivery=self.cfg.delivery,
+            acks_sent=self.acks.sent if hasattr(self, "acks") else 0,
             weights_queries=self.broadcaster.queries if hasattr(self, "broadcaster") else 0,
             best_window_success=self.best.best if self.best.best >= 0 else None,
             best_error=self.best.last_error,

@@ -43,9 +43,18 @@ class LearnerStats:
     returns: deque = field(default_factory=lambda: deque(maxlen=100))
     successes: deque = field(default_factory=lambda: deque(maxlen=100))
     events: dict[str, int] = field(default_factory=dict)
+    ingest_s: float = 0.0  # learner-thread seconds draining the inbox (decode, stage, ack)
+    train_s: float = 0.0  # learner-thread seconds in train slices
+    deferred: int = 0  # updates that did not fit their slice and waited for the next
+    update_s_mean: float = 0.0  # running mean of one update's wall time
     _update_rate: Rate = field(default_factory=Rate)
     _insert_rate: Rate = field(default_factory=Rate)
     frozen: dict = field(default_factory=dict)
+
+    def note_update_s(self, seconds: float, alpha: float = 0.2) -> None:
+        """Exponential running mean of an update's cost (the first sample sets it)."""
+        m = self.update_s_mean
+        self.update_s_mean = seconds if m == 0.0 else (1 - alpha) * m + alpha * seconds
 
     def reject(self, reason: str) -> None:
         self.rejected[reason] = self.rejected.get(reason, 0) + 1
@@ -72,6 +81,10 @@ class LearnerStats:
             "mean_q": mean(self.mean_qs),
             "chunks": self.chunks,
             "duplicates": self.duplicates,
+            "ingest_s": round(self.ingest_s, 3),
+            "train_s": round(self.train_s, 3),
+            "updates_deferred": self.deferred,
+            "update_s": round(self.update_s_mean, 5),
             "policy_lag": mean(self.lags),
             "episodes": self.episodes,
             "episode_return": mean(self.returns),

@@ -111,15 +111,16 @@ def test_ingest_ack_train_reject_and_weights(tmp_path):
         ep = wire.Episode("syn", 0, 12.5, 10, "goal", True, 0, 1.0, "train", 10)
         s.put(keys.episodes(RUN, "syn"), wire.encode(ep))
 
+        want = sum(len(chunk("syn", q)) - chunk("syn", q).first.sum() for q in range(20))
+
         def settled():
+            # received chunks wait (acked) in staging until the replay ratio lets them in
             m = learner_metrics(s)
             done = m.get("chunks", 0) >= 20 and m.get("updates", 0) > 5 and m.get("episodes") == 1
+            done = done and m.get("inserts") == want and m.get("staged") == 0
             return m if done and m.get("rejected") == 5 else None
 
         m = wait_for(settled, what="ingest + training + rejections counted")
-        assert m["inserts"] == sum(
-            len(chunk("syn", q)) - chunk("syn", q).first.sum() for q in range(20)
-        )
         assert m["lost_chunks"] == 0 and m["episodes"] == 1 and m["success_rate"] == 1.0
         rejected = {k.split("/", 1)[1]: v for k, v in m.items() if k.startswith("rejected/")}
         assert (
@@ -137,11 +138,15 @@ def test_ingest_ack_train_reject_and_weights(tmp_path):
         reborn = [dataclasses.replace(chunk("syn", q), incarnation=5) for q in range(3)]
         for c in [*reborn, reborn[1]]:  # the last one a resend within the new incarnation
             pub.put(wire.encode(c))
+        grown = before["inserts"] + sum(len(c) - c.first.sum() for c in reborn)
         m = wait_for(
-            lambda: (m := learner_metrics(s)).get("chunks") == before["chunks"] + 4 and m,
+            lambda: (
+                (m := learner_metrics(s)).get("chunks") == before["chunks"] + 4
+                and m.get("inserts") == grown
+                and m
+            ),
             what="the restarted actor's chunks",
         )
-        assert m["inserts"] == before["inserts"] + sum(len(c) - c.first.sum() for c in reborn)
         assert m["duplicates"] == before["duplicates"] + 1 and m["lost_chunks"] == 1
         wait_for(lambda: acks[-1] == 2, what="ack of the new incarnation's seq")
         # the weights queryable answers the latest version, loadable into a fresh net
@@ -236,7 +241,9 @@ def test_resume_continues_with_buffer(tmp_path):
         for seq in range(15, 25):  # the actor carries on with its seq
             pub.put(wire.encode(chunk("r", seq)))
         wait_for(lambda: again.stats.chunks == 10, what="ingest after resume")
-        assert again.replay.total == before_total + 100 and again.replay.lost_by_actor == {}
+        # staged (acked) chunks go in as the replay ratio allows
+        wait_for(lambda: again.replay.total == before_total + 100, what="staged chunks inserted")
+        assert again.replay.lost_by_actor == {}
         pub.undeclare()
     # what went through Zenoh, both learners and the checkpoint: s' is the record after s
     batch = again.replay.sample(256)

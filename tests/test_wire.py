@@ -168,3 +168,21 @@ def test_episode_log_line_is_the_wire_map():
     assert line["v"] == 1 and line["kind"] == "episode" and "KIND" not in line
     assert line["return"] == 12.5
     assert "KIND" not in wire.decode_map(wire.encode(ep))
+
+
+def test_ack_credit_is_optional_and_validated():
+    """An ack without `credit` (a learner before issue 18) decodes as None; a credit must be
+    an integer in 0..MAX_CREDIT."""
+    old = msgpack.packb({"v": 1, "kind": "ack", "actor": "a", "seq": 3})
+    assert wire.decode(old, wire.Ack) == wire.Ack("a", 3, None)
+    assert wire.decode(wire.encode(wire.Ack("a", 3, 0)), wire.Ack).credit == 0
+    assert "credit" not in msgpack.unpackb(wire.encode(wire.Ack("a", 3)))
+    for credit, reason in (
+        (-1, "bad_value"),
+        (wire.Ack.MAX_CREDIT + 1, "bad_value"),
+        (1.5, "bad_field"),
+    ):
+        bad = msgpack.packb({"v": 1, "kind": "ack", "actor": "a", "seq": 3, "credit": credit})
+        with pytest.raises(wire.WireError) as err:
+            wire.decode(bad, wire.Ack)
+        assert err.value.reason == reason
