@@ -22,6 +22,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from common.wire import ExpChunk  # noqa: E402
 from learner.replay import ARRAY_NAMES, ReplayBuffer  # noqa: E402
 
 
@@ -37,7 +38,9 @@ def fill(buf: ReplayBuffer, actors: int, chunk: int, rng) -> float:
         first = z.copy()
         first[0] = seq % 10 == 0  # 80-record episodes
         acts = rng.integers(0, 5, chunk)
-        buf.add_chunk(f"a{i % actors}", seq, frames, vecs, first, acts, vecs[:, 0], z, z)
+        buf.add_chunk(
+            ExpChunk(f"a{i % actors}", seq, 0, frames, vecs, first, acts, vecs[:, 0], z, z)
+        )
     return buf.transitions_added / (time.perf_counter() - t0)
 
 

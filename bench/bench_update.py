@@ -20,6 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from common.qnet import uav_net_config  # noqa: E402
+from common.wire import ExpChunk  # noqa: E402
 from learner.dqn import DQNAgent, DQNConfig  # noqa: E402
 from learner.replay import ReplayBuffer  # noqa: E402
 
@@ -49,17 +50,8 @@ def filled_buffer() -> ReplayBuffer:
     first, z = np.zeros(100, bool), np.zeros(100, bool)
     first[0] = True
     for i in range(10):
-        buf.add_chunk(
-            "a",
-            i,
-            frames,
-            np.zeros((100, 4), np.float32),
-            first,
-            np.full(100, 2),
-            z.astype(np.float32),
-            z,
-            z,
-        )
+        vecs, acts = np.zeros((100, 4), np.float32), np.full(100, 2)
+        buf.add_chunk(ExpChunk("a", i, 0, frames, vecs, first, acts, z.astype(np.float32), z, z))
     return buf
 
 

@@ -36,6 +36,16 @@ THESIS_CONV = [
     [64, [3, 4], [1, 1]],
     [64, [2, 3], [1, 1]],
 ]
+# The cheaper option (`small_input`): the stack averaged 2×2 to 60×80 inside the network,
+# then conv 4×4/4 → 32×15×20, 3×4/2 → 64×7×9, 3×3/2 → 64×3×4, 2×3/1 → 64×2×2 = 256
+# features, as the thesis trunk's; ≈ 2.8 M multiply-adds a sample instead of ≈ 6.1 M.
+SMALL_CONV = [
+    [32, [4, 4], [4, 4]],
+    [64, [3, 4], [2, 2]],
+    [64, [3, 3], [2, 2]],
+    [64, [2, 3], [1, 1]],
+]
+NET_INPUTS = ("thesis", "small")
 # Mnih et al. 2015 layers, for other image envs (any size ≥ 36×36).
 NATURE_CONV = [[32, [8, 8], [4, 4]], [64, [4, 4], [2, 2]], [64, [3, 3], [1, 1]]]
 
@@ -80,6 +90,19 @@ def generic_net_config(
     }
 
 
+def small_input(net_config: dict[str, Any]) -> dict[str, Any]:
+    """The same net config with the frames resized 2× smaller inside the network (2×2
+    average, so the actor, which rebuilds the net from this config, resizes alike) and a
+    matching conv stack (SMALL_CONV for the 120×160 UAV frames; other image sizes keep
+    their stack). The thesis network stays the reference default."""
+    if net_config["trunk"] != "conv" or len(net_config["frame_shape"]) != 2:
+        raise ValueError("the small input is for stacks of 2-D frames (a conv trunk)")
+    cfg = {**net_config, "downsample": 2}
+    if list(net_config["frame_shape"]) == [120, 160]:
+        cfg["conv"] = SMALL_CONV
+    return cfg
+
+
 class FrameConv2d(nn.Conv2d):
     """The first conv, fed raw frames: an nn.Conv2d (same weights, same state_dict) that
     computes `conv(x · scale)` faster when its patches do not overlap (stride ≥ kernel,
@@ -120,8 +143,11 @@ class FrameConv2d(nn.Conv2d):
 class ConvTrunk(nn.Module):
     """Stacked frames [B, stack, H, W(, C)] → features [B, F]. uint8 input is scaled ÷255."""
 
-    def __init__(self, frame_shape: list[int], stack: int, layers: list) -> None:
+    def __init__(
+        self, frame_shape: list[int], stack: int, layers: list, downsample: int = 1
+    ) -> None:
         super().__init__()
+        self.downsample = downsample  # average-pool factor applied to the frames first
         channels = stack * (frame_shape[2] if len(frame_shape) == 3 else 1)
         convs: list[nn.Module] = []
         for i, (out_ch, kernel, stride) in enumerate(layers):
@@ -132,7 +158,7 @@ class ConvTrunk(nn.Module):
         self.frame_shape = list(frame_shape)
         with torch.no_grad():
             probe = torch.zeros(1, stack, *frame_shape)
-            self.out_dim = int(self.body(self._to_chw(probe)).shape[1])
+            self.out_dim = int(self.body(self._resize(self._to_chw(probe))).shape[1])
 
     def _to_chw(self, frames: torch.Tensor) -> torch.Tensor:
         if len(self.frame_shape) == 3:  # [B, S, H, W, C] → [B, S·C, H, W]
@@ -140,9 +166,14 @@ class ConvTrunk(nn.Module):
             frames = frames.permute(0, 1, 4, 2, 3).reshape(b, s * c, h, w)
         return frames
 
+    def _resize(self, x: torch.Tensor) -> torch.Tensor:
+        if self.downsample == 1:
+            return x
+        return F.avg_pool2d(x.float(), self.downsample)  # [B, C, H/f, W/f], still 0..255
+
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
         scale = 1.0 / 255.0 if frames.dtype == torch.uint8 else 1.0
-        x = self.body[0](self._to_chw(frames), scale)  # [B, C1, H1, W1]
+        x = self.body[0](self._resize(self._to_chw(frames)), scale)  # [B, C1, H1, W1]
         return self.body[1:](x)  # [B, F]
 
 
@@ -175,7 +206,9 @@ class QNetwork(nn.Module):
         cfg = net_config
         self.net_config = dict(cfg)
         if cfg["trunk"] == "conv":
-            self.trunk: nn.Module = ConvTrunk(cfg["frame_shape"], cfg["stack"], cfg["conv"])
+            self.trunk: nn.Module = ConvTrunk(
+                cfg["frame_shape"], cfg["stack"], cfg["conv"], int(cfg.get("downsample", 1))
+            )
         elif cfg["trunk"] == "mlp":
             self.trunk = MlpTrunk(cfg["frame_shape"], cfg["stack"], cfg["hidden"])
         else:

@@ -4,6 +4,11 @@ Variants are data: a target rule (eq. 4.6 `max`, or eq. 4.8 `double`) and a netw
 choice (the dueling head of eq. 4.10). Everything else is shared: replay, the loss, the
 optimiser, the target sync.
 
+The recipe (docs/LEARNER.md "Recipe") adds switches, all off by default (then an update
+is exactly the thesis's): n-step returns and prioritized replay (computed by the replay
+buffer; the batch carries γ^m and importance weights), DrQ random shifts of s and s′,
+DQfD's large-margin loss on demonstration samples, and a smaller network input.
+
 Note on the thesis: alg. 6 (Dueling) writes the Double target in its line 14; here
 `dueling` is the max target with the dueling net and `double-dueling` is alg. 6 as written.
 """
@@ -13,11 +18,13 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Any
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 
 from common.exploration import linear_epsilon
-from common.qnet import QNetwork, build_qnet
+from common.qnet import NET_INPUTS, QNetwork, build_qnet, small_input
+from learner.augment import random_shift
 from learner.replay import Batch
 
 
@@ -73,6 +80,37 @@ class DQNConfig:
     """Gradient updates between weight broadcasts to actors."""
     seed: int = 0
     """Seed of network init, replay sampling and torch RNG."""
+    n_step: int = 1
+    """Steps n of the n-step return G = Σ_{k<n} γ^k r_{t+k} + γ^n Q(s_{t+n}, a*) (1: the
+    thesis's one-step target; Rainbow uses 3). Shortened at a terminal, a truncation or a
+    broken chain; the batch carries the γ^m actually applied."""
+    prioritized: bool = False
+    """Proportional prioritized replay (Schaul et al. 2016): P(i) ∝ (|δ_i| + ε)^α,
+    importance-weighted loss. False: uniform sampling."""
+    per_alpha: float = 0.6
+    """Priority exponent α of P(i) = p_i^α / Σ p^α (Schaul et al.: 0.6)."""
+    per_beta0: float = 0.4
+    """Importance-weight exponent β at the first update (Schaul et al.: 0.4) …"""
+    per_beta_updates: int = 100_000
+    """… annealed linearly to 1 over this many gradient updates."""
+    per_eps: float = 1e-6
+    """ε of p_i = |δ_i| + ε: no transition's priority falls to zero."""
+    augment: bool = False
+    """DrQ random shift (Kostrikov et al. 2020) of the frame stacks s and s′ at update time."""
+    augment_pad: int = 4
+    """Pixels of edge-replicated padding of the random shift (shifts of ±pad; DrQ: 4)."""
+    demo_capacity: int = 0
+    """Transitions of the demonstration partition (chunks with `demo`), never evicted by
+    online data (0: no partition; demonstration chunks are then ordinary experience)."""
+    demo_fraction: float = 0.25
+    """Share of every batch drawn from the demonstration partition (when it has any)."""
+    demo_margin: float = 0.8
+    """Margin l(a_E, a) for a ≠ a_E of DQfD's large-margin loss (Hester et al. 2018: 0.8)."""
+    demo_weight: float = 1.0
+    """λ_E: weight of the large-margin loss, on demonstration samples only (DQfD: 1)."""
+    net_input: str = "thesis"
+    """"thesis": the 120×160 network of fig. 4.10 (reference); "small": frames averaged
+    2×2 to 60×80 inside the net, with a matching conv stack (common/qnet.py SMALL_CONV)."""
 
     def __post_init__(self) -> None:
         if self.algo not in VARIANTS:
@@ -81,6 +119,20 @@ class DQNConfig:
             raise ValueError(f"unknown loss {self.loss!r}: huber or mse")
         if self.replay_ratio <= 0 or self.batch_size < 1 or self.target_sync_every < 1:
             raise ValueError("replay_ratio, batch_size and target_sync_every must be positive")
+        if self.n_step < 1:
+            raise ValueError("n_step must be ≥ 1")
+        if not (0 <= self.per_alpha <= 1 and 0 <= self.per_beta0 <= 1):
+            raise ValueError("per_alpha and per_beta0 must lie in [0, 1]")
+        if self.per_beta_updates < 1 or self.per_eps <= 0:
+            raise ValueError("per_beta_updates and per_eps must be positive")
+        if self.augment_pad < 0:
+            raise ValueError("augment_pad must be ≥ 0")
+        if self.demo_capacity < 0 or not 0 <= self.demo_fraction < 1:
+            raise ValueError("demo_capacity must be ≥ 0 and demo_fraction in [0, 1)")
+        if self.demo_margin < 0 or self.demo_weight < 0:
+            raise ValueError("demo_margin and demo_weight must be ≥ 0")
+        if self.net_input not in NET_INPUTS:
+            raise ValueError(f"unknown net_input {self.net_input!r}: {' or '.join(NET_INPUTS)}")
 
     @property
     def variant(self) -> Variant:
@@ -89,17 +141,32 @@ class DQNConfig:
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
 
+    def replay_options(self) -> dict[str, Any]:
+        """The ReplayBuffer arguments of the recipe (n-step, priorities, demonstrations)."""
+        return {
+            "n_step": self.n_step,
+            "gamma": self.gamma,
+            "prioritized": self.prioritized,
+            "alpha": self.per_alpha,
+            "beta0": self.per_beta0,
+            "beta_updates": self.per_beta_updates,
+            "priority_eps": self.per_eps,
+            "demo_capacity": self.demo_capacity,
+            "demo_fraction": self.demo_fraction,
+        }
+
 
 def td_target(
     rewards: torch.Tensor,  # [B]
     terminated: torch.Tensor,  # [B] bool: no bootstrap; truncation still bootstraps
     q_next_target: torch.Tensor,  # [B, A] Q(s', ·; θ⁻)
-    gamma: float,
+    gamma: float | torch.Tensor,  # γ, or [B] the discount γ^m of an m-step return
     rule: str = "max",
     q_next_online: torch.Tensor | None = None,  # [B, A] Q(s', ·; θ), for "double"
 ) -> torch.Tensor:
     """y = r + γ (1 − terminal) · Q(s', a*; θ⁻), with a* = argmax Q(s', ·; θ⁻) for `max`
-    (eq. 4.6) or argmax Q(s', ·; θ) for `double` (eq. 4.7–4.8). Returns [B]."""
+    (eq. 4.6) or argmax Q(s', ·; θ) for `double` (eq. 4.7–4.8). Returns [B]. For n-step
+    returns r is Σ_{k<m} γ^k r_{t+k}, s' is s_{t+m} and γ is the per-sample γ^m."""
     if rule == "max":
         next_value = q_next_target.max(dim=1).values  # [B]
     elif rule == "double":
@@ -112,11 +179,35 @@ def td_target(
     return rewards + gamma * (~terminated).float() * next_value
 
 
-def td_loss(q_taken: torch.Tensor, target: torch.Tensor, kind: str) -> torch.Tensor:
-    """Mean Huber (δ = 1) or squared TD error (eq. 4.5) over the batch."""
-    if kind == "mse":
-        return F.mse_loss(q_taken, target)
-    return F.smooth_l1_loss(q_taken, target)
+def td_loss(
+    q_taken: torch.Tensor,  # [B]
+    target: torch.Tensor,  # [B]
+    kind: str,
+    weights: torch.Tensor | None = None,  # [B] importance weights (prioritized replay)
+) -> torch.Tensor:
+    """Mean Huber (δ = 1) or squared TD error (eq. 4.5) over the batch; with `weights`,
+    the mean of w_i · loss_i (Schaul et al. 2016 alg. 1: the update scaled by w_i)."""
+    if weights is None:
+        if kind == "mse":
+            return F.mse_loss(q_taken, target)
+        return F.smooth_l1_loss(q_taken, target)
+    per_sample = F.mse_loss if kind == "mse" else F.smooth_l1_loss
+    return (weights * per_sample(q_taken, target, reduction="none")).mean()
+
+
+def large_margin_loss(
+    q: torch.Tensor,  # [B, A] Q(s, ·; θ)
+    actions: torch.Tensor,  # [B] a_E, the demonstrator's action
+    is_demo: torch.Tensor,  # [B] bool
+    margin: float = 0.8,
+) -> torch.Tensor:
+    """J_E = max_a [Q(s, a) + l(a_E, a)] − Q(s, a_E), l = margin for a ≠ a_E and 0 for a_E
+    (DQfD, Hester et al. 2018, sec. 3), averaged over the demonstration samples (0 if none)."""
+    taken = actions.unsqueeze(1)  # [B, 1]
+    loss_margin = torch.full_like(q, margin).scatter_(1, taken, 0.0)  # [B, A] l(a_E, a)
+    j = (q + loss_margin).max(dim=1).values - q.gather(1, taken).squeeze(1)  # [B]
+    d = is_demo.float()  # [B]
+    return (j * d).sum() / d.sum().clamp(min=1.0)
 
 
 def batch_to_tensors(batch: Batch, device: torch.device | str = "cpu") -> dict[str, torch.Tensor]:
@@ -131,6 +222,9 @@ def batch_to_tensors(batch: Batch, device: torch.device | str = "cpu") -> dict[s
         "next_vec": torch.from_numpy(batch.next_vec),
         "terminated": torch.from_numpy(batch.terminated),
     }
+    for name in ("discount", "weights", "is_demo"):  # the recipe's, when the batch has them
+        if getattr(batch, name) is not None:
+            tensors[name] = torch.from_numpy(getattr(batch, name))
     if str(device) == "cpu":
         return tensors
     return {k: v.to(device, non_blocking=True) for k, v in tensors.items()}
@@ -150,6 +244,7 @@ def resolve_device(name: str) -> torch.device:
 class UpdateStats:
     loss: float
     mean_q: float
+    td_abs: np.ndarray | None = None  # [B] |y − Q(s, a)|: the new priorities' |δ|
 
 
 class DQNAgent:
@@ -161,6 +256,8 @@ class DQNAgent:
         self.config = config
         self.device = resolve_device(device)
         self.net_config = {**net_config, "dueling": config.variant.dueling}
+        if config.net_input == "small":
+            self.net_config = small_input(self.net_config)
         self.online: QNetwork = build_qnet(self.net_config).to(self.device)
         self.target: QNetwork = build_qnet(self.net_config).to(self.device)
         self.target.load_state_dict(self.online.state_dict())
@@ -170,6 +267,9 @@ class DQNAgent:
 
     def update(self, batch: Batch) -> UpdateStats:
         cfg, t = self.config, batch_to_tensors(batch, self.device)
+        if cfg.augment:  # DrQ: s and s' shifted independently
+            t["obs"] = random_shift(t["obs"], cfg.augment_pad)
+            t["next_obs"] = random_shift(t["next_obs"], cfg.augment_pad)
         q = self.online(t["obs"], t["obs_vec"])  # [B, A]
         q_taken = q.gather(1, t["actions"].unsqueeze(1)).squeeze(1)  # [B]
         with torch.no_grad():
@@ -181,11 +281,14 @@ class DQNAgent:
                 t["rewards"],
                 t["terminated"],
                 q_next_t,
-                cfg.gamma,
+                t["discount"] if cfg.n_step > 1 and "discount" in t else cfg.gamma,
                 cfg.variant.target_rule,
                 q_next_o,
             )
-        loss = td_loss(q_taken, y, cfg.loss)
+        loss = td_loss(q_taken, y, cfg.loss, t.get("weights") if cfg.prioritized else None)
+        if cfg.demo_capacity > 0 and "is_demo" in t:
+            j_e = large_margin_loss(q, t["actions"], t["is_demo"], cfg.demo_margin)
+            loss = loss + cfg.demo_weight * j_e
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         if cfg.grad_clip_norm > 0:
@@ -194,7 +297,11 @@ class DQNAgent:
         self.updates += 1
         if self.updates % cfg.target_sync_every == 0:
             self.sync_target()
-        return UpdateStats(loss=float(loss.detach()), mean_q=float(q_taken.detach().mean()))
+        return UpdateStats(
+            loss=float(loss.detach()),
+            mean_q=float(q_taken.detach().mean()),
+            td_abs=(y - q_taken.detach()).abs().cpu().numpy(),
+        )
 
     def sync_target(self) -> None:
         """θ⁻ ← θ (algs. 4–6 line 16)."""

@@ -17,6 +17,7 @@ from learner.checkpoint import (
 )
 from learner.dqn import DQNAgent, DQNConfig
 from learner.replay import ReplayBuffer
+from tests.replay_support import chunk
 
 torch.set_num_threads(1)
 NET = generic_net_config((3,), "float32", n_actions=2, stack=2, hidden=16)
@@ -34,7 +35,9 @@ def _filled_replay(n=200, seed=0):
     z, no_vec = np.zeros(n, bool), np.zeros((n, 0), np.float32)
     for seq, i in enumerate(range(0, n, 50)):
         j = slice(i, i + 50)
-        buf.add_chunk("a", seq, frames[j], no_vec[j], first[j], actions[j], rewards[j], z[j], z[j])
+        buf.add_chunk(
+            chunk("a", seq, frames[j], no_vec[j], first[j], actions[j], rewards[j], z[j], z[j])
+        )
     return buf
 
 
@@ -108,15 +111,17 @@ def test_inserts_during_write_are_excluded_on_load(tmp_path):
     first = np.zeros(40, bool)
     first[0] = True
     buf.add_chunk(
-        "b",
-        0,
-        arrays["frames"][:40],
-        np.zeros((40, 0), np.float32),
-        first,
-        arrays["actions"][:40],
-        arrays["rewards"][:40],
-        first & False,
-        first & False,
+        chunk(
+            "b",
+            0,
+            arrays["frames"][:40],
+            np.zeros((40, 0), np.float32),
+            first,
+            arrays["actions"][:40],
+            arrays["rewards"][:40],
+            first & False,
+            first & False,
+        )
     )
     path = write_checkpoint(tmp_path, snap, buf)
     replay = load_checkpoint(path).replay

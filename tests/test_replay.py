@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from learner.replay import ActorStream, ReplayBuffer
+from tests.replay_support import chunk
 
 SHAPE = (4, 5)
 
@@ -102,7 +103,7 @@ def fill(buf, n_actors, n_steps, seed, first_actor=0):
         seen.update(s)
         all_chunks.append(chunks_of(recs, rng))
     for a, seq, ch in interleave(all_chunks, rng):
-        buf.add_chunk(f"actor{a + first_actor}", seq, **ch)
+        buf.add_chunk(chunk(f"actor{a + first_actor}", seq, **ch))
     return seen
 
 
@@ -147,7 +148,7 @@ def test_lost_chunk_skips_until_next_first():
     skipped = 0
     for seq, ch in enumerate(chunks):
         if seq not in dropped:
-            skipped += buf.add_chunk("a", seq, **ch).skipped
+            skipped += buf.add_chunk(chunk("a", seq, **ch)).skipped
     assert buf.lost_by_actor == {"a": 3}
     assert skipped > 0
     for _ in range(30):
@@ -160,9 +161,9 @@ def test_duplicate_chunk_is_not_stored_twice():
     chunks = chunks_of(recs, rng)
     buf = ReplayBuffer(capacity=500, frame_shape=SHAPE)
     for seq in [0, 1, 2, 1, 2, 3, *range(4, len(chunks))]:  # 1 and 2 resent
-        res = buf.add_chunk("a", seq, **chunks[seq])
+        res = buf.add_chunk(chunk("a", seq, **chunks[seq]))
     assert buf.total == 60 and not res.duplicate and buf.lost_by_actor == {}
-    assert buf.add_chunk("a", 0, **chunks[0]).duplicate
+    assert buf.add_chunk(chunk("a", 0, **chunks[0])).duplicate
     for _ in range(10):
         check_batch(buf.sample(64), seen)
 
@@ -174,14 +175,14 @@ def test_restarted_actor_under_the_same_name_is_a_new_stream():
     old, new = chunks_of(old_recs, rng), chunks_of(new_recs, rng)
     buf = ReplayBuffer(capacity=500, frame_shape=SHAPE)
     for seq, ch in enumerate(old):
-        buf.add_chunk("a", seq, **ch, incarnation=11)
+        buf.add_chunk(chunk("a", seq, **ch, incarnation=11))
     # restarted: seq from 0 again, below the old stream's last seq, under a new incarnation
-    results = [buf.add_chunk("a", seq, **ch, incarnation=22) for seq, ch in enumerate(new)]
+    results = [buf.add_chunk(chunk("a", seq, **ch, incarnation=22)) for seq, ch in enumerate(new)]
     assert not any(r.duplicate for r in results) and sum(r.skipped for r in results) == 0
     assert buf.total == 140 and buf.transitions_added == len(old_seen) + len(new_seen)
     assert buf.lost_by_actor == {}  # a new baseline: no loss counted for the restart
     # resends within one incarnation stay duplicates
-    assert buf.add_chunk("a", 1, **new[1], incarnation=22).duplicate
+    assert buf.add_chunk(chunk("a", 1, **new[1], incarnation=22)).duplicate
     assert (buf.streams["a"].incarnation, buf.streams["a"].last_seq) == (22, len(new) - 1)
     for _ in range(20):
         check_batch(buf.sample(64), old_seen | new_seen)
@@ -192,10 +193,10 @@ def test_new_incarnation_chain_restarts_at_its_next_first():
     old_recs, _ = simulate_actor(0, 40, rng)
     new_recs, _ = simulate_actor(1, 40, rng)
     buf = ReplayBuffer(capacity=200, frame_shape=SHAPE)
-    buf.add_chunk("a", 0, **old_recs, incarnation=1)
+    buf.add_chunk(chunk("a", 0, **old_recs, incarnation=1))
     assert buf.streams["a"].last_id == 39  # mid-stream: a next chunk would chain onto it
     start = int(np.flatnonzero(~new_recs["first"])[0])  # its seq 0 was lost, say
-    res = buf.add_chunk("a", 1, **{k: v[start:] for k, v in new_recs.items()}, incarnation=2)
+    res = buf.add_chunk(chunk("a", 1, **{k: v[start:] for k, v in new_recs.items()}, incarnation=2))
     firsts = np.flatnonzero(new_recs["first"][start:])
     assert (res.duplicate, res.lost_chunks, res.skipped) == (False, 0, firsts[0])
     assert buf.prev[40] == 40  # its first stored record starts a chain, not the old one's
@@ -207,7 +208,7 @@ def test_new_actor_mid_episode_waits_for_first():
     buf = ReplayBuffer(capacity=100, frame_shape=SHAPE)
     start = int(np.flatnonzero(~recs["first"])[0])  # a record inside an episode
     firsts = np.flatnonzero(recs["first"][start:])
-    res = buf.add_chunk("late", 7, **{k: v[start:] for k, v in recs.items()})
+    res = buf.add_chunk(chunk("late", 7, **{k: v[start:] for k, v in recs.items()}))
     assert res.skipped == firsts[0] and res.lost_chunks == 0
 
 
@@ -228,15 +229,17 @@ def test_full_size_frames_and_bytes_per_transition():
     first[[0, 6]] = True
     z = np.zeros(10)
     buf.add_chunk(
-        "x",
-        0,
-        frames,
-        np.zeros((10, 4), np.float32),
-        first,
-        z.astype(np.int64),
-        z.astype(np.float32),
-        first * 0 > 0,
-        first * 0 > 0,
+        chunk(
+            "x",
+            0,
+            frames,
+            np.zeros((10, 4), np.float32),
+            first,
+            z.astype(np.int64),
+            z.astype(np.float32),
+            first * 0 > 0,
+            first * 0 > 0,
+        )
     )
     b = buf.sample(200)
     newest = b.next_obs[:, -1, 0, 0]
@@ -259,7 +262,7 @@ def test_vector_frames_with_stack_one():
         terminated=np.zeros(n, bool),
         truncated=np.zeros(n, bool),
     )
-    buf.add_chunk("v", 0, frames, np.zeros((n, 0), np.float32), first, **b_kw)
+    buf.add_chunk(chunk("v", 0, frames, np.zeros((n, 0), np.float32), first, **b_kw))
     b = buf.sample(100)
     assert b.obs.shape == (100, 1, 3) and b.obs_vec.shape == (100, 0)
     assert np.array_equal(b.next_obs[:, 0, 0] - 3, b.obs[:, 0, 0])  # s' follows s
@@ -296,13 +299,13 @@ def test_state_round_trip_and_settled_floor():
 def test_state_keeps_incarnations_and_loads_checkpoints_without_them():
     buf = ReplayBuffer(capacity=100, frame_shape=SHAPE)
     recs, _ = simulate_actor(0, 20, np.random.default_rng(14))
-    buf.add_chunk("a", 3, **recs, incarnation=2**64 - 1)
-    buf.add_chunk("b", 0, **recs)
+    buf.add_chunk(chunk("a", 3, **recs, incarnation=2**64 - 1))
+    buf.add_chunk(chunk("b", 0, **recs))
     meta = json.loads(json.dumps(buf.state_meta()))  # as state.json holds it
     arrays = {k: v.copy() for k, v in buf.state_arrays().items()}
     restored = ReplayBuffer.from_state(meta, arrays)
     assert restored.streams == buf.streams and restored.streams["a"].incarnation == 2**64 - 1
-    assert restored.add_chunk("a", 3, **recs, incarnation=2**64 - 1).duplicate
+    assert restored.add_chunk(chunk("a", 3, **recs, incarnation=2**64 - 1)).duplicate
     # a checkpoint from before the field: [last_seq, last_id] → incarnation 0
     old = {**meta, "streams": {a: s[:2] for a, s in meta["streams"].items()}}
     streams = ReplayBuffer.from_state(old, arrays).streams
