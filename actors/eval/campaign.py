@@ -17,10 +17,21 @@ from actors.eval.flights import EVAL_SEED_BASE, CellResult, EvalConfig, eval_see
 from actors.eval.run import plan_jobs, run_jobs, write_outputs
 from actors.policies import Policy
 
+DEPTH_SOURCES = ("gt", "svc")
+ESCAPE_READINGS = ("goal-line", "perpendicular")
+
+
+class RequestError(ValueError):
+    """A request that cannot be flown; `option` names the flag that is wrong."""
+
+    def __init__(self, message: str, option: str) -> None:
+        super().__init__(message)
+        self.option = option
+
 
 @dataclass(frozen=True)
 class CampaignRequest:
-    """What `oda eval` was asked (the CLI's options, parsed)."""
+    """What `oda eval` was asked (the CLI's options, parsed and checked here)."""
 
     targets: tuple[str, ...]
     baselines: bool
@@ -39,6 +50,26 @@ class CampaignRequest:
     shield: bool = False  # fly every policy bare and inside the depth shield
     guide: bool = False  # and guided by a map, inside the shield (actors.avoid.guide)
     seed_base: int = EVAL_SEED_BASE  # flight i flies seed_base + i
+
+    def __post_init__(self) -> None:
+        if self.depth not in DEPTH_SOURCES:
+            raise RequestError(f"unknown depth source {self.depth!r}; gt or svc", "--depth")
+        r = self.escape_readings
+        if not r or any(x not in ESCAPE_READINGS for x in r):
+            raise RequestError(
+                f"unknown escape reading {','.join(r)!r}; goal-line, perpendicular or both",
+                "--escape-reading",
+            )
+        if self.guide and self.escape:
+            raise RequestError(
+                "--guide and --escape both replace the goal vector (a planned route, a "
+                "temporary goal); fly them in separate runs",
+                "--guide",
+            )
+        if not self.targets and not self.baselines:
+            raise RequestError(
+                "nothing to fly: give a target or drop --no-baselines", "--baselines"
+            )
 
 
 def code_version() -> dict:

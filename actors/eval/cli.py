@@ -13,9 +13,6 @@ import typer
 
 from common.options import ConnectOpt, ModeOpt, RunOpt, ThreadsOpt, ZenohConfigOpt
 
-DEPTH_SOURCES = ("gt", "svc")
-ESCAPE_READINGS = ("goal-line", "perpendicular")
-
 TargetsArg = Annotated[
     list[str] | None,
     typer.Argument(
@@ -78,73 +75,82 @@ def _default_out(targets: list[str], suffix: str) -> Path:
     return Path("runs") / f"eval{suffix}"
 
 
+EscapeOpt = Annotated[
+    bool,
+    typer.Option(
+        "--escape",
+        help="Fly every policy with and without the temporary-goal escape (thesis "
+        "sec. 4.2); use with --scenes horizontal for the thesis's case.",
+    ),
+]
+EscapeReadingOpt = Annotated[
+    str,
+    typer.Option(
+        "--escape-reading",
+        help="With --escape: how the thesis's '60–90° from the perpendicular' is read: "
+        "goal-line (60–90° off the goal bearing, sideways), perpendicular (within 30° of "
+        "straight at or straight away from the goal), or both, comma-separated.",
+    ),
+]
+ShieldOpt = Annotated[
+    bool,
+    typer.Option(
+        "--shield",
+        help="Fly every policy twice, bare and inside the depth shield (actors/avoid/shield.py: "
+        "vetoes actions whose next 3 steps reach a surface the depth frames show, takes "
+        "a safe path onto the goal when one is in reach). Not part of the thesis.",
+    ),
+]
+GuideOpt = Annotated[
+    bool,
+    typer.Option(
+        "--guide",
+        help="Also fly every policy guided by a map, inside the shield (actors/avoid/guide.py: "
+        "a map of the surfaces seen so far, and a planned route whose next leg replaces "
+        "the goal vector while the way round what lies on the line to the goal is long). "
+        "Not part of the thesis; cannot be combined with --escape.",
+    ),
+]
+SeedBaseOpt = Annotated[
+    int,
+    typer.Option(
+        "--seed-base",
+        min=1_000_000_000,
+        max=4_000_000_000,
+        help="Flight i flies seed SEED_BASE + i. The default is the validation seeds every "
+        "table here uses; another base (≥ 10⁹, so never a training seed) gives fresh "
+        "layouts for a held-out check of anything tuned on the usual ones.",
+    ),
+]
+DensitySweepOpt = Annotated[
+    bool,
+    typer.Option(
+        "--density-sweep",
+        help="Instead of the validation scenes: scene-random with 10, 20, 30, 40 columns.",
+    ),
+]
+BaselinesOpt = Annotated[
+    bool,
+    typer.Option(
+        "--baselines/--no-baselines",
+        help="Add the random and APF baselines to the table (same seeds).",
+    ),
+]
+
+
 def eval_command(
     targets: TargetsArg = None,
     flights: FlightsOpt = 100,
     scenes: ScenesOpt = "random,crowded,horizontal",
     max_steps: MaxStepsOpt = 200,
     depth: DepthOpt = "gt",
-    escape: Annotated[
-        bool,
-        typer.Option(
-            "--escape",
-            help="Fly every policy with and without the temporary-goal escape (thesis "
-            "sec. 4.2); use with --scenes horizontal for the thesis's case.",
-        ),
-    ] = False,
-    escape_reading: Annotated[
-        str,
-        typer.Option(
-            "--escape-reading",
-            help="With --escape: how the thesis's '60–90° from the perpendicular' is read: "
-            "goal-line (60–90° off the goal bearing, sideways), perpendicular (within 30° of "
-            "straight at or straight away from the goal), or both, comma-separated.",
-        ),
-    ] = "goal-line",
-    shield: Annotated[
-        bool,
-        typer.Option(
-            "--shield",
-            help="Fly every policy twice, bare and inside the depth shield (actors/avoid/shield.py: "
-            "vetoes actions whose next 3 steps reach a surface the depth frames show, takes "
-            "a safe path onto the goal when one is in reach). Not part of the thesis.",
-        ),
-    ] = False,
-    guide: Annotated[
-        bool,
-        typer.Option(
-            "--guide",
-            help="Also fly every policy guided by a map, inside the shield (actors/avoid/guide.py: "
-            "a map of the surfaces seen so far, and a planned route whose next leg replaces "
-            "the goal vector while the way round what lies on the line to the goal is long). "
-            "Not part of the thesis; cannot be combined with --escape.",
-        ),
-    ] = False,
-    seed_base: Annotated[
-        int,
-        typer.Option(
-            "--seed-base",
-            min=1_000_000_000,
-            max=4_000_000_000,
-            help="Flight i flies seed SEED_BASE + i. The default is the validation seeds every "
-            "table here uses; another base (≥ 10⁹, so never a training seed) gives fresh "
-            "layouts for a held-out check of anything tuned on the usual ones.",
-        ),
-    ] = 1_000_000_000,  # actors.eval.flights.EVAL_SEED_BASE (not imported: --help stays light)
-    density_sweep: Annotated[
-        bool,
-        typer.Option(
-            "--density-sweep",
-            help="Instead of the validation scenes: scene-random with 10, 20, 30, 40 columns.",
-        ),
-    ] = False,
-    baselines: Annotated[
-        bool,
-        typer.Option(
-            "--baselines/--no-baselines",
-            help="Add the random and APF baselines to the table (same seeds).",
-        ),
-    ] = True,
+    escape: EscapeOpt = False,
+    escape_reading: EscapeReadingOpt = "goal-line",
+    shield: ShieldOpt = False,
+    guide: GuideOpt = False,
+    seed_base: SeedBaseOpt = 1_000_000_000,  # EVAL_SEED_BASE (not imported: --help stays light)
+    density_sweep: DensitySweepOpt = False,
+    baselines: BaselinesOpt = True,
     out: OutOpt = None,
     run: RunOpt = "default",
     zenoh_config: ZenohConfigOpt = None,
@@ -153,54 +159,39 @@ def eval_command(
     torch_threads: ThreadsOpt = 1,
 ) -> None:
     """Validation flights on fixed seeds (disjoint from training): the tables 4.4–4.6."""
-    if depth not in DEPTH_SOURCES:
-        raise typer.BadParameter(f"unknown depth source {depth!r}; gt or svc", param_hint="--depth")
-    scene_names = _parse_scenes(scenes)
-    readings = tuple(r.strip() for r in escape_reading.split(",") if r.strip())
-    if not readings or any(r not in ESCAPE_READINGS for r in readings):
-        raise typer.BadParameter(
-            f"unknown escape reading {escape_reading!r}; goal-line, perpendicular or both",
-            param_hint="--escape-reading",
-        )
-    if guide and escape:
-        raise typer.BadParameter(
-            "--guide and --escape both replace the goal vector (a planned route, a temporary "
-            "goal); fly them in separate runs",
-            param_hint="--guide",
-        )
-    targets = list(targets or [])
-    if not targets and not baselines:
-        raise typer.BadParameter("nothing to fly: give a target or drop --no-baselines")
-
     import torch
 
-    from actors.eval.campaign import CampaignRequest, run_campaign
+    from actors.eval.campaign import CampaignRequest, RequestError, run_campaign
     from actors.policies import PolicyError
     from common.depth_client import DepthRejected, DepthUnavailable
     from common.zenoh_setup import ZenohSetupError
 
-    torch.set_num_threads(torch_threads)
+    targets = list(targets or [])
     suffix = "-density" if density_sweep else "-escape" if escape else ""
     suffix += "-shield" * shield + "-guide" * guide
-    request = CampaignRequest(
-        targets=tuple(targets),
-        baselines=baselines,
-        flights=flights,
-        scenes=scene_names,
-        max_steps=max_steps,
-        depth=depth,
-        escape=escape,
-        density_sweep=density_sweep,
-        out=out or _default_out(targets, suffix),
-        run=run,
-        zenoh_config=zenoh_config,
-        connect=tuple(connect or ()),
-        mode=mode,
-        escape_readings=readings,
-        shield=shield,
-        guide=guide,
-        seed_base=seed_base,
-    )
+    try:
+        request = CampaignRequest(
+            targets=tuple(targets),
+            baselines=baselines,
+            flights=flights,
+            scenes=_parse_scenes(scenes),
+            max_steps=max_steps,
+            depth=depth,
+            escape=escape,
+            density_sweep=density_sweep,
+            out=out or _default_out(targets, suffix),
+            run=run,
+            zenoh_config=zenoh_config,
+            connect=tuple(connect or ()),
+            mode=mode,
+            escape_readings=tuple(r.strip() for r in escape_reading.split(",") if r.strip()),
+            shield=shield,
+            guide=guide,
+            seed_base=seed_base,
+        )
+    except RequestError as exc:
+        raise typer.BadParameter(str(exc), param_hint=exc.option) from None
+    torch.set_num_threads(torch_threads)
     try:
         run_campaign(request)
     except (PolicyError, DepthUnavailable, DepthRejected, ZenohSetupError) as exc:
