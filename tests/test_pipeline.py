@@ -226,3 +226,5 @@ def test_tiny_oda_up_end_to_end(tmp_path):
     assert (run_dir / "checkpoints").is_dir() and any((run_dir / "checkpoints").iterdir())
     assert json.loads((run_dir / "up.json").read_text())["actors"] == 1
     assert "5 episodes" in text and "oda up --run tiny --resume" in text and "oda eval" in text
+    # piped, not a terminal: plain status lines instead of the live table (issue 18, part 6)
+    assert " min] episodes " in text and " · steps/s " in text

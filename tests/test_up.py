@@ -4,6 +4,7 @@ metrics table, bad options, and `run_up` when a child process dies. (The end-to-
 
 from __future__ import annotations
 
+import json
 import sys
 
 import pytest
@@ -12,7 +13,14 @@ from typer.testing import CliRunner
 
 from common import zenoh_setup as zs
 from common.app.cli import app
-from common.app.progress import EpisodeTally, fmt, metrics_table, progress_table, summarize
+from common.app.progress import (
+    EpisodeTally,
+    fmt,
+    metrics_table,
+    progress_table,
+    status_line,
+    summarize,
+)
 from common.app.up import UpConfig, actors_command, learner_command, run_up
 from common.metrics import ComponentMetrics, collect_metrics, serve_metrics
 from depthsvc.service_stats import ServiceStats
@@ -197,3 +205,28 @@ def test_oda_up_flies_the_monocular_pipeline_by_default_on_uavnav(monkeypatch):
     assert uav.depth == "svc" and [name for name, _ in uav.services] == ["depthsvc"]
     assert cartpole.depth == "gt" and cartpole.services == ()
     assert gt.depth == "gt" and gt.services == ()
+
+
+def test_oda_metrics_finds_a_local_run_through_its_up_json(tmp_path):
+    """`oda metrics --run R` without --connect reads the endpoint `oda up` wrote."""
+    port = zs.free_port()
+    (tmp_path / "r9").mkdir()
+    (tmp_path / "r9" / "up.json").write_text(json.dumps({"endpoint": zs.loopback(port)}))
+    with (
+        zs.open_session(zs.ZenohOptions(listen=(zs.loopback(port),))) as s,
+        serve_metrics(s, "r9", "learner", "main", lambda: {"updates": 4242}),
+    ):
+        result = runner.invoke(app, ["metrics", "--run", "r9", "--runs-dir", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    assert "learner/main" in result.output and "4,242" in result.output
+
+
+def test_status_line_is_one_plain_line_of_the_progress_row():
+    row = {"episodes": 340, "success_rate": 0.41, "env_steps_per_s": 123.4, "replay_fill": 0.5}
+    line = status_line(row, 738.0)
+    assert line.startswith("[12.3 min] episodes 340 · success 41% · ")
+    assert "steps/s 123 · " in line and "replay 50%" in line and "loss –" in line
+    assert "\n" not in line and "requests/s" not in line
+    assert "requests/s 140" in status_line(
+        row | {"depth_replicas": 1, "depth_requests_per_s": 140.2}, 0
+    )

@@ -150,6 +150,18 @@ def progress_table(row: dict, title: str) -> RenderableType:
     return Group(table, _one_row_table(DEPTH_COLUMNS, row, caption=caption))
 
 
+def status_line(row: dict, elapsed_s: float) -> str:
+    """One plain line of the live row, for `oda up` writing to a log or a pipe (no
+    terminal, so no live table): `[12.3 min] episodes 340 · success 41% · …`."""
+    cells = []
+    for key, label in PROGRESS_COLUMNS:
+        v = row.get(key)
+        cells.append(f"{label} {f'{100 * v:.0f}%' if key in PERCENT and v is not None else fmt(v)}")
+    if row.get("depth_replicas"):
+        cells += [f"{label} {fmt(row.get(key))}" for key, label in DEPTH_COLUMNS[1:3]]
+    return f"[{elapsed_s / 60:.1f} min] " + " · ".join(cells)
+
+
 def flatten(values: dict, prefix: str = "") -> dict:
     """{"a": {"b": 1}} → {"a/b": 1}: nested counters (rejected by reason) as flat rows."""
     out = {}

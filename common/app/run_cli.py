@@ -6,7 +6,9 @@ is imported inside the commands so `oda --help` stays fast.
 
 from __future__ import annotations
 
+import json
 import time
+from contextlib import nullcontext
 from pathlib import Path
 from typing import Annotated
 
@@ -20,6 +22,8 @@ from common.options import (
     RunOpt,
     ZenohConfigOpt,
 )
+
+STATUS_EVERY_S = 5.0  # `oda up` into a log: one status line this often
 
 PassThroughOpt = Annotated[
     list[str] | None,
@@ -127,7 +131,7 @@ def _run_live(cfg) -> None:
     from rich.console import Console
     from rich.live import Live
 
-    from common.app.progress import progress_table
+    from common.app.progress import progress_table, status_line
     from common.app.up import UpError, run_up
 
     console = Console()
@@ -137,17 +141,25 @@ def _run_live(cfg) -> None:
     console.print(
         f"oda up: run [bold]{cfg.run}[/] → {cfg.run_dir}/ ({cfg.actors} actors, {budget})"
     )
-    with Live(console=console, refresh_per_second=2) as live:
+    # Not a terminal (a log, a pipe): no live table, one plain status line every few s.
+    live = Live(console=console, refresh_per_second=2) if console.is_terminal else None
+    next_line = [0.0]
 
-        def tick(row: dict, elapsed: float) -> None:
+    def tick(row: dict, elapsed: float) -> None:
+        if live is not None:
             live.update(progress_table(row, f"{cfg.run} · {elapsed / 60:.1f}/{cfg.minutes:g} min"))
+        elif elapsed >= next_line[0]:
+            next_line[0] = elapsed + STATUS_EVERY_S
+            print(status_line(row, elapsed), flush=True)
 
-        try:
+    try:
+        with live or nullcontext():
             result = run_up(cfg, tick, stop)
-        except UpError as exc:
-            console.print(f"[red]error:[/] {exc}")  # it names the child and its log
-            raise typer.Exit(1) from None
-    console.print()  # the live table's last line ends without a newline
+    except UpError as exc:
+        console.print(f"[red]error:[/] {exc}")  # it names the child and its log
+        raise typer.Exit(1) from None
+    if live is not None:
+        console.print()  # the live table's last line ends without a newline
     console.print(
         f"stopped after {result.elapsed_s / 60:.1f} min: {result.reason}; {result.episodes} episodes"
     )
@@ -170,6 +182,15 @@ def _run_live(cfg) -> None:
         raise typer.Exit(1)
 
 
+def _local_run_endpoint(runs_dir: Path, run: str) -> list[str] | None:
+    """The endpoint `oda up` wrote to <runs_dir>/<run>/up.json, or None (no such run)."""
+    try:
+        endpoint = json.loads((runs_dir / run / "up.json").read_text())["endpoint"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return [endpoint] if isinstance(endpoint, str) else None
+
+
 def metrics_command(
     run: RunOpt = "default",
     watch: Annotated[
@@ -182,8 +203,15 @@ def metrics_command(
     connect: ConnectOpt = None,
     mode: ModeOpt = None,
     connect_timeout: ConnectTimeoutOpt = 5.0,
+    runs_dir: Annotated[
+        Path, typer.Option("--runs-dir", help="Where a local run's up.json is looked for.")
+    ] = Path("runs"),
 ) -> None:
-    """Every component's metrics (oda/<run>/metrics/**) as one table."""
+    """Every component's metrics (oda/<run>/metrics/**) as one table. Without --connect
+    (or --zenoh-config), a run started here by `oda up` is found through
+    <runs-dir>/<run>/up.json (its learner listens on a port of its own)."""
+    if not connect and zenoh_config is None:
+        connect = _local_run_endpoint(runs_dir, run)
     from rich.console import Console
     from rich.live import Live
 
