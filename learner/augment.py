@@ -19,15 +19,17 @@ def random_shift(
     frames: torch.Tensor,  # [B, S, H, W] or [B, S, H, W, C]
     pad: int = 4,
     generator: torch.Generator | None = None,
+    shift: torch.Tensor | None = None,  # [B, 2] (dy, dx) to apply; None: drawn
 ) -> torch.Tensor:
     """DrQ's random shift: out[b, s, y, x] = frames[b, s, clamp(y + dy_b), clamp(x + dx_b)]
     with dy_b, dx_b uniform in {−pad … pad}, one pair per stack b. Same shape and dtype."""
-    if pad <= 0:
+    if pad <= 0 and shift is None:
         return frames
     b, s, h, w = frames.shape[:4]
     dev = frames.device
-    shift = torch.randint(0, 2 * pad + 1, (b, 2), generator=generator, device="cpu").to(dev)
-    shift = shift - pad  # [B, 2]: (dy, dx)
+    if shift is None:
+        shift = torch.randint(0, 2 * pad + 1, (b, 2), generator=generator) - pad
+    shift = shift.to(dev)  # [B, 2]: (dy, dx)
     rows = (torch.arange(h, device=dev)[None, :] + shift[:, :1]).clamp_(0, h - 1)  # [B, H]
     cols = (torch.arange(w, device=dev)[None, :] + shift[:, 1:]).clamp_(0, w - 1)  # [B, W]
     trailing = frames.shape[4:]

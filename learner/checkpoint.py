@@ -10,7 +10,9 @@ Layout of `runs/<run>/checkpoints/`:
       rng.safetensors         torch RNG state
       state.json              counters, DQN config (ε schedule included), net config,
                               replay meta (incl. numpy RNG), optimiser param groups
-      replay/<array>.npy      the replay buffer's arrays (np.save, loaded without pickle)
+      replay/<array>.npy      the replay buffer's arrays (np.save, loaded without pickle);
+                              with the recipe also priorities.npy (the sum tree's leaves)
+                              and demo.<array>.npy (the demonstration partition)
     latest                    the name of the newest complete checkpoint
 
 A checkpoint is written into `.tmp-<name>/` and renamed when complete, then `latest` is
@@ -109,7 +111,8 @@ def write_checkpoint(
         (tmp / "replay").mkdir()
         for name, arr in replay.state_arrays().items():
             np.save(tmp / "replay" / f"{name}.npy", arr, allow_pickle=False)
-        state["replay"] = ReplayBuffer.settle_meta(state["replay"], replay.total)
+        demo_total = replay.demos.total if replay.demos is not None else None
+        state["replay"] = ReplayBuffer.settle_meta(state["replay"], replay.total, demo_total)
     (tmp / "state.json").write_text(json.dumps(state, indent=1))
     shutil.rmtree(final, ignore_errors=True)
     os.rename(tmp, final)
@@ -161,9 +164,12 @@ def load_checkpoint(path: Path, with_replay: bool = True) -> Loaded:
     if with_replay and state.get("replay") is not None:
         # memory-mapped: copied straight into the new buffer, never held twice
         arrays = {
-            n: np.load(path / "replay" / f"{n}.npy", mmap_mode="r", allow_pickle=False)
-            for n in ARRAY_NAMES
+            f.name[: -len(".npy")]: np.load(f, mmap_mode="r", allow_pickle=False)
+            for f in (path / "replay").glob("*.npy")
         }
+        missing = [n for n in ARRAY_NAMES if n not in arrays]
+        if missing:
+            raise FileNotFoundError(f"{path}/replay lacks {', '.join(missing)}")
         replay = ReplayBuffer.from_state(state["replay"], arrays)
     return Loaded(
         path=path,

@@ -297,8 +297,11 @@ class ReplayBuffer:
         self.prev[slots] = prev
         self.next[slots] = -1
         self._link(prev[~f], new_ids[~f])
-        if self.tree is not None:
-            self.tree.update(slots, np.where(f, 0.0, priority**self.alpha))
+        if self.tree is not None:  # one or two contiguous ranges of slots (the ring wraps)
+            prio = np.where(f, 0.0, priority**self.alpha)
+            split = min(n, self.capacity - int(slots[0]))
+            self.tree.update_range(int(slots[0]), prio[:split])
+            self.tree.update_range(0, prio[split:])
         self.total += n
         added = int(n - f.sum())
         self.transitions_added += added

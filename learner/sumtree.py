@@ -48,12 +48,26 @@ class SumTree:
             raise ValueError("priorities must be finite and ≥ 0")
         node = self.leaves + slots
         self.nodes[node] = values
-        node = np.unique(node >> 1)
-        while node[0] >= 1:
+        for _ in range(self.depth):  # a parent met twice is written twice with the same sum
+            node = node >> 1
             self.nodes[node] = self.nodes[2 * node] + self.nodes[2 * node + 1]
-            if node[0] == 1:
-                break
-            node = np.unique(node >> 1)
+
+    def update_range(self, start: int, values: np.ndarray) -> None:
+        """Set slots start … start + len(values) − 1 (contiguous, as one chunk's records
+        are): the same as `update`, with slices instead of index arrays (≈3× faster)."""
+        values = np.asarray(values, dtype=np.float64)
+        if len(values) == 0:
+            return
+        if (values < 0).any() or not np.isfinite(values).all():
+            raise ValueError("priorities must be finite and ≥ 0")
+        lo = self.leaves + start
+        hi = lo + len(values)  # exclusive
+        self.nodes[lo:hi] = values
+        for _ in range(self.depth):
+            lo, hi = lo >> 1, ((hi - 1) >> 1) + 1
+            self.nodes[lo:hi] = (
+                self.nodes[2 * lo : 2 * hi : 2] + self.nodes[2 * lo + 1 : 2 * hi : 2]
+            )
 
     def find(self, prefix: np.ndarray) -> np.ndarray:
         """For each prefix sum u in [0, total), the slot i with Σ_{k<i} v_k ≤ u < Σ_{k≤i} v_k
