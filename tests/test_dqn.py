@@ -134,3 +134,41 @@ def test_target_syncs_every_c_updates():
     assert not same()
     agent.update(batch)
     assert same() and agent.updates == 3
+
+
+def test_weighted_loss_hand_computed():
+    q, y, w = torch.tensor([0.0, 0.0]), torch.tensor([0.5, 3.0]), torch.tensor([1.0, 0.5])
+    # huber: 0.125 and 2.5, weighted 0.125 + 1.25, mean over 2
+    assert td_loss(q, y, "huber", w).item() == pytest.approx((0.125 + 1.25) / 2)
+    assert td_loss(q, y, "mse", w).item() == pytest.approx((0.25 + 4.5) / 2)
+
+
+def test_agent_uses_the_batch_discount_and_importance_weights():
+    net = generic_net_config((2,), "float32", n_actions=2, stack=1, hidden=8)
+    agent = DQNAgent(DQNConfig(n_step=3, prioritized=True, gamma=0.5), net)
+    base = _batch(2, [0, 1], [3.0, 2.0], [False, False])
+    batch = Batch(**{**base.__dict__, "discount": np.array([0.125, 0.25], np.float32),
+                     "weights": np.array([1.0, 0.5], np.float32)})  # fmt: skip
+    with torch.no_grad():
+        s = torch.from_numpy(batch.obs)
+        q_t = agent.target(s).max(dim=1).values  # [2]
+        y = torch.tensor([3.0, 2.0]) + torch.tensor([0.125, 0.25]) * q_t  # G + γ^m Q
+        q_taken = agent.online(s).gather(1, torch.tensor([[0], [1]])).squeeze(1)
+        expect = td_loss(q_taken, y, "huber", torch.tensor([1.0, 0.5]))
+    st = agent.update(batch)
+    assert st.loss == pytest.approx(expect.item(), rel=1e-5)
+    assert np.allclose(st.td_abs, (y - q_taken).abs().numpy(), rtol=1e-5)
+
+
+def test_recipe_config_is_validated_and_passed_to_the_replay():
+    for bad in (dict(n_step=0), dict(per_alpha=1.5), dict(demo_fraction=1.0),
+                dict(augment_pad=-1), dict(net_input="tiny"), dict(per_beta_updates=0)):  # fmt: skip
+        with pytest.raises(ValueError):
+            DQNConfig(**bad)
+    opts = DQNConfig(n_step=3, prioritized=True, demo_capacity=100).replay_options()
+    assert (opts["n_step"], opts["alpha"], opts["beta0"], opts["demo_capacity"]) == (
+        3,
+        0.6,
+        0.4,
+        100,
+    )
