@@ -15,7 +15,9 @@ exactly the listed sizes and keep the frame's 3:4 aspect in the kernel:
     conv3  3×4           1       64×3×4
     conv4  2×3           1       64×2×2     → 256 features, joined with the 4-d goal
 
-Then two fully connected layers: 260 → hidden (512) → 5 Q-values. The dueling variant
+Then two fully connected layers: 260 → hidden (512) → 5 Q-values. A cheaper option
+(`small_input`, issue 17) averages the frames 2×2 to 60×80 inside the net (so the actors,
+which rebuild it from the config, resize alike) before the SMALL_CONV stack. The dueling variant
 splits after the trunk into a value stream (hidden → 1) and an advantage stream
 (hidden → 5) and recombines them with eq. 4.10.
 """
@@ -103,6 +105,17 @@ def small_input(net_config: dict[str, Any]) -> dict[str, Any]:
     return cfg
 
 
+def block_mean(x: torch.Tensor, f: int) -> torch.Tensor:
+    """The mean of each f×f block (= avg_pool2d(x, f)) as float, [B, C, H, W] →
+    [B, C, H/f, W/f]: sums of strided views, in int16 for uint8 frames (exact), ≈5× faster
+    than avg_pool2d on one CPU thread."""
+    h, w = x.shape[-2] // f * f, x.shape[-1] // f * f
+    acc = x.to(torch.int16) if x.dtype == torch.uint8 and f * f * 255 < 2**15 else x.float()
+    rows = sum(acc[..., i:h:f, :w] for i in range(f))  # [B, C, H/f, W]
+    blocks = sum(rows[..., j::f] for j in range(f))  # [B, C, H/f, W/f]
+    return blocks.float() * (1.0 / (f * f))
+
+
 class FrameConv2d(nn.Conv2d):
     """The first conv, fed raw frames: an nn.Conv2d (same weights, same state_dict) that
     computes `conv(x · scale)` faster when its patches do not overlap (stride ≥ kernel,
@@ -133,7 +146,7 @@ class FrameConv2d(nn.Conv2d):
         patches = x.permute(0, 2, 4, 1, 3, 5).reshape(
             b * oh * ow, c * kh * kw
         )  # [B·oh·ow, C·kh·kw]
-        y = patches.float() @ self.weight.view(self.out_channels, -1).t()  # [B·oh·ow, out]
+        y = patches.float() @ self.weight.reshape(self.out_channels, -1).t()  # [B·oh·ow, out]
         y = y * scale + self.bias
         return (
             y.view(b, oh, ow, self.out_channels).permute(0, 3, 1, 2).contiguous()
@@ -169,7 +182,7 @@ class ConvTrunk(nn.Module):
     def _resize(self, x: torch.Tensor) -> torch.Tensor:
         if self.downsample == 1:
             return x
-        return F.avg_pool2d(x.float(), self.downsample)  # [B, C, H/f, W/f], still 0..255
+        return block_mean(x, self.downsample)  # [B, C, H/f, W/f], still 0..255
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
         scale = 1.0 / 255.0 if frames.dtype == torch.uint8 else 1.0

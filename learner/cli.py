@@ -28,6 +28,7 @@ learner_app = typer.Typer()
 
 ALGOS = ("dqn", "double", "dueling", "double-dueling")
 LOSSES = ("huber", "mse")
+NET_INPUTS = ("thesis", "small")  # common/qnet.py NET_INPUTS (not imported: no torch here)
 
 
 def _choice(value: str, choices: tuple[str, ...], option: str) -> str:
@@ -104,6 +105,48 @@ def learner(
             "--frame-stack", min=1, help="Stacked frames (default: 4 for UavNav, 1 otherwise)."
         ),
     ] = None,
+    n_step: Annotated[
+        int, typer.Option("--n-step", min=1, help="n of n-step returns (1: the thesis's target).")
+    ] = 1,
+    prioritized: Annotated[
+        bool,
+        typer.Option("--per/--no-per", help="Proportional prioritized replay (Schaul et al.)."),
+    ] = False,
+    per_alpha: Annotated[
+        float, typer.Option("--per-alpha", min=0.0, max=1.0, help="Priority exponent α.")
+    ] = 0.6,
+    per_beta0: Annotated[
+        float,
+        typer.Option("--per-beta0", min=0.0, max=1.0, help="Importance exponent β at start."),
+    ] = 0.4,
+    per_beta_updates: Annotated[
+        int, typer.Option("--per-beta-updates", min=1, help="Updates over which β → 1.")
+    ] = 100_000,
+    augment: Annotated[
+        bool, typer.Option("--augment/--no-augment", help="DrQ random shift of s and s′.")
+    ] = False,
+    augment_pad: Annotated[
+        int, typer.Option("--augment-pad", min=0, help="Pixels of the random shift's pad.")
+    ] = 4,
+    demo_capacity: Annotated[
+        int,
+        typer.Option(
+            "--demo-capacity", min=0, help="Slots kept for demonstrations (0: no partition)."
+        ),
+    ] = 0,
+    demo_fraction: Annotated[
+        float,
+        typer.Option("--demo-fraction", min=0.0, max=0.99, help="Share of a batch from demos."),
+    ] = 0.25,
+    demo_margin: Annotated[
+        float, typer.Option("--demo-margin", min=0.0, help="DQfD margin l(a_E, a), a ≠ a_E.")
+    ] = 0.8,
+    demo_weight: Annotated[
+        float, typer.Option("--demo-weight", min=0.0, help="λ_E of the large-margin loss.")
+    ] = 1.0,
+    net_input: Annotated[
+        str, typer.Option("--net-input", help="thesis (120×160, default) or small (60×80).")
+    ] = "thesis",
     checkpoint_every: Annotated[
         float,
         typer.Option(
@@ -130,6 +173,7 @@ def learner(
     """Run the learner: ingest experience, train the DQN family, broadcast weights."""
     _choice(algo, ALGOS, "--algo")
     _choice(loss, LOSSES, "--loss")
+    _choice(net_input, NET_INPUTS, "--net-input")
     if resume is not None:
         if run not in ("default", resume):
             raise typer.BadParameter(
@@ -149,6 +193,10 @@ def learner(
         eps_start=eps_start, eps_end=eps_end, eps_decay_steps=eps_decay_steps,
         target_sync_every=target_sync, min_fill=min_fill, replay_ratio=replay_ratio,
         loss=loss, grad_clip_norm=grad_clip, weights_every=weights_every, seed=seed,
+        n_step=n_step, prioritized=prioritized, per_alpha=per_alpha, per_beta0=per_beta0,
+        per_beta_updates=per_beta_updates, augment=augment, augment_pad=augment_pad,
+        demo_capacity=demo_capacity, demo_fraction=demo_fraction, demo_margin=demo_margin,
+        demo_weight=demo_weight, net_input=net_input,
     )  # fmt: skip
     cfg = LearnerConfig(
         run=run, env_id=env, runs_dir=runs_dir, dqn=dqn, frame_stack=frame_stack, device=device,

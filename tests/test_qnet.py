@@ -7,9 +7,11 @@ import pytest
 import torch
 
 from common.qnet import (
+    SMALL_CONV,
     build_qnet,
     dueling_combine,
     generic_net_config,
+    small_input,
     uav_net_config,
 )
 from common.weights import (
@@ -131,3 +133,27 @@ def test_frame_conv_equals_conv2d_values_and_weight_grads():
     ref2 = torch.nn.Conv2d(4, 8, (8, 8), (4, 4))
     ref2.load_state_dict(overlapping.state_dict())
     assert torch.allclose(overlapping(x, 1 / 255), ref2(x.float() / 255), atol=1e-5)
+
+
+def test_small_input_net_resizes_inside_and_rebuilds_from_its_config():
+    cfg = small_input(uav_net_config())
+    assert cfg["downsample"] == 2 and cfg["conv"] == SMALL_CONV
+    assert cfg["frame_shape"] == [120, 160]  # the wire and the replay keep full frames
+    assert small_input(cfg) == cfg  # idempotent (a resumed run applies it again)
+    net = build_qnet(cfg)
+    # 60×80 → 15×20 → 7×9 → 3×4 → 2×2 (·64 = 256 features, as the thesis trunk)
+    assert net.trunk.out_dim == 256
+    frames = torch.randint(0, 256, (2, 4, 120, 160), dtype=torch.uint8)
+    vecs = torch.zeros(2, 4)
+    # the 2×2 average is the resize: a frame constant on 2×2 blocks gives the same Q as
+    # the 60×80 frame fed to the same convs with no downsampling
+    blocks = torch.randint(0, 256, (2, 4, 60, 80), dtype=torch.uint8)
+    big = blocks.repeat_interleave(2, dim=2).repeat_interleave(2, dim=3)
+    ref = build_qnet({**cfg, "frame_shape": [60, 80], "downsample": 1})
+    ref.load_state_dict(net.state_dict())
+    with torch.no_grad():
+        assert torch.allclose(net(big, vecs), ref(blocks, vecs), atol=1e-5)
+    actor_net = build_qnet(cfg)  # what an actor builds from the weights message's config
+    actor_net.load_state_dict(bytes_to_state_dict(net_to_bytes(net)))
+    with torch.no_grad():
+        assert torch.equal(actor_net(frames, vecs), net(frames, vecs))
