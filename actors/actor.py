@@ -25,6 +25,7 @@ from actors.depth_source import DepthSource, SourceStopped, make_depth_source
 from actors.experience import ADAPTIVE, ChunkBuilder, CreditSender
 from actors.exploration import Exploration
 from actors.frame_stack import FrameStack
+from actors.teacher import TrainingShieldConfig, penalised
 from actors.weights_client import WeightsClient
 from common import keys, wire
 from common.metrics import serve_metrics
@@ -71,9 +72,21 @@ class ActorConfig:
     max_episodes: int | None = None
     drain_s: float = 2.0
     """On stop, how long to wait for the backlog to be acked."""
+    teacher: str = "none"
+    """none, guide or planner (actors/teacher.py): a teacher actor flies its teacher, and
+    every chunk it sends is a demonstration (ExpChunk.demo)."""
+    teacher_base: str = "qnet"
+    """guide: the policy under the guide, qnet (the current weights; APF until they
+    arrive) or apf."""
+    teacher_epsilon: float = 0.0
+    """A teacher actor's ε: a random action instead of the teacher's, this often."""
+    train_shield: bool = False
+    """Fly inside the depth shield, annealed off over training (actors/teacher.py)."""
+    shield: TrainingShieldConfig = field(default_factory=TrainingShieldConfig)
 
     def actor_name(self) -> str:
-        return self.name or f"a{self.index}-{secrets.token_hex(2)}"
+        prefix = "a" if self.teacher == "none" else "t"  # a teacher: t<index>-<4 hex>
+        return self.name or f"{prefix}{self.index}-{secrets.token_hex(2)}"
 
 
 class ActorSetupError(RuntimeError):
@@ -121,7 +134,13 @@ class Actor:
         self.env = make_env(cfg.env_id, cfg.scene, self.source.obs_mode)
         self.n_actions = int(self.env.action_space.n)
         self.rng = np.random.default_rng(cfg.seed)
-        self.builder = ChunkBuilder(self.name, cfg.chunk_steps)
+        try:
+            self.teacher, self.train_shield = self._make_layers(cfg, oda_env)
+        except ActorSetupError:
+            self.env.close()
+            self.source.close()
+            raise
+        self.builder = ChunkBuilder(self.name, cfg.chunk_steps, demo=self.teacher is not None)
         self.sender = sender or CreditSender(
             session, cfg.run, self.name, cfg.window, cfg.backlog, cfg.ack_timeout_s,
             delivery=cfg.delivery, pace_backlog=cfg.pace_backlog,
@@ -136,6 +155,32 @@ class Actor:
         self.recent = deque(maxlen=100)  # (return, success) of the last 100 episodes
         self.epsilon = 1.0
         self._rate = (time.monotonic(), 0, 0.0)  # (t0, steps at t0, steps/s)
+
+    def _make_layers(self, cfg: ActorConfig, oda_env: bool):
+        """(the teacher, the training shield): None each unless asked for."""
+        if cfg.teacher == "none" and not cfg.train_shield:
+            return None, None
+        from actors.teacher import (
+            LiveQNetPolicy,
+            PrivilegedError,
+            TrainingShield,
+            check_training_seed,
+            make_teacher,
+        )
+
+        if not oda_env:
+            raise ActorSetupError(f"--teacher and --train-shield need oda/UavNav-v0, not {cfg.env_id!r}")  # fmt: skip
+        if cfg.teacher != "none" and cfg.train_shield:
+            raise ActorSetupError("a teacher actor flies its teacher: drop --train-shield")
+        net_of = lambda: None if self.weights is None else self.weights.net  # noqa: E731
+        if cfg.train_shield:
+            return None, TrainingShield(cfg.shield, LiveQNetPolicy(net_of).q_values, self.rng)
+        try:
+            if cfg.teacher == "planner":
+                check_training_seed(cfg.seed)
+            return make_teacher(cfg.teacher, self.env, net_of, cfg.teacher_base), None
+        except (ValueError, PrivilegedError) as exc:
+            raise ActorSetupError(str(exc)) from None
 
     # ------------------------------------------------------------ one episode
 
@@ -152,6 +197,10 @@ class Actor:
         self.weights.poll()  # the start-up query's answer: act with it from the first step
         self.builder.add(frame, vec, True, self.weights.version)
         self._restack(frame)
+        if self.teacher is not None:
+            self.teacher.reset(seed)
+        if self.train_shield is not None:
+            self.train_shield.start_episode(self.weights.step)
         return vec
 
     def _restack(self, frame: np.ndarray) -> None:
@@ -159,12 +208,23 @@ class Actor:
             self.stack = FrameStack(self.weights.stack)
         self.stack.reset(frame)
 
-    def _select_action(self, vec: np.ndarray) -> int:
+    def _select_action(self, vec: np.ndarray) -> tuple[int, bool]:
+        """(the action to fly, whether the training shield vetoed the student's proposal)."""
         w = self.weights
+        if self.teacher is not None:  # asked every step: the guide's map follows the flight
+            self.epsilon = self.cfg.teacher_epsilon
+            action = self.teacher.act({"depth": self.stack.stack(), "goal": vec})
+            if self.rng.random() < self.epsilon:
+                action = int(self.rng.integers(self.n_actions))
+            return action, False
         self.epsilon = 1.0 if w.net is None else self.cfg.exploration.epsilon(w.step)
         if w.net is None or self.rng.random() < self.epsilon:
-            return int(self.rng.integers(self.n_actions))
-        return w.greedy_action(self.stack.stack(), self._vec)
+            action = int(self.rng.integers(self.n_actions))
+        else:
+            action = w.greedy_action(self.stack.stack(), vec)
+        if self.train_shield is not None:
+            return self.train_shield.filter({"depth": self.stack.stack(), "goal": vec}, action)
+        return action, False
 
     def _run_episode(self) -> None:
         self._vec = self._observe_first()
@@ -172,12 +232,13 @@ class Actor:
         while not self.stop.is_set():
             if self.weights.poll() and self.stack.k != self.weights.stack:
                 self._restack(self.stack.stack()[-1])  # a net with another stack depth
-            action = self._select_action(self._vec)
+            action, vetoed = self._select_action(self._vec)
             obs, reward, terminated, truncated, info = self.env.step(action)
             frame, self._vec = self.source.frame(obs, info)
             self.stack.push(frame)
+            stored = penalised(reward, vetoed, self.cfg.shield.veto_penalty)  # (s, a′, r − p, s′)
             self.builder.add(
-                frame, self._vec, False, self.weights.version, action, reward, terminated, truncated
+                frame, self._vec, False, self.weights.version, action, stored, terminated, truncated
             )
             ret, length, self.env_steps = ret + float(reward), length + 1, self.env_steps + 1
             self._after_step()
@@ -237,12 +298,21 @@ class Actor:
             "env": self.cfg.env_id,
             "depth": self.source.name,
             "paced_s": round(self.paced_s, 3),
+            **self._layers_snapshot(),
             **self.sender.snapshot(),
             **self.source.snapshot(),
         }
         if self.weights is not None:
             snap |= self.weights.snapshot()
         return snap
+
+    def _layers_snapshot(self) -> dict:
+        if self.teacher is not None:
+            base = getattr(getattr(self.teacher, "policy", None), "policy", None)  # the guide's
+            return {"teacher": self.teacher.name} | ({"teacher_base": base.name} if base else {})
+        if self.train_shield is not None:
+            return self.train_shield.snapshot()
+        return {}
 
     def run(self) -> dict:
         """Act until stopped or the budget is spent; drain the backlog; return the metrics."""

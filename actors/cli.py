@@ -29,6 +29,8 @@ from common.options import (
 actor_app = typer.Typer()
 
 EPSILON_MODES = ("linear", "apex")
+TEACHERS = ("none", "guide", "planner")  # actors.teacher.TEACHERS
+TEACHER_BASES = ("qnet", "apf")
 
 
 def _check_choice(value: str, choices: tuple[str, ...] | list[str], option: str) -> str:
@@ -102,6 +104,59 @@ def actor(
     max_episodes: Annotated[
         int | None, typer.Option("--max-episodes", min=1, help="Stop each actor after N episodes.")
     ] = None,
+    teacher: Annotated[
+        str,
+        typer.Option(
+            "--teacher",
+            help="none: a student (ε-greedy Q-network). guide: fly the map guide and depth "
+            "shield over --teacher-base. planner: fly a planner on the simulator's true "
+            "layout (privileged: training only). A teacher's every chunk is a demonstration "
+            "for the learner (DQfD); its default name is t<index>-<hex>.",
+        ),
+    ] = "none",
+    teacher_base: Annotated[
+        str,
+        typer.Option(
+            "--teacher-base",
+            help="guide: the policy under it, qnet (the current weights, greedy; APF until "
+            "they arrive) or apf.",
+        ),
+    ] = "qnet",
+    teacher_epsilon: Annotated[
+        float,
+        typer.Option(
+            "--teacher-epsilon",
+            min=0.0,
+            max=1.0,
+            help="A teacher's ε: how often a random action replaces the teacher's (keep it "
+            "small: the guide's shield remembers its own action).",
+        ),
+    ] = 0.0,
+    train_shield: Annotated[
+        bool,
+        typer.Option(
+            "--train-shield",
+            help="Students fly inside the depth shield: an unsafe proposal is replaced by a "
+            "safe action, stored with --veto-penalty off its reward; the shield flies an "
+            "episode with p = 1 − step/--shield-anneal-steps (the learner's step).",
+        ),
+    ] = False,
+    shield_anneal_steps: Annotated[
+        int,
+        typer.Option(
+            "--shield-anneal-steps",
+            min=1,
+            help="--train-shield: learner steps over which p falls linearly from 1 to 0.",
+        ),
+    ] = 20_000,
+    veto_penalty: Annotated[
+        float,
+        typer.Option(
+            "--veto-penalty",
+            min=0.0,
+            help="--train-shield: taken off the stored reward of a vetoed step (collision: −100).",
+        ),
+    ] = 10.0,
     torch_threads: ThreadsOpt = 1,
     zenoh_config: ZenohConfigOpt = None,
     connect: ConnectOpt = None,
@@ -111,6 +166,7 @@ def actor(
 ) -> None:
     """Run simulation actors: act ε-greedily, publish experience, adopt new weights."""
     _check_choice(epsilon_mode, EPSILON_MODES, "--epsilon-mode")
+    _check_layers(env, teacher, teacher_base, train_shield, seed)
     if name is not None and count > 1:
         raise typer.BadParameter(
             "--name names one actor; drop it with --count > 1", param_hint="--name"
@@ -133,11 +189,22 @@ def actor(
             *_optional("--mode", mode),
             *[a for e in connect or () for a in ("--connect", e)],
             *[a for e in listen or () for a in ("--listen", e)],
+            *("--teacher", teacher, "--teacher-base", teacher_base),
+            *("--teacher-epsilon", str(teacher_epsilon)),
+            *(["--train-shield"] if train_shield else []),
+            *(
+                "--shield-anneal-steps",
+                str(shield_anneal_steps),
+                "--veto-penalty",
+                str(veto_penalty),
+            ),
         ]
-        raise typer.Exit(spawn_actors(shared, count, index, of or count, seed))
+        prefix = "a" if teacher == "none" else "t"
+        raise typer.Exit(spawn_actors(shared, count, index, of or count, seed, prefix=prefix))
     from actors.actor import ActorConfig
     from actors.depth_source import source_names
     from actors.exploration import Exploration
+    from actors.teacher import TrainingShieldConfig
 
     _check_choice(depth, source_names(), "--depth")
     _check_env(env, scene)
@@ -164,8 +231,32 @@ def actor(
         seed=seed,
         max_env_steps=max_steps,
         max_episodes=max_episodes,
+        teacher=teacher,
+        teacher_base=teacher_base,
+        teacher_epsilon=teacher_epsilon,
+        train_shield=train_shield,
+        shield=TrainingShieldConfig(anneal_steps=shield_anneal_steps, veto_penalty=veto_penalty),
     )
     _run_one(cfg, zopts, torch_threads)
+
+
+def _check_layers(env: str, teacher: str, base: str, train_shield: bool, seed: int | None) -> None:
+    """--teacher and --train-shield: oda/UavNav-v0 only, not together, training seeds."""
+    _check_choice(teacher, TEACHERS, "--teacher")
+    _check_choice(base, TEACHER_BASES, "--teacher-base")
+    if (teacher != "none" or train_shield) and not env.startswith("oda/"):
+        raise typer.BadParameter(
+            f"needs oda/UavNav-v0, not {env!r}", param_hint="--teacher/--train-shield"
+        )
+    if teacher != "none" and train_shield:
+        raise typer.BadParameter(
+            "a teacher flies its teacher; --train-shield is for students", param_hint="--teacher"
+        )
+    if teacher == "planner" and seed is not None and seed >= 1_000_000_000:
+        raise typer.BadParameter(
+            "the planner reads the true layout: keep --seed below the validation seeds (10⁹)",
+            param_hint="--seed",
+        )
 
 
 def _check_env(env: str, scene: str) -> None:

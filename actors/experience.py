@@ -30,7 +30,9 @@ from common import keys, wire
 class ChunkBuilder:
     """Collects observation records; `take()` gives the next chunk with seq 0, 1, 2, ..."""
 
-    def __init__(self, actor: str, chunk_steps: int, incarnation: int | None = None) -> None:
+    def __init__(
+        self, actor: str, chunk_steps: int, incarnation: int | None = None, demo: bool = False
+    ) -> None:
         if chunk_steps < 1:
             raise ValueError(f"chunk_steps must be ≥ 1, got {chunk_steps}")
         self.actor = actor
@@ -39,6 +41,7 @@ class ChunkBuilder:
         # this is a new stream, not resends of an earlier start under the same name
         self.incarnation = secrets.randbits(64) if incarnation is None else incarnation
         self.next_seq = 0
+        self.demo = demo  # a teacher's builder: every chunk is a demonstration (ExpChunk.demo)
         self._records: list[tuple] = []
         self._version = 0
 
@@ -82,6 +85,7 @@ class ChunkBuilder:
             rewards=np.array(rewards, dtype=np.float32),
             terminated=np.array(term, dtype=bool),
             truncated=np.array(trunc, dtype=bool),
+            demo=self.demo,
         )
         self.next_seq += 1
         self._records = []

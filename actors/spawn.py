@@ -2,7 +2,8 @@
 
 Each child is `python -m common.app.cli actor --count 1 --index i --of N --name a<i>-<hex> ...`
 with the parent's options (torch threads 1 by default, so N actors share a machine); the
-parent picks the names so that it can name a child in its messages. SIGINT/SIGTERM to the
+parent picks the names so that it can name a child in its messages (a teacher's, with
+`--teacher`: t<i>-<hex>). SIGINT/SIGTERM to the
 parent is passed on to every child, which drains its backlog and exits (exit 0). A child
 that exits non-zero on its own (a crash, a SIGKILL) is named in one line, the others are
 stopped (SIGTERM, SIGKILL after `grace_s`), and the parent exits non-zero, so that
@@ -34,6 +35,11 @@ def actor_command(
     return cmd
 
 
+def child_name(prefix: str, index: int) -> str:
+    """A child's name: <prefix><index>-<4 hex>, the form of ActorConfig.actor_name."""
+    return f"{prefix}{index}-{secrets.token_hex(2)}"
+
+
 def spawn_actors(
     shared: list[str],
     count: int,
@@ -41,9 +47,11 @@ def spawn_actors(
     of: int,
     seed: int | None,
     grace_s: float = GRACE_S,
+    prefix: str = "a",
 ) -> int:
     """Run `count` actors (indices index..index+count-1) until they all exit, a stop is
-    asked (0 unless a child failed), or one fails (its code; signals as 128 + signum)."""
+    asked (0 unless a child failed), or one fails (its code; signals as 128 + signum).
+    `prefix`: the names' first letter (a: students, t: teachers)."""
     procs: dict[str, subprocess.Popen] = {}
     stopping = False
 
@@ -57,7 +65,7 @@ def spawn_actors(
     for i in range(count):
         if stopping:
             break
-        name = f"a{index + i}-{secrets.token_hex(2)}"  # the form of ActorConfig.actor_name
+        name = child_name(prefix, index + i)
         child_seed = None if seed is None else seed + 1000 * i
         procs[name] = subprocess.Popen(actor_command(shared, index + i, of, child_seed, name))
     while True:

@@ -4,6 +4,7 @@ SIGTERM to the parent still stops every child with exit 0."""
 
 from __future__ import annotations
 
+import re
 import signal
 import subprocess
 import sys
@@ -15,7 +16,7 @@ import psutil
 import pytest
 from waiting import wait_for
 
-from actors.spawn import GRACE_S
+from actors.spawn import GRACE_S, child_name
 from common import zenoh_setup as zs
 
 REPO = Path(__file__).resolve().parents[1]
@@ -25,10 +26,11 @@ pytestmark = pytest.mark.slow
 class Parent:
     """`oda actor --count 2` against an endpoint where no learner listens."""
 
-    def __init__(self) -> None:
+    def __init__(self, *extra: str, env: str = "CartPole-v1") -> None:
         cmd = [sys.executable, "-m", "common.app.cli", "actor", "--count", "2"]
-        cmd += ["--env", "CartPole-v1", "--run", "spawn-test", "--connect-timeout", "0"]
-        cmd += ["--connect", zs.loopback(zs.free_port())]
+        cmd += ["--env", env, "--run", "spawn-test", "--connect-timeout", "0"]
+        cmd += ["--connect", zs.loopback(zs.free_port()), *extra]
+        self.env = env
         self.proc = subprocess.Popen(cmd, cwd=REPO, stderr=subprocess.PIPE, text=True)
         self.lines: list[str] = []  # the parent's and the children's stderr
         self._reader = threading.Thread(target=self._read, daemon=True)
@@ -40,7 +42,7 @@ class Parent:
 
     def children_acting(self) -> dict[str, psutil.Process]:
         """name → child process, once both children have started their actor loop."""
-        started = [ln for ln in self.lines if ln.startswith("actor a") and "CartPole" in ln]
+        started = [ln for ln in self.lines if ln[:7] in ("actor a", "actor t") and self.env in ln]
         if len(started) < 2:
             return {}
         kids = psutil.Process(self.proc.pid).children()
@@ -91,3 +93,23 @@ def test_sigterm_to_the_parent_stops_all_children_cleanly(parent):
     assert not any(ln.startswith("oda actor:") for ln in parent.lines)
     for name in kids:  # each drained and said goodbye (its final line)
         assert any(ln.startswith(f"actor {name}: ") and "steps" in ln for ln in parent.lines)
+
+
+def test_child_names_say_student_or_teacher():
+    assert re.fullmatch(r"a3-[0-9a-f]{4}", child_name("a", 3))
+    assert re.fullmatch(r"t0-[0-9a-f]{4}", child_name("t", 0))
+
+
+def test_teacher_children_get_the_teacher_and_a_teachers_name():
+    parent = Parent("--teacher", "planner", "--index", "2", env="oda/UavNav-v0")
+    try:
+        kids = wait_for(parent.children_acting, 90, "both teachers acting")
+        assert sorted(n[:3] for n in kids) == ["t2-", "t3-"]
+        for kid in kids.values():
+            cmd = kid.cmdline()
+            assert cmd[cmd.index("--teacher") + 1] == "planner"
+        parent.proc.send_signal(signal.SIGTERM)
+        wait_for(lambda: parent.exited() is not None, 20, "the parent to exit")
+        assert parent.exited() == 0
+    finally:
+        parent.close()
