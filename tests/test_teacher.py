@@ -280,3 +280,25 @@ def test_the_planner_teacher_flies_a_training_episode_on_the_env():
             teacher_flight(env, PlannerTeacher(env), seed=1_500_000_000)  # not measuring
     finally:
         env.close()
+
+
+# ---------------------------------------------------------------- oda up
+
+
+def test_oda_up_starts_teacher_actors_after_the_students_and_shields_the_students(monkeypatch):
+    import common.app.run_cli as run_cli
+    from common.app.up import actors_command, teachers_command
+
+    got = {}
+    monkeypatch.setattr(run_cli, "_run_live", lambda cfg: got.update(cfg=cfg))
+    args = ["up", "--actors", "2", "--teachers", "1", "--teacher", "planner", "--train-shield"]
+    result = CliRunner().invoke(app, [*args, "--depth", "gt", "--run", "r1"])
+    assert result.exit_code == 0, result.output
+    cfg = got["cfg"]
+    teachers = teachers_command(cfg, "tcp/127.0.0.1:1")
+    flag = {teachers[i]: teachers[i + 1] for i in range(3, len(teachers) - 1)}
+    assert (flag["--count"], flag["--teacher"], flag["--index"], flag["--of"]) == ("1", "planner", "2", "3")  # fmt: skip
+    assert "--train-shield" not in teachers  # a teacher flies its teacher
+    assert "--train-shield" in actors_command(cfg, "tcp/127.0.0.1:1")
+    bad = CliRunner().invoke(app, ["up", "--teachers", "1", "--teacher", "oracle"])
+    assert bad.exit_code == 2 and "oracle" in bad.output

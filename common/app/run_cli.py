@@ -88,12 +88,39 @@ def up_command(
     ] = None,
     learner_arg: PassThroughOpt = None,
     actor_arg: PassThroughOpt = None,
+    teachers: Annotated[
+        int,
+        typer.Option(
+            "--teachers",
+            min=0,
+            help="Teacher actors beside the students (`oda actor --teacher`): every chunk "
+            "they send is a demonstration the learner keeps apart (DQfD).",
+        ),
+    ] = 0,
+    teacher: Annotated[
+        str,
+        typer.Option(
+            "--teacher",
+            help="The teachers' teacher: guide (map guide + depth shield over the current "
+            "weights) or planner (plans on the simulator's true layout: training only).",
+        ),
+    ] = "guide",
+    train_shield: Annotated[
+        bool,
+        typer.Option(
+            "--train-shield",
+            help="The students fly inside the depth shield, annealed off over training "
+            "(`oda actor --train-shield`; --actor-arg=--shield-anneal-steps=N to tune).",
+        ),
+    ] = False,
 ) -> None:
     """Train on this machine: the learner and N actors on loopback, with live progress."""
     if depth is None:  # the shipped depth checkpoint makes the monocular pipeline the default
         depth = "svc" if env.startswith("oda/") else "gt"
     if depth not in ("gt", "svc"):
         raise typer.BadParameter(f"{depth!r} is not gt or svc", param_hint="--depth")
+    if teacher not in ("guide", "planner"):
+        raise typer.BadParameter(f"{teacher!r} is not guide or planner", param_hint="--teacher")
     if resume and run is None:
         raise typer.BadParameter(
             "--resume needs --run NAME (the run to continue)", param_hint="--resume"
@@ -119,6 +146,7 @@ def up_command(
         env=env, scene=scene, depth=depth, algo=algo, eps_decay_steps=eps_decay_steps,
         port=port, runs_dir=runs_dir, resume=resume, extra_listen=extra_listen,
         learner_args=tuple(learner_arg or ()), actor_args=tuple(actor_arg or ()),
+        teachers=teachers, teacher=teacher, train_shield=train_shield,
         services=(("depthsvc", _depthsvc_command),) if depth == "svc" else (),
     )  # fmt: skip
     _run_live(cfg)

@@ -58,6 +58,12 @@ class UpConfig:
     """Extra `oda learner` options, passed through (e.g. --algo double)."""
     actor_args: tuple[str, ...] = ()
     """Extra `oda actor` options, passed through (e.g. --epsilon-mode apex)."""
+    teachers: int = 0
+    """Teacher actors beside the students (`oda actor --teacher`): demonstrations."""
+    teacher: str = "guide"
+    """The teachers' teacher: guide or planner (actors/teacher.py)."""
+    train_shield: bool = False
+    """The students fly inside the annealed depth shield (`oda actor --train-shield`)."""
     services: tuple[tuple[str, ServiceCommand], ...] = field(default=(), repr=False)
     """Extra processes (name, command builder), e.g. the depth service for --depth svc."""
 
@@ -85,6 +91,17 @@ def actors_command(cfg: UpConfig, endpoint: str) -> list[str]:
     args += ["--scene", cfg.scene, "--depth", cfg.depth, "--connect", endpoint]
     args += ["--torch-threads", "1", "--eps-decay-steps", str(cfg.eps_decay_steps)]
     args += ["--connect-timeout", str(LEARNER_START_S)]  # they start beside the learner
+    args += ["--train-shield"] if cfg.train_shield else []
+    return oda_command(*args, *cfg.actor_args)
+
+
+def teachers_command(cfg: UpConfig, endpoint: str) -> list[str]:
+    """The teacher actors: one `oda actor --count T --teacher ...`, indices after the students'."""
+    args = ["actor", "--count", str(cfg.teachers), "--run", cfg.run, "--env", cfg.env]
+    args += ["--scene", cfg.scene, "--depth", cfg.depth, "--connect", endpoint]
+    args += ["--teacher", cfg.teacher, "--index", str(cfg.actors)]
+    args += ["--of", str(cfg.actors + cfg.teachers), "--torch-threads", "1"]
+    args += ["--connect-timeout", str(LEARNER_START_S)]
     return oda_command(*args, *cfg.actor_args)
 
 
@@ -222,6 +239,8 @@ def run_up(
     endpoint = loopback(cfg.port or free_port())
     commands = {"learner": learner_command(cfg, endpoint), "actors": actors_command(cfg, endpoint)}
     commands |= {name: build(cfg.run, endpoint) for name, build in cfg.services}
+    if cfg.teachers:  # stopped after the students, before the learner (_stop_order)
+        commands["teachers"] = teachers_command(cfg, endpoint)
     write_config(cfg, endpoint, commands)
     procs = Processes(cfg.run_dir / "logs")
     for name, cmd in commands.items():  # the learner first; the others wait for it
