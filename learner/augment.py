@@ -5,14 +5,18 @@ original size: an integer shift of up to ±pad pixels, the same for every frame 
 (so the stack stays a consistent history) and drawn afresh for each stack. The learner
 applies it to s and s′ independently at update time.
 
-Edge-replicated padding followed by a crop is the same as reading the source pixel at the
-shifted coordinate clamped into the image, so the shift is two `gather`s of clamped indices:
-no padded copy, no interpolation, exact on uint8 frames (bench: bench/bench_update.py).
+The padded batch is made once (F.pad, replicate); each stack's window is then a view of
+it, and one `torch.stack` copies the B windows into the output: B view operations, no
+per-pixel Python, exact on uint8 frames (integer shifts, no interpolation). Measured for a
+batch of 64 4×120×160 uint8 stacks on one CPU thread (CPU time, bench/bench_update.py):
+≈ 2 ms a call, two calls an update; an unfold view + one advanced-indexing read took
+≈ 8 ms and two clamped-index `gather`s ≈ 18 ms.
 """
 
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 
 
 def random_shift(
@@ -25,16 +29,15 @@ def random_shift(
     with dy_b, dx_b uniform in {−pad … pad}, one pair per stack b. Same shape and dtype."""
     if pad <= 0 and shift is None:
         return frames
-    b, s, h, w = frames.shape[:4]
-    dev = frames.device
+    if frames.dim() == 5:  # [B, S, H, W, C] → channels beside the stack, and back
+        b, s, h, w, c = frames.shape
+        chw = frames.permute(0, 1, 4, 2, 3).reshape(b, s * c, h, w)
+        out = random_shift(chw, pad, generator, shift)
+        return out.view(b, s, c, h, w).permute(0, 1, 3, 4, 2).contiguous()
+    b, s, h, w = frames.shape
     if shift is None:
         shift = torch.randint(0, 2 * pad + 1, (b, 2), generator=generator) - pad
-    shift = shift.to(dev)  # [B, 2]: (dy, dx)
-    rows = (torch.arange(h, device=dev)[None, :] + shift[:, :1]).clamp_(0, h - 1)  # [B, H]
-    cols = (torch.arange(w, device=dev)[None, :] + shift[:, 1:]).clamp_(0, w - 1)  # [B, W]
-    trailing = frames.shape[4:]
-    ones = (1,) * len(trailing)
-    rows = rows.view(b, 1, h, 1, *ones).expand(b, s, h, w, *trailing)  # [B, S, H, W(, C)]
-    out = frames.gather(2, rows)  # rows shifted
-    cols = cols.view(b, 1, 1, w, *ones).expand(b, s, h, w, *trailing)
-    return out.gather(3, cols)  # then columns
+    p = max(pad, int(shift.abs().max()))
+    padded = F.pad(frames, (p, p, p, p), mode="replicate")  # [B, S, H+2p, W+2p]
+    offsets = (shift + p).tolist()  # [B] of (oy, ox) into the padded frames
+    return torch.stack([padded[i, :, y : y + h, x : x + w] for i, (y, x) in enumerate(offsets)])
