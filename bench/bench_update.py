@@ -1,5 +1,8 @@
 """One DQN update of the thesis network on CPU (batch 64, one thread), side by side:
-the first conv as `FrameConv2d` (patch matmul when training) vs a plain `nn.Conv2d`.
+the first conv as `FrameConv2d` (patch matmul when training) vs a plain `nn.Conv2d`; and
+(issue 17, part 7) the small-input network (frames averaged 2×2 to 60×80, SMALL_CONV), the
+small net in channels-last memory format, the small net under `torch.compile`, and the
+cost of DrQ's random shift of s and s′ (learner/augment.py) per update.
 
     .venv/bin/python bench/bench_update.py            # writes docs/bench_update.json
 """
@@ -21,6 +24,7 @@ sys.path.insert(0, str(ROOT))
 
 from common.qnet import uav_net_config  # noqa: E402
 from common.wire import ExpChunk  # noqa: E402
+from learner.augment import random_shift  # noqa: E402
 from learner.dqn import DQNAgent, DQNConfig  # noqa: E402
 from learner.replay import ReplayBuffer  # noqa: E402
 
@@ -65,6 +69,54 @@ def time_updates(agent: DQNAgent, buf: ReplayBuffer, n: int) -> tuple[float, flo
     return (time.perf_counter() - t0) / n * 1e3, (time.process_time() - c0) / n * 1e3
 
 
+def small_agent(memory_format: torch.memory_format | None = None) -> DQNAgent:
+    agent = DQNAgent(DQNConfig(net_input="small"), uav_net_config())
+    if memory_format is not None:
+        agent.online.to(memory_format=memory_format)
+        agent.target.to(memory_format=memory_format)
+    return agent
+
+
+def cheaper_updates(buf: ReplayBuffer, n: int) -> dict:
+    """dqn at batch 64: the thesis net, the small-input net, + channels-last, + compile."""
+    out: dict = {}
+    for name, agent in (
+        ("thesis", DQNAgent(DQNConfig(), uav_net_config())),
+        ("small_input", small_agent()),
+        ("small_input_channels_last", small_agent(torch.channels_last)),
+    ):
+        wall, cpu = time_updates(agent, buf, n)
+        out[name] = {"ms": wall, "cpu_ms": cpu}
+        print(f"dqn {name:28s} {wall:7.1f} ms  (CPU {cpu:7.1f} ms)")
+    try:
+        agent = small_agent()
+        agent.online = torch.compile(agent.online)  # parameters shared with the optimiser
+        agent.target = torch.compile(agent.target)
+        t0 = time.perf_counter()
+        agent.update(buf.sample(64))
+        compile_s = time.perf_counter() - t0
+        wall, cpu = time_updates(agent, buf, n)
+        out["small_input_compiled"] = {"ms": wall, "cpu_ms": cpu, "compile_s": compile_s}
+        print(f"dqn {'small_input_compiled':28s} {wall:7.1f} ms  (first call {compile_s:.0f} s)")
+    except Exception as exc:  # a CPU build without a working inductor toolchain
+        out["small_input_compiled"] = {"error": f"{type(exc).__name__}: {exc}"[:500]}
+        print("torch.compile failed:", out["small_input_compiled"]["error"])
+    out["thesis_over_small"] = out["thesis"]["ms"] / out["small_input"]["ms"]
+    out["augment_cpu_ms_per_update"] = augment_cost(buf)
+    return out
+
+
+def augment_cost(buf: ReplayBuffer, n: int = 50) -> float:
+    """CPU ms of DrQ's random shift (pad 4) of s and s′ of one batch of 64 (uint8)."""
+    b = buf.sample(64)
+    s, s2 = torch.from_numpy(b.obs), torch.from_numpy(b.next_obs)
+    c0 = time.process_time()
+    for _ in range(n):
+        random_shift(s, 4)
+        random_shift(s2, 4)
+    return (time.process_time() - c0) / n * 1e3
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--updates", type=int, default=20)
@@ -91,6 +143,7 @@ def main() -> None:
         print(
             f"{algo:15s} FrameConv2d {fast:7.1f} ms   nn.Conv2d {plain:7.1f} ms   × {plain / fast:.2f}"
         )
+    result["cheaper"] = cheaper_updates(buf, args.updates)
     # What docs/SCALING.md (bench/scaling.py) reads: DQN updates per CPU-second on CPU.
     result["updates_per_cpu_s"] = 1e3 / result["dqn"]["frame_conv_cpu_ms"]
     result["device"] = "cpu"
