@@ -252,3 +252,19 @@ def teacher_flight(env: Any, teacher: Policy, seed: int) -> str:
         obs, _, terminated, truncated, info = env.step(teacher.act(obs))
         if terminated or truncated:
             return str(info.get("event") or ("timeout" if truncated else "terminated"))
+
+
+def measure_teacher(name: str, scene: str, flights: int, max_steps: int) -> dict[str, int]:
+    """A teacher's end events over `flights` episodes on the tuning seeds
+    TUNING_SEED_BASE + i (the guide over APF: no weights), counted by event."""
+    import gymnasium as gym
+
+    import actors.sim  # noqa: F401  (registers oda/UavNav-v0)
+
+    env = gym.make("oda/UavNav-v0", scene=scene, max_steps=max_steps, max_episode_steps=max_steps)
+    try:
+        teacher = PlannerTeacher(env, measuring=True) if name == "planner" else guide_teacher(ApfPolicy())  # fmt: skip
+        events = [teacher_flight(env, teacher, TUNING_SEED_BASE + i) for i in range(flights)]
+    finally:
+        env.close()
+    return {e: events.count(e) for e in sorted(set(events))}
