@@ -84,6 +84,17 @@ def train_command(
     typer.echo(f"model: {model}  (resume: the same command; ship: copy to depthsvc/weights/)")
 
 
+BackendOpt = Annotated[
+    str,
+    typer.Option(
+        "--backend",
+        help="Forward pass: eager (the training module), folded (batch norm folded into the "
+        "convolutions), compile (torch.compile), onnx (ONNX Runtime fp32), onnx-int8. Same "
+        "depth up to rounding (int8: close); speeds in docs/DEPTHSVC.md.",
+    ),
+]
+
+
 @depth_app.command("eval")
 def eval_command(
     checkpoints: Annotated[
@@ -95,6 +106,7 @@ def eval_command(
     out: Annotated[
         Path, typer.Option("--out", help="Folder for depth_eval.json/.md and sample PNGs.")
     ] = Path("docs/depth"),
+    backend: BackendOpt = "onnx",
     torch_threads: ThreadsOpt = 1,
 ) -> None:
     """Score checkpoints (eq. 3.21–3.25, by distance band) and write tables and samples."""
@@ -111,7 +123,7 @@ def eval_command(
     try:
         for name, path in track(named, description="evaluating"):
             results[name] = evaluate_checkpoint(
-                Path(path), data, split, samples=out / f"samples_{name}.png"
+                Path(path), data, split, samples=out / f"samples_{name}.png", backend=backend
             )
     except (DatasetError, CheckpointError, ValueError) as exc:
         _fail(str(exc))

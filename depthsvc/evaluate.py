@@ -127,11 +127,15 @@ def save_samples(
 
 
 def evaluate_checkpoint(
-    checkpoint: Path, data: Path, split: str = "test", samples: Path | None = None
+    checkpoint: Path,
+    data: Path,
+    split: str = "test",
+    samples: Path | None = None,
+    backend: str = "eager",
 ) -> dict:
     from depthsvc.predictor import DepthPredictor
 
-    predictor = DepthPredictor.load(checkpoint, torch_threads=None)
+    predictor = DepthPredictor.load(checkpoint, torch_threads=None, backend=backend)
     scenes = load_split(data, split, need_depth=True)
     preds = predict_scenes(predictor, scenes)
     result = evaluate_predictions(
@@ -139,6 +143,7 @@ def evaluate_checkpoint(
     )
     result["checkpoint"] = str(checkpoint)
     result["version"] = predictor.version
+    result["backend"] = backend
     if samples is not None:
         save_samples(samples, predictor, scenes, preds)
     return result

@@ -14,6 +14,7 @@ from typing import Annotated
 import typer
 
 from common.options import ConnectOpt, ListenOpt, ModeOpt, RunOpt, ThreadsOpt, ZenohConfigOpt
+from depthsvc.depth_cli import BackendOpt
 
 depthsvc_app = typer.Typer()
 
@@ -57,6 +58,7 @@ def depthsvc(
         int,
         typer.Option(min=1, max=100_000, help="Requests that may wait; past it: 'overloaded'."),
     ] = DEFAULT_QUEUE_SIZE,
+    backend: BackendOpt = "onnx",
     torch_threads: ThreadsOpt = 1,
     zenoh_config: ZenohConfigOpt = None,
     connect: ConnectOpt = None,
@@ -75,7 +77,10 @@ def depthsvc(
         raise typer.BadParameter(str(exc)) from None
     zopts = ZenohOptions(zenoh_config, tuple(connect or ()), tuple(listen or ()), mode)
     try:
-        serve(run, replica, checkpoint, max_batch, max_delay_ms, queue_size, torch_threads, zopts)
+        serve(
+            run, replica, checkpoint, max_batch, max_delay_ms, queue_size, torch_threads, zopts,
+            backend,
+        )  # fmt: skip
     except ZenohSetupError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
@@ -90,6 +95,7 @@ def serve(
     queue_size: int,
     torch_threads: int,
     zopts: object,
+    backend: str = "onnx",
 ) -> None:
     """Load the model, open Zenoh, serve until SIGINT/SIGTERM."""
     import signal
@@ -105,8 +111,8 @@ def serve(
 
     console = Console(stderr=True)
     try:
-        predictor = DepthPredictor.load(checkpoint, torch_threads=torch_threads)
-    except (CheckpointError, OSError) as exc:
+        predictor = DepthPredictor.load(checkpoint, torch_threads=torch_threads, backend=backend)
+    except (CheckpointError, OSError, ValueError) as exc:
         console.print(f"error: cannot load depth checkpoint: {exc}")
         raise SystemExit(2) from None
     batching = BatcherConfig(max_batch, max_delay_ms / 1000.0, queue_size)
@@ -116,6 +122,7 @@ def serve(
     with open_session(zopts) as session, DepthService(session, predictor, config) as service:
         console.print(
             f"depthsvc {replica}: serving {service.key} with model {predictor.version} "
+            f"({backend}) "
             f"(max batch {max_batch}, max delay {max_delay_ms:g} ms, queue {queue_size})"
         )
         try:
