@@ -231,6 +231,8 @@ class CreditSender:
     def pump(self) -> None:
         """Take acks, resend on timeout, send while there is credit. Call once per env step."""
         self._take_acks()
+        if not self._backlog and not self._in_flight:  # the common step: nothing to do
+            return
         matching = self._pub.matching_status.matching
         if not matching:  # no learner: keep everything, and the timer does not run
             self._timer_start = time.monotonic()
