@@ -38,21 +38,21 @@ sys.path.insert(0, str(ROOT))
 
 BENCH_SEED_BASE = 3_000_000_000  # the bench's layouts: never tuned on (docs/RESULTS.md)
 SCENES = ("random", "crowded", "horizontal")
+# the learning issue's switches (learner/dqn.py DQNConfig); an unknown flag makes `oda up`
+# fail at once, so a renamed option shows here rather than training silently
+RECIPE_LEARNER = (
+    "--n-step=3",
+    "--per",
+    "--augment",
+    "--demo-capacity=20000",
+    "--demo-fraction=0.25",
+)
 CONFIGS: dict[str, list[str]] = {
     "thesis": [],
-    # the learning issue's switches; flags the learner or actor does not know make
-    # `oda up` fail at once, so a renamed option shows here rather than training silently
     "recipe": [
-        "--learner-arg=--n-step",
-        "--learner-arg=3",
-        "--learner-arg=--prioritized",
-        "--learner-arg=--augment",
-        "--learner-arg=--demo-fraction",
-        "--learner-arg=0.25",
-        "--learner-arg=--replay-ratio",
-        "--learner-arg=16",
-        "--teachers",
-        "1",
+        *(f"--learner-arg={a}" for a in RECIPE_LEARNER),
+        *("--teachers", "1"),  # a guide + shield teacher actor: every chunk a demonstration
+        "--train-shield",  # the students fly inside the depth shield, annealed off
     ],
 }
 
@@ -143,7 +143,7 @@ def train_sb3(budget_s: float, points: int, flights: int, seed_base: int) -> lis
     from stable_baselines3 import DQN
     from stable_baselines3.common.callbacks import BaseCallback
 
-    import actors.eval.flights  # noqa: F401  (imported now: the code may change on disk meanwhile)
+    import actors.eval.flights  # imported now: the code may change on disk meanwhile
     import actors.sim  # noqa: F401  (registers oda/UavNav-v0)
     from actors.sim.spec import ENV_ID
 
@@ -222,8 +222,6 @@ def main() -> None:
     budget_s = args.budget_cpu_h * 3600
     args.runs_dir.mkdir(parents=True, exist_ok=True)
     results: dict[str, list[dict]] = {}
-    if args.out.is_file():  # configs already measured stay (rerun one at a time)
-        results = json.loads(args.out.read_text()).get("results", {})
     for name in args.configs.split(","):
         if name == "sb3":
             results[name] = train_sb3(budget_s, args.points, args.flights, args.seed_base)
@@ -242,6 +240,8 @@ def main() -> None:
                     {"cpu_h": cpu_s / 3600, "success": success, "checkpoint": str(model)}
                 )
                 print(f"{name} at {cpu_s / 3600:.2f} CPU-h: {success}", flush=True)
+        if args.out.is_file():  # other configs measured before (or beside) this one stay
+            results = {**json.loads(args.out.read_text()).get("results", {}), **results}
         doc = {
             "command": "python bench/bench_learning.py " + " ".join(sys.argv[1:]),
             "budget_cpu_h": args.budget_cpu_h,
