@@ -13,6 +13,7 @@ from actors.sim.scenes import (
     CLEAR_RADIUS_M,
     HALF_WIDTH_M,
     SCENES,
+    Layout,
     SceneError,
     load_scene_file,
     make_layout,
@@ -80,22 +81,46 @@ def _barrier_rows(lay):
     return [x for x in set(xs) if xs.count(x) >= 8]
 
 
-def test_train_mixes_walls_grids_and_barriers_each_passable():
-    kinds = {"walls": 0, "grid": 0, "barrier": 0}
-    for seed in range(200):
+def test_train_mixes_walls_grids_barriers_and_traps_each_passable():
+    kinds = {"walls": 0, "grid": 0, "barrier": 0, "trap": 0}
+    for seed in range(400):
         lay = make_layout("train", np.random.default_rng(seed))
         rows = _barrier_rows(lay)
         if len(lay.walls) > 2:
             kinds["walls"] += 1
         elif len(rows) == 1:
-            kinds["barrier"] += 1
-            ys = sorted(c.y for c in lay.columns if abs(c.x - rows[0]) < 1e-9)
+            bx = rows[0]
+            ys = sorted(c.y for c in lay.columns if abs(c.x - bx) < 1e-9)
             gaps = np.diff([-HALF_WIDTH_M, *ys, HALF_WIDTH_M]) - 0.6  # surface to surface
             assert gaps.max() >= 2.5 - 0.6 - 1e-6  # a way through the barrier
+            back = [c for c in lay.columns if bx + 1.7 < c.x < bx + 3.3 and abs(c.y) < 4.1]
+            wall_gap = max(gaps[0], gaps[-1])  # beside a side wall
+            centre = (min(c.y for c in back) + max(c.y for c in back)) / 2 if back else 9.0
+            if wall_gap >= gaps.max() - 1e-9 and abs(centre) < 1.6:
+                kinds["trap"] += 1  # a recess on the goal line, the way through at a wall
+            else:
+                kinds["barrier"] += 1
         else:
             kinds["grid"] += 1
-    # shares 0.5 / 0.15 / 0.35: each family well represented in 200 layouts
-    assert kinds["walls"] > 70 and kinds["grid"] > 15 and kinds["barrier"] > 45, kinds
+    # shares 0.35 / 0.15 / 0.3 / 0.2 (a barrier can also put its gap at a wall and a
+    # recess near the middle: such layouts count as traps here)
+    assert kinds["walls"] > 110 and kinds["grid"] > 40 and kinds["barrier"] > 70, kinds
+    assert kinds["trap"] > 60, kinds
+
+
+def test_the_trap_family_is_scene_horizontal_drawn_widely():
+    from actors.sim.scenes import _train_trap_columns
+
+    for seed in range(50):
+        cols = _train_trap_columns(np.random.default_rng(seed), 4.0)
+        rows = _barrier_rows(Layout("t", tuple(cols), (), (2.0, 0.0, 0.0), (28.0, 0.0)))
+        assert len(rows) == 1 and 9.0 <= rows[0] <= 19.0
+        bx = rows[0]
+        ys = sorted(c.y for c in cols if abs(c.x - bx) < 1e-9)
+        gaps = np.diff([-HALF_WIDTH_M, *ys, HALF_WIDTH_M]) - 0.6
+        assert max(gaps[0], gaps[-1]) >= 2.5 - 0.9 - 0.6  # the way through, at a wall
+        back = [c.y for c in cols if 1.7 < c.x - bx < 3.3 and abs(c.y) < 4.1]
+        assert back and abs(min(back) + max(back)) / 2 <= 1.5 + 1e-9  # across the goal line
 
 
 def test_dynamic_columns_move_and_others_do_not():

@@ -87,11 +87,12 @@ def make_layout(scene: str, rng: np.random.Generator, density: float | None = No
     return Layout(scene, columns, SIDE_WALLS, start, goal)
 
 
-# The training scene mixes three layout families, so that a policy meets in training the
+# The training scene mixes four layout families, so that a policy meets in training the
 # kinds of structure the validation scenes hold (scattered columns, a grid, a barrier with
-# a gap and a recess) without ever seeing a validation layout: validation seeds are
-# disjoint (docs/EVALUATION.md) and the train families are drawn more widely.
-TRAIN_FAMILIES = (("walls", 0.5), ("grid", 0.15), ("barrier", 0.35))
+# a gap, and scene-horizontal's trap: a recess across the goal line with the way through
+# at a side wall) without ever seeing a validation layout: validation seeds are disjoint
+# (docs/EVALUATION.md) and the train families are drawn more widely. Shares: docs/SIMULATOR.md.
+TRAIN_FAMILIES = (("walls", 0.35), ("grid", 0.15), ("barrier", 0.3), ("trap", 0.2))
 
 
 def _train_layout(rng, dens, start, goal) -> Layout:
@@ -109,8 +110,10 @@ def _train_layout(rng, dens, start, goal) -> Layout:
     elif family == "grid":
         columns = _grid_columns(rng, dens * float(rng.uniform(0.7, 1.1)))
         columns = [c for c in columns if rng.random() > 0.15]  # a few holes
-    else:
+    elif family == "barrier":
         columns = _train_barrier_columns(rng, dens)
+    else:
+        columns = _train_trap_columns(rng, dens)
     columns = tuple(c for c in columns if _clear_of(c, start, goal))
     return Layout("train", columns, walls, start, goal)
 
@@ -200,6 +203,47 @@ def _grid_columns(rng, dens) -> list[Column]:
     return [Column(float(x), float(y), 0.3) for x in xs for y in ys] if dens > 0 else []
 
 
+def _train_trap_columns(rng, dens) -> list[Column]:
+    """scene-horizontal's trap drawn widely: a barrier of columns 0.9 m apart across the
+    arena at x = bx ∈ [9, 19], a U-shaped recess 3–5 m wide and 1.8–3.2 m deep opening
+    towards the start, centred within 1.5 m of the goal line (so flying at the goal leads
+    in), and the one way through a 2.5–4 m gap at a side wall (random side)."""
+    return _recess_barrier(
+        rng,
+        dens,
+        bx=float(rng.uniform(9.0, 19.0)),
+        centre=float(rng.uniform(-1.5, 1.5)),
+        half=float(rng.uniform(1.5, 2.5)),
+        depth=float(rng.uniform(1.8, 3.2)),
+        gap_w=float(rng.uniform(2.5, 4.0)),
+    )
+
+
+def _recess_barrier(rng, dens, bx, centre, half, depth, gap_w) -> list[Column]:
+    """A barrier at x = bx with a recess (`centre` ± `half`, `depth` deep) and a gap
+    `gap_w` wide at one side wall; scattered columns away from it."""
+    gap_side = 1.0 if rng.random() < 0.5 else -1.0
+    pitch, r = 0.9, 0.3
+    ys = np.arange(-HALF_WIDTH_M + 0.6, HALF_WIDTH_M - 0.4, pitch)
+    barrier = [
+        Column(bx, float(y), r)
+        for y in ys
+        if abs(y - centre) >= half and not gap_side * y > HALF_WIDTH_M - gap_w
+    ]
+    sides = [
+        Column(bx + float(d), centre + s * half, r)
+        for d in np.arange(0.0, depth - 0.4, pitch)
+        for s in (-1.0, 1.0)
+    ]
+    back = [
+        Column(bx + depth, float(y), r)
+        for y in np.arange(centre - half, centre + half + 0.01, pitch)
+    ]
+    scattered = _random_columns(rng, dens * 0.5, (START_X_M, 0.0, 0.0), (GOAL_X_M, 0.0), False)
+    scattered = [c for c in scattered if not (bx - 2.5 < c.x < bx + depth + 2.0)]
+    return barrier + sides + back + scattered
+
+
 def _horizontal_columns(rng, dens) -> list[Column]:
     """A concentrated barrier across the arena with a U-shaped recess facing the start.
 
@@ -209,21 +253,7 @@ def _horizontal_columns(rng, dens) -> list[Column]:
     leads into it, a local minimum (thesis sec. 4.2). Scattered columns fill the rest.
     """
     bx = float(rng.uniform(12.0, 16.0))
-    gap_side = 1.0 if rng.random() < 0.5 else -1.0
-    pocket_half, depth, pitch, r = 2.0, 2.7, 0.9, 0.3
-    ys = np.arange(-HALF_WIDTH_M + 0.6, HALF_WIDTH_M - 0.4, pitch)
-    barrier = [
-        Column(bx, float(y), r)
-        for y in ys
-        if abs(y) >= pocket_half and not gap_side * y > HALF_WIDTH_M - 3.0
-    ]
-    sides = [Column(bx + d, s * pocket_half, r) for d in (0.0, 0.9, 1.8) for s in (-1.0, 1.0)]
-    back = [
-        Column(bx + depth, float(y), r) for y in np.arange(-pocket_half, pocket_half + 0.01, pitch)
-    ]
-    scattered = _random_columns(rng, dens * 0.5, (START_X_M, 0.0, 0.0), (GOAL_X_M, 0.0), False)
-    scattered = [c for c in scattered if not (bx - 2.5 < c.x < bx + depth + 2.0)]
-    return barrier + sides + back + scattered
+    return _recess_barrier(rng, dens, bx, centre=0.0, half=2.0, depth=2.7, gap_w=3.0)
 
 
 def _train_walls(rng) -> tuple[Wall, ...]:
