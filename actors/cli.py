@@ -4,6 +4,10 @@
 and watches them: one that fails stops the others (actors/spawn.py); `--count 1` runs the
 actor in this process. Actors on another machine
 join a running learner with `--connect tcp/HOST:PORT`.
+
+The command checks its options, builds one `ActorConfig` and the process around it, and
+calls `actors.spawn.run_actors`; a child's command line is derived from that config
+(actors/argv.py), so the flags below are the only place they are spelled.
 """
 
 from __future__ import annotations
@@ -32,131 +36,145 @@ EPSILON_MODES = ("linear", "apex")
 TEACHERS = ("none", "guide", "planner")  # actors.teacher.TEACHERS
 TEACHER_BASES = ("qnet", "apf")
 
-
-def _check_choice(value: str, choices: tuple[str, ...] | list[str], option: str) -> str:
-    if value not in choices:
-        raise typer.BadParameter(f"{value!r} is not one of {', '.join(choices)}", param_hint=option)
-    return value
+CountOpt = Annotated[int, typer.Option("--count", min=1, help="Actor processes to start.")]
+EnvOpt = Annotated[
+    str, typer.Option("--env", help="Gymnasium env id (oda/UavNav-v0 or e.g. CartPole-v1).")
+]
+SceneOpt = Annotated[str, typer.Option("--scene", help="UavNav scene to train in.")]
+DepthOpt = Annotated[
+    str, typer.Option("--depth", help="Depth source: gt (simulator) or svc (depth service).")
+]
+DepthOutageOpt = Annotated[
+    float,
+    typer.Option(
+        "--depth-outage",
+        min=0.0,
+        help="svc: seconds without any depth-service answer before the actor gives up.",
+    ),
+]
+EpsilonModeOpt = Annotated[
+    str,
+    typer.Option(
+        "--epsilon-mode",
+        help="linear: thesis eq. 4.12 on the learner's step; apex: fixed per-actor ε.",
+    ),
+]
+ChunkStepsOpt = Annotated[
+    int,
+    typer.Option(
+        "--chunk-steps",
+        min=1,
+        max=1024,
+        help="Records per experience chunk (≤ 1024: a UavNav chunk stays ≤ 20 MB).",
+    ),
+]
+WindowOpt = Annotated[
+    int, typer.Option("--window", min=1, help="Chunks in flight without an ack (credit).")
+]
+BacklogOpt = Annotated[
+    int, typer.Option("--backlog", min=1, help="Chunks kept while the learner is away.")
+]
+IndexOpt = Annotated[
+    int, typer.Option("--index", min=0, help="Index of the first actor started here (Ape-X ε).")
+]
+OfOpt = Annotated[
+    int | None,
+    typer.Option(
+        "--of", min=1, help="Actors in the whole run, all machines (default: --index + --count)."
+    ),
+]
+NameOpt = Annotated[
+    str | None, typer.Option("--name", help="Actor id (one actor only); default a<i>-<hex>.")
+]
+SeedOpt = Annotated[int | None, typer.Option("--seed", help="Base seed (actor i: seed + 1000·i).")]
+MaxStepsOpt = Annotated[
+    int | None, typer.Option("--max-steps", min=1, help="Stop each actor after N env steps.")
+]
+MaxEpisodesOpt = Annotated[
+    int | None, typer.Option("--max-episodes", min=1, help="Stop each actor after N episodes.")
+]
+TeacherOpt = Annotated[
+    str,
+    typer.Option(
+        "--teacher",
+        help="none: a student (ε-greedy Q-network). guide: fly the map guide and depth "
+        "shield over --teacher-base. planner: fly a planner on the simulator's true "
+        "layout (privileged: training only). A teacher's every chunk is a demonstration "
+        "for the learner (DQfD); its default name is t<index>-<hex>.",
+    ),
+]
+TeacherBaseOpt = Annotated[
+    str,
+    typer.Option(
+        "--teacher-base",
+        help="guide: the policy under it, qnet (the current weights, greedy; APF until "
+        "they arrive) or apf.",
+    ),
+]
+TeacherEpsilonOpt = Annotated[
+    float,
+    typer.Option(
+        "--teacher-epsilon",
+        min=0.0,
+        max=1.0,
+        help="A teacher's ε: how often a random action replaces the teacher's (keep it "
+        "small: the guide's shield remembers its own action).",
+    ),
+]
+TrainShieldOpt = Annotated[
+    bool,
+    typer.Option(
+        "--train-shield",
+        help="Students fly inside the depth shield: an unsafe proposal is replaced by a "
+        "safe action, stored with --veto-penalty off its reward; the shield flies an "
+        "episode with p = 1 − step/--shield-anneal-steps (the learner's step).",
+    ),
+]
+ShieldAnnealStepsOpt = Annotated[
+    int,
+    typer.Option(
+        "--shield-anneal-steps",
+        min=1,
+        help="--train-shield: learner steps over which p falls linearly from 1 to 0.",
+    ),
+]
+VetoPenaltyOpt = Annotated[
+    float,
+    typer.Option(
+        "--veto-penalty",
+        min=0.0,
+        help="--train-shield: taken off the stored reward of a vetoed step (collision: −100).",
+    ),
+]
 
 
 @actor_app.callback(invoke_without_command=True)
 def actor(
-    count: Annotated[int, typer.Option("--count", min=1, help="Actor processes to start.")] = 1,
+    count: CountOpt = 1,
     run: RunOpt = "default",
-    env: Annotated[
-        str, typer.Option("--env", help="Gymnasium env id (oda/UavNav-v0 or e.g. CartPole-v1).")
-    ] = "oda/UavNav-v0",
-    scene: Annotated[str, typer.Option("--scene", help="UavNav scene to train in.")] = "train",
-    depth: Annotated[
-        str, typer.Option("--depth", help="Depth source: gt (simulator) or svc (depth service).")
-    ] = "gt",
-    depth_outage: Annotated[
-        float,
-        typer.Option(
-            "--depth-outage",
-            min=0.0,
-            help="svc: seconds without any depth-service answer before the actor gives up.",
-        ),
-    ] = 60.0,
-    epsilon_mode: Annotated[
-        str,
-        typer.Option(
-            "--epsilon-mode",
-            help="linear: thesis eq. 4.12 on the learner's step; apex: fixed per-actor ε.",
-        ),
-    ] = "linear",
+    env: EnvOpt = "oda/UavNav-v0",
+    scene: SceneOpt = "train",
+    depth: DepthOpt = "gt",
+    depth_outage: DepthOutageOpt = 60.0,
+    epsilon_mode: EpsilonModeOpt = "linear",
     eps_start: EpsStartOpt = 1.0,
     eps_end: EpsEndOpt = 0.1,
     eps_decay_steps: EpsDecayStepsOpt = 10_000,
-    chunk_steps: Annotated[
-        int,
-        typer.Option(
-            "--chunk-steps",
-            min=1,
-            max=1024,
-            help="Records per experience chunk (≤ 1024: a UavNav chunk stays ≤ 20 MB).",
-        ),
-    ] = 8,
-    window: Annotated[
-        int, typer.Option("--window", min=1, help="Chunks in flight without an ack (credit).")
-    ] = 8,
-    backlog: Annotated[
-        int, typer.Option("--backlog", min=1, help="Chunks kept while the learner is away.")
-    ] = 256,
-    index: Annotated[
-        int, typer.Option("--index", min=0, help="Index of the first actor started here (Ape-X ε).")
-    ] = 0,
-    of: Annotated[
-        int | None,
-        typer.Option(
-            "--of", min=1, help="Actors in the whole run, all machines (default: --count)."
-        ),
-    ] = None,
-    name: Annotated[
-        str | None, typer.Option("--name", help="Actor id (one actor only); default a<i>-<hex>.")
-    ] = None,
-    seed: Annotated[
-        int | None, typer.Option("--seed", help="Base seed (actor i: seed + 1000·i).")
-    ] = None,
-    max_steps: Annotated[
-        int | None, typer.Option("--max-steps", min=1, help="Stop each actor after N env steps.")
-    ] = None,
-    max_episodes: Annotated[
-        int | None, typer.Option("--max-episodes", min=1, help="Stop each actor after N episodes.")
-    ] = None,
-    teacher: Annotated[
-        str,
-        typer.Option(
-            "--teacher",
-            help="none: a student (ε-greedy Q-network). guide: fly the map guide and depth "
-            "shield over --teacher-base. planner: fly a planner on the simulator's true "
-            "layout (privileged: training only). A teacher's every chunk is a demonstration "
-            "for the learner (DQfD); its default name is t<index>-<hex>.",
-        ),
-    ] = "none",
-    teacher_base: Annotated[
-        str,
-        typer.Option(
-            "--teacher-base",
-            help="guide: the policy under it, qnet (the current weights, greedy; APF until "
-            "they arrive) or apf.",
-        ),
-    ] = "qnet",
-    teacher_epsilon: Annotated[
-        float,
-        typer.Option(
-            "--teacher-epsilon",
-            min=0.0,
-            max=1.0,
-            help="A teacher's ε: how often a random action replaces the teacher's (keep it "
-            "small: the guide's shield remembers its own action).",
-        ),
-    ] = 0.0,
-    train_shield: Annotated[
-        bool,
-        typer.Option(
-            "--train-shield",
-            help="Students fly inside the depth shield: an unsafe proposal is replaced by a "
-            "safe action, stored with --veto-penalty off its reward; the shield flies an "
-            "episode with p = 1 − step/--shield-anneal-steps (the learner's step).",
-        ),
-    ] = False,
-    shield_anneal_steps: Annotated[
-        int,
-        typer.Option(
-            "--shield-anneal-steps",
-            min=1,
-            help="--train-shield: learner steps over which p falls linearly from 1 to 0.",
-        ),
-    ] = 20_000,
-    veto_penalty: Annotated[
-        float,
-        typer.Option(
-            "--veto-penalty",
-            min=0.0,
-            help="--train-shield: taken off the stored reward of a vetoed step (collision: −100).",
-        ),
-    ] = 10.0,
+    chunk_steps: ChunkStepsOpt = 8,
+    window: WindowOpt = 8,
+    backlog: BacklogOpt = 256,
+    index: IndexOpt = 0,
+    of: OfOpt = None,
+    name: NameOpt = None,
+    seed: SeedOpt = None,
+    max_steps: MaxStepsOpt = None,
+    max_episodes: MaxEpisodesOpt = None,
+    teacher: TeacherOpt = "none",
+    teacher_base: TeacherBaseOpt = "qnet",
+    teacher_epsilon: TeacherEpsilonOpt = 0.0,
+    train_shield: TrainShieldOpt = False,
+    shield_anneal_steps: ShieldAnnealStepsOpt = 20_000,
+    veto_penalty: VetoPenaltyOpt = 10.0,
     torch_threads: ThreadsOpt = 1,
     zenoh_config: ZenohConfigOpt = None,
     connect: ConnectOpt = None,
@@ -172,72 +190,34 @@ def actor(
             "--name names one actor; drop it with --count > 1", param_hint="--name"
         )
     zopts = _zenoh_options(zenoh_config, connect, listen, mode, connect_timeout)
-    if count > 1:
-        from actors.spawn import spawn_actors
-
-        shared = [
-            *("--run", run, "--env", env, "--scene", scene, "--depth", depth),
-            *("--depth-outage", str(depth_outage)),
-            *("--epsilon-mode", epsilon_mode, "--chunk-steps", str(chunk_steps)),
-            *("--eps-start", str(eps_start), "--eps-end", str(eps_end)),
-            *("--eps-decay-steps", str(eps_decay_steps)),
-            *("--window", str(window), "--backlog", str(backlog)),
-            *("--torch-threads", str(torch_threads), "--connect-timeout", str(connect_timeout)),
-            *_optional("--max-steps", max_steps),
-            *_optional("--max-episodes", max_episodes),
-            *_optional("--zenoh-config", zenoh_config),
-            *_optional("--mode", mode),
-            *[a for e in connect or () for a in ("--connect", e)],
-            *[a for e in listen or () for a in ("--listen", e)],
-            *("--teacher", teacher, "--teacher-base", teacher_base),
-            *("--teacher-epsilon", str(teacher_epsilon)),
-            *(["--train-shield"] if train_shield else []),
-            *(
-                "--shield-anneal-steps",
-                str(shield_anneal_steps),
-                "--veto-penalty",
-                str(veto_penalty),
-            ),
-        ]
-        prefix = "a" if teacher == "none" else "t"
-        raise typer.Exit(spawn_actors(shared, count, index, of or count, seed, prefix=prefix))
+    if count == 1:  # more: each child checks its own (actors/spawn.py)
+        _check_env(env, scene, depth)
     from actors.actor import ActorConfig
-    from actors.depth_source import source_names
+    from actors.argv import ActorProcess
     from actors.exploration import Exploration
+    from actors.spawn import run_actors
     from actors.teacher import TrainingShieldConfig
 
-    _check_choice(depth, source_names(), "--depth")
-    _check_env(env, scene)
+    of = of or index + count
     cfg = ActorConfig(
-        run=run,
-        name=name or "",
-        index=index,
-        count=of or max(index + 1, count),
-        env_id=env,
-        scene=scene,
-        depth=depth,
+        run=run, name=name or "", index=index, count=of, env_id=env, scene=scene, depth=depth,
         depth_outage_s=depth_outage,
         exploration=Exploration(
-            mode=epsilon_mode,
-            start=eps_start,
-            end=eps_end,
-            decay_steps=eps_decay_steps,
-            index=index,
-            count=of or max(index + 1, count),
+            mode=epsilon_mode, start=eps_start, end=eps_end, decay_steps=eps_decay_steps,
+            index=index, count=of,
         ),
-        chunk_steps=chunk_steps,
-        window=window,
-        backlog=backlog,
-        seed=seed,
-        max_env_steps=max_steps,
-        max_episodes=max_episodes,
-        teacher=teacher,
-        teacher_base=teacher_base,
-        teacher_epsilon=teacher_epsilon,
-        train_shield=train_shield,
+        chunk_steps=chunk_steps, window=window, backlog=backlog, seed=seed,
+        max_env_steps=max_steps, max_episodes=max_episodes, teacher=teacher,
+        teacher_base=teacher_base, teacher_epsilon=teacher_epsilon, train_shield=train_shield,
         shield=TrainingShieldConfig(anneal_steps=shield_anneal_steps, veto_penalty=veto_penalty),
-    )
-    _run_one(cfg, zopts, torch_threads)
+    )  # fmt: skip
+    raise typer.Exit(run_actors(cfg, ActorProcess(zopts, torch_threads), count))
+
+
+def _check_choice(value: str, choices: tuple[str, ...] | list[str], option: str) -> str:
+    if value not in choices:
+        raise typer.BadParameter(f"{value!r} is not one of {', '.join(choices)}", param_hint=option)
+    return value
 
 
 def _check_layers(env: str, teacher: str, base: str, train_shield: bool, seed: int | None) -> None:
@@ -259,12 +239,15 @@ def _check_layers(env: str, teacher: str, base: str, train_shield: bool, seed: i
         )
 
 
-def _check_env(env: str, scene: str) -> None:
-    """Unknown env ids and scenes fail here, before the actor waits for its learner."""
+def _check_env(env: str, scene: str, depth: str) -> None:
+    """Unknown depth sources, env ids and scenes fail here, before the actor waits for its
+    learner."""
     import gymnasium as gym
 
     import actors.sim  # noqa: F401  (registers oda/UavNav-v0)
+    from actors.depth_source import source_names
 
+    _check_choice(depth, source_names(), "--depth")
     try:
         gym.spec(env)
     except gym.error.Error as exc:
@@ -273,10 +256,6 @@ def _check_env(env: str, scene: str) -> None:
         from actors.sim.scenes import SCENES
 
         _check_choice(scene, list(SCENES), "--scene")
-
-
-def _optional(flag: str, value: object) -> list[str]:
-    return [] if value is None else [flag, str(value)]
 
 
 def _zenoh_options(zenoh_config: Path | None, connect, listen, mode, timeout: float):
@@ -288,38 +267,3 @@ def _zenoh_options(zenoh_config: Path | None, connect, listen, mode, timeout: fl
         )
     except ZenohSetupError as exc:
         raise typer.BadParameter(str(exc)) from None
-
-
-def _run_one(cfg, zopts, torch_threads: int) -> None:
-    import signal
-    import threading
-
-    import torch
-
-    from actors.actor import Actor, ActorSetupError
-    from common.depth_client import DepthUnavailable
-    from common.zenoh_setup import ZenohSetupError, open_session
-
-    torch.set_num_threads(torch_threads)
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-    try:
-        with open_session(zopts) as session:
-            actor = Actor(cfg, session, stop)
-            typer.echo(
-                f"actor {actor.name}: {cfg.env_id} ({actor.source.name}) on run {cfg.run!r}",
-                err=True,
-            )
-            final = actor.run()
-    except (ZenohSetupError, ActorSetupError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from None
-    except DepthUnavailable as exc:  # the outage limit passed: a runtime failure, not bad input
-        typer.echo(f"error: actor {actor.name}: {exc}", err=True)
-        raise typer.Exit(1) from None
-    typer.echo(
-        f"actor {actor.name}: {final.get('env_steps')} steps, {final.get('episodes')} episodes, "
-        f"chunks acked {final.get('chunks_acked')}/{final.get('chunks_submitted')}",
-        err=True,
-    )

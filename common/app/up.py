@@ -25,6 +25,9 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from actors.actor import ActorConfig
+from actors.argv import ActorProcess, actor_command
+from actors.exploration import Exploration
 from common import keys, wire
 from common.app.progress import EpisodeTally, summarize
 from common.metrics import collect_metrics
@@ -87,22 +90,30 @@ def learner_command(cfg: UpConfig, endpoint: str) -> list[str]:
 
 
 def actors_command(cfg: UpConfig, endpoint: str) -> list[str]:
-    args = ["actor", "--count", str(cfg.actors), "--run", cfg.run, "--env", cfg.env]
-    args += ["--scene", cfg.scene, "--depth", cfg.depth, "--connect", endpoint]
-    args += ["--torch-threads", "1", "--eps-decay-steps", str(cfg.eps_decay_steps)]
-    args += ["--connect-timeout", str(LEARNER_START_S)]  # they start beside the learner
-    args += ["--train-shield"] if cfg.train_shield else []
-    return oda_command(*args, *cfg.actor_args)
+    """The student actors: one `oda actor --count N`, indices 0..N-1."""
+    students = _actor_config(cfg, 0, cfg.actors, train_shield=cfg.train_shield)
+    return [*actor_command(students, _actor_process(endpoint), cfg.actors), *cfg.actor_args]
 
 
 def teachers_command(cfg: UpConfig, endpoint: str) -> list[str]:
     """The teacher actors: one `oda actor --count T --teacher ...`, indices after the students'."""
-    args = ["actor", "--count", str(cfg.teachers), "--run", cfg.run, "--env", cfg.env]
-    args += ["--scene", cfg.scene, "--depth", cfg.depth, "--connect", endpoint]
-    args += ["--teacher", cfg.teacher, "--index", str(cfg.actors)]
-    args += ["--of", str(cfg.actors + cfg.teachers), "--torch-threads", "1"]
-    args += ["--connect-timeout", str(LEARNER_START_S)]
-    return oda_command(*args, *cfg.actor_args)
+    of = cfg.actors + cfg.teachers
+    teachers = _actor_config(cfg, cfg.actors, of, teacher=cfg.teacher)
+    return [*actor_command(teachers, _actor_process(endpoint), cfg.teachers), *cfg.actor_args]
+
+
+def _actor_config(cfg: UpConfig, index: int, of: int, **layers) -> ActorConfig:
+    """The actors' config from the run's: env, scene, depth and ε schedule (eq. 4.12)."""
+    explore = Exploration(decay_steps=cfg.eps_decay_steps, index=index, count=of)
+    return ActorConfig(
+        run=cfg.run, index=index, count=of, env_id=cfg.env, scene=cfg.scene, depth=cfg.depth,
+        exploration=explore, **layers,
+    )  # fmt: skip
+
+
+def _actor_process(endpoint: str) -> ActorProcess:
+    """One torch thread each; they start beside the learner, so they wait for it."""
+    return ActorProcess(ZenohOptions(connect=(endpoint,), connect_timeout_s=LEARNER_START_S), 1)
 
 
 class EpisodeLog:
