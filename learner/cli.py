@@ -1,7 +1,9 @@
-"""`oda learner`: the replay-buffer learner's command (parses options, calls learner.learner).
+"""`oda learner`: the replay-buffer learner's command (parses options, calls learner.main).
 
 Only typer is imported at module level so `oda --help` stays fast; torch and Zenoh are
-imported inside the command.
+imported inside the command. The command checks its options, builds one `LearnerConfig`
+(its hyper-parameters a `DQNConfig`) and the Zenoh options, and calls
+`learner.main.run_learner`.
 """
 
 from __future__ import annotations
@@ -30,139 +32,158 @@ ALGOS = ("dqn", "double", "dueling", "double-dueling")
 LOSSES = ("huber", "mse")
 NET_INPUTS = ("thesis", "small")  # common/qnet.py NET_INPUTS (not imported: no torch here)
 
+# The run and the process
+AlgoOpt = Annotated[
+    str, typer.Option("--algo", help="dqn | double | dueling | double-dueling (thesis algs. 4–6).")
+]
+EnvOpt = Annotated[
+    str,
+    typer.Option("--env", help="oda/UavNav-v0 or any Gymnasium id (Discrete actions, Box obs)."),
+]
+ResumeOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--resume", help="Continue run RUN from its latest checkpoint, replay buffer included."
+    ),
+]
+RunsDirOpt = Annotated[
+    Path,
+    typer.Option("--runs-dir", help="Folder of run folders (checkpoints, episode log, config)."),
+]
+CheckpointEveryOpt = Annotated[
+    float,
+    typer.Option(
+        "--checkpoint-every", min=0.0, help="Seconds between checkpoints (0: only at exit)."
+    ),
+]
+MaxUpdatesOpt = Annotated[
+    int | None, typer.Option("--max-updates", min=1, help="Stop after N updates.")
+]
+DeviceOpt = Annotated[
+    str, typer.Option("--device", help="torch device for training: cpu, cuda, cuda:N or auto.")
+]
+IdentOpt = Annotated[str, typer.Option("--id", help="This learner's id in metrics/alive keys.")]
+FrameStackOpt = Annotated[
+    int | None,
+    typer.Option(
+        "--frame-stack", min=1, help="Stacked frames (default: 4 for UavNav, 1 otherwise)."
+    ),
+]
 
-def _choice(value: str, choices: tuple[str, ...], option: str) -> str:
-    if value not in choices:
-        raise typer.BadParameter(f"{value!r} is not one of {', '.join(choices)}", param_hint=option)
-    return value
+# DQN hyper-parameters (thesis table 4.3 where it has them)
+GammaOpt = Annotated[
+    float, typer.Option("--gamma", min=0.0, max=1.0, help="Discount factor γ (table 4.3).")
+]
+LrOpt = Annotated[float, typer.Option("--lr", min=0.0, help="Adam learning rate (table 4.3).")]
+BatchSizeOpt = Annotated[
+    int, typer.Option("--batch-size", min=1, help="Transitions per update (table 4.3).")
+]
+CapacityOpt = Annotated[
+    int, typer.Option("--capacity", min=16, help="Replay capacity in transitions (table 4.3).")
+]
+TargetSyncOpt = Annotated[
+    int,
+    typer.Option("--target-sync", min=1, help="Updates between target-network copies θ⁻ ← θ."),
+]
+MinFillOpt = Annotated[
+    int, typer.Option("--min-fill", min=1, help="Transitions in replay before learning starts.")
+]
+ReplayRatioOpt = Annotated[
+    float,
+    typer.Option(
+        "--replay-ratio", min=0.01, help="Sampled transitions per inserted one (thesis: 64)."
+    ),
+]
+LossOpt = Annotated[
+    str, typer.Option("--loss", help="huber (default) or mse (the thesis's squared error).")
+]
+GradClipOpt = Annotated[
+    float, typer.Option("--grad-clip", min=0.0, help="Max gradient norm (0: off).")
+]
+WeightsEveryOpt = Annotated[
+    int, typer.Option("--weights-every", min=1, help="Updates between weight broadcasts.")
+]
+NStepOpt = Annotated[
+    int, typer.Option("--n-step", min=1, help="n of n-step returns (1: the thesis's target).")
+]
+SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of init, sampling and torch RNG.")]
+NetInputOpt = Annotated[
+    str, typer.Option("--net-input", help="thesis (120×160, default) or small (60×80).")
+]
+
+# Beyond the thesis: prioritized replay, DrQ shifts, DQfD demonstrations
+PerOpt = Annotated[
+    bool, typer.Option("--per/--no-per", help="Proportional prioritized replay (Schaul et al.).")
+]
+PerAlphaOpt = Annotated[
+    float, typer.Option("--per-alpha", min=0.0, max=1.0, help="Priority exponent α.")
+]
+PerBeta0Opt = Annotated[
+    float, typer.Option("--per-beta0", min=0.0, max=1.0, help="Importance exponent β at start.")
+]
+PerBetaUpdatesOpt = Annotated[
+    int, typer.Option("--per-beta-updates", min=1, help="Updates over which β → 1.")
+]
+AugmentOpt = Annotated[
+    bool, typer.Option("--augment/--no-augment", help="DrQ random shift of s and s′.")
+]
+AugmentPadOpt = Annotated[
+    int, typer.Option("--augment-pad", min=0, help="Pixels of the random shift's pad.")
+]
+DemoCapacityOpt = Annotated[
+    int,
+    typer.Option("--demo-capacity", min=0, help="Slots kept for demonstrations (0: no partition)."),
+]
+DemoFractionOpt = Annotated[
+    float,
+    typer.Option("--demo-fraction", min=0.0, max=0.99, help="Share of a batch from demos."),
+]
+DemoMarginOpt = Annotated[
+    float, typer.Option("--demo-margin", min=0.0, help="DQfD margin l(a_E, a), a ≠ a_E.")
+]
+DemoWeightOpt = Annotated[
+    float, typer.Option("--demo-weight", min=0.0, help="λ_E of the large-margin loss.")
+]
 
 
 @learner_app.callback(invoke_without_command=True)
 def learner(
     run: RunOpt = "default",
-    algo: Annotated[
-        str,
-        typer.Option("--algo", help="dqn | double | dueling | double-dueling (thesis algs. 4–6)."),
-    ] = "dqn",
-    env: Annotated[
-        str,
-        typer.Option(
-            "--env", help="oda/UavNav-v0 or any Gymnasium id (Discrete actions, Box obs)."
-        ),
-    ] = "oda/UavNav-v0",
-    resume: Annotated[
-        str | None,
-        typer.Option(
-            "--resume", help="Continue run RUN from its latest checkpoint, replay buffer included."
-        ),
-    ] = None,
-    runs_dir: Annotated[
-        Path,
-        typer.Option(
-            "--runs-dir", help="Folder of run folders (checkpoints, episode log, config)."
-        ),
-    ] = Path("runs"),
-    gamma: Annotated[
-        float, typer.Option("--gamma", min=0.0, max=1.0, help="Discount factor γ (table 4.3).")
-    ] = 0.99,
-    lr: Annotated[
-        float, typer.Option("--lr", min=0.0, help="Adam learning rate (table 4.3).")
-    ] = 1e-4,
-    batch_size: Annotated[
-        int, typer.Option("--batch-size", min=1, help="Transitions per update (table 4.3).")
-    ] = 64,
-    capacity: Annotated[
-        int, typer.Option("--capacity", min=16, help="Replay capacity in transitions (table 4.3).")
-    ] = 60_000,
+    algo: AlgoOpt = "dqn",
+    env: EnvOpt = "oda/UavNav-v0",
+    resume: ResumeOpt = None,
+    runs_dir: RunsDirOpt = Path("runs"),
+    gamma: GammaOpt = 0.99,
+    lr: LrOpt = 1e-4,
+    batch_size: BatchSizeOpt = 64,
+    capacity: CapacityOpt = 60_000,
     eps_start: EpsStartOpt = 1.0,
     eps_end: EpsEndOpt = 0.1,
     eps_decay_steps: EpsDecayStepsOpt = 10_000,
-    target_sync: Annotated[
-        int,
-        typer.Option("--target-sync", min=1, help="Updates between target-network copies θ⁻ ← θ."),
-    ] = 1_000,
-    min_fill: Annotated[
-        int, typer.Option("--min-fill", min=1, help="Transitions in replay before learning starts.")
-    ] = 2_000,
-    replay_ratio: Annotated[
-        float,
-        typer.Option(
-            "--replay-ratio", min=0.01, help="Sampled transitions per inserted one (thesis: 64)."
-        ),
-    ] = 8.0,
-    loss: Annotated[
-        str, typer.Option("--loss", help="huber (default) or mse (the thesis's squared error).")
-    ] = "huber",
-    grad_clip: Annotated[
-        float, typer.Option("--grad-clip", min=0.0, help="Max gradient norm (0: off).")
-    ] = 10.0,
-    weights_every: Annotated[
-        int, typer.Option("--weights-every", min=1, help="Updates between weight broadcasts.")
-    ] = 50,
-    frame_stack: Annotated[
-        int | None,
-        typer.Option(
-            "--frame-stack", min=1, help="Stacked frames (default: 4 for UavNav, 1 otherwise)."
-        ),
-    ] = None,
-    n_step: Annotated[
-        int, typer.Option("--n-step", min=1, help="n of n-step returns (1: the thesis's target).")
-    ] = 1,
-    prioritized: Annotated[
-        bool,
-        typer.Option("--per/--no-per", help="Proportional prioritized replay (Schaul et al.)."),
-    ] = False,
-    per_alpha: Annotated[
-        float, typer.Option("--per-alpha", min=0.0, max=1.0, help="Priority exponent α.")
-    ] = 0.6,
-    per_beta0: Annotated[
-        float,
-        typer.Option("--per-beta0", min=0.0, max=1.0, help="Importance exponent β at start."),
-    ] = 0.4,
-    per_beta_updates: Annotated[
-        int, typer.Option("--per-beta-updates", min=1, help="Updates over which β → 1.")
-    ] = 100_000,
-    augment: Annotated[
-        bool, typer.Option("--augment/--no-augment", help="DrQ random shift of s and s′.")
-    ] = False,
-    augment_pad: Annotated[
-        int, typer.Option("--augment-pad", min=0, help="Pixels of the random shift's pad.")
-    ] = 4,
-    demo_capacity: Annotated[
-        int,
-        typer.Option(
-            "--demo-capacity", min=0, help="Slots kept for demonstrations (0: no partition)."
-        ),
-    ] = 0,
-    demo_fraction: Annotated[
-        float,
-        typer.Option("--demo-fraction", min=0.0, max=0.99, help="Share of a batch from demos."),
-    ] = 0.25,
-    demo_margin: Annotated[
-        float, typer.Option("--demo-margin", min=0.0, help="DQfD margin l(a_E, a), a ≠ a_E.")
-    ] = 0.8,
-    demo_weight: Annotated[
-        float, typer.Option("--demo-weight", min=0.0, help="λ_E of the large-margin loss.")
-    ] = 1.0,
-    net_input: Annotated[
-        str, typer.Option("--net-input", help="thesis (120×160, default) or small (60×80).")
-    ] = "thesis",
-    checkpoint_every: Annotated[
-        float,
-        typer.Option(
-            "--checkpoint-every", min=0.0, help="Seconds between checkpoints (0: only at exit)."
-        ),
-    ] = 300.0,
-    max_updates: Annotated[
-        int | None, typer.Option("--max-updates", min=1, help="Stop after N updates.")
-    ] = None,
-    device: Annotated[
-        str, typer.Option("--device", help="torch device for training: cpu, cuda, cuda:N or auto.")
-    ] = "cpu",
-    seed: Annotated[int, typer.Option("--seed", help="Seed of init, sampling and torch RNG.")] = 0,
-    ident: Annotated[
-        str, typer.Option("--id", help="This learner's id in metrics/alive keys.")
-    ] = "main",
+    target_sync: TargetSyncOpt = 1_000,
+    min_fill: MinFillOpt = 2_000,
+    replay_ratio: ReplayRatioOpt = 8.0,
+    loss: LossOpt = "huber",
+    grad_clip: GradClipOpt = 10.0,
+    weights_every: WeightsEveryOpt = 50,
+    frame_stack: FrameStackOpt = None,
+    n_step: NStepOpt = 1,
+    prioritized: PerOpt = False,
+    per_alpha: PerAlphaOpt = 0.6,
+    per_beta0: PerBeta0Opt = 0.4,
+    per_beta_updates: PerBetaUpdatesOpt = 100_000,
+    augment: AugmentOpt = False,
+    augment_pad: AugmentPadOpt = 4,
+    demo_capacity: DemoCapacityOpt = 0,
+    demo_fraction: DemoFractionOpt = 0.25,
+    demo_margin: DemoMarginOpt = 0.8,
+    demo_weight: DemoWeightOpt = 1.0,
+    net_input: NetInputOpt = "thesis",
+    checkpoint_every: CheckpointEveryOpt = 300.0,
+    max_updates: MaxUpdatesOpt = None,
+    device: DeviceOpt = "cpu",
+    seed: SeedOpt = 0,
+    ident: IdentOpt = "main",
     torch_threads: ThreadsOpt = 1,
     zenoh_config: ZenohConfigOpt = None,
     connect: ConnectOpt = None,
@@ -174,19 +195,12 @@ def learner(
     _choice(algo, ALGOS, "--algo")
     _choice(loss, LOSSES, "--loss")
     _choice(net_input, NET_INPUTS, "--net-input")
-    if resume is not None:
-        if run not in ("default", resume):
-            raise typer.BadParameter(
-                f"--run {run!r} and --resume {resume!r} name different runs", param_hint="--resume"
-            )
-        run = resume
+    run = _resumed_run(run, resume)
     zopts = _zenoh_options(zenoh_config, connect, listen, mode, connect_timeout)
-    if device != "auto" and not device.startswith(("cpu", "cuda")):
-        raise typer.BadParameter(
-            f"{device!r} is not cpu, cuda, cuda:N or auto", param_hint="--device"
-        )
+    _check_device(device)
     from learner.config import LearnerConfig
     from learner.dqn import DQNConfig
+    from learner.main import run_learner
 
     dqn = DQNConfig(
         algo=algo, gamma=gamma, lr=lr, batch_size=batch_size, capacity=capacity,
@@ -203,9 +217,31 @@ def learner(
         resume=resume is not None, checkpoint_every_s=checkpoint_every, ident=ident,
         max_updates=max_updates,
     )  # fmt: skip
-    from learner.main import run_learner
-
     raise typer.Exit(run_learner(cfg, zopts, torch_threads))
+
+
+def _choice(value: str, choices: tuple[str, ...], option: str) -> str:
+    if value not in choices:
+        raise typer.BadParameter(f"{value!r} is not one of {', '.join(choices)}", param_hint=option)
+    return value
+
+
+def _resumed_run(run: str, resume: str | None) -> str:
+    """The run to train: --resume's, which --run (if given) must agree with."""
+    if resume is None:
+        return run
+    if run not in ("default", resume):
+        raise typer.BadParameter(
+            f"--run {run!r} and --resume {resume!r} name different runs", param_hint="--resume"
+        )
+    return resume
+
+
+def _check_device(device: str) -> None:
+    if device != "auto" and not device.startswith(("cpu", "cuda")):
+        raise typer.BadParameter(
+            f"{device!r} is not cpu, cuda, cuda:N or auto", param_hint="--device"
+        )
 
 
 def _zenoh_options(zenoh_config: Path | None, connect, listen, mode, timeout: float):
