@@ -19,6 +19,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from common.task import ENV_ID, FRAME_SHAPE, GOAL_DIM, N_ACTIONS, STACK
+
 Obs = dict[str, np.ndarray]
 BASELINES = ("random", "apf")  # actors.sim.baselines, by the env engineer
 
@@ -64,7 +66,7 @@ class PolicyError(ValueError):
     """A policy name or weights path that cannot be used; the message names it."""
 
 
-def _net_config_for(path: Path, metadata: dict[str, str]) -> dict:
+def _net_config_for(path: Path, metadata: dict[str, str]) -> dict:  # its JSON form
     """The net config of a weights file: its safetensors metadata "net", else a JSON beside it."""
     if "net" in metadata:
         return json.loads(metadata["net"])
@@ -78,31 +80,33 @@ def _net_config_for(path: Path, metadata: dict[str, str]) -> dict:
     )
 
 
-UAV_INPUT = {"frame_shape": [120, 160], "stack": 4, "vec_dim": 4, "n_actions": 5}
+UAV_INPUT = {
+    "frame_shape": FRAME_SHAPE,
+    "stack": STACK,
+    "vec_dim": GOAL_DIM,
+    "n_actions": N_ACTIONS,
+}
 
 
-def _check_uav_net(config: dict, path: Path) -> None:
+def _check_uav_net(config, path: Path) -> None:
     """The network must read the thesis state of oda/UavNav-v0 (not another env's)."""
-    wrong = {k: config.get(k) for k, v in UAV_INPUT.items() if _as_list(config.get(k)) != v}
+    wrong = {k: getattr(config, k) for k, v in UAV_INPUT.items() if getattr(config, k) != v}
     if wrong:
         raise PolicyError(
-            f"{path}: this Q-network was not built for oda/UavNav-v0 ({wrong}; expected {UAV_INPUT})"
+            f"{path}: this Q-network was not built for {ENV_ID} ({wrong}; expected {UAV_INPUT})"
         )
-
-
-def _as_list(value):
-    return list(value) if isinstance(value, list | tuple) else value
 
 
 def load_qnet_policy(path: Path, name: str | None = None) -> QNetPolicy:
     """A greedy policy from a safetensors weights file and its net config."""
+    from common.net_config import NetConfig
     from common.qnet import build_qnet
     from common.weights import load_net_bytes, read_metadata
 
     data = Path(path).read_bytes()
     try:
         metadata = read_metadata(data)
-        config = _net_config_for(Path(path), metadata)
+        config = NetConfig.from_json(_net_config_for(Path(path), metadata))
         _check_uav_net(config, Path(path))
         net = build_qnet(config)
         load_net_bytes(net, data)

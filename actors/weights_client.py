@@ -16,6 +16,7 @@ import numpy as np
 import zenoh
 
 from common import keys, wire
+from common.net_config import NetConfig
 
 
 class WeightsClient:
@@ -69,33 +70,34 @@ class WeightsClient:
             msg.version == self.version or (only_newer and msg.version < self.version)
         ):
             return False
-        net = msg.net
-        if (
-            tuple(net.get("frame_shape", ())) != self.frame_shape
-            or net.get("vec_dim") != self.vec_dim
-            or net.get("n_actions") != self.n_actions
+        try:
+            net = NetConfig.from_json(msg.net)
+        except ValueError:
+            return self._reject("bad_value")
+        if (net.frame_shape, net.vec_dim, net.n_actions) != (
+            self.frame_shape,
+            self.vec_dim,
+            self.n_actions,
         ):
             return self._reject("bad_shape")
         try:
-            self._load(msg)
-        except (ValueError, KeyError, TypeError, RuntimeError):
+            self._load(net, msg.data)
+        except (ValueError, RuntimeError):
             return self._reject("bad_value")
         self.version, self.step = msg.version, msg.step
         self.adopted += 1
         self.adoptions.append((msg.version, time.monotonic()))  # adoption latency (bench)
         return True
 
-    def _load(self, msg: wire.Weights) -> None:
+    def _load(self, config: NetConfig, data: bytes) -> None:
         from common.qnet import build_qnet
         from common.weights import load_net_bytes
 
-        if self.net is None or self.net.net_config != msg.net:
-            net = build_qnet(msg.net)
-        else:
-            net = self.net
-        load_net_bytes(net, msg.data)  # ValueError on bytes that do not fit
+        net = self.net if self.net is not None and self.net.net_config == config else None
+        net = net or build_qnet(config)
+        load_net_bytes(net, data)  # ValueError on bytes that do not fit
         self.net = net.eval()
-        self.stack = int(msg.net.get("stack", 1))
+        self.stack = config.stack
 
     def greedy_action(self, frames: np.ndarray, vec: np.ndarray) -> int:
         """argmax_a Q(s, a) with the local copy. frames [stack, *frame_shape], vec [vec_dim]."""

@@ -38,7 +38,8 @@ sys.path.insert(0, str(REPO))
 from actors.frame_stack import FrameStack  # noqa: E402
 from common.depth_client import DepthClient, DepthClientConfig  # noqa: E402
 from common.depth_codec import quantize  # noqa: E402
-from common.qnet import build_qnet, uav_net_config  # noqa: E402
+from common.net_config import uav_net_config  # noqa: E402
+from common.qnet import build_qnet  # noqa: E402
 from common.zenoh_setup import ZenohOptions, build_config, free_port, loopback  # noqa: E402
 from depthsvc.checkpoint import DepthMeta, read_meta, save_model  # noqa: E402
 from depthsvc.networks import DepthNet, DepthNetConfig  # noqa: E402

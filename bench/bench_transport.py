@@ -106,12 +106,13 @@ def thesis_weights():
     import torch
 
     from common import wire
-    from common.qnet import build_qnet, uav_net_config
+    from common.net_config import uav_net_config
+    from common.qnet import build_qnet
     from common.weights import net_to_bytes
 
     torch.manual_seed(0)
     cfg = uav_net_config()
-    return wire.Weights(1, "dqn", cfg, 1_000_000, net_to_bytes(build_qnet(cfg)))
+    return wire.Weights(1, "dqn", cfg.to_json(), 1_000_000, net_to_bytes(build_qnet(cfg)))
 
 
 def run_block(session, name: str, steps: int, null: bool, seed: int) -> tuple[float, dict]:

@@ -142,7 +142,7 @@ def calibrate(env_id: str, depth: str, n_steps: int = 300, n_updates: int = 15) 
     env.close()
     net_cfg = net_config_for_env(env_id)
     net = build_qnet(net_cfg)
-    stack = np.stack([frame] * net_cfg["stack"])[None]
+    stack = np.stack([frame] * net_cfg.stack)[None]
     f, v = torch.from_numpy(np.ascontiguousarray(stack)), torch.from_numpy(vec[None])
     with torch.inference_mode():
         net(f, v)
@@ -150,15 +150,15 @@ def calibrate(env_id: str, depth: str, n_steps: int = 300, n_updates: int = 15) 
         for _ in range(100):
             int(net(f, v).argmax(dim=1).item())
     forward_s = (time.process_time() - c0) / 100
-    buf = ReplayBuffer(capacity=4000, frame_shape=frame.shape, frame_dtype=net_cfg["frame_dtype"],
-                       vec_dim=net_cfg["vec_dim"], stack=net_cfg["stack"])  # fmt: skip
+    buf = ReplayBuffer(capacity=4000, frame_shape=frame.shape, frame_dtype=net_cfg.frame_dtype,
+                       vec_dim=net_cfg.vec_dim, stack=net_cfg.stack)  # fmt: skip
     b = ChunkBuilder("cal", 8)
     n_chunks, c0 = 0, time.process_time()
     for i, (fr, ve) in enumerate(records):
         b.add(fr, ve, i % 80 == 0, 0, 1, 0.0)
         if b.full:
             payload = wire.encode(b.take())
-            chunk = decode_chunk(payload, frame.shape, net_cfg["frame_dtype"], len(vec), 5)
+            chunk = decode_chunk(payload, frame.shape, net_cfg.frame_dtype, len(vec), 5)
             buf.add_chunk(chunk)
             n_chunks += 1
     chunk_s = (time.process_time() - c0) / max(n_chunks, 1)

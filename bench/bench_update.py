@@ -22,7 +22,7 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from common.qnet import uav_net_config  # noqa: E402
+from common.net_config import uav_net_config  # noqa: E402
 from common.wire import ExpChunk  # noqa: E402
 from learner.augment import random_shift  # noqa: E402
 from learner.dqn import DQNAgent, DQNConfig  # noqa: E402

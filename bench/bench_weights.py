@@ -79,12 +79,15 @@ def weights_message(version: int):
     import torch
 
     from common import wire
-    from common.qnet import build_qnet, uav_net_config
+    from common.net_config import uav_net_config
+    from common.qnet import build_qnet
     from common.weights import net_to_bytes
 
     torch.manual_seed(version)
     cfg = uav_net_config()
-    return wire.Weights(version, "dqn", cfg, 1000 * version, net_to_bytes(build_qnet(cfg)))
+    return wire.Weights(
+        version, "dqn", cfg.to_json(), 1000 * version, net_to_bytes(build_qnet(cfg))
+    )
 
 
 def percentile(xs: list[float], q: float) -> float:

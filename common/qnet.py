@@ -1,8 +1,8 @@
 """The Q-network of thesis sec. 4.1 F.iv (fig. 4.10), its dueling head (eq. 4.10), and an
 MLP trunk for vector observations.
 
-The network is rebuilt anywhere from a small JSON-able config (`net_config`) that travels
-with the weights, so an actor never needs the learner's code or flags to act.
+The network is rebuilt anywhere from a small frozen config (`NetConfig`, JSON on the wire)
+that travels with the weights, so an actor never needs the learner's code or flags to act.
 
 Conv trunk for the 4×120×160 depth stack (thesis: outputs 20×15×32, 7×5×64, 4×3×64,
 2×2×64, first kernel 8×6 stride 8). Kernels are (height, width); the thesis gives only
@@ -25,84 +25,12 @@ splits after the trunk into a value stream (hidden → 1) and an advantage strea
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-# (out_channels, (kh, kw), (sh, sw)) for the thesis's 120×160 stack; see the table above.
-THESIS_CONV = [
-    [32, [6, 8], [8, 8]],
-    [64, [6, 8], [2, 2]],
-    [64, [3, 4], [1, 1]],
-    [64, [2, 3], [1, 1]],
-]
-# The cheaper option (`small_input`): the stack averaged 2×2 to 60×80 inside the network,
-# then conv 4×4/4 → 32×15×20, 3×4/2 → 64×7×9, 3×3/2 → 64×3×4, 2×3/1 → 64×2×2 = 256
-# features, as the thesis trunk's; ≈ 2.8 M multiply-adds a sample instead of ≈ 6.1 M.
-SMALL_CONV = [
-    [32, [4, 4], [4, 4]],
-    [64, [3, 4], [2, 2]],
-    [64, [3, 3], [2, 2]],
-    [64, [2, 3], [1, 1]],
-]
-NET_INPUTS = ("thesis", "small")
-# Mnih et al. 2015 layers, for other image envs (any size ≥ 36×36).
-NATURE_CONV = [[32, [8, 8], [4, 4]], [64, [4, 4], [2, 2]], [64, [3, 3], [1, 1]]]
-
-
-def uav_net_config(dueling: bool = False, hidden: int = 512) -> dict[str, Any]:
-    """The thesis network for `oda/UavNav-v0`: 4 stacked 120×160 uint8 frames + 4-d goal."""
-    return {
-        "trunk": "conv",
-        "frame_shape": [120, 160],
-        "frame_dtype": "uint8",
-        "stack": 4,
-        "vec_dim": 4,
-        "n_actions": 5,
-        "dueling": dueling,
-        "hidden": hidden,
-        "conv": THESIS_CONV,
-    }
-
-
-def generic_net_config(
-    frame_shape: tuple[int, ...],
-    frame_dtype: str,
-    n_actions: int,
-    stack: int,
-    vec_dim: int = 0,
-    dueling: bool = False,
-    hidden: int = 256,
-) -> dict[str, Any]:
-    """A config for any Gymnasium env: a conv trunk for uint8 images (H×W or H×W×C), an
-    MLP trunk for vectors."""
-    image = frame_dtype == "uint8" and len(frame_shape) in (2, 3)
-    return {
-        "trunk": "conv" if image else "mlp",
-        "frame_shape": list(frame_shape),
-        "frame_dtype": frame_dtype,
-        "stack": stack,
-        "vec_dim": vec_dim,
-        "n_actions": n_actions,
-        "dueling": dueling,
-        "hidden": hidden,
-        "conv": NATURE_CONV if image else [],
-    }
-
-
-def small_input(net_config: dict[str, Any]) -> dict[str, Any]:
-    """The same net config with the frames resized 2× smaller inside the network (2×2
-    average, so the actor, which rebuilds the net from this config, resizes alike) and a
-    matching conv stack (SMALL_CONV for the 120×160 UAV frames; other image sizes keep
-    their stack). The thesis network stays the reference default."""
-    if net_config["trunk"] != "conv" or len(net_config["frame_shape"]) != 2:
-        raise ValueError("the small input is for stacks of 2-D frames (a conv trunk)")
-    cfg = {**net_config, "downsample": 2}
-    if list(net_config["frame_shape"]) == [120, 160]:
-        cfg["conv"] = SMALL_CONV
-    return cfg
+from common.net_config import NetConfig
 
 
 def block_mean(x: torch.Tensor, f: int) -> torch.Tensor:
@@ -214,21 +142,18 @@ class QNetwork(nn.Module):
     """Q(s, ·) for s = (stacked frames, vector). Two FC layers after the joined features;
     with `dueling`, a value and an advantage stream of two FC layers each (eq. 4.10)."""
 
-    def __init__(self, net_config: dict[str, Any]) -> None:
+    def __init__(self, net_config: NetConfig) -> None:
         super().__init__()
-        cfg = net_config
-        self.net_config = dict(cfg)
-        if cfg["trunk"] == "conv":
+        cfg = self.net_config = net_config
+        if cfg.trunk == "conv":
             self.trunk: nn.Module = ConvTrunk(
-                cfg["frame_shape"], cfg["stack"], cfg["conv"], int(cfg.get("downsample", 1))
+                list(cfg.frame_shape), cfg.stack, list(cfg.conv), cfg.downsample
             )
-        elif cfg["trunk"] == "mlp":
-            self.trunk = MlpTrunk(cfg["frame_shape"], cfg["stack"], cfg["hidden"])
         else:
-            raise ValueError(f"unknown trunk {cfg['trunk']!r} (conv or mlp)")
-        joined = self.trunk.out_dim + cfg["vec_dim"]
-        hidden, n_actions = cfg["hidden"], cfg["n_actions"]
-        self.dueling = bool(cfg["dueling"])
+            self.trunk = MlpTrunk(list(cfg.frame_shape), cfg.stack, cfg.hidden)
+        joined = self.trunk.out_dim + cfg.vec_dim
+        hidden, n_actions = cfg.hidden, cfg.n_actions
+        self.dueling = cfg.dueling
 
         def head(out: int) -> nn.Sequential:
             return nn.Sequential(nn.Linear(joined, hidden), nn.ReLU(), nn.Linear(hidden, out))
@@ -248,6 +173,6 @@ class QNetwork(nn.Module):
         return self.q_head(x)
 
 
-def build_qnet(net_config: dict[str, Any]) -> QNetwork:
+def build_qnet(net_config: NetConfig) -> QNetwork:
     """Rebuild the network from the config that travels with its weights."""
     return QNetwork(net_config)

@@ -13,6 +13,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from common.task import FRAME_SHAPE
 from common.wire_codec import (
     DTYPES,
     MAX_MESSAGE_BYTES,
@@ -229,7 +230,7 @@ class Ack:
         return cls(actor=str_field(d, "actor"), seq=int_field(d, "seq"), credit=credit)
 
 
-DEPTH_FRAME_SHAPE = (120, 160)
+DEPTH_FRAME_SHAPE = FRAME_SHAPE  # a camera frame (common/task.py)
 
 
 @dataclass(frozen=True, eq=False)

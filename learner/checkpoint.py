@@ -59,7 +59,7 @@ class Snapshot:
 
 def weights_metadata(agent: DQNAgent, counters: dict[str, Any]) -> dict[str, str]:
     """What a weights file says of itself, so `oda eval` can load it alone."""
-    meta = {"net": json.dumps(agent.net_config), "algo": agent.config.algo}
+    meta = {"net": json.dumps(agent.net_config.to_json()), "algo": agent.config.algo}
     meta.update({k: str(v) for k, v in counters.items()})
     return meta
 
@@ -77,7 +77,7 @@ def take_snapshot(
         "created": time.time(),
         "counters": dict(counters),
         "dqn_config": agent.config.to_json(),
-        "net_config": agent.net_config,
+        "net_config": agent.net_config.to_json(),
         "optimizer_groups": sd["param_groups"],
         "replay": replay.state_meta() if replay is not None else None,
     }

@@ -15,7 +15,7 @@ Note on the thesis: alg. 6 (Dueling) writes the Double target in its line 14; he
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -23,7 +23,8 @@ import torch
 import torch.nn.functional as F
 
 from common.exploration import linear_epsilon
-from common.qnet import NET_INPUTS, QNetwork, build_qnet, small_input
+from common.net_config import NET_INPUTS, NetConfig, small_input
+from common.qnet import QNetwork, build_qnet
 from learner.augment import random_shift
 from learner.replay import Batch
 
@@ -251,11 +252,11 @@ class DQNAgent:
     """Online net θ, target net θ⁻, optimiser, counters. `update(batch)` is one step of
     lines 13–16 of algs. 4–6."""
 
-    def __init__(self, config: DQNConfig, net_config: dict[str, Any], device: str = "cpu") -> None:
+    def __init__(self, config: DQNConfig, net_config: NetConfig, device: str = "cpu") -> None:
         torch.manual_seed(config.seed)
         self.config = config
         self.device = resolve_device(device)
-        self.net_config = {**net_config, "dueling": config.variant.dueling}
+        self.net_config = replace(net_config, dueling=config.variant.dueling)
         if config.net_input == "small":
             self.net_config = small_input(self.net_config)
         self.online: QNetwork = build_qnet(self.net_config).to(self.device)

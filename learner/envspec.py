@@ -9,11 +9,13 @@ image H×W or H×W×C, or a float vector), whose frames are the observation itse
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
-from common.qnet import generic_net_config, uav_net_config
+from common.net_config import NetConfig, generic_net_config, uav_net_config
+from common.task import ENV_ID
 
-ODA_ENV = "oda/UavNav-v0"
+ODA_ENV = ENV_ID  # common/task.py
 
 
 class EnvSpecError(ValueError):
@@ -22,13 +24,11 @@ class EnvSpecError(ValueError):
 
 def net_config_for_env(
     env_id: str, dueling: bool = False, stack: int | None = None, hidden: int | None = None
-) -> dict[str, Any]:
-    """The Q-network config for `env_id` (stack: 4 for the UAV env, else 1 by default)."""
+) -> NetConfig:
+    """The Q-network config for `env_id` (stack: STACK for the UAV env, else 1 by default)."""
     if env_id == ODA_ENV:
         cfg = uav_net_config(dueling=dueling, **({"hidden": hidden} if hidden else {}))
-        if stack is not None:
-            cfg["stack"] = stack
-        return cfg
+        return cfg if stack is None else replace(cfg, stack=stack)
     obs_space, n_actions = _read_spaces(env_id)
     dtype = "uint8" if str(obs_space.dtype) == "uint8" else "float32"
     return generic_net_config(

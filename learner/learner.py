@@ -26,6 +26,7 @@ import zenoh
 
 from common import keys, wire
 from common.metrics import serve_metrics
+from common.net_config import NetConfig
 from common.weights import net_to_bytes
 from learner.acks import AckSender
 from learner.best import BestKeeper
@@ -71,7 +72,7 @@ class Learner:
         counters: dict[str, Any] = loaded.state["counters"] if loaded else {}
         if loaded:  # the saved hyper-parameters win: a resumed run is the same run
             self.dqn_cfg = DQNConfig(**loaded.state["dqn_config"])
-            net = loaded.state["net_config"]
+            net = NetConfig.from_json(loaded.state["net_config"])
         else:
             self.dqn_cfg = cfg.dqn
             net = net_config_for_env(cfg.env_id, cfg.dqn.variant.dueling, cfg.frame_stack)
@@ -102,13 +103,13 @@ class Learner:
             raise LearnerError(f"--resume {self.cfg.run}: no checkpoint under {self.ckpt_dir}")
         return load_checkpoint(path)
 
-    def _new_replay(self, net: dict[str, Any]) -> ReplayBuffer:
+    def _new_replay(self, net: NetConfig) -> ReplayBuffer:
         return ReplayBuffer(
             capacity=self.dqn_cfg.capacity,
-            frame_shape=tuple(net["frame_shape"]),
-            frame_dtype=net["frame_dtype"],
-            vec_dim=net["vec_dim"],
-            stack=net["stack"],
+            frame_shape=net.frame_shape,
+            frame_dtype=net.frame_dtype,
+            vec_dim=net.vec_dim,
+            stack=net.stack,
             seed=self.dqn_cfg.seed,
             **self.dqn_cfg.replay_options(),  # n-step, prioritized, demonstrations
         )
@@ -143,7 +144,10 @@ class Learner:
         return on_sample
 
     def _write_resolved_config(self) -> None:
-        doc = {**asdict(replace(self.cfg, dqn=self.dqn_cfg)), "net": self.agent.net_config}
+        doc = {
+            **asdict(replace(self.cfg, dqn=self.dqn_cfg)),
+            "net": self.agent.net_config.to_json(),
+        }
         doc["runs_dir"], doc["resumed_from"] = str(self.cfg.runs_dir), self.resumed_from
         (self.run_dir / "learner_config.json").write_text(json.dumps(doc, indent=1, default=str))
 
@@ -243,7 +247,7 @@ class Learner:
         """Decode and validate a chunk, stage it and ack it as received (issue 18)."""
         r = self.replay
         chunk = decode_chunk(
-            msg.payload, r.frame_shape, r.frame_dtype, r.vec_dim, self.agent.net_config["n_actions"]
+            msg.payload, r.frame_shape, r.frame_dtype, r.vec_dim, self.agent.net_config.n_actions
         )
         actor = keys.last_chunk(msg.key)
         if chunk.actor != actor:
@@ -326,7 +330,7 @@ class Learner:
             wire.Weights(
                 version=self.version,
                 algo=self.dqn_cfg.algo,
-                net=self.agent.net_config,
+                net=self.agent.net_config.to_json(),
                 step=self.stats.inserted,
                 data=net_to_bytes(self.agent.online),
             )

@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from common.task import FRAME_SHAPE, GOAL_DIM, STACK
 from common.wire import ExpChunk
 from learner.sumtree import SumTree
 
@@ -145,10 +146,10 @@ class ReplayBuffer:
     """Ring buffer of single frames; see the module docstring."""
 
     capacity: int = 60_000
-    frame_shape: tuple[int, ...] = (120, 160)
+    frame_shape: tuple[int, ...] = FRAME_SHAPE
     frame_dtype: str = "uint8"
-    vec_dim: int = 4
-    stack: int = 4
+    vec_dim: int = GOAL_DIM
+    stack: int = STACK
     seed: int = 0
     n_step: int = 1  # returns over n steps (1: the one-step transition)
     gamma: float = 0.99  # discount of the n-step sum and of `discount`

@@ -152,12 +152,13 @@ def test_epsilon_schedules():
 def cartpole_weights(version: int, step: int) -> wire.Weights:
     import torch
 
-    from common.qnet import build_qnet, generic_net_config
+    from common.net_config import generic_net_config
+    from common.qnet import build_qnet
     from common.weights import net_to_bytes
 
     torch.manual_seed(version)
     cfg = generic_net_config((4,), "float32", n_actions=2, stack=1, hidden=16)
-    return wire.Weights(version, "dqn", cfg, step, net_to_bytes(build_qnet(cfg)))
+    return wire.Weights(version, "dqn", cfg.to_json(), step, net_to_bytes(build_qnet(cfg)))
 
 
 def test_actor_publishes_contiguous_chunks_and_adopts_weights(pair):

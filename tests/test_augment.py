@@ -5,7 +5,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from common.qnet import generic_net_config
+from common.net_config import generic_net_config
 from learner.augment import random_shift
 from learner.dqn import DQNAgent, DQNConfig
 from learner.replay import Batch

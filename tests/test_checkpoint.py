@@ -6,7 +6,7 @@ import json
 import numpy as np
 import torch
 
-from common.qnet import generic_net_config
+from common.net_config import NetConfig, generic_net_config
 from learner.checkpoint import (
     CheckpointWriter,
     latest_checkpoint,
@@ -59,7 +59,9 @@ def test_restore_continues_exactly(tmp_path):
     assert {p.suffix for p in path.rglob("*") if p.is_file()} == {".safetensors", ".json", ".npy"}
 
     loaded = load_checkpoint(path)
-    fresh = DQNAgent(DQNConfig(**loaded.state["dqn_config"]), loaded.state["net_config"])
+    fresh = DQNAgent(
+        DQNConfig(**loaded.state["dqn_config"]), NetConfig.from_json(loaded.state["net_config"])
+    )
     restore_agent(fresh, loaded)
     assert loaded.state["counters"]["step"] == 1234 and fresh.updates == agent.updates
     # same next batch, same next update, same RNG draws afterwards

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from common import wire
-from common.qnet import generic_net_config
+from common.net_config import generic_net_config
 from learner.checkpoint import load_checkpoint, take_snapshot, write_checkpoint
 from learner.dqn import DQNAgent, DQNConfig, large_margin_loss, td_loss
 from learner.replay import Batch, ReplayBuffer

@@ -19,7 +19,8 @@ from common import keys, wire
 from common.depth_client import DepthUnavailable
 from common.depth_codec import quantize
 from common.metrics import collect_metrics
-from common.qnet import build_qnet, uav_net_config
+from common.net_config import uav_net_config
+from common.qnet import build_qnet
 from common.weights import net_to_bytes
 from depthsvc.batcher import BatcherConfig
 from depthsvc.service import DepthService, ServiceConfig
@@ -86,7 +87,7 @@ def test_actor_flies_on_service_depth_end_to_end() -> None:
     steps = 12
     weights = wire.encode(
         wire.Weights(
-            version=3, algo="dqn", net=uav_net_config(), step=10**6,
+            version=3, algo="dqn", net=uav_net_config().to_json(), step=10**6,
             data=net_to_bytes(build_qnet(uav_net_config())),
         )
     )  # fmt: skip

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from common.exploration import linear_epsilon
-from common.qnet import generic_net_config
+from common.net_config import generic_net_config
 from learner.dqn import VARIANTS, DQNAgent, DQNConfig, td_loss, td_target, updates_due
 from learner.replay import Batch
 

@@ -5,7 +5,8 @@ import pytest
 import torch
 
 from actors.policies import PolicyError, load_qnet_policy
-from common.qnet import build_qnet, uav_net_config
+from common.net_config import uav_net_config
+from common.qnet import build_qnet
 from common.weights import net_to_bytes
 
 torch.set_num_threads(1)
@@ -24,7 +25,7 @@ def test_qnet_policy_from_metadata_matches_the_network(tmp_path):
     config = uav_net_config(dueling=True)
     net = build_qnet(config)
     path = tmp_path / "w.safetensors"
-    path.write_bytes(net_to_bytes(net, {"net": json.dumps(config), "algo": "dueling"}))
+    path.write_bytes(net_to_bytes(net, {"net": json.dumps(config.to_json()), "algo": "dueling"}))
     policy = load_qnet_policy(path)
     assert policy.name == "dueling"
     obs = [_obs(0), _obs(1)]
@@ -40,7 +41,7 @@ def test_qnet_policy_from_sidecar_json(tmp_path):
     config = uav_net_config()
     path = tmp_path / "step100.safetensors"
     path.write_bytes(net_to_bytes(build_qnet(config)))
-    (tmp_path / "step100.json").write_text(json.dumps({"net": config}))
+    (tmp_path / "step100.json").write_text(json.dumps({"net": config.to_json()}))
     assert load_qnet_policy(path, name="dqn").act(_obs()) in range(5)
 
 
@@ -83,10 +84,10 @@ def test_a_learner_checkpoint_folder_is_a_target(tmp_path):
 
 
 def test_a_network_for_another_env_is_refused(tmp_path):
-    from common.qnet import generic_net_config
+    from common.net_config import generic_net_config
 
     config = generic_net_config((4,), "float32", n_actions=2, stack=1)  # CartPole-like
     path = tmp_path / "cartpole.safetensors"
-    path.write_bytes(net_to_bytes(build_qnet(config), {"net": json.dumps(config)}))
+    path.write_bytes(net_to_bytes(build_qnet(config), {"net": json.dumps(config.to_json())}))
     with pytest.raises(PolicyError, match="not built for oda/UavNav-v0"):
         load_qnet_policy(path)

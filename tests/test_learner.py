@@ -20,6 +20,7 @@ from waiting import wait_for
 from common import keys, wire
 from common import zenoh_setup as zs
 from common.metrics import collect_metrics
+from common.net_config import NetConfig
 from common.qnet import build_qnet
 from common.weights import load_net_bytes, read_metadata
 from learner.dqn import DQNConfig
@@ -153,7 +154,7 @@ def test_ingest_ack_train_reject_and_weights(tmp_path):
         replies = [r.ok for r in s.get(keys.weights(RUN), timeout=5.0) if r.ok is not None]
         msg = wire.decode(replies[0].payload.to_bytes(), wire.Weights)
         assert msg.version >= 1 and msg.algo == "double" and msg.net["trunk"] == "mlp"
-        load_net_bytes(build_qnet(msg.net), msg.data)
+        load_net_bytes(build_qnet(NetConfig.from_json(msg.net)), msg.data)
         ack_sub.undeclare()
         pub.undeclare()
 
@@ -175,7 +176,7 @@ def test_best_training_window_keeps_its_weights(tmp_path):
         meta = read_metadata(best.read_bytes())
         assert meta["window_success"] == "1.0000" and meta["window_episodes"] == "100"
         assert meta["algo"] == "double" and int(meta["episodes"]) == 150
-        net = build_qnet(json.loads(meta["net"]))
+        net = build_qnet(NetConfig.from_json(json.loads(meta["net"])))
         load_net_bytes(net, best.read_bytes())  # the online net's weights, loadable
         assert learner.best.saved >= 2  # the window improved as failures left it
 

@@ -2,18 +2,19 @@
 and weights as safetensors bytes."""
 
 import json
+from dataclasses import replace
 
 import pytest
 import torch
 
-from common.qnet import (
+from common.net_config import (
     SMALL_CONV,
-    build_qnet,
-    dueling_combine,
+    NetConfig,
     generic_net_config,
     small_input,
     uav_net_config,
 )
+from common.qnet import build_qnet, dueling_combine
 from common.weights import (
     bytes_to_state_dict,
     load_net_bytes,
@@ -76,8 +77,8 @@ def test_uint8_input_is_scaled():
 
 def test_mlp_trunk_for_cartpole_like_vectors():
     cfg = generic_net_config((4,), "float32", n_actions=2, stack=1)
-    assert cfg["trunk"] == "mlp"
-    net = build_qnet(json.loads(json.dumps(cfg)))  # the config survives JSON
+    assert cfg.trunk == "mlp"
+    net = build_qnet(NetConfig.from_json(json.loads(json.dumps(cfg.to_json()))))  # survives JSON
     q = net(torch.randn(7, 1, 4), torch.zeros(7, 0))
     assert q.shape == (7, 2)
 
@@ -137,8 +138,8 @@ def test_frame_conv_equals_conv2d_values_and_weight_grads():
 
 def test_small_input_net_resizes_inside_and_rebuilds_from_its_config():
     cfg = small_input(uav_net_config())
-    assert cfg["downsample"] == 2 and cfg["conv"] == SMALL_CONV
-    assert cfg["frame_shape"] == [120, 160]  # the wire and the replay keep full frames
+    assert cfg.downsample == 2 and cfg.to_json()["conv"] == SMALL_CONV
+    assert cfg.frame_shape == (120, 160)  # the wire and the replay keep full frames
     assert small_input(cfg) == cfg  # idempotent (a resumed run applies it again)
     net = build_qnet(cfg)
     # 60×80 → 15×20 → 7×9 → 3×4 → 2×2 (·64 = 256 features, as the thesis trunk)
@@ -149,7 +150,7 @@ def test_small_input_net_resizes_inside_and_rebuilds_from_its_config():
     # the 60×80 frame fed to the same convs with no downsampling
     blocks = torch.randint(0, 256, (2, 4, 60, 80), dtype=torch.uint8)
     big = blocks.repeat_interleave(2, dim=2).repeat_interleave(2, dim=3)
-    ref = build_qnet({**cfg, "frame_shape": [60, 80], "downsample": 1})
+    ref = build_qnet(replace(cfg, frame_shape=(60, 80), downsample=1))
     ref.load_state_dict(net.state_dict())
     with torch.no_grad():
         assert torch.allclose(net(big, vecs), ref(blocks, vecs), atol=1e-5)
