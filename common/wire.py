@@ -81,7 +81,7 @@ class ExpChunk:
     rewards: np.ndarray  # [N] float32
     terminated: np.ndarray  # [N] bool
     truncated: np.ndarray  # [N] bool
-    incarnation: int = 0  # uint64, drawn per actor start; 0 from senders that predate it
+    incarnation: int = 0  # uint64, drawn per actor start (required on the wire)
     demo: bool = False  # a demonstration (a teacher flew it); absent on the wire: False
 
     def __len__(self) -> int:
@@ -120,7 +120,7 @@ class ExpChunk:
             terminated=unpack_array(field_of(d, "terminated"), "terminated", ("bool",), shape=(n,)),
             truncated=unpack_array(field_of(d, "truncated"), "truncated", ("bool",), shape=(n,)),
             # optional (v1 senders before it: 0); msgpack ints end at uint64
-            incarnation=int_field(d, "incarnation") if "incarnation" in d else 0,
+            incarnation=int_field(d, "incarnation"),
             demo=bool_field(d, "demo") if "demo" in d else False,  # optional: absent = False
         )
 
@@ -205,9 +205,10 @@ class Ack:
     actor's current stream (received, not yet trained on: issue 18 — an ack that waited for
     training made a slow learner look like a lossy network).
 
-    `credit` (optional on the wire; None from learners that predate it) is how many chunks
-    beyond `seq` the actor may have in flight: the learner's staging room for it. 0 tells
-    the actor to hold its chunks (and, its backlog at a bound, to pace its env loop).
+    `credit` is how many chunks beyond `seq` the actor may have in flight: the learner's staging room for it. 0 tells
+    the actor to hold its chunks (and, its backlog at a bound, to pace its env loop); None
+    (absent on the wire) means no limit but the actor's own window: the fixed delivery
+    that bench/bench_up.py keeps for comparison.
     """
 
     KIND: ClassVar[str] = "ack"

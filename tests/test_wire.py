@@ -41,14 +41,13 @@ def test_exp_chunk_round_trip_keeps_every_array_bit_exact():
         assert a.dtype == b.dtype and a.shape == b.shape and np.array_equal(a, b), name
 
 
-def test_exp_chunk_incarnation_round_trips_and_is_optional_for_v1_senders():
+def test_exp_chunk_incarnation_round_trips_and_is_required():
     big = 2**64 - 1  # the largest an actor draws (secrets.randbits(64))
     c = wire.ExpChunk(**{**make_chunk().__dict__, "incarnation": big})
     d = msgpack.unpackb(wire.encode(c))
     assert d["incarnation"] == big and wire.decode(wire.encode(c), wire.ExpChunk).incarnation == big
-    del d["incarnation"]  # a v1 chunk from before the field
-    old = wire.decode(msgpack.packb(d), wire.ExpChunk)
-    assert (old.incarnation, old.seq, len(old)) == (0, 7, 3)
+    del d["incarnation"]
+    assert reason(msgpack.packb(d), wire.ExpChunk) == "missing_field"
     assert reason(msgpack.packb({**d, "incarnation": -1}), wire.ExpChunk) == "bad_value"
     assert reason(msgpack.packb({**d, "incarnation": "x"}), wire.ExpChunk) == "bad_field"
     assert reason(msgpack.packb({**d, "incarnation": True}), wire.ExpChunk) == "bad_field"
