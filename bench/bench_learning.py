@@ -51,7 +51,10 @@ CONFIGS: dict[str, list[str]] = {
     "thesis": [],
     "recipe": [
         *(f"--learner-arg={a}" for a in RECIPE_LEARNER),
-        *("--teachers", "1"),  # a guide + shield teacher actor: every chunk a demonstration
+        # a teacher actor, every chunk a demonstration: the planner on the simulator's map
+        # (training only). The guide over the untrained Q-network timed out 92 % of its
+        # training flights in a first try, so its demonstrations taught little.
+        *("--teachers", "1", "--teacher", "planner"),
         "--train-shield",  # the students fly inside the depth shield, annealed off
     ],
 }
