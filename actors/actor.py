@@ -28,6 +28,7 @@ from actors.frame_stack import FrameStack
 from actors.teacher import TrainingShieldConfig, penalised
 from actors.weights_client import WeightsClient
 from common import keys, wire
+from common import metric_names as M
 from common.metrics import serve_metrics
 
 SUCCESS_EVENT = "goal"
@@ -289,15 +290,15 @@ class Actor:
     def snapshot(self) -> dict:
         recent = list(self.recent)
         snap = {
-            "env_steps": self.env_steps,
-            "env_steps_per_s": round(self._rate[2], 2),
-            "episodes": self.episodes,
-            "success_rate": (sum(s for _, s in recent) / len(recent)) if recent else None,
-            "mean_return": (sum(r for r, _ in recent) / len(recent)) if recent else None,
-            "epsilon": round(self.epsilon, 4),
-            "env": self.cfg.env_id,
-            "depth": self.source.name,
-            "paced_s": round(self.paced_s, 3),
+            M.ENV_STEPS: self.env_steps,
+            M.ENV_STEPS_PER_S: round(self._rate[2], 2),
+            M.EPISODES: self.episodes,
+            M.SUCCESS_RATE: (sum(s for _, s in recent) / len(recent)) if recent else None,
+            M.EPISODIC_RETURN: (sum(r for r, _ in recent) / len(recent)) if recent else None,
+            M.EPSILON: round(self.epsilon, 4),
+            M.ENV: self.cfg.env_id,
+            M.DEPTH_SOURCE: self.source.name,
+            M.PACED_S: round(self.paced_s, 3),
             **self._layers_snapshot(),
             **self.sender.snapshot(),
             **self.source.snapshot(),
@@ -309,7 +310,7 @@ class Actor:
     def _layers_snapshot(self) -> dict:
         if self.teacher is not None:
             base = getattr(getattr(self.teacher, "policy", None), "policy", None)  # the guide's
-            return {"teacher": self.teacher.name} | ({"teacher_base": base.name} if base else {})
+            return {M.TEACHER: self.teacher.name} | ({M.TEACHER_BASE: base.name} if base else {})
         if self.train_shield is not None:
             return self.train_shield.snapshot()
         return {}

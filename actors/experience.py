@@ -25,6 +25,7 @@ import numpy as np
 import zenoh
 
 from common import keys, wire
+from common import metric_names as M
 
 
 class ChunkBuilder:
@@ -291,21 +292,21 @@ class CreditSender:
     def snapshot(self) -> dict:
         s = self.stats
         return {
-            "chunks_submitted": s.submitted,
-            "chunks_sent": s.sent,
-            "chunks_resent": s.resent,
-            "chunks_acked": s.acked,
-            "chunks_dropped": s.dropped,
-            "transitions_dropped": s.records_dropped,
-            "chunks_abandoned": s.abandoned,
-            "resend_timeouts": s.timeouts,
-            "backlog": len(self._backlog),
-            "in_flight": len(self._in_flight),
-            "credit": self.credit,
-            "rto_s": round(self.rto.rto, 4) if self.delivery == ADAPTIVE else self.ack_timeout_s,
-            "srtt_s": None if self.rto.srtt is None else round(self.rto.srtt, 4),
-            "delivery": self.delivery,
-            "acks_rejected": dict(s.acks_rejected),
+            M.CHUNKS_SUBMITTED: s.submitted,
+            M.CHUNKS_SENT: s.sent,
+            M.CHUNKS_RESENT: s.resent,
+            M.CHUNKS_ACKED: s.acked,
+            M.CHUNKS_DROPPED: s.dropped,
+            M.TRANSITIONS_DROPPED: s.records_dropped,
+            M.CHUNKS_ABANDONED: s.abandoned,
+            M.RESEND_TIMEOUTS: s.timeouts,
+            M.BACKLOG: len(self._backlog),
+            M.IN_FLIGHT: len(self._in_flight),
+            M.CREDIT: self.credit,
+            M.RTO_S: round(self.rto.rto, 4) if self.delivery == ADAPTIVE else self.ack_timeout_s,
+            M.SRTT_S: None if self.rto.srtt is None else round(self.rto.srtt, 4),
+            M.DELIVERY_MODE: self.delivery,
+            **M.by(M.ACKS_REJECTED, s.acks_rejected),
         }
 
     def close(self) -> None:

@@ -23,6 +23,7 @@ from dataclasses import replace
 
 from actors.actor import ActorConfig
 from actors.argv import ActorProcess, actor_command
+from common import metric_names as M
 
 GRACE_S = 10.0  # SIGTERM → SIGKILL; a stopped actor drains its backlog for ≤ 2 s first
 POLL_S = 0.1
@@ -62,8 +63,8 @@ def run_actor(cfg: ActorConfig, process: ActorProcess) -> int:
         _say(f"error: actor {actor.name}: {exc}")
         return 1
     _say(
-        f"actor {actor.name}: {final.get('env_steps')} steps, {final.get('episodes')} episodes, "
-        f"chunks acked {final.get('chunks_acked')}/{final.get('chunks_submitted')}"
+        f"actor {actor.name}: {final.get(M.ENV_STEPS)} steps, {final.get(M.EPISODES)} episodes, "
+        f"chunks acked {final.get(M.CHUNKS_ACKED)}/{final.get(M.CHUNKS_SUBMITTED)}"
     )
     return 0
 

@@ -22,6 +22,7 @@ import numpy as np
 import zenoh
 
 from actors.depth_source import SourceStopped
+from common import metric_names as M
 from common.depth_client import DepthClient, DepthClientConfig, DepthUnavailable
 from common.depth_codec import quantize
 
@@ -87,12 +88,12 @@ class ServiceDepth:
     def snapshot(self) -> dict:
         rtt = np.fromiter(self.round_trip_ms, dtype=np.float64)
         return {
-            "depth_requests": self.requests,
-            "depth_failed_rounds": self.failed_rounds,
-            "depth_outages": self.outages,
-            "depth_model_version": self.model_version,
-            "depth_rtt_ms_p50": float(np.percentile(rtt, 50)) if rtt.size else None,
-            "depth_rtt_ms_p99": float(np.percentile(rtt, 99)) if rtt.size else None,
+            M.DEPTH_REQUESTS: self.requests,
+            M.DEPTH_FAILED_ROUNDS: self.failed_rounds,
+            M.DEPTH_OUTAGES: self.outages,
+            M.DEPTH_MODEL_VERSION: self.model_version,
+            M.DEPTH_RTT_MS_P50: float(np.percentile(rtt, 50)) if rtt.size else None,
+            M.DEPTH_RTT_MS_P99: float(np.percentile(rtt, 99)) if rtt.size else None,
         }
 
     def close(self) -> None:

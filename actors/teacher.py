@@ -39,6 +39,7 @@ from actors.eval.flights import EVAL_SEED_BASE  # validation seeds start here
 from actors.policies import Obs, Policy
 from actors.sim.baselines import ApfPolicy
 from actors.sim.planner import LayoutPlanner, PlannerConfig, env_obstacles
+from common import metric_names as M
 
 TEACHERS = ("none", "guide", "planner")
 TEACHER_BASES = ("qnet", "apf")
@@ -233,10 +234,10 @@ class TrainingShield:
 
     def snapshot(self) -> dict:
         return {
-            "shield_vetoes": self.vetoes,
-            "shield_episode_vetoes": self.episode_vetoes,
-            "shield_p": round(self.probability, 4),
-            "shield_episodes": self.episodes_shielded,
+            M.SHIELD_VETOES: self.vetoes,
+            M.SHIELD_EPISODE_VETOES: self.episode_vetoes,
+            M.SHIELD_P: round(self.probability, 4),
+            M.SHIELD_EPISODES: self.episodes_shielded,
         }
 
 

@@ -16,6 +16,7 @@ import numpy as np
 import zenoh
 
 from common import keys, wire
+from common import metric_names as M
 from common.net_config import NetConfig
 
 
@@ -110,10 +111,10 @@ class WeightsClient:
 
     def snapshot(self) -> dict:
         return {
-            "policy_version": self.version,
-            "learner_step": self.step,
-            "weights_adopted": self.adopted,
-            "weights_rejected": dict(self.rejected),
+            M.POLICY_VERSION: self.version,
+            M.LEARNER_STEP: self.step,
+            M.WEIGHTS_ADOPTED: self.adopted,
+            **M.by(M.WEIGHTS_REJECTED, self.rejected),
         }
 
     def close(self) -> None:

@@ -36,6 +36,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from actors.frame_stack import FrameStack  # noqa: E402
+from common import metric_names as M  # noqa: E402
 from common.depth_client import DepthClient, DepthClientConfig  # noqa: E402
 from common.depth_codec import quantize  # noqa: E402
 from common.net_config import uav_net_config  # noqa: E402
@@ -233,8 +234,8 @@ def one_round(raw_worker: RawWorker, peers: list, service: psutil.Process,
             lambda c=clients: closed_loop(peers, frames, c, seconds, service),
         )  # fmt: skip
         after = service_metrics(peers[0])
-        batches = after["batches"] - before.get("batches", 0)
-        served = after["replies"] - before.get("replies", 0)
+        batches = after[M.SVC_BATCHES] - before.get(M.SVC_BATCHES, 0)
+        served = after[M.SVC_REPLIES] - before.get(M.SVC_REPLIES, 0)
         lv["batch_size_mean"] = served / max(batches, 1)
         levels.append(lv)
     decision = decision_frequency(peers[0], frames, seconds, service)

@@ -25,6 +25,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from common import metric_names as M  # noqa: E402
 
 RUN = "bench-ingest"
 CHUNK = 8
@@ -159,10 +160,10 @@ def run_learner_side(port: int, publishers: int, chunks: int) -> dict:
                 "duplicates": st.duplicates,
                 "lost_chunks": sum(rep.lost_by_actor.values()),
                 "rejected": dict(st.rejected) | dict(learner.inbox.dropped),
-                "publisher_chunks_acked": sum(o["chunks_acked"] for o in outs),
-                "publisher_chunks_dropped": sum(o["chunks_dropped"] for o in outs),
-                "publisher_chunks_abandoned": sum(o["chunks_abandoned"] for o in outs),
-                "publisher_resent": sum(o["chunks_resent"] for o in outs),
+                "publisher_chunks_acked": sum(o[M.CHUNKS_ACKED] for o in outs),
+                "publisher_chunks_dropped": sum(o[M.CHUNKS_DROPPED] for o in outs),
+                "publisher_chunks_abandoned": sum(o[M.CHUNKS_ABANDONED] for o in outs),
+                "publisher_resent": sum(o[M.CHUNKS_RESENT] for o in outs),
             }
 
 

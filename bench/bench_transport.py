@@ -21,6 +21,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from common import metric_names as M  # noqa: E402
 
 RUN = "bench-transport"
 
@@ -43,7 +44,7 @@ class NullSender:
     pending = 0
 
     def snapshot(self) -> dict:
-        return {"chunks_submitted": self.submitted, "chunks_acked": self.submitted}
+        return {M.CHUNKS_SUBMITTED: self.submitted, M.CHUNKS_ACKED: self.submitted}
 
     def close(self) -> None:
         pass
@@ -165,8 +166,8 @@ def bench(blocks: int, steps: int) -> dict:
                         rates["in_loop_cpu_fraction"] = round(
                             res["in_loop_cpu_s"] / res["cpu_s"], 5
                         )
-                        rates["chunks_acked"] = res["chunks_acked"]
-                        rates["chunks_submitted"] = res["chunks_submitted"]
+                        rates["chunks_acked"] = res[M.CHUNKS_ACKED]
+                        rates["chunks_submitted"] = res[M.CHUNKS_SUBMITTED]
                 rows.append(rates)
                 print(f"block {b}: {rates}")
             q.undeclare()

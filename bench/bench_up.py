@@ -36,6 +36,7 @@ import psutil
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
+from common import metric_names as M  # noqa: E402
 
 MODES = ("adaptive", "fixed")
 
@@ -184,34 +185,34 @@ def account(result: dict, cost: dict, chunk_steps: int = 8) -> dict:
     def total(key: str) -> float:
         return sum(float(a.get(key) or 0) for a in actors)
 
-    eps = [float(a.get("epsilon") or 0) for a in actors]
+    eps = [float(a.get(M.EPSILON) or 0) for a in actors]
     greedy = 1 - (sum(eps) / len(eps) if eps else 0)
-    steps, sent = total("env_steps"), total("chunks_sent")
+    steps, sent = total(M.ENV_STEPS), total(M.CHUNKS_SENT)
     work = {
         "env_steps": steps,
-        "chunks_submitted": total("chunks_submitted"),
+        "chunks_submitted": total(M.CHUNKS_SUBMITTED),
         "chunks_sent": sent,
-        "chunks_resent": total("chunks_resent"),
-        "chunks_dropped": total("chunks_dropped"),
-        "chunks_abandoned": total("chunks_abandoned"),
-        "transitions_dropped": total("transitions_dropped"),
-        "paced_s": total("paced_s"),
-        "learner_chunks": learner.get("chunks"),
-        "duplicates": learner.get("duplicates"),
-        "lost_chunks": learner.get("lost_chunks"),
-        "inserts": learner.get("inserts"),
-        "updates": learner.get("updates"),
-        "samples_per_insert": learner.get("samples_per_insert"),
-        "rto_s": [a.get("rto_s") for a in actors],
-        "srtt_s": [a.get("srtt_s") for a in actors],
+        "chunks_resent": total(M.CHUNKS_RESENT),
+        "chunks_dropped": total(M.CHUNKS_DROPPED),
+        "chunks_abandoned": total(M.CHUNKS_ABANDONED),
+        "transitions_dropped": total(M.TRANSITIONS_DROPPED),
+        "paced_s": total(M.PACED_S),
+        "learner_chunks": learner.get(M.CHUNKS_RECEIVED),
+        "duplicates": learner.get(M.DUPLICATES),
+        "lost_chunks": learner.get(M.LOST_CHUNKS),
+        "inserts": learner.get(M.INSERTS),
+        "updates": learner.get(M.UPDATES),
+        "samples_per_insert": learner.get(M.SAMPLES_PER_INSERT),
+        "rto_s": [a.get(M.RTO_S) for a in actors],
+        "srtt_s": [a.get(M.SRTT_S) for a in actors],
     }
     # useful: each step once (a greedy forward where ε did not explore), each *new* chunk
     # encoded once and decoded + stored once, each update; resends and duplicates are not
-    new_chunks = float(learner.get("chunks") or 0) - float(learner.get("duplicates") or 0)
+    new_chunks = float(learner.get(M.CHUNKS_RECEIVED) or 0) - float(learner.get(M.DUPLICATES) or 0)
     useful = {
         "actor": steps * (cost["env_step_s"] + greedy * cost["forward_s"]),
         "learner": new_chunks * cost["chunk_s"]
-        + float(learner.get("updates") or 0) * cost["update_s"],
+        + float(learner.get(M.UPDATES) or 0) * cost["update_s"],
     }
     cpu: dict[str, float] = {}
     for rec in result["cpu"].values():

@@ -42,6 +42,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from common import keys, wire  # noqa: E402
+from common import metric_names as M  # noqa: E402
 from common.metrics import collect_metrics  # noqa: E402
 from common.zenoh_setup import ZenohOptions, build_config  # noqa: E402
 
@@ -189,7 +190,7 @@ WATCH = (
 
 
 def _flat(values: dict, prefix: str = "") -> dict:
-    """{'acks_rejected': {'bad_kind': 3}} → {'acks_rejected/bad_kind': 3}."""
+    """{'a': {'b': 3}} → {'a/b': 3} (nested counters, should any component send them)."""
     out = {}
     for k, v in values.items():
         if isinstance(v, dict):
@@ -235,8 +236,8 @@ def phase(report: dict, name: str, session: zenoh.Session, action) -> None:
     before = metrics_of(session)
     t0 = time.monotonic()
     detail = action() or {}
-    updates0 = learner_value(session, "updates")
-    recovered = wait_for(lambda: learner_value(session, "updates") > updates0 + 5, 120)
+    updates0 = learner_value(session, M.UPDATES)
+    recovered = wait_for(lambda: learner_value(session, M.UPDATES) > updates0 + 5, 120)
     after = metrics_of(session)
     report[name] = {
         **detail,
@@ -283,19 +284,19 @@ class Faults:
         self.cluster.kill(victim)
         time.sleep(2.0)  # a supervisor's restart delay
         self.cluster.actor(victim)
-        back = wait_for(lambda: actor_value(self.session, victim, "chunks_submitted") >= 10, 120)
+        back = wait_for(lambda: actor_value(self.session, victim, M.CHUNKS_SUBMITTED) >= 10, 120)
         return {"victim": victim, "restarted_as": victim,
                 "restarted_actor_sent_10_chunks_after_s": back and round(back + 2.0, 1)}  # fmt: skip
 
     def kill_learner(self) -> dict:
         """SIGKILL the learner once it has a checkpoint; resume it from there."""
         wait_for(lambda: (self.cluster.tmp / "runs" / RUN / "checkpoints").exists(), 60)
-        at_kill = {k: learner_value(self.session, k) for k in ("updates", "inserts")}
+        at_kill = {k: learner_value(self.session, k) for k in (M.UPDATES, M.INSERTS)}
         self.cluster.kill("learner")
         time.sleep(2.0)
         self.cluster.learner(resume=True)
-        back = wait_for(lambda: learner_value(self.session, "updates") >= 0, 120)
-        resumed = {k: learner_value(self.session, k) for k in ("updates", "inserts")}
+        back = wait_for(lambda: learner_value(self.session, M.UPDATES) >= 0, 120)
+        resumed = {k: learner_value(self.session, k) for k in (M.UPDATES, M.INSERTS)}
         return {"at_kill": at_kill, "at_resume": resumed,
                 "learner_back_after_s": None if back is None else round(back + 2.0, 1)}  # fmt: skip
 
@@ -315,7 +316,7 @@ class Faults:
 def run_faults(
     report: dict, cluster: Cluster, session: zenoh.Session, args, actors: list[str]
 ) -> None:
-    warm = wait_for(lambda: learner_value(session, "updates") > 20, 600)
+    warm = wait_for(lambda: learner_value(session, M.UPDATES) > 20, 600)
     report["warm_up_s"] = None if warm is None else round(warm, 1)
     if warm is None:
         raise SystemExit(f"the learner never trained; logs in {cluster.tmp}")

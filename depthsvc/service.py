@@ -24,6 +24,7 @@ import numpy as np
 import zenoh
 
 from common import keys, wire
+from common import metric_names as M
 from common.metrics import serve_metrics
 from depthsvc.batcher import BatcherConfig, DynamicBatcher, Job
 from depthsvc.service_stats import ServiceStats
@@ -101,8 +102,8 @@ class DepthService:
 
     def metrics(self) -> dict[str, float | int | str]:
         snap: dict[str, float | int | str] = {
-            "model_version": self.predictor.version,
-            "max_batch": self.config.batching.max_batch,
+            M.SVC_MODEL_VERSION: self.predictor.version,
+            M.SVC_MAX_BATCH: self.config.batching.max_batch,
             **self.stats.snapshot(self._batcher.depth()),
         }
         return snap

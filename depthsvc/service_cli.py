@@ -13,6 +13,7 @@ from typing import Annotated
 
 import typer
 
+from common import metric_names as M
 from common.options import ConnectOpt, ListenOpt, ModeOpt, RunOpt, ThreadsOpt, ZenohConfigOpt
 from depthsvc.depth_cli import BackendOpt
 
@@ -129,9 +130,9 @@ def serve(
             while not stop.wait(10.0):
                 m = service.metrics()
                 console.print(
-                    f"{m['requests_per_s']:.1f} req/s, mean batch {m['batch_size_mean']:.1f}, "
-                    f"p99 queue {m['queue_ms_p99']:.1f} ms, infer {m['infer_ms_p99']:.1f} ms, "
-                    f"overloaded {m['errors/overloaded']}"
+                    f"{m[M.SVC_REQUESTS_PER_S]:.1f} req/s, mean batch {m[M.SVC_BATCH_SIZE_MEAN]:.1f}, "
+                    f"p99 queue {m[M.SVC_QUEUE_MS_P99]:.1f} ms, infer {m[M.SVC_INFER_MS_P99]:.1f} ms, "
+                    f"overloaded {m[M.SVC_ERRORS + '/overloaded']}"
                 )
         except KeyboardInterrupt:
             pass

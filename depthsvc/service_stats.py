@@ -12,6 +12,8 @@ from collections import Counter, deque
 
 import numpy as np
 
+from common import metric_names as M
+
 ERROR_KINDS = ("overloaded", "bad_request", "internal")
 LATENCY_WINDOW = 2048  # the most recent samples behind each p50/p99
 RATE_WINDOW_S = 10.0  # requests/s is measured over this trailing window
@@ -65,19 +67,19 @@ class ServiceStats:
             self._trim(now)
             span = min(RATE_WINDOW_S, max(now - self._started, 1e-9))
             flat: dict[str, float | int] = {
-                "requests": self.requests,
-                "requests_per_s": len(self._arrivals) / span,
-                "replies": self.replies,
-                "batches": self.batches,
-                "batch_size_mean": self.batched_frames / self.batches if self.batches else 0.0,
-                "queue_depth": queue_depth,
-                "queue_ms_p50": percentile_ms(self._queue_ms, 50),
-                "queue_ms_p99": percentile_ms(self._queue_ms, 99),
-                "infer_ms_p50": percentile_ms(self._infer_ms, 50),
-                "infer_ms_p99": percentile_ms(self._infer_ms, 99),
+                M.SVC_REQUESTS: self.requests,
+                M.SVC_REQUESTS_PER_S: len(self._arrivals) / span,
+                M.SVC_REPLIES: self.replies,
+                M.SVC_BATCHES: self.batches,
+                M.SVC_BATCH_SIZE_MEAN: self.batched_frames / self.batches if self.batches else 0.0,
+                M.SVC_QUEUE_DEPTH: queue_depth,
+                M.SVC_QUEUE_MS_P50: percentile_ms(self._queue_ms, 50),
+                M.SVC_QUEUE_MS_P99: percentile_ms(self._queue_ms, 99),
+                M.SVC_INFER_MS_P50: percentile_ms(self._infer_ms, 50),
+                M.SVC_INFER_MS_P99: percentile_ms(self._infer_ms, 99),
             }
             for kind in ERROR_KINDS:
-                flat[f"errors/{kind}"] = self.errors[kind]
+                flat[f"{M.SVC_ERRORS}/{kind}"] = self.errors[kind]
         return flat
 
     def _trim(self, now: float) -> None:

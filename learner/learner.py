@@ -25,6 +25,7 @@ from typing import Any
 import zenoh
 
 from common import keys, wire
+from common import metric_names as M
 from common.metrics import serve_metrics
 from common.net_config import NetConfig
 from common.weights import net_to_bytes
@@ -284,7 +285,8 @@ class Learner:
         ep = wire.decode(msg.payload, wire.Episode)
         self.stats.episode(ep.return_, ep.success, ep.event)
         self._episode_log.write(
-            json.dumps({**ep.as_json(), "learner_updates": self.agent.updates}) + "\n"
+            json.dumps({**M.episode_log_line(ep.as_json()), "learner_updates": self.agent.updates})
+            + "\n"
         )
         rate = self.best.offer(ep.success)
         if rate is not None:  # the best training window so far: keep these weights
@@ -361,28 +363,30 @@ class Learner:
         for reason, n in self.inbox.dropped.items():  # dropped before decoding, same counter
             rejected[reason] = rejected.get(reason, 0) + n
         self.stats.publish(
-            algo=d.algo,
-            env=self.cfg.env_id,
-            policy_version=self.version,
-            epsilon=self.agent.epsilon(self.stats.inserted),
-            samples_per_insert=self.agent.updates * d.batch_size / learning_inserts,
-            replay_ratio=d.replay_ratio,
-            replay_size=r.size,
-            replay_capacity=r.capacity,
-            replay_fill=r.size / r.capacity,
-            actors_seen=len(r.streams),
-            lost_chunks=sum(r.lost_by_actor.values()),
-            **{f"lost_chunks/{a}": n for a, n in sorted(r.lost_by_actor.items())},
-            rejected=sum(rejected.values()),
-            **{f"rejected/{k}": n for k, n in sorted(rejected.items())},
-            inbox=len(self.inbox),
-            staged=len(self.staging),
-            delivery=self.cfg.delivery,
-            acks_sent=self.acks.sent if hasattr(self, "acks") else 0,
-            weights_queries=self.broadcaster.queries if hasattr(self, "broadcaster") else 0,
-            best_window_success=self.best.best if self.best.best >= 0 else None,
-            best_error=self.best.last_error,
-            checkpoints=w.written,
-            checkpoint_s=w.last_seconds,
-            checkpoint_error=w.last_error,
+            {
+                M.ALGO: d.algo,
+                M.ENV: self.cfg.env_id,
+                M.POLICY_VERSION: self.version,
+                M.EPSILON: self.agent.epsilon(self.stats.inserted),
+                M.SAMPLES_PER_INSERT: self.agent.updates * d.batch_size / learning_inserts,
+                M.REPLAY_RATIO: d.replay_ratio,
+                M.REPLAY_SIZE: r.size,
+                M.REPLAY_CAPACITY: r.capacity,
+                M.REPLAY_FILL: r.size / r.capacity,
+                M.ACTORS_SEEN: len(r.streams),
+                M.LOST_CHUNKS: sum(r.lost_by_actor.values()),
+                **M.by(M.LOST_CHUNKS, r.lost_by_actor),
+                M.REJECTED: sum(rejected.values()),
+                **M.by(M.REJECTED, rejected),
+                M.INBOX: len(self.inbox),
+                M.STAGED: len(self.staging),
+                M.DELIVERY_MODE: self.cfg.delivery,
+                M.ACKS_SENT: self.acks.sent if hasattr(self, "acks") else 0,
+                M.WEIGHTS_QUERIES: self.broadcaster.queries if hasattr(self, "broadcaster") else 0,
+                M.BEST_WINDOW_SUCCESS: self.best.best if self.best.best >= 0 else None,
+                M.BEST_ERROR: self.best.last_error,
+                M.CHECKPOINTS: w.written,
+                M.CHECKPOINT_S: w.last_seconds,
+                M.CHECKPOINT_ERROR: w.last_error,
+            }
         )

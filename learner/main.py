@@ -11,6 +11,7 @@ import threading
 
 from rich.console import Console
 
+from common import metric_names as M
 from learner.learner import Learner, LearnerConfig
 
 STATUS_EVERY_S = 5.0
@@ -22,12 +23,12 @@ def status_line(m: dict) -> str:
         return "–" if v is None else fmt.format(v)
 
     return (
-        f"updates {f('updates', '{}')} ({f('updates_per_s', '{:.1f}')}/s)  "
-        f"inserts {f('inserts', '{}')} ({f('inserts_per_s', '{:.0f}')}/s)  "
-        f"replay {f('replay_fill', '{:.1%}')}  loss {f('loss')}  Q {f('mean_q')}  "
-        f"ε {f('epsilon', '{:.2f}')}  v{f('policy_version', '{}')}  "
-        f"episodes {f('episodes', '{}')} return {f('episode_return', '{:.1f}')} "
-        f"success {f('success_rate', '{:.0%}')}  rejected {f('rejected', '{}')}"
+        f"updates {f(M.UPDATES, '{}')} ({f(M.UPDATES_PER_S, '{:.1f}')}/s)  "
+        f"inserts {f(M.INSERTS, '{}')} ({f(M.INSERTS_PER_S, '{:.0f}')}/s)  "
+        f"replay {f(M.REPLAY_FILL, '{:.1%}')}  loss {f(M.TD_LOSS)}  Q {f(M.Q_VALUES)}  "
+        f"ε {f(M.EPSILON, '{:.2f}')}  v{f(M.POLICY_VERSION, '{}')}  "
+        f"episodes {f(M.EPISODES, '{}')} return {f(M.EPISODIC_RETURN, '{:.1f}')} "
+        f"success {f(M.SUCCESS_RATE, '{:.0%}')}  rejected {f(M.REJECTED, '{}')}"
     )
 
 

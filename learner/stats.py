@@ -11,6 +11,8 @@ import time
 from collections import deque
 from dataclasses import dataclass, field
 
+from common import metric_names as M
+
 
 @dataclass
 class Rate:
@@ -65,32 +67,33 @@ class LearnerStats:
         self.successes.append(1.0 if success else 0.0)
         self.events[event] = self.events.get(event, 0) + 1
 
-    def publish(self, **extra) -> dict:
-        """Freeze a flat metrics dict (learner thread); `frozen` is what queries return."""
+    def publish(self, extra: dict) -> dict:
+        """Freeze a flat metrics dict (learner thread) with `extra` (keyed by
+        common/metric_names.py, as all of it is); `frozen` is what queries return."""
         now = time.monotonic()
 
         def mean(xs: deque) -> float | None:
             return sum(xs) / len(xs) if xs else None
 
         snap = {
-            "updates": self.updates,
-            "updates_per_s": self._update_rate.per_s(self.updates, now),
-            "inserts": self.inserted,
-            "inserts_per_s": self._insert_rate.per_s(self.inserted, now),
-            "loss": mean(self.losses),
-            "mean_q": mean(self.mean_qs),
-            "chunks": self.chunks,
-            "duplicates": self.duplicates,
-            "ingest_s": round(self.ingest_s, 3),
-            "train_s": round(self.train_s, 3),
-            "updates_deferred": self.deferred,
-            "update_s": round(self.update_s_mean, 5),
-            "policy_lag": mean(self.lags),
-            "episodes": self.episodes,
-            "episode_return": mean(self.returns),
-            "success_rate": mean(self.successes),
-            **{f"rejected/{k}": v for k, v in sorted(self.rejected.items())},
-            **{f"events/{k}": v for k, v in sorted(self.events.items())},
+            M.UPDATES: self.updates,
+            M.UPDATES_PER_S: self._update_rate.per_s(self.updates, now),
+            M.INSERTS: self.inserted,
+            M.INSERTS_PER_S: self._insert_rate.per_s(self.inserted, now),
+            M.TD_LOSS: mean(self.losses),
+            M.Q_VALUES: mean(self.mean_qs),
+            M.CHUNKS_RECEIVED: self.chunks,
+            M.DUPLICATES: self.duplicates,
+            M.INGEST_S: round(self.ingest_s, 3),
+            M.TRAIN_S: round(self.train_s, 3),
+            M.UPDATES_DEFERRED: self.deferred,
+            M.UPDATE_MS: round(1000 * self.update_s_mean, 3),
+            M.POLICY_LAG: mean(self.lags),
+            M.EPISODES: self.episodes,
+            M.EPISODIC_RETURN: mean(self.returns),
+            M.SUCCESS_RATE: mean(self.successes),
+            **M.by(M.REJECTED, self.rejected),
+            **M.by(M.EVENTS, self.events),
         }
         snap.update(extra)
         self.frozen = snap

@@ -94,18 +94,28 @@ def test_credit_window_bounds_in_flight_and_acks_release(pair):
         assert wait_until(lambda: len(fake.chunks) == 3)
         snap = sender.snapshot()
         # 7 submitted: 3 in flight (the window), seqs 3..6 wait in the backlog (4 ≤ 5).
-        assert (snap["in_flight"], snap["backlog"], snap["chunks_dropped"]) == (3, 4, 0)
+        assert (
+            snap["delivery/in_flight"],
+            snap["delivery/backlog"],
+            snap["delivery/chunks_dropped"],
+        ) == (3, 4, 0)
         for _ in range(3):
             sender.submit(small_chunk(b))
-        assert sender.snapshot()["chunks_dropped"] == 2  # seqs 3 and 4 made room, counted
+        assert sender.snapshot()["delivery/chunks_dropped"] == 2  # seqs 3 and 4 made room, counted
         fake.ack("w", 1)  # cumulative: releases seqs 0 and 1
-        assert wait_until(lambda: (sender.pump(), sender.snapshot()["chunks_acked"])[1] == 2)
-        assert sender.snapshot()["in_flight"] == 3  # two new credits used at once
+        assert wait_until(
+            lambda: (sender.pump(), sender.snapshot()["delivery/chunks_acked"])[1] == 2
+        )
+        assert sender.snapshot()["delivery/in_flight"] == 3  # two new credits used at once
         fake.acking = True
         fake.ack("w", 2)
         assert sender.drain(5.0)
         s = sender.snapshot()
-        assert s["chunks_acked"] + s["chunks_dropped"] == s["chunks_submitted"] == 10
+        assert (
+            s["delivery/chunks_acked"] + s["delivery/chunks_dropped"]
+            == s["delivery/chunks_submitted"]
+            == 10
+        )
         seqs = [c.seq for c in fake.chunks]
         assert seqs == sorted(seqs) and seqs[3:5] == [5, 6]  # 3, 4 dropped
     finally:
@@ -120,11 +130,11 @@ def test_resend_after_ack_timeout_and_no_send_without_learner(pair):
     try:
         sender.submit(small_chunk(b))
         sender.pump()
-        assert sender.snapshot()["chunks_sent"] == 0  # nobody subscribes: kept
+        assert sender.snapshot()["delivery/chunks_sent"] == 0  # nobody subscribes: kept
         fake = FakeLearner(learner, acking=False)
         assert wait_until(lambda: (sender.pump(), len(fake.chunks))[1] == 1)
         assert wait_until(lambda: (sender.pump(), len(fake.chunks))[1] == 2, 3)  # resent
-        assert sender.snapshot()["chunks_resent"] >= 1
+        assert sender.snapshot()["delivery/chunks_resent"] >= 1
         fake.ack("r", 0)
         assert wait_until(lambda: (sender.pump(), sender.pending)[1] == 0, 3)
         fake.close()
@@ -191,18 +201,21 @@ def test_actor_publishes_contiguous_chunks_and_adopts_weights(pair):
         assert not t.is_alive()
     finally:
         queryable.undeclare()
-    assert result["env_steps"] == 600 and result["chunks_acked"] == result["chunks_submitted"]
-    assert result["epsilon"] == pytest.approx(0.1)  # linear schedule at step 20,500
+    assert (
+        result["charts/env_steps"] == 600
+        and result["delivery/chunks_acked"] == result["delivery/chunks_submitted"]
+    )
+    assert result["charts/epsilon"] == pytest.approx(0.1)  # linear schedule at step 20,500
     seqs = [c.seq for c in fake.chunks]
     assert seqs == list(range(len(seqs)))  # every chunk, in order, none lost
     records = sum(len(c) for c in fake.chunks)
     firsts = sum(int(c.first.sum()) for c in fake.chunks)
     assert records == 600 + firsts  # one record per step plus one per reset
-    assert firsts - result["episodes"] in (0, 1)  # a reset per episode (+ the one cut short)
+    assert firsts - result["charts/episodes"] in (0, 1)  # a reset per episode (+ the one cut short)
     assert fake.chunks[0].policy_version == 3  # the start-up query: version 3 from step one
     assert fake.chunks[-1].policy_version == 4
-    assert wait_until(lambda: len(fake.episodes) == result["episodes"])
-    assert [e.episode for e in fake.episodes] == list(range(result["episodes"]))
+    assert wait_until(lambda: len(fake.episodes) == result["charts/episodes"])
+    assert [e.episode for e in fake.episodes] == list(range(result["charts/episodes"]))
     fake.close()
 
 

@@ -161,8 +161,10 @@ def test_credit_caps_the_chunks_in_flight_and_the_env_loop_waits_for_it(pair):
         for _ in range(6):
             sender.submit(_small(b))
             sender.pump()
-        assert wait_until(lambda: len(recv.seqs) == 3) and sender.snapshot()["in_flight"] == 2
-        assert sender.snapshot()["backlog"] == 4 and sender.needs_pacing()
+        assert (
+            wait_until(lambda: len(recv.seqs) == 3) and sender.snapshot()["delivery/in_flight"] == 2
+        )
+        assert sender.snapshot()["delivery/backlog"] == 4 and sender.needs_pacing()
         recv.ack(2, credit=0)  # received, but no room: nothing more may go
         assert _pump_until(sender, lambda: sender.credit == 0 and sender.stats.acked == 3)
         waited = sender.wait_for_room(0.3)
@@ -199,16 +201,20 @@ def test_a_learner_behind_its_ratio_acks_on_receipt_and_reopens_credit(tmp_path)
             lambda smp: acks.append(wire.decode(smp.payload.to_bytes(), wire.Ack)),
         )
         pub = s.declare_publisher(keys.exp("t", "k"))
-        wait_until(lambda: learner_metrics(s).get("updates") == 0)
+        wait_until(lambda: learner_metrics(s).get("charts/updates") == 0)
         for seq in range(6):
             pub.put(wire.encode(chunk("k", seq)))
         assert wait_until(lambda: acks and acks[-1].seq == 5, 10)
         assert min(a.credit for a in acks) < 4  # chunks were staged, not yet inserted
         want = sum(len(chunk("k", q)) - chunk("k", q).first.sum() for q in range(6))
-        assert wait_until(lambda: learner_metrics(s).get("inserts") == want, 60)
+        assert wait_until(lambda: learner_metrics(s).get("replay/inserts") == want, 60)
         assert wait_until(lambda: acks[-1].credit == 4 and acks[-1].seq == 5, 10)
         m = learner_metrics(s)
-        assert m["duplicates"] == 0 and m["lost_chunks"] == 0 and m["staged"] == 0
-        assert m["samples_per_insert"] <= 64 * 1.01
+        assert (
+            m["delivery/duplicates"] == 0
+            and m["replay/lost_chunks"] == 0
+            and m["delivery/staged"] == 0
+        )
+        assert m["replay/samples_per_insert"] <= 64 * 1.01
         sub.undeclare()
         pub.undeclare()

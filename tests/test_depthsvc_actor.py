@@ -48,8 +48,8 @@ def test_svc_source_turns_rgb_into_the_quantised_service_depth() -> None:
         assert frame.dtype == np.uint8 and frame.shape == (120, 160)
         np.testing.assert_array_equal(frame, quantize(np.full((120, 160), expected_depth(v))))
         np.testing.assert_array_equal(goal, GOAL)
-    assert snap["depth_requests"] == 2 and snap["depth_model_version"] == "tiny-mean"
-    assert snap["depth_rtt_ms_p50"] > 0
+    assert snap["depth/requests"] == 2 and snap["depth/model_version"] == "tiny-mean"
+    assert snap["depth/rtt_ms_p50"] > 0
 
 
 def test_svc_source_waits_out_a_service_restart_then_resumes() -> None:
@@ -105,12 +105,12 @@ def test_actor_flies_on_service_depth_end_to_end() -> None:
         actor = Actor(cfg, actor_session)
         assert actor.source.name == "svc"
         snap = actor.run()
-        served = service.metrics()["replies"]
+        served = service.metrics()["depthsvc/replies"]
         learner.undeclare()
-    assert snap["env_steps"] == steps and snap["depth"] == "svc"
+    assert snap["charts/env_steps"] == steps and snap["depth"] == "svc"
     assert snap["policy_version"] == 3  # it acted with the Q-network (ε = 0.1 at this step)
     assert served >= steps + 1  # one frame at each reset and one per step
-    assert snap["depth_requests"] == served
+    assert snap["depth/requests"] == served
 
 
 def _svc_actor(name: str, endpoint: str, outage_s: float) -> subprocess.Popen:
@@ -122,7 +122,7 @@ def _svc_actor(name: str, endpoint: str, outage_s: float) -> subprocess.Popen:
 
 def _failed_rounds(session, name: str) -> int:
     comps = collect_metrics(session, RUN, timeout_s=0.5)
-    return next((c.values["depth_failed_rounds"] for c in comps if c.ident == name), 0)
+    return next((c.values["depth/failed_rounds"] for c in comps if c.ident == name), 0)
 
 
 @pytest.mark.slow

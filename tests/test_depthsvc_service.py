@@ -72,9 +72,9 @@ def test_concurrent_clients_each_get_the_depth_of_their_own_frame() -> None:
     for (i, j), depth in got.items():
         assert depth.shape == (120, 160) and depth.dtype == np.float32
         np.testing.assert_allclose(depth, expected_depth(1 + i + n_clients * j), rtol=1e-4)
-    assert metrics["replies"] == n_clients * n_requests
-    assert metrics["batch_size_mean"] > 1.5  # concurrent requests did share forward passes
-    assert metrics["batches"] < n_clients * n_requests
+    assert metrics["depthsvc/replies"] == n_clients * n_requests
+    assert metrics["depthsvc/batch_size_mean"] > 1.5  # concurrent requests did share forward passes
+    assert metrics["depthsvc/batches"] < n_clients * n_requests
 
 
 def test_malformed_requests_get_bad_request_and_service_keeps_serving() -> None:
@@ -95,8 +95,8 @@ def test_malformed_requests_get_bad_request_and_service_keeps_serving() -> None:
         assert client.depth(filled_frame(9)).depth[0, 0] == pytest.approx(expected_depth(9))
         metrics = service.metrics()
         client.close()
-    assert metrics["errors/bad_request"] == 4
-    assert metrics["replies"] == 2
+    assert metrics["depthsvc/errors/bad_request"] == 4
+    assert metrics["depthsvc/replies"] == 2
 
 
 def test_overload_is_answered_explicitly_and_the_queue_stays_bounded() -> None:
@@ -113,7 +113,7 @@ def test_overload_is_answered_explicitly_and_the_queue_stays_bounded() -> None:
         assert gated.entered.wait(5), "the first request never reached the model"
         pending += [cli_session.get(key, payload=p, timeout=10.0) for p in payloads[1:]]
         overloaded_early = [_decode(pending[i].recv()) for i in (3, 4, 5, 6, 7)]
-        depth_while_held = service.metrics()["queue_depth"]
+        depth_while_held = service.metrics()["depthsvc/queue_depth"]
         gated.gate.set()
         answered = [_decode(h.recv()) for h in pending[:3]]
         metrics = service.metrics()
@@ -124,7 +124,7 @@ def test_overload_is_answered_explicitly_and_the_queue_stays_bounded() -> None:
     assert [float(m.depth[0, 0]) for m in answered] == pytest.approx(
         [expected_depth(v) for v in (1, 2, 3)], rel=1e-4
     )
-    assert metrics["errors/overloaded"] == 5 and metrics["replies"] == 3
+    assert metrics["depthsvc/errors/overloaded"] == 5 and metrics["depthsvc/replies"] == 3
 
 
 def _decode(reply) -> wire.DepthReply | wire.DepthError:
@@ -145,13 +145,13 @@ def test_metrics_queryable_reports_batches_latency_and_errors() -> None:
         client.close()
     [svc] = [c for c in found if c.role == "depthsvc"]
     m = svc.values
-    assert svc.ident == "r0" and m["model_version"] == "tiny-mean"
-    assert m["requests"] == 6 and m["replies"] == 5 and m["batches"] == 5
-    assert m["batch_size_mean"] == 1.0 and m["queue_depth"] == 0
-    assert m["errors/bad_request"] == 1 and m["errors/overloaded"] == 0
-    assert 0 < m["infer_ms_p50"] <= m["infer_ms_p99"]
-    assert 0 <= m["queue_ms_p50"] <= m["queue_ms_p99"]
-    assert m["requests_per_s"] > 0
+    assert svc.ident == "r0" and m["depthsvc/model_version"] == "tiny-mean"
+    assert m["depthsvc/requests"] == 6 and m["depthsvc/replies"] == 5 and m["depthsvc/batches"] == 5
+    assert m["depthsvc/batch_size_mean"] == 1.0 and m["depthsvc/queue_depth"] == 0
+    assert m["depthsvc/errors/bad_request"] == 1 and m["depthsvc/errors/overloaded"] == 0
+    assert 0 < m["depthsvc/infer_ms_p50"] <= m["depthsvc/infer_ms_p99"]
+    assert 0 <= m["depthsvc/queue_ms_p50"] <= m["depthsvc/queue_ms_p99"]
+    assert m["depthsvc/requests_per_s"] > 0
     json.dumps(m)  # the reply was JSON; it still is
 
 
@@ -199,7 +199,7 @@ def test_a_model_failure_is_an_internal_error_reply_and_serving_goes_on() -> Non
     assert "poisoned frame" in failed.detail
     assert isinstance(ok, wire.DepthReply)
     assert float(ok.depth[5, 5]) == pytest.approx(expected_depth(14), rel=1e-4)
-    assert metrics["errors/internal"] == 1 and metrics["replies"] == 1
+    assert metrics["depthsvc/errors/internal"] == 1 and metrics["depthsvc/replies"] == 1
 
 
 def test_stopping_answers_the_running_batch_and_everything_still_queued() -> None:
@@ -213,7 +213,7 @@ def test_stopping_answers_the_running_batch_and_everything_still_queued() -> Non
         pending = [cli_session.get(key, payload=payloads[0], timeout=10.0)]
         assert gated.entered.wait(5)
         pending += [cli_session.get(key, payload=p, timeout=10.0) for p in payloads[1:]]
-        assert wait_until(lambda: service.metrics()["queue_depth"] >= 2, 5)
+        assert wait_until(lambda: service.metrics()["depthsvc/queue_depth"] >= 2, 5)
         stopping = threading.Thread(target=service.__exit__, args=(None, None, None))
         stopping.start()  # the batch in the model is still held
         assert wait_until(lambda: service.stopping, 5, 0.005)

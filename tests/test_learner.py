@@ -93,7 +93,7 @@ def test_ingest_ack_train_reject_and_weights(tmp_path):
         pub = s.declare_publisher(
             keys.exp(RUN, "syn"), congestion_control=zenoh.CongestionControl.BLOCK
         )
-        wait_for(lambda: learner_metrics(s).get("updates") == 0, what="learner metrics")
+        wait_for(lambda: learner_metrics(s).get("charts/updates") == 0, what="learner metrics")
         good = wire.encode(chunk("syn", 0))
         bad = {
             "not_msgpack": b"\xc1garbage",
@@ -117,12 +117,20 @@ def test_ingest_ack_train_reject_and_weights(tmp_path):
         def settled():
             # received chunks wait (acked) in staging until the replay ratio lets them in
             m = learner_metrics(s)
-            done = m.get("chunks", 0) >= 20 and m.get("updates", 0) > 5 and m.get("episodes") == 1
-            done = done and m.get("inserts") == want and m.get("staged") == 0
+            done = (
+                m.get("delivery/chunks_received", 0) >= 20
+                and m.get("charts/updates", 0) > 5
+                and m.get("charts/episodes") == 1
+            )
+            done = done and m.get("replay/inserts") == want and m.get("delivery/staged") == 0
             return m if done and m.get("rejected") == 5 else None
 
         m = wait_for(settled, what="ingest + training + rejections counted")
-        assert m["lost_chunks"] == 0 and m["episodes"] == 1 and m["success_rate"] == 1.0
+        assert (
+            m["replay/lost_chunks"] == 0
+            and m["charts/episodes"] == 1
+            and m["charts/success_rate"] == 1.0
+        )
         rejected = {k.split("/", 1)[1]: v for k, v in m.items() if k.startswith("rejected/")}
         assert (
             rejected["not_msgpack"] >= 2
@@ -133,22 +141,28 @@ def test_ingest_ack_train_reject_and_weights(tmp_path):
         wait_for(lambda: acks and acks[-1] == 19, what="ack of the last seq")
         # a lost chunk (seq 20 never sent) is counted, training goes on
         pub.put(wire.encode(chunk("syn", 21)))
-        wait_for(lambda: learner_metrics(s).get("lost_chunks") == 1, what="lost chunk counted")
+        wait_for(
+            lambda: learner_metrics(s).get("replay/lost_chunks") == 1, what="lost chunk counted"
+        )
         # "syn" restarted under its name: seq from 0, a new incarnation → stored, not duplicates
         before = learner_metrics(s)
         reborn = [dataclasses.replace(chunk("syn", q), incarnation=5) for q in range(3)]
         for c in [*reborn, reborn[1]]:  # the last one a resend within the new incarnation
             pub.put(wire.encode(c))
-        grown = before["inserts"] + sum(len(c) - c.first.sum() for c in reborn)
+        grown = before["replay/inserts"] + sum(len(c) - c.first.sum() for c in reborn)
         m = wait_for(
             lambda: (
-                (m := learner_metrics(s)).get("chunks") == before["chunks"] + 4
-                and m.get("inserts") == grown
+                (m := learner_metrics(s)).get("delivery/chunks_received")
+                == before["delivery/chunks_received"] + 4
+                and m.get("replay/inserts") == grown
                 and m
             ),
             what="the restarted actor's chunks",
         )
-        assert m["duplicates"] == before["duplicates"] + 1 and m["lost_chunks"] == 1
+        assert (
+            m["delivery/duplicates"] == before["delivery/duplicates"] + 1
+            and m["replay/lost_chunks"] == 1
+        )
         wait_for(lambda: acks[-1] == 2, what="ack of the new incarnation's seq")
         # the weights queryable answers the latest version, loadable into a fresh net
         replies = [r.ok for r in s.get(keys.weights(RUN), timeout=5.0) if r.ok is not None]
@@ -162,16 +176,16 @@ def test_ingest_ack_train_reject_and_weights(tmp_path):
 def test_best_training_window_keeps_its_weights(tmp_path):
     port = zs.free_port()
     with running_learner(tmp_path, port) as learner, client(port) as s:
-        wait_for(lambda: learner_metrics(s).get("episodes") == 0, what="learner metrics")
+        wait_for(lambda: learner_metrics(s).get("charts/episodes") == 0, what="learner metrics")
         for i in range(150):  # 50 failures, then 100 successes: the second full window wins
             ok = i >= 50
             ep = wire.Episode("syn", i, 1.0, 10, "goal" if ok else "collision", ok, 0, 1.0, "t", i)
             s.put(keys.episodes(RUN, "syn"), wire.encode(ep))
         m = wait_for(
-            lambda: (m := learner_metrics(s)).get("best_window_success") == 1.0 and m,
+            lambda: (m := learner_metrics(s)).get("best/window_success") == 1.0 and m,
             what="a best window of 100 successes",
         )
-        assert m["episodes"] == 150
+        assert m["charts/episodes"] == 150
         best = tmp_path / RUN / "best.safetensors"
         meta = read_metadata(best.read_bytes())
         assert meta["window_success"] == "1.0000" and meta["window_episodes"] == "100"
@@ -185,17 +199,21 @@ def test_a_best_file_that_cannot_be_written_is_reported_and_training_goes_on(tmp
     (tmp_path / RUN / "best.safetensors").mkdir(parents=True)  # os.replace onto it fails
     port = zs.free_port()
     with running_learner(tmp_path, port), client(port) as s:
-        wait_for(lambda: learner_metrics(s).get("episodes") == 0, what="learner metrics")
+        wait_for(lambda: learner_metrics(s).get("charts/episodes") == 0, what="learner metrics")
         for i in range(101):
             ep = wire.Episode("syn", i, 1.0, 10, "goal", True, 0, 1.0, "t", i)
             s.put(keys.episodes(RUN, "syn"), wire.encode(ep))
         m = wait_for(
-            lambda: (m := learner_metrics(s)).get("episodes") == 101 and m.get("best_error") and m,
+            lambda: (
+                (m := learner_metrics(s)).get("charts/episodes") == 101
+                and m.get("best/error")
+                and m
+            ),
             what="the failed save in the metrics",
         )
-        assert "IsADirectoryError" in m["best_error"] or "Errno" in m["best_error"]
+        assert "IsADirectoryError" in m["best/error"] or "Errno" in m["best/error"]
         s.put(keys.episodes(RUN, "syn"), wire.encode(ep))  # the learner is still taking input
-        wait_for(lambda: learner_metrics(s).get("episodes") == 102, what="a later episode")
+        wait_for(lambda: learner_metrics(s).get("charts/episodes") == 102, what="a later episode")
 
 
 def test_weights_broadcast_reaches_subscriber(tmp_path):
@@ -206,7 +224,7 @@ def test_weights_broadcast_reaches_subscriber(tmp_path):
             keys.weights(RUN),
             lambda smp: versions.append(wire.decode(smp.payload.to_bytes(), wire.Weights).version),
         )
-        wait_for(lambda: learner_metrics(s).get("updates") == 0, what="learner up")
+        wait_for(lambda: learner_metrics(s).get("charts/updates") == 0, what="learner up")
         pub = s.declare_publisher(
             keys.exp(RUN, "w"), congestion_control=zenoh.CongestionControl.BLOCK
         )
@@ -221,7 +239,7 @@ def test_weights_broadcast_reaches_subscriber(tmp_path):
 def test_resume_continues_with_buffer(tmp_path):
     port = zs.free_port()
     with running_learner(tmp_path, port, checkpoint_every_s=0) as learner, client(port) as s:
-        wait_for(lambda: learner_metrics(s).get("updates") == 0, what="learner up")
+        wait_for(lambda: learner_metrics(s).get("charts/updates") == 0, what="learner up")
         pub = s.declare_publisher(
             keys.exp(RUN, "r"), congestion_control=zenoh.CongestionControl.BLOCK
         )
@@ -237,7 +255,7 @@ def test_resume_continues_with_buffer(tmp_path):
             keys.exp(RUN, "r"), congestion_control=zenoh.CongestionControl.BLOCK
         )
         wait_for(
-            lambda: learner_metrics(s).get("replay_size") == before_total, what="resumed metrics"
+            lambda: learner_metrics(s).get("replay/size") == before_total, what="resumed metrics"
         )
         for seq in range(15, 25):  # the actor carries on with its seq
             pub.put(wire.encode(chunk("r", seq)))

@@ -208,7 +208,7 @@ def test_real_learner_depthsvc_and_actors_train_across_hosts(tmp_path):
         t0 = time.monotonic()
         assert wait_until(lambda: min(versions()) >= 1, 75, 0.5), _status(seen)
         first_weights_s = time.monotonic() - t0
-        updates = metric("learner/main", "updates")
+        updates = metric("learner/main", "charts/updates")
         lab.cut("C")
         time.sleep(5.0)  # the fault
         lab.restore("C")
@@ -216,7 +216,7 @@ def test_real_learner_depthsvc_and_actors_train_across_hosts(tmp_path):
         t1 = time.monotonic()
         assert wait_until(lambda: min(versions()) > v_cut, 60, 0.5), _status(seen)
         healed_s = time.monotonic() - t1
-        assert metric("learner/main", "updates") > updates
+        assert metric("learner/main", "charts/updates") > updates
         assert all(p.poll() is None for p in actors.values()), "an actor died"
         # Valid weights forged with actor-0's credentials, sent all along: never adopted.
         assert _status(forger).get("well_formed", 0) > 0, _status(forger)

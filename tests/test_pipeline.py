@@ -89,10 +89,10 @@ def net(tmp_path_factory):
 
 def test_actor_learner_weights_actor_round_trip(net):
     net.start_actor("a1")
-    wait_for(lambda: (net.metrics("learner").get("updates") or 0) > 0, 60, "learner updates")
+    wait_for(lambda: (net.metrics("learner").get("charts/updates") or 0) > 0, 60, "learner updates")
     # The actor acts with weights that the learner trained on its experience.
     version = wait_for(lambda: net.metrics("actor", "a1").get("policy_version"), 30, "adoption")
-    assert version >= 1 and net.metrics("actor", "a1")["weights_adopted"] >= 1
+    assert version >= 1 and net.metrics("actor", "a1")["weights/adopted"] >= 1
     assert_none_lost_silently(net, "a1")
 
 
@@ -103,10 +103,15 @@ def assert_none_lost_silently(net: Net, actor: str) -> None:
 
     def balanced():
         m = net.metrics("actor", actor)
-        settled = m["chunks_acked"] + m["chunks_dropped"] + m["chunks_abandoned"]
+        settled = (
+            m["delivery/chunks_acked"]
+            + m["delivery/chunks_dropped"]
+            + m["delivery/chunks_abandoned"]
+        )
         ok = (
-            m["chunks_acked"] >= 1
-            and settled + m["backlog"] + m["in_flight"] == m["chunks_submitted"]
+            m["delivery/chunks_acked"] >= 1
+            and settled + m["delivery/backlog"] + m["delivery/in_flight"]
+            == m["delivery/chunks_submitted"]
         )
         return m if ok else None
 
@@ -114,9 +119,9 @@ def assert_none_lost_silently(net: Net, actor: str) -> None:
     # between two counters (off by one, once in a CI run); a chunk really lost stays missing
     # from every snapshot, so the books must balance in one within the timeout.
     m = wait_for(balanced, 20, f"{actor}'s chunk counts to balance")
-    assert m["chunks_abandoned"] == 0
-    lost = net.metrics("learner").get(f"lost_chunks/{actor}", 0)
-    assert lost <= net.metrics("actor", actor)["chunks_dropped"]
+    assert m["delivery/chunks_abandoned"] == 0
+    lost = net.metrics("learner").get(f"replay/lost_chunks/{actor}", 0)
+    assert lost <= net.metrics("actor", actor)["delivery/chunks_dropped"]
 
 
 def test_bad_messages_on_every_key_are_rejected_and_counted(net):
@@ -133,11 +138,11 @@ def test_bad_messages_on_every_key_are_rejected_and_counted(net):
         # Weights come through a ring of 1: the learner's own next broadcast may replace a
         # bad one before the actor polls, so put it again until the actor has counted it.
         want = "not_msgpack" if reason == "truncated" else reason
-        before = net.metrics("actor", "a1").get("weights_rejected", {}).get(want, 0)
+        before = net.metrics("actor", "a1").get(f"weights/rejected/{want}", 0)
         wait_for(
             lambda want=want, before=before, payload=payload: (
                 net.session.put(keys.weights(RUN), payload),
-                net.metrics("actor", "a1").get("weights_rejected", {}).get(want, 0) > before,
+                net.metrics("actor", "a1").get(f"weights/rejected/{want}", 0) > before,
             )[1],
             20, f"actor rejects {reason} weights",
         )  # fmt: skip
@@ -147,11 +152,18 @@ def test_bad_messages_on_every_key_are_rejected_and_counted(net):
     )  # fmt: skip
     assert learner["rejected/not_msgpack"] >= 4  # garbage + truncated, on exp and episodes
     a1 = net.metrics("actor", "a1")
-    assert set(a1["weights_rejected"]) == {"not_msgpack", "bad_version"}
-    assert a1["weights_adopted"] >= 1 and a1["policy_version"] >= 1  # good weights still land
-    assert a1["acks_rejected"] == {"not_msgpack": 2, "bad_version": 1}
-    net.grows("learner", None, "updates")  # training goes on
-    net.grows("actor", "a1", "chunks_acked")
+    assert {k for k in a1 if k.startswith("weights/rejected/")} == {
+        "weights/rejected/not_msgpack",
+        "weights/rejected/bad_version",
+    }
+    assert a1["weights/adopted"] >= 1 and a1["policy_version"] >= 1  # good weights still land
+    acks_rejected = {k: v for k, v in a1.items() if k.startswith("delivery/acks_rejected/")}
+    assert acks_rejected == {
+        "delivery/acks_rejected/not_msgpack": 2,
+        "delivery/acks_rejected/bad_version": 1,
+    }
+    net.grows("learner", None, "charts/updates")  # training goes on
+    net.grows("actor", "a1", "delivery/chunks_acked")
 
 
 def _valid_chunk() -> bytes:
@@ -167,14 +179,18 @@ def _valid_chunk() -> bytes:
 
 def test_actor_killed_mid_chunk_leaves_the_learner_running(net):
     net.start_actor("victim", chunk_steps=512)  # a big chunk: a kill lands mid-chunk
-    wait_for(lambda: net.metrics("actor", "victim").get("chunks_acked"), 60, "victim's first ack")
+    wait_for(
+        lambda: net.metrics("actor", "victim").get("delivery/chunks_acked"),
+        60,
+        "victim's first ack",
+    )
     net.actors["victim"].send_signal(signal.SIGKILL)
     net.actors["victim"].wait(10)
     assert net.learner.poll() is None
-    net.grows("learner", None, "updates")
-    net.grows("actor", "a1", "chunks_acked")
+    net.grows("learner", None, "charts/updates")
+    net.grows("actor", "a1", "delivery/chunks_acked")
     # Its unsent records died with it; what it had sent was taken without a gap.
-    assert net.metrics("learner").get("lost_chunks/victim", 0) == 0
+    assert net.metrics("learner").get("replay/lost_chunks/victim", 0) == 0
     assert_none_lost_silently(net, "a1")
 
 
@@ -182,15 +198,17 @@ def test_learner_restarted_with_resume_keeps_its_buffer_and_actors_carry_on(net)
     before = net.metrics("learner")
     net.learner.send_signal(signal.SIGTERM)
     assert net.learner.wait(60) == 0  # a clean stop writes the last checkpoint
-    acked_while_away = net.metrics("actor", "a1")["chunks_acked"]
+    acked_while_away = net.metrics("actor", "a1")["delivery/chunks_acked"]
     net.start_learner(resume=True)
     after = net.metrics("learner")
-    assert after["replay_size"] >= before["replay_size"] > 0
-    assert after["updates"] >= before["updates"]
-    net.grows("learner", None, "inserts")
+    assert after["replay/size"] >= before["replay/size"] > 0
+    assert after["charts/updates"] >= before["charts/updates"]
+    net.grows("learner", None, "replay/inserts")
     # The actor re-dialled the learner by itself and its chunks are acked again.
     wait_for(
-        lambda: net.metrics("actor", "a1")["chunks_acked"] > acked_while_away, 30, "acks again"
+        lambda: net.metrics("actor", "a1")["delivery/chunks_acked"] > acked_while_away,
+        30,
+        "acks again",
     )
     assert net.actors["a1"].poll() is None
 
@@ -222,6 +240,7 @@ def test_tiny_oda_up_end_to_end(tmp_path):
     run_dir = tmp_path / "tiny"
     episodes = [json.loads(line) for line in (run_dir / "episodes.jsonl").read_text().splitlines()]
     assert episodes and {"return", "length", "actor", "policy_version"} <= set(episodes[0])
+    assert {"charts/episodic_return", "charts/episodic_length"} <= set(episodes[0])
     assert (run_dir / "reward_curve.png").stat().st_size > 1000
     assert (run_dir / "checkpoints").is_dir() and any((run_dir / "checkpoints").iterdir())
     assert json.loads((run_dir / "up.json").read_text())["actors"] == 1

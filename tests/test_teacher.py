@@ -64,7 +64,7 @@ def test_episodes_are_shielded_with_the_annealed_probability():
     assert not any(shield.start_episode(1000) for _ in range(50))  # p = 0
     shielded = sum(shield.start_episode(500) for _ in range(2000))  # p = 0.5
     assert shielded / 2000 == pytest.approx(0.5, abs=0.04)
-    assert shield.snapshot()["shield_p"] == 0.5
+    assert shield.snapshot()["shield/p"] == 0.5
 
 
 def test_the_training_shield_vetoes_an_unsafe_proposal_and_counts_it():
@@ -75,7 +75,7 @@ def test_the_training_shield_vetoes_an_unsafe_proposal_and_counts_it():
     shield.start_episode(0)
     action, vetoed = shield.filter(obs_of(wall(1.2)), STRAIGHT)  # a wall 1.2 m ahead
     assert vetoed and action != STRAIGHT
-    assert shield.snapshot()["shield_vetoes"] == 1 == shield.snapshot()["shield_episode_vetoes"]
+    assert shield.snapshot()["shield/vetoes"] == 1 == shield.snapshot()["shield/episode_vetoes"]
     shield.start_episode(10**9)  # annealed off: the proposal flies as it is
     assert shield.filter(obs_of(wall(1.2)), STRAIGHT) == (STRAIGHT, False)
 
@@ -129,7 +129,7 @@ def run_actor(pair, **cfg) -> tuple[dict, Receiver, Actor]:
     t.start()
     t.join(120)
     assert not t.is_alive()
-    assert wait_until(lambda: len(receiver.episodes) >= result["episodes"], 5)
+    assert wait_until(lambda: len(receiver.episodes) >= result["charts/episodes"], 5)
     receiver.close()
     return result, receiver, actor
 
@@ -138,17 +138,17 @@ def run_actor(pair, **cfg) -> tuple[dict, Receiver, Actor]:
 def test_a_planner_teachers_chunks_are_demonstrations_end_to_end(pair):
     result, got, actor = run_actor(pair, teacher="planner", seed=3, max_episodes=2)
     assert actor.name.startswith("t0-")  # a teacher's name: its episodes are told apart
-    assert result["teacher"] == "planner" and result["epsilon"] == 0.0
+    assert result["teacher/name"] == "planner" and result["charts/epsilon"] == 0.0
     assert got.chunks and all(c.demo for c in got.chunks)  # decoded from the wire
-    assert result["chunks_acked"] == result["chunks_submitted"] == len(got.chunks)
+    assert result["delivery/chunks_acked"] == result["delivery/chunks_submitted"] == len(got.chunks)
     assert [e.event for e in got.episodes] == ["goal", "goal"]  # it sees the true layout
-    assert result["success_rate"] == 1.0
+    assert result["charts/success_rate"] == 1.0
 
 
 @pytest.mark.slow
 def test_a_guide_teacher_without_weights_flies_apf_under_the_guide_and_its_chunks_are_demos(pair):
     result, got, _ = run_actor(pair, teacher="guide", seed=4, max_env_steps=24)
-    assert result["teacher"] == "guide" and result["teacher_base"] == "apf"
+    assert result["teacher/name"] == "guide" and result["teacher/base"] == "apf"
     assert got.chunks and all(c.demo for c in got.chunks)
 
 
@@ -158,8 +158,8 @@ def test_a_student_inside_the_training_shield_stores_penalised_vetoes_and_no_dem
         pair, train_shield=True, seed=5, max_episodes=2, shield=TrainingShieldConfig(veto_penalty=7.0)
     )  # fmt: skip
     assert not any(c.demo for c in got.chunks)
-    vetoes = result["shield_vetoes"]
-    assert vetoes > 0 and result["shield_episodes"] == 2  # p = 1 before any weights
+    vetoes = result["shield/vetoes"]
+    assert vetoes > 0 and result["shield/episodes"] == 2  # p = 1 before any weights
     stored = sum(float(c.rewards[~c.first].sum()) for c in got.chunks)
     env_return = sum(e.return_ for e in got.episodes)  # the summaries keep the env's reward
     assert stored == pytest.approx(env_return - 7.0 * vetoes, abs=1e-3)

@@ -11,6 +11,7 @@ import pytest
 from rich.console import Console
 from typer.testing import CliRunner
 
+from common import wire
 from common import zenoh_setup as zs
 from common.app.cli import app
 from common.app.progress import (
@@ -34,21 +35,27 @@ def test_summarize_adds_actor_rates_and_reads_the_learner():
         tally.add(ret, ok)
     comps = [
         ComponentMetrics(
-            "actor", "a0", {"env_steps_per_s": 40.0, "env_steps": 100, "epsilon": 0.5}
+            "actor",
+            "a0",
+            {"perf/env_steps_per_s": 40.0, "charts/env_steps": 100, "charts/epsilon": 0.5},
         ),
         ComponentMetrics(
-            "actor", "a1", {"env_steps_per_s": 60.0, "env_steps": 300, "epsilon": 0.3}
+            "actor",
+            "a1",
+            {"perf/env_steps_per_s": 60.0, "charts/env_steps": 300, "charts/epsilon": 0.3},
         ),
         ComponentMetrics(
-            "learner", "main", {"updates_per_s": 12.5, "replay_fill": 0.25, "policy_version": 7}
+            "learner",
+            "main",
+            {"perf/updates_per_s": 12.5, "replay/fill": 0.25, "policy_version": 7},
         ),
     ]
     row = summarize(comps, tally)
-    assert row["episodes"] == 4 and row["success_rate"] == 0.5
-    assert row["mean_return"] == (10 - 100 + 700 - 2) / 4
-    assert row["env_steps_per_s"] == 100.0 and row["env_steps"] == 400
-    assert row["epsilon"] == 0.4 and row["actors"] == 2
-    assert (row["updates_per_s"], row["replay_fill"], row["policy_version"]) == (12.5, 0.25, 7)
+    assert row["charts/episodes"] == 4 and row["charts/success_rate"] == 0.5
+    assert row["charts/episodic_return"] == (10 - 100 + 700 - 2) / 4
+    assert row["perf/env_steps_per_s"] == 100.0 and row["charts/env_steps"] == 400
+    assert row["charts/epsilon"] == 0.4 and row["actors"] == 2
+    assert (row["perf/updates_per_s"], row["replay/fill"], row["policy_version"]) == (12.5, 0.25, 7)
 
 
 def _replica_stats(sizes: list[int], queue_ms: float, infer_ms: float) -> ServiceStats:
@@ -73,20 +80,22 @@ def test_summarize_reads_the_depth_service_replicas_over_zenoh():
     ):
         comps = collect_metrics(s, "d", timeout_s=1.0)
     row = summarize(comps, EpisodeTally())
-    assert row["depth_replicas"] == 2 and row["depth_batch_mean"] == 4.0
-    assert row["depth_p99_ms"] == 33.0
-    rates = [c.values["requests_per_s"] for c in comps]
-    assert len(rates) == 2 and row["depth_requests_per_s"] == sum(rates) > 0
-    assert summarize([], EpisodeTally())["depth_replicas"] == 0
+    assert row["depthsvc/replicas"] == 2 and row["depthsvc/batch_size_mean"] == 4.0
+    assert row["depthsvc/p99_ms"] == 33.0
+    rates = [c.values["depthsvc/requests_per_s"] for c in comps]
+    assert len(rates) == 2 and row["depthsvc/requests_per_s"] == sum(rates) > 0
+    assert summarize([], EpisodeTally())["depthsvc/replicas"] == 0
 
 
 def test_progress_table_fits_80_columns_and_shows_the_depth_service_only_when_it_runs():
-    row = {"episodes": 12345, "success_rate": 0.55, "mean_return": -123.4, "actors": 4}
-    row |= {"env_steps_per_s": 123.4, "updates_per_s": 45.6, "replay_fill": 0.99}
-    row |= {"policy_version": 12345, "epsilon": 0.123, "loss": 0.0123}
-    svc = {"depth_replicas": 2, "depth_requests_per_s": 140.2, "depth_batch_mean": 3.5}
+    row = {"charts/episodes": 12345, "charts/success_rate": 0.55, "actors": 4}
+    row |= {"charts/episodic_return": -123.4}
+    row |= {"perf/env_steps_per_s": 123.4, "perf/updates_per_s": 45.6, "replay/fill": 0.99}
+    row |= {"policy_version": 12345, "charts/epsilon": 0.123, "losses/td_loss": 0.0123}
+    svc = {"depthsvc/replicas": 2, "depthsvc/requests_per_s": 140.2}
+    svc |= {"depthsvc/batch_size_mean": 3.5}
     texts = []
-    for r in (row | {"depth_replicas": 0}, row | svc | {"depth_p99_ms": 33.0}):
+    for r in (row | {"depthsvc/replicas": 0}, row | svc | {"depthsvc/p99_ms": 33.0}):
         console = Console(width=80, record=True)
         console.print(progress_table(r, "run"))
         texts.append(console.export_text())
@@ -101,15 +110,22 @@ def test_progress_table_fits_80_columns_and_shows_the_depth_service_only_when_it
 def test_metrics_table_one_column_per_component_nested_counters_flattened():
     comps = [
         ComponentMetrics(
-            "actor", "a0", {"chunks_acked": 3, "weights_rejected": {"bad_version": 2}}
+            "actor", "a0", {"delivery/chunks_acked": 3, "weights/rejected": {"bad_version": 2}}
         ),
-        ComponentMetrics("learner", "main", {"updates": 1500, "loss": 0.01234}),
+        ComponentMetrics(
+            "learner", "main", {"losses/td_loss": 0.01234, "charts/updates": 1500, "env": "e"}
+        ),
     ]
     console = Console(width=120, record=True)
     console.print(metrics_table(comps, "t"))
     text = console.export_text()
     assert "actor/a0" in text and "learner/main" in text
-    assert "weights_rejected/bad_version" in text and "1,500" in text and "0.0123" in text
+    assert "weights/rejected/bad_version" in text and "1,500" in text and "0.0123" in text
+    # rows grouped by namespace: identity first, then charts/, losses/, ..., weights/
+    rows = [line.split("│")[1].strip() for line in text.splitlines() if line.startswith("│")]
+    want = ["env", "charts/updates", "losses/td_loss", "delivery/chunks_acked"]
+    want.append("weights/rejected/bad_version")
+    assert [r for r in rows if r in want] == want
     assert fmt(None) == "–" and fmt(3090.2) == "3,090" and fmt(0.23) == "0.23"
 
 
@@ -117,8 +133,8 @@ def test_oda_metrics_prints_every_component():
     port = zs.free_port()
     with (
         zs.open_session(zs.ZenohOptions(listen=(zs.loopback(port),))) as s,
-        serve_metrics(s, "m", "learner", "main", lambda: {"updates": 42}),
-        serve_metrics(s, "m", "actor", "a7", lambda: {"env_steps": 9}),
+        serve_metrics(s, "m", "learner", "main", lambda: {"charts/updates": 42}),
+        serve_metrics(s, "m", "actor", "a7", lambda: {"charts/env_steps": 9}),
     ):
         result = runner.invoke(app, ["metrics", "--run", "m", "--connect", zs.loopback(port)])
     assert result.exit_code == 0, result.output
@@ -214,7 +230,7 @@ def test_oda_metrics_finds_a_local_run_through_its_up_json(tmp_path):
     (tmp_path / "r9" / "up.json").write_text(json.dumps({"endpoint": zs.loopback(port)}))
     with (
         zs.open_session(zs.ZenohOptions(listen=(zs.loopback(port),))) as s,
-        serve_metrics(s, "r9", "learner", "main", lambda: {"updates": 4242}),
+        serve_metrics(s, "r9", "learner", "main", lambda: {"charts/updates": 4242}),
     ):
         result = runner.invoke(app, ["metrics", "--run", "r9", "--runs-dir", str(tmp_path)])
     assert result.exit_code == 0, result.output
@@ -222,11 +238,24 @@ def test_oda_metrics_finds_a_local_run_through_its_up_json(tmp_path):
 
 
 def test_status_line_is_one_plain_line_of_the_progress_row():
-    row = {"episodes": 340, "success_rate": 0.41, "env_steps_per_s": 123.4, "replay_fill": 0.5}
+    row = {"charts/episodes": 340, "charts/success_rate": 0.41}
+    row |= {"perf/env_steps_per_s": 123.4, "replay/fill": 0.5}
     line = status_line(row, 738.0)
     assert line.startswith("[12.3 min] episodes 340 · success 41% · ")
     assert "steps/s 123 · " in line and "replay 50%" in line and "loss –" in line
     assert "\n" not in line and "requests/s" not in line
     assert "requests/s 140" in status_line(
-        row | {"depth_replicas": 1, "depth_requests_per_s": 140.2}, 0
+        row | {"depthsvc/replicas": 1, "depthsvc/requests_per_s": 140.2}, 0
     )
+
+
+def test_episode_log_lines_carry_cleanrl_names_beside_the_wire_fields():
+    from common import metric_names as names
+
+    ep = wire.Episode("a1", 3, 12.5, 40, "goal", True, 2, 0.1, "train", 400)
+    line = names.episode_log_line(ep.as_json())
+    assert line["charts/episodic_return"] == line["return"] == 12.5
+    assert line["charts/episodic_length"] == line["length"] == 40
+    assert wire.Episode.from_wire(line) == ep  # the wire fields are all still there
+    assert names.by("rejected", {"b": 1, "a": 2}) == {"rejected/a": 2, "rejected/b": 1}
+    assert names.group_of("perf/update_ms") == "perf" and names.group_of("env") == ""

@@ -3,9 +3,10 @@
 Both read the components' metrics queryables (common/metrics.py). `summarize` folds them
 (and the episode log's tally) into one row: episodes, success rate, env steps/s summed
 over actors, updates/s, replay fill, policy version, ε, and, when a depth service runs
-(`oda/<run>/metrics/depthsvc/*`), its requests/s, mean batch size and p99 latency.
-`metrics_table` shows every component's metrics side by side: one column per component,
-one row per metric.
+(`oda/<run>/metrics/depthsvc/*`), its requests/s, mean batch size and p99 latency. The
+row is keyed by the metric names (common/metric_names.py) it shows. `metrics_table` shows
+every component's metrics side by side: one column per component, one row per metric,
+grouped by namespace (identity, `charts/`, `losses/`, `perf/`, ...).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from rich import box
 from rich.console import Group, RenderableType
 from rich.table import Table
 
+from common import metric_names as M
 from common.metrics import ComponentMetrics
 
 
@@ -39,32 +41,25 @@ class EpisodeTally:
         return sum(r for r, _ in self.recent) / len(self.recent) if self.recent else None
 
 
-def _first(values: dict, *names: str):
-    for n in names:
-        if values.get(n) is not None:
-            return values[n]
-    return None
-
-
 def summarize(components: Iterable[ComponentMetrics], tally: EpisodeTally) -> dict:
     """One row of progress from every component's metrics and the episode tally."""
     comps = list(components)
     actors = [c.values for c in comps if c.role == "actor"]
     learner = next((c.values for c in comps if c.role == "learner"), {})
-    eps = [a["epsilon"] for a in actors if isinstance(a.get("epsilon"), (int, float))]
+    eps = [a[M.EPSILON] for a in actors if isinstance(a.get(M.EPSILON), (int, float))]
     return {
-        "episodes": tally.count,
-        "success_rate": tally.success_rate(),
-        "mean_return": tally.mean_return(),
-        "actors": len(actors),
-        "env_steps_per_s": sum(float(a.get("env_steps_per_s") or 0.0) for a in actors),
-        "env_steps": sum(int(a.get("env_steps") or 0) for a in actors),
-        "updates_per_s": _first(learner, "updates_per_s"),
-        "updates": _first(learner, "updates"),
-        "replay_fill": _first(learner, "replay_fill", "replay_size"),
-        "policy_version": _first(learner, "policy_version", "weights_version", "version"),
-        "epsilon": (sum(eps) / len(eps)) if eps else None,
-        "loss": _first(learner, "loss"),
+        M.EPISODES: tally.count,
+        M.SUCCESS_RATE: tally.success_rate(),
+        M.EPISODIC_RETURN: tally.mean_return(),
+        M.ACTORS: len(actors),
+        M.ENV_STEPS_PER_S: sum(float(a.get(M.ENV_STEPS_PER_S) or 0.0) for a in actors),
+        M.ENV_STEPS: sum(int(a.get(M.ENV_STEPS) or 0) for a in actors),
+        M.UPDATES_PER_S: learner.get(M.UPDATES_PER_S),
+        M.UPDATES: learner.get(M.UPDATES),
+        M.REPLAY_FILL: learner.get(M.REPLAY_FILL),
+        M.POLICY_VERSION: learner.get(M.POLICY_VERSION),
+        M.EPSILON: (sum(eps) / len(eps)) if eps else None,
+        M.TD_LOSS: learner.get(M.TD_LOSS),
     } | _depth_service([c.values for c in comps if c.role == "depthsvc"])
 
 
@@ -75,16 +70,16 @@ def _depth_service(replicas: list[dict]) -> dict:
     latency is the worst replica's queue p99 + forward p99 (a bound on a request's p99).
     """
     if not replicas:
-        return {"depth_replicas": 0}
-    batches = [int(r.get("batches") or 0) for r in replicas]
-    means = [float(r.get("batch_size_mean") or 0.0) for r in replicas]
+        return {M.SVC_REPLICAS: 0}
+    batches = [int(r.get(M.SVC_BATCHES) or 0) for r in replicas]
+    means = [float(r.get(M.SVC_BATCH_SIZE_MEAN) or 0.0) for r in replicas]
     frames = sum(m * b for m, b in zip(means, batches, strict=True))
     return {
-        "depth_replicas": len(replicas),
-        "depth_requests_per_s": sum(float(r.get("requests_per_s") or 0.0) for r in replicas),
-        "depth_batch_mean": frames / sum(batches) if sum(batches) else None,
-        "depth_p99_ms": max(
-            float(r.get("queue_ms_p99") or 0.0) + float(r.get("infer_ms_p99") or 0.0)
+        M.SVC_REPLICAS: len(replicas),
+        M.SVC_REQUESTS_PER_S: sum(float(r.get(M.SVC_REQUESTS_PER_S) or 0.0) for r in replicas),
+        M.SVC_BATCH_SIZE_MEAN: frames / sum(batches) if sum(batches) else None,
+        M.SVC_P99_MS: max(
+            float(r.get(M.SVC_QUEUE_MS_P99) or 0.0) + float(r.get(M.SVC_INFER_MS_P99) or 0.0)
             for r in replicas
         ),
     }
@@ -105,24 +100,24 @@ def fmt(value: object) -> str:
 
 # (key, short label): short enough that the row fits an 80-column terminal.
 PROGRESS_COLUMNS = (
-    ("episodes", "episodes"),
-    ("success_rate", "success"),
-    ("mean_return", "return"),
-    ("actors", "actors"),
-    ("env_steps_per_s", "steps/s"),
-    ("updates_per_s", "upd/s"),
-    ("replay_fill", "replay"),
-    ("policy_version", "policy"),
-    ("epsilon", "ε"),
-    ("loss", "loss"),
+    (M.EPISODES, "episodes"),
+    (M.SUCCESS_RATE, "success"),
+    (M.EPISODIC_RETURN, "return"),
+    (M.ACTORS, "actors"),
+    (M.ENV_STEPS_PER_S, "steps/s"),
+    (M.UPDATES_PER_S, "upd/s"),
+    (M.REPLAY_FILL, "replay"),
+    (M.POLICY_VERSION, "policy"),
+    (M.EPSILON, "ε"),
+    (M.TD_LOSS, "loss"),
 )
 DEPTH_COLUMNS = (
-    ("depth_replicas", "depth replicas"),
-    ("depth_requests_per_s", "requests/s"),
-    ("depth_batch_mean", "mean batch"),
-    ("depth_p99_ms", "p99 ms (queue+forward)"),
+    (M.SVC_REPLICAS, "depth replicas"),
+    (M.SVC_REQUESTS_PER_S, "requests/s"),
+    (M.SVC_BATCH_SIZE_MEAN, "mean batch"),
+    (M.SVC_P99_MS, "p99 ms (queue+forward)"),
 )
-PERCENT = ("success_rate", "replay_fill")
+PERCENT = (M.SUCCESS_RATE, M.REPLAY_FILL)
 
 
 def _one_row_table(columns: tuple, row: dict, **kwargs) -> Table:
@@ -144,7 +139,7 @@ def progress_table(row: dict, title: str) -> RenderableType:
     depth service's row below it when one runs; each fits an 80-column terminal."""
     caption = "success, return: last 100 episodes"
     table = _one_row_table(PROGRESS_COLUMNS, row, title=title, title_justify="left")
-    if not row.get("depth_replicas"):
+    if not row.get(M.SVC_REPLICAS):
         table.caption = caption
         return table
     return Group(table, _one_row_table(DEPTH_COLUMNS, row, caption=caption))
@@ -157,7 +152,7 @@ def status_line(row: dict, elapsed_s: float) -> str:
     for key, label in PROGRESS_COLUMNS:
         v = row.get(key)
         cells.append(f"{label} {f'{100 * v:.0f}%' if key in PERCENT and v is not None else fmt(v)}")
-    if row.get("depth_replicas"):
+    if row.get(M.SVC_REPLICAS):
         cells += [f"{label} {fmt(row.get(key))}" for key, label in DEPTH_COLUMNS[1:3]]
     return f"[{elapsed_s / 60:.1f} min] " + " · ".join(cells)
 
@@ -173,16 +168,23 @@ def flatten(values: dict, prefix: str = "") -> dict:
     return out
 
 
+def _group_rank(group: str) -> tuple[int, str]:
+    return (M.GROUPS.index(group), "") if group in M.GROUPS else (len(M.GROUPS), group)
+
+
 def metrics_table(components: Iterable[ComponentMetrics], title: str) -> Table:
-    """Every component's metrics as one table: a column per component, a row per metric."""
+    """Every component's metrics as one table: a column per component, a row per metric,
+    the rows grouped by namespace (identity fields first, then `charts/`, `losses/`,
+    `perf/`, ... in `metric_names.GROUPS` order), a rule between groups."""
     comps = list(components)
-    skip = ("role", "id", "time")  # already the column header; the reply time is noise
+    skip = (M.ROLE, M.IDENT, M.TIME)  # already the column header; the reply time is noise
     flat = [flatten({k: v for k, v in c.values.items() if k not in skip}) for c in comps]
-    names = sorted({k for f in flat for k in f})
+    names = sorted({k for f in flat for k in f}, key=lambda k: (_group_rank(M.group_of(k)), k))
     table = Table(title=title, title_justify="left")
     table.add_column("metric")
     for c in comps:
         table.add_column(f"{c.role}/{c.ident}", justify="right")
-    for name in names:
-        table.add_row(name, *(fmt(f.get(name)) for f in flat))
+    for i, name in enumerate(names):
+        last = i + 1 == len(names) or M.group_of(names[i + 1]) != M.group_of(name)
+        table.add_row(name, *(fmt(f.get(name)) for f in flat), end_section=last)
     return table

@@ -29,6 +29,7 @@ from actors.actor import ActorConfig
 from actors.argv import ActorProcess, actor_command
 from actors.exploration import Exploration
 from common import keys, wire
+from common import metric_names as M
 from common.app.progress import EpisodeTally, summarize
 from common.metrics import collect_metrics
 from common.zenoh_setup import ZenohOptions, free_port, has_peer, loopback, open_session
@@ -135,7 +136,7 @@ class EpisodeLog:
             except wire.WireError:
                 self.rejected += 1
                 continue
-            self._file.write(json.dumps(ep.as_json()) + "\n")
+            self._file.write(json.dumps(M.episode_log_line(ep.as_json())) + "\n")
             self.tally.add(ep.return_, ep.success)
         self._file.flush()
 
