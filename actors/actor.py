@@ -30,9 +30,9 @@ from actors.weights_client import WeightsClient
 from common import keys, wire
 from common import metric_names as M
 from common.metrics import serve_metrics
+from common.task import ENV_ID, STACK
 
 SUCCESS_EVENT = "goal"
-ODA_STACK = 4
 
 
 @dataclass(frozen=True)
@@ -44,7 +44,7 @@ class ActorConfig:
     """Actor id in keys; default a<index>-<4 hex>: unique per process (PROTOCOL.md)."""
     index: int = 0
     count: int = 1
-    env_id: str = "oda/UavNav-v0"
+    env_id: str = ENV_ID
     scene: str = "train"
     depth: str = "gt"
     """gt (the simulator's depth) or svc (the depth service)."""
@@ -191,7 +191,7 @@ class Actor:
         frame, vec = self.source.frame(obs, info)
         if self.weights is None:
             # UavNav: 4 stacked frames (DESIGN.md); others: 1, until weights say otherwise.
-            stack = ODA_STACK if self.cfg.env_id.startswith("oda/") else 1
+            stack = STACK if self.cfg.env_id.startswith("oda/") else 1
             self.weights = WeightsClient(
                 self.session, self.cfg.run, frame.shape, vec.shape[0], self.n_actions, stack=stack
             )

@@ -29,6 +29,7 @@ from common.options import (
     ThreadsOpt,
     ZenohConfigOpt,
 )
+from common.task import ENV_ID
 
 actor_app = typer.Typer()
 
@@ -152,7 +153,7 @@ VetoPenaltyOpt = Annotated[
 def actor(
     count: CountOpt = 1,
     run: RunOpt = "default",
-    env: EnvOpt = "oda/UavNav-v0",
+    env: EnvOpt = ENV_ID,
     scene: SceneOpt = "train",
     depth: DepthOpt = "gt",
     depth_outage: DepthOutageOpt = 60.0,

@@ -39,6 +39,7 @@ from actors.eval.flights import EVAL_SEED_BASE  # validation seeds start here
 from actors.policies import Obs, Policy
 from actors.sim.baselines import ApfPolicy
 from actors.sim.planner import LayoutPlanner, PlannerConfig, env_obstacles
+from actors.sim.spec import ENV_ID
 from common import metric_names as M
 
 TEACHERS = ("none", "guide", "planner")
@@ -262,7 +263,7 @@ def measure_teacher(name: str, scene: str, flights: int, max_steps: int) -> dict
 
     import actors.sim  # noqa: F401  (registers oda/UavNav-v0)
 
-    env = gym.make("oda/UavNav-v0", scene=scene, max_steps=max_steps, max_episode_steps=max_steps)
+    env = gym.make(ENV_ID, scene=scene, max_steps=max_steps, max_episode_steps=max_steps)
     try:
         teacher = PlannerTeacher(env, measuring=True) if name == "planner" else guide_teacher(ApfPolicy())  # fmt: skip
         events = [teacher_flight(env, teacher, TUNING_SEED_BASE + i) for i in range(flights)]

@@ -16,15 +16,13 @@ import typer
 from common.options import (
     ConnectOpt,
     ConnectTimeoutOpt,
-    EpsDecayStepsOpt,
-    EpsEndOpt,
-    EpsStartOpt,
     ListenOpt,
     ModeOpt,
     RunOpt,
     ThreadsOpt,
     ZenohConfigOpt,
 )
+from common.task import ENV_ID
 
 learner_app = typer.Typer()
 
@@ -150,16 +148,13 @@ DemoWeightOpt = Annotated[
 def learner(
     run: RunOpt = "default",
     algo: AlgoOpt = "dqn",
-    env: EnvOpt = "oda/UavNav-v0",
+    env: EnvOpt = ENV_ID,
     resume: ResumeOpt = None,
     runs_dir: RunsDirOpt = Path("runs"),
     gamma: GammaOpt = 0.99,
     lr: LrOpt = 1e-4,
     batch_size: BatchSizeOpt = 64,
     capacity: CapacityOpt = 60_000,
-    eps_start: EpsStartOpt = 1.0,
-    eps_end: EpsEndOpt = 0.1,
-    eps_decay_steps: EpsDecayStepsOpt = 10_000,
     target_sync: TargetSyncOpt = 1_000,
     min_fill: MinFillOpt = 2_000,
     replay_ratio: ReplayRatioOpt = 8.0,
@@ -204,7 +199,6 @@ def learner(
 
     dqn = DQNConfig(
         algo=algo, gamma=gamma, lr=lr, batch_size=batch_size, capacity=capacity,
-        eps_start=eps_start, eps_end=eps_end, eps_decay_steps=eps_decay_steps,
         target_sync_every=target_sync, min_fill=min_fill, replay_ratio=replay_ratio,
         loss=loss, grad_clip_norm=grad_clip, weights_every=weights_every, seed=seed,
         n_step=n_step, prioritized=prioritized, per_alpha=per_alpha, per_beta0=per_beta0,

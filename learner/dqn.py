@@ -22,7 +22,6 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from common.exploration import linear_epsilon
 from common.net_config import NET_INPUTS, NetConfig, small_input
 from common.qnet import QNetwork, build_qnet
 from learner.augment import random_shift
@@ -45,6 +44,9 @@ VARIANTS: dict[str, Variant] = {
 }
 
 
+RETIRED_FIELDS = ("eps_start", "eps_end", "eps_decay_steps")  # ε: the actors' (Exploration)
+
+
 @dataclass(frozen=True)
 class DQNConfig:
     """The learner's hyper-parameters; defaults are thesis table 4.3 where it has them."""
@@ -59,12 +61,6 @@ class DQNConfig:
     """Transitions per gradient step (table 4.3)."""
     capacity: int = 60_000
     """Replay memory size in transitions (table 4.3)."""
-    eps_start: float = 1.0
-    """ε at step 0 (eq. 4.12)."""
-    eps_end: float = 0.1
-    """Final ε, the "greedy policy termination parameter" (table 4.3)."""
-    eps_decay_steps: int = 10_000
-    """Training (env) steps over which ε falls linearly from eps_start to eps_end (eq. 4.12)."""
     target_sync_every: int = 1_000
     """Gradient updates between hard copies θ⁻ ← θ (thesis: "every t steps", no number)."""
     min_fill: int = 2_000
@@ -138,6 +134,13 @@ class DQNConfig:
     @property
     def variant(self) -> Variant:
         return VARIANTS[self.algo]
+
+    @classmethod
+    def from_saved(cls, saved: dict[str, Any]) -> DQNConfig:
+        """The config a checkpoint recorded. Runs saved while the learner still kept the ε
+        schedule (now the actors' alone, actors/exploration.py) carry its three fields:
+        they are set aside, named in RETIRED_FIELDS."""
+        return cls(**{k: v for k, v in saved.items() if k not in RETIRED_FIELDS})
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -307,11 +310,6 @@ class DQNAgent:
     def sync_target(self) -> None:
         """θ⁻ ← θ (algs. 4–6 line 16)."""
         self.target.load_state_dict(self.online.state_dict())
-
-    def epsilon(self, env_steps: int) -> float:
-        """The exploration rate the actors use at this global step (eq. 4.12)."""
-        c = self.config
-        return linear_epsilon(env_steps, c.eps_start, c.eps_end, c.eps_decay_steps)
 
 
 def updates_due(inserted: int, updates_done: int, config: DQNConfig) -> int:

@@ -20,7 +20,7 @@ import time
 from contextlib import ExitStack
 from dataclasses import asdict, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 import zenoh
 
@@ -72,7 +72,7 @@ class Learner:
         loaded = self._load_resume() if cfg.resume else None
         counters: dict[str, Any] = loaded.state["counters"] if loaded else {}
         if loaded:  # the saved hyper-parameters win: a resumed run is the same run
-            self.dqn_cfg = DQNConfig(**loaded.state["dqn_config"])
+            self.dqn_cfg = DQNConfig.from_saved(loaded.state["dqn_config"])
             net = NetConfig.from_json(loaded.state["net_config"])
         else:
             self.dqn_cfg = cfg.dqn
@@ -96,6 +96,10 @@ class Learner:
         self.best = BestKeeper(self.run_dir)
         self._stack = ExitStack()
         self._can_sample = True
+        self._episode_log: TextIO | None = None  # opened by __enter__, with the run folder
+        # Zenoh publishers: declared here, closed by __exit__
+        self.broadcaster = WeightsBroadcaster(session, cfg.run)
+        self.acks = AckSender(session, cfg.run)
 
     # ---- set-up ------------------------------------------------------------------------
     def _load_resume(self):
@@ -125,9 +129,7 @@ class Learner:
         for key, channel in ((keys.exp_all(run), EXP), (keys.episodes_all(run), EPISODE)):
             sub = s.declare_subscriber(key, self._callback(channel))
             self._stack.callback(sub.undeclare)
-        self.broadcaster = WeightsBroadcaster(s, run)
         self._stack.callback(self.broadcaster.close)
-        self.acks = AckSender(s, run)
         self._stack.callback(self.acks.close)
         self._publish_metrics()
         self._stack.enter_context(
@@ -367,7 +369,6 @@ class Learner:
                 M.ALGO: d.algo,
                 M.ENV: self.cfg.env_id,
                 M.POLICY_VERSION: self.version,
-                M.EPSILON: self.agent.epsilon(self.stats.inserted),
                 M.SAMPLES_PER_INSERT: self.agent.updates * d.batch_size / learning_inserts,
                 M.REPLAY_RATIO: d.replay_ratio,
                 M.REPLAY_SIZE: r.size,
@@ -381,8 +382,8 @@ class Learner:
                 M.INBOX: len(self.inbox),
                 M.STAGED: len(self.staging),
                 M.DELIVERY_MODE: self.cfg.delivery,
-                M.ACKS_SENT: self.acks.sent if hasattr(self, "acks") else 0,
-                M.WEIGHTS_QUERIES: self.broadcaster.queries if hasattr(self, "broadcaster") else 0,
+                M.ACKS_SENT: self.acks.sent,
+                M.WEIGHTS_QUERIES: self.broadcaster.queries,
                 M.BEST_WINDOW_SUCCESS: self.best.best if self.best.best >= 0 else None,
                 M.BEST_ERROR: self.best.last_error,
                 M.CHECKPOINTS: w.written,

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 import torch
 
-from common.exploration import linear_epsilon
 from common.net_config import generic_net_config
 from learner.dqn import VARIANTS, DQNAgent, DQNConfig, td_loss, td_target, updates_due
 from learner.replay import Batch
@@ -54,13 +53,6 @@ def test_losses_hand_computed():
     q, y = torch.tensor([0.0, 0.0]), torch.tensor([0.5, 3.0])
     assert td_loss(q, y, "mse").item() == pytest.approx((0.25 + 9.0) / 2)
     assert td_loss(q, y, "huber").item() == pytest.approx((0.5 * 0.25 + 2.5) / 2)
-
-
-def test_epsilon_schedule_eq_4_12():
-    assert linear_epsilon(0) == 1.0
-    assert linear_epsilon(5_000) == pytest.approx(0.55)
-    assert linear_epsilon(10_000) == pytest.approx(0.1)
-    assert linear_epsilon(50_000) == pytest.approx(0.1)
 
 
 def test_updates_due_follows_replay_ratio():

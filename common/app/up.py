@@ -32,6 +32,7 @@ from common import keys, wire
 from common import metric_names as M
 from common.app.progress import EpisodeTally, summarize
 from common.metrics import collect_metrics
+from common.task import ENV_ID
 from common.zenoh_setup import ZenohOptions, free_port, has_peer, loopback, open_session
 
 LEARNER_START_S = 120.0  # how long the learner may take to come up (buffer allocation)
@@ -46,12 +47,12 @@ class UpConfig:
     actors: int = 2
     minutes: float = 14.0
     episodes: int | None = None
-    env: str = "oda/UavNav-v0"
+    env: str = ENV_ID
     scene: str = "train"
     depth: str = "gt"
     algo: str = "dqn"
     eps_decay_steps: int = 10_000
-    """The ε schedule's length (eq. 4.12), given to the learner and the actors alike."""
+    """The ε schedule's length (eq. 4.12), given to every actor (ε is the actors' alone)."""
     port: int = 0
     """Loopback port for the learner (0: a free one)."""
     runs_dir: Path = Path("runs")
@@ -82,7 +83,6 @@ def oda_command(*args: str) -> list[str]:
 
 def learner_command(cfg: UpConfig, endpoint: str) -> list[str]:
     args = ["learner", "--run", cfg.run, "--env", cfg.env, "--listen", endpoint, "--algo", cfg.algo]
-    args += ["--eps-decay-steps", str(cfg.eps_decay_steps)]
     args += [a for e in cfg.extra_listen for a in ("--listen", e)]
     args += ["--runs-dir", str(cfg.runs_dir), "--torch-threads", "1"]
     if cfg.resume:
