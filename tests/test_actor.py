@@ -13,22 +13,8 @@ from actors.experience import ChunkBuilder, CreditSender
 from actors.exploration import Exploration, apex_epsilon
 from actors.frame_stack import FrameStack
 from common import keys, wire
-from common import zenoh_setup as zs
 
 RUN = "t-actor"
-
-
-@pytest.fixture
-def pair():
-    """Two peers on loopback: (learner side, actor side)."""
-    port = zs.free_port()
-    with (
-        zs.open_session(zs.ZenohOptions(listen=(zs.loopback(port),))) as learner,
-        zs.open_session(
-            zs.ZenohOptions(connect=(zs.loopback(port),), connect_timeout_s=5)
-        ) as actor,
-    ):
-        yield learner, actor
 
 
 class FakeLearner:

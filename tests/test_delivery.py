@@ -70,18 +70,6 @@ def test_staging_detects_duplicates_bounds_the_queue_and_grants_credit():
     assert st.actors(100.0) == []
 
 
-@pytest.fixture
-def pair():
-    port = zs.free_port()
-    with (
-        zs.open_session(zs.ZenohOptions(listen=(zs.loopback(port),))) as learner,
-        zs.open_session(
-            zs.ZenohOptions(connect=(zs.loopback(port),), connect_timeout_s=5)
-        ) as actor,
-    ):
-        yield learner, actor
-
-
 class Receiver:
     """A real subscriber standing in for the learner: records seqs; acks on demand."""
 

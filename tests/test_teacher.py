@@ -33,7 +33,6 @@ from actors.teacher import (
     teacher_flight,
 )
 from common import keys, wire
-from common import zenoh_setup as zs
 from common.app.cli import app
 
 torch.set_num_threads(1)
@@ -81,17 +80,6 @@ def test_the_training_shield_vetoes_an_unsafe_proposal_and_counts_it():
 
 
 # ---------------------------------------------------------------- actors on a real session
-
-
-@pytest.fixture
-def pair():
-    """Two peers on loopback: (learner side, actor side)."""
-    port = zs.free_port()
-    with (
-        zs.open_session(zs.ZenohOptions(listen=(zs.loopback(port),))) as learner,
-        zs.open_session(zs.ZenohOptions(connect=(zs.loopback(port),), connect_timeout_s=5)) as actor,
-    ):  # fmt: skip
-        yield learner, actor
 
 
 class Receiver:
