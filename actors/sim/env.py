@@ -16,6 +16,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from actors.frame_stack import FrameStack
 from actors.sim import geometry
 from actors.sim.camera import Camera
 from actors.sim.scenes import (
@@ -105,7 +106,7 @@ class UavNavEnv(gym.Env):
             image = ("rgb", spaces.Box(0, 255, (h, w, 3), np.uint8))
         self.observation_space = spaces.Dict({image[0]: image[1], "goal": goal})
         self.action_space = spaces.Discrete(len(YAW_RATES))
-        self._stack = np.zeros((STACK, h, w), np.uint8)
+        self._stack = FrameStack(STACK)  # the depth observation, oldest → newest
         self._topview: TopView | None = None
         self.layout: Layout | None = None
 
@@ -132,7 +133,7 @@ class UavNavEnv(gym.Env):
         self._path = [np.array([[self.x, self.y]])]
         frame_obs, depth_m = self._observe_frame()
         if self.obs_mode == "depth":
-            self._stack[:] = frame_obs  # the first frame repeated STACK times
+            self._stack.reset(frame_obs)  # the first frame repeated STACK times
         return self._obs(frame_obs), self._info(None, depth_m)
 
     def step(self, action):
@@ -156,8 +157,7 @@ class UavNavEnv(gym.Env):
             event = "timeout"
         frame_obs, depth_m = self._observe_frame()
         if self.obs_mode == "depth":
-            self._stack[:-1] = self._stack[1:]  # oldest → newest
-            self._stack[-1] = frame_obs
+            self._stack.push(frame_obs)
         return self._obs(frame_obs), float(r), terminated, truncated, self._info(event, depth_m)
 
     def _first_event(self, poses: np.ndarray) -> tuple[str | None, int]:
@@ -209,7 +209,7 @@ class UavNavEnv(gym.Env):
         return goal_vector(self.v, self.omega, (self.x, self.y, self.yaw), self.goal)
 
     def _obs(self, frame: np.ndarray) -> dict:
-        image = self._stack.copy() if self.obs_mode == "depth" else frame
+        image = self._stack.stack() if self.obs_mode == "depth" else frame
         key = "depth" if self.obs_mode == "depth" else "rgb"
         return {key: image, "goal": self.goal_vector()}
 
