@@ -117,6 +117,7 @@ SHIELD_P = "shield/p"
 SHIELD_EPISODES = "shield/episodes"
 TEACHER = "teacher/name"
 TEACHER_BASE = "teacher/base"
+TEACHER_EPISODES = "teacher/episodes"  # the learner: demonstration flights, kept out of charts/
 
 # ---- depthsvc/: the depth service -------------------------------------------------------
 SVC_REQUESTS = "depthsvc/requests"

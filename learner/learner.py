@@ -97,6 +97,7 @@ class Learner:
         self._stack = ExitStack()
         self._can_sample = True
         self._episode_log: TextIO | None = None  # opened by __enter__, with the run folder
+        self._teachers: set[str] = set()  # actors whose chunks are demonstrations
         # Zenoh publishers: declared here, closed by __exit__
         self.broadcaster = WeightsBroadcaster(session, cfg.run)
         self.acks = AckSender(session, cfg.run)
@@ -255,6 +256,8 @@ class Learner:
         actor = keys.last_chunk(msg.key)
         if chunk.actor != actor:
             raise wire.WireError("bad_value", f"actor {chunk.actor!r} on key of {actor!r}")
+        if chunk.demo:  # its episodes are the teacher's, not the policy's being trained
+            self._teachers.add(actor)
         known = r.is_duplicate(actor, chunk.seq, chunk.incarnation)
         verdict = self.staging.offer(actor, chunk, known, time.monotonic())
         if verdict == FULL:  # not acked: the actor resends it once there is room
@@ -285,11 +288,13 @@ class Learner:
 
     def _episode(self, msg: Message) -> None:
         ep = wire.decode(msg.payload, wire.Episode)
+        teacher = ep.actor in self._teachers
+        line = {**M.episode_log_line(ep.as_json()), "learner_updates": self.agent.updates}
+        self._episode_log.write(json.dumps({**line, "teacher": teacher}) + "\n")
+        if teacher:  # a demonstration flight says nothing of the policy: not in the charts
+            self.stats.teacher_episodes += 1
+            return
         self.stats.episode(ep.return_, ep.success, ep.event)
-        self._episode_log.write(
-            json.dumps({**M.episode_log_line(ep.as_json()), "learner_updates": self.agent.updates})
-            + "\n"
-        )
         rate = self.best.offer(ep.success)
         if rate is not None:  # the best training window so far: keep these weights
             meta = weights_metadata(self.agent, self.counters())

@@ -38,6 +38,7 @@ class LearnerStats:
     chunks: int = 0
     duplicates: int = 0
     episodes: int = 0
+    teacher_episodes: int = 0  # flown by a teacher (demonstrations): not in the charts
     rejected: dict[str, int] = field(default_factory=dict)
     losses: deque = field(default_factory=lambda: deque(maxlen=100))
     mean_qs: deque = field(default_factory=lambda: deque(maxlen=100))
@@ -90,6 +91,7 @@ class LearnerStats:
             M.UPDATE_MS: round(1000 * self.update_s_mean, 3),
             M.POLICY_LAG: mean(self.lags),
             M.EPISODES: self.episodes,
+            M.TEACHER_EPISODES: self.teacher_episodes,
             M.EPISODIC_RETURN: mean(self.returns),
             M.SUCCESS_RATE: mean(self.successes),
             **M.by(M.REJECTED, self.rejected),

@@ -195,6 +195,31 @@ def test_best_training_window_keeps_its_weights(tmp_path):
         assert learner.best.saved >= 2  # the window improved as failures left it
 
 
+def test_a_teachers_episodes_stay_out_of_the_charts(tmp_path):
+    port = zs.free_port()
+    with running_learner(tmp_path, port), client(port) as s:
+        wait_for(lambda: learner_metrics(s).get("charts/episodes") == 0, what="learner metrics")
+        demo = dataclasses.replace(chunk("t0", 0), demo=True)
+        s.put(keys.exp(RUN, "t0"), wire.encode(demo))  # t0 is a teacher: its chunks are demos
+        wait_for(lambda: learner_metrics(s).get("delivery/chunks_received") == 1, what="chunk")
+        for i in range(3):  # three teacher successes, one student failure
+            ep = wire.Episode("t0", i, 900.0, 30, "goal", True, 0, 0.0, "t", i)
+            s.put(keys.episodes(RUN, "t0"), wire.encode(ep))
+        ep = wire.Episode("a0", 0, -100.0, 5, "collision", False, 0, 1.0, "t", 5)
+        s.put(keys.episodes(RUN, "a0"), wire.encode(ep))
+        m = wait_for(
+            lambda: (
+                (m := learner_metrics(s)).get("teacher/episodes") == 3
+                and m.get("charts/episodes") == 1
+                and m
+            ),
+            what="3 teacher episodes and 1 student episode",
+        )
+        assert m["charts/success_rate"] == 0.0 and m["charts/episodic_return"] == -100.0
+    lines = (tmp_path / RUN / "learner_episodes.jsonl").read_text().splitlines()
+    assert [json.loads(x)["teacher"] for x in lines] == [True, True, True, False]
+
+
 def test_a_best_file_that_cannot_be_written_is_reported_and_training_goes_on(tmp_path):
     (tmp_path / RUN / "best.safetensors").mkdir(parents=True)  # os.replace onto it fails
     port = zs.free_port()
