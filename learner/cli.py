@@ -22,7 +22,7 @@ from common.options import (
     ThreadsOpt,
     ZenohConfigOpt,
 )
-from common.task import ENV_ID
+from common.task import ENV_ID, REPLAY_CAPACITY
 
 learner_app = typer.Typer()
 
@@ -154,7 +154,7 @@ def learner(
     gamma: GammaOpt = 0.99,
     lr: LrOpt = 1e-4,
     batch_size: BatchSizeOpt = 64,
-    capacity: CapacityOpt = 60_000,
+    capacity: CapacityOpt = REPLAY_CAPACITY,
     target_sync: TargetSyncOpt = 1_000,
     min_fill: MinFillOpt = 2_000,
     replay_ratio: ReplayRatioOpt = 8.0,

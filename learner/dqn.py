@@ -24,6 +24,7 @@ import torch.nn.functional as F
 
 from common.net_config import NET_INPUTS, NetConfig, small_input
 from common.qnet import QNetwork, build_qnet
+from common.task import REPLAY_CAPACITY
 from learner.augment import random_shift
 from learner.replay import Batch
 
@@ -59,7 +60,7 @@ class DQNConfig:
     """Adam learning rate (table 4.3)."""
     batch_size: int = 64
     """Transitions per gradient step (table 4.3)."""
-    capacity: int = 60_000
+    capacity: int = REPLAY_CAPACITY
     """Replay memory size in transitions (table 4.3)."""
     target_sync_every: int = 1_000
     """Gradient updates between hard copies θ⁻ ← θ (thesis: "every t steps", no number)."""

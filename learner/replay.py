@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from common.task import FRAME_SHAPE, GOAL_DIM, STACK
+from common.task import FRAME_SHAPE, GOAL_DIM, REPLAY_CAPACITY, STACK
 from common.wire import ExpChunk
 from learner.sumtree import SumTree
 
@@ -145,7 +145,7 @@ def annealed_beta(beta0: float, updates: int, over: int) -> float:
 class ReplayBuffer:
     """Ring buffer of single frames; see the module docstring."""
 
-    capacity: int = 60_000
+    capacity: int = REPLAY_CAPACITY
     frame_shape: tuple[int, ...] = FRAME_SHAPE
     frame_dtype: str = "uint8"
     vec_dim: int = GOAL_DIM
