@@ -76,9 +76,10 @@ class ActorConfig:
     teacher: str = "none"
     """none, guide or planner (actors/teacher.py): a teacher actor flies its teacher, and
     every chunk it sends is a demonstration (ExpChunk.demo)."""
-    teacher_base: str = "qnet"
-    """guide: the policy under the guide, qnet (the current weights; APF until they
-    arrive) or apf."""
+    teacher_base: str = "apf"
+    """guide: the policy under the guide, apf or qnet (the current weights; APF until they
+    arrive). APF by default: over a young Q-network the guide timed out 92 % of its
+    training flights (docs/LEARNER.md), over APF it flew 29 of 30."""
     teacher_epsilon: float = 0.0
     """A teacher actor's ε: a random action instead of the teacher's, this often."""
     train_shield: bool = False

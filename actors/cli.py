@@ -108,8 +108,9 @@ TeacherBaseOpt = Annotated[
     str,
     typer.Option(
         "--teacher-base",
-        help="guide: the policy under it, qnet (the current weights, greedy; APF until "
-        "they arrive) or apf.",
+        help="guide: the policy under it, apf (default: the guide over APF flew 29 of 30 "
+        "tuning flights) or qnet (the current weights, greedy; APF until they arrive; "
+        "over a young network the guide mostly times out).",
     ),
 ]
 TeacherEpsilonOpt = Annotated[
@@ -171,7 +172,7 @@ def actor(
     max_steps: MaxStepsOpt = None,
     max_episodes: MaxEpisodesOpt = None,
     teacher: TeacherOpt = "none",
-    teacher_base: TeacherBaseOpt = "qnet",
+    teacher_base: TeacherBaseOpt = "apf",
     teacher_epsilon: TeacherEpsilonOpt = 0.0,
     train_shield: TrainShieldOpt = False,
     shield_anneal_steps: ShieldAnnealStepsOpt = 20_000,

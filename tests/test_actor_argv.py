@@ -38,7 +38,7 @@ def _config(index: int, count: int, **kw) -> ActorConfig:
     return ActorConfig(
         run="r2", index=index, count=count, depth="svc", depth_outage_s=7.25,
         exploration=explore, chunk_steps=16, window=3, backlog=40, seed=77,
-        max_env_steps=900, max_episodes=12, teacher_base="apf", teacher_epsilon=0.05,
+        max_env_steps=900, max_episodes=12, teacher_base="qnet", teacher_epsilon=0.05,
         shield=TrainingShieldConfig(anneal_steps=777, veto_penalty=2.5), **kw,
     )  # fmt: skip
 
