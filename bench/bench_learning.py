@@ -9,10 +9,10 @@ CPU-hours spent up to that checkpoint is plotted:
 
     .venv/bin/python bench/bench_learning.py --budget-cpu-h 0.5 --configs thesis,recipe,sb3
 
-- `thesis`: `oda up --depth gt` with the learner's defaults (thesis table 4.3, 1-step,
-  uniform replay), one actor;
-- `recipe`: the same plus the switches of the learning issue given in `RECIPE` (n-step,
-  prioritized replay, augmentation, a teacher actor, the training shield);
+- `thesis`: `oda up --depth gt --recipe thesis` (the learner's defaults, thesis table
+  4.3: 1-step, uniform replay), one actor;
+- `recipe`: `oda up --depth gt --recipe fast` (3-step returns, prioritized replay, DrQ, a
+  planner teacher's demonstrations with DQfD's margin loss, the annealed training shield);
 - `sb3`: Stable-Baselines3's DQN on `oda/UavNav-v0`, one process (MultiInputPolicy,
   its Atari-style defaults scaled to this budget), the peer a user would pick instead.
 
@@ -38,25 +38,10 @@ sys.path.insert(0, str(ROOT))
 
 BENCH_SEED_BASE = 3_000_000_000  # the bench's layouts: never tuned on (docs/RESULTS.md)
 SCENES = ("random", "crowded", "horizontal")
-# the learning issue's switches (learner/dqn.py DQNConfig); an unknown flag makes `oda up`
-# fail at once, so a renamed option shows here rather than training silently
-RECIPE_LEARNER = (
-    "--n-step=3",
-    "--per",
-    "--augment",
-    "--demo-capacity=20000",
-    "--demo-fraction=0.25",
-)
+# the recipes are `oda up --recipe` presets (common/app/up.py RECIPES): one home for them
 CONFIGS: dict[str, list[str]] = {
-    "thesis": [],
-    "recipe": [
-        *(f"--learner-arg={a}" for a in RECIPE_LEARNER),
-        # a teacher actor, every chunk a demonstration: the planner on the simulator's map
-        # (training only). The guide over the untrained Q-network timed out 92 % of its
-        # training flights in a first try, so its demonstrations taught little.
-        *("--teachers", "1", "--teacher", "planner"),
-        "--train-shield",  # the students fly inside the depth shield, annealed off
-    ],
+    "thesis": ["--recipe", "thesis"],  # learner defaults (thesis table 4.3), one actor
+    "recipe": ["--recipe", "fast"],  # + 3-step, PER, DrQ, a planner teacher, the shield
 }
 
 

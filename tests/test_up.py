@@ -223,6 +223,25 @@ def test_oda_up_flies_the_monocular_pipeline_by_default_on_uavnav(monkeypatch):
     assert gt.depth == "gt" and gt.services == ()
 
 
+def test_a_recipe_is_data_and_explicit_flags_win(monkeypatch):
+    import common.app.run_cli as run_cli
+
+    seen = []
+    monkeypatch.setattr(run_cli, "_run_live", seen.append)
+    assert runner.invoke(app, ["up", "--depth", "gt"]).exit_code == 0
+    assert runner.invoke(app, ["up", "--depth", "gt", "--recipe", "fast"]).exit_code == 0
+    args = ["up", "--depth", "gt", "--recipe", "fast", "--teachers", "0", "--no-train-shield"]
+    assert runner.invoke(app, [*args, "--learner-arg=--n-step=5"]).exit_code == 0
+    thesis, fast, mine = seen
+    assert (thesis.learner_args, thesis.teachers, thesis.train_shield) == ((), 0, False)
+    assert "--n-step=3" in fast.learner_args and "--per" in fast.learner_args
+    assert (fast.teachers, fast.teacher, fast.train_shield) == (1, "planner", True)
+    assert mine.learner_args[-1] == "--n-step=5"  # after the recipe's --n-step=3: it wins
+    assert (mine.teachers, mine.train_shield) == (0, False)
+    bad = runner.invoke(app, ["up", "--recipe", "magic"])
+    assert bad.exit_code == 2 and "--recipe" in bad.output
+
+
 def test_oda_metrics_finds_a_local_run_through_its_up_json(tmp_path):
     """`oda metrics --run R` without --connect reads the endpoint `oda up` wrote."""
     port = zs.free_port()

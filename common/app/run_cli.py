@@ -89,36 +89,56 @@ def up_command(
     learner_arg: PassThroughOpt = None,
     actor_arg: PassThroughOpt = None,
     teachers: Annotated[
-        int,
+        int | None,
         typer.Option(
             "--teachers",
             min=0,
             help="Teacher actors beside the students (`oda actor --teacher`): every chunk "
-            "they send is a demonstration the learner keeps apart (DQfD).",
+            "they send is a demonstration the learner keeps apart (DQfD). Default: the "
+            "recipe's.",
         ),
-    ] = 0,
+    ] = None,
     teacher: Annotated[
-        str,
+        str | None,
         typer.Option(
             "--teacher",
-            help="The teachers' teacher: guide (map guide + depth shield over the current "
-            "weights) or planner (plans on the simulator's true layout: training only).",
+            help="The teachers' teacher: guide (map guide + depth shield over APF) or planner "
+            "(plans on the simulator's true layout: training only). Default: the recipe's.",
         ),
-    ] = "guide",
+    ] = None,
     train_shield: Annotated[
-        bool,
+        bool | None,
         typer.Option(
-            "--train-shield",
+            "--train-shield/--no-train-shield",
             help="The students fly inside the depth shield, annealed off over training "
-            "(`oda actor --train-shield`; --actor-arg=--shield-anneal-steps=N to tune).",
+            "(`oda actor --train-shield`; --actor-arg=--shield-anneal-steps=N to tune). "
+            "Default: the recipe's.",
         ),
-    ] = False,
+    ] = None,
+    recipe: Annotated[
+        str,
+        typer.Option(
+            "--recipe",
+            help="thesis (1-step, uniform replay: the thesis's method) or fast (3-step "
+            "returns, prioritized replay, DrQ, a planner teacher's demonstrations with "
+            "DQfD's margin loss, the annealed training shield; docs/LEARNER.md). Flags "
+            "given explicitly (--teachers, --teacher, --train-shield, --learner-arg) win.",
+        ),
+    ] = "thesis",
 ) -> None:
     """Train on this machine: the learner and N actors on loopback, with live progress."""
     if depth is None:  # the shipped depth checkpoint makes the monocular pipeline the default
         depth = "svc" if env.startswith("oda/") else "gt"
     if depth not in ("gt", "svc"):
         raise typer.BadParameter(f"{depth!r} is not gt or svc", param_hint="--depth")
+    from common.app.up import RECIPES
+
+    if recipe not in RECIPES:
+        raise typer.BadParameter(f"{recipe!r}: one of {', '.join(RECIPES)}", param_hint="--recipe")
+    preset = RECIPES[recipe]
+    teachers = preset.teachers if teachers is None else teachers
+    teacher = preset.teacher if teacher is None else teacher
+    train_shield = preset.train_shield if train_shield is None else train_shield
     if teacher not in ("guide", "planner"):
         raise typer.BadParameter(f"{teacher!r} is not guide or planner", param_hint="--teacher")
     if resume and run is None:
@@ -145,7 +165,8 @@ def up_command(
         run=name, actors=actors, minutes=minutes, episodes=episodes,
         env=env, scene=scene, depth=depth, algo=algo, eps_decay_steps=eps_decay_steps,
         port=port, runs_dir=runs_dir, resume=resume, extra_listen=extra_listen,
-        learner_args=tuple(learner_arg or ()), actor_args=tuple(actor_arg or ()),
+        learner_args=(*preset.learner_args, *(learner_arg or ())),  # the user's last: they win
+        actor_args=tuple(actor_arg or ()),
         teachers=teachers, teacher=teacher, train_shield=train_shield,
         services=(("depthsvc", _depthsvc_command),) if depth == "svc" else (),
     )  # fmt: skip

@@ -40,6 +40,39 @@ ServiceCommand = Callable[[str, str], list[str]]  # (run, endpoint) → command 
 
 
 @dataclass(frozen=True)
+class Recipe:
+    """A training recipe: the learner's switches and the actors beside the students.
+    Variants as data (`oda up --recipe NAME`); explicit flags override a recipe's."""
+
+    learner_args: tuple[str, ...] = ()
+    teachers: int = 0
+    teacher: str = "guide"
+    train_shield: bool = False
+
+
+RECIPES: dict[str, Recipe] = {
+    # the thesis's method: 1-step targets, uniform replay, no teacher, no shield
+    "thesis": Recipe(),
+    # the learning issue's recipe (docs/LEARNER.md "Recipe"; measured in
+    # bench/bench_learning.py): 3-step returns, prioritized replay, DrQ shifts, a
+    # demonstration partition with DQfD's margin loss fed by one planner teacher (training
+    # only), and the students inside the depth shield, annealed off
+    "fast": Recipe(
+        learner_args=(
+            "--n-step=3",
+            "--per",
+            "--augment",
+            "--demo-capacity=20000",
+            "--demo-fraction=0.25",
+        ),
+        teachers=1,
+        teacher="planner",
+        train_shield=True,
+    ),
+}
+
+
+@dataclass(frozen=True)
 class UpConfig:
     """One `oda up` run (saved as runs/<run>/up.json)."""
 
