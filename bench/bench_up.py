@@ -4,7 +4,9 @@ Runs `oda up` for `--minutes` (learner + actors, `--depth gt` by default) once p
 delivery mode — `adaptive` (issue 18: acks on receipt, credit, RFC 6298 resend timer,
 pacing) and `fixed` (the delivery before it: fixed 2 s resend timeout, the inbox left
 undrained while the learner is behind, acks after insertion), chosen through
-`ODA_DELIVERY` in the children's environment — and reports for each:
+`ODA_DELIVERY` in the children's environment, and with `--depth svc` the depth service's
+forward pass (`fixed`: the eager torch module; `adaptive`: ONNX Runtime) — and reports
+for each:
 
 - CPU-seconds per process (psutil: user + system of every descendant of `oda up`,
   sampled every 2 s until it exits), grouped by role (learner, actor, depthsvc, other);
@@ -92,6 +94,8 @@ def run_mode(mode: str, args, tmp: Path) -> dict:
     cmd = [sys.executable, "-m", "common.app.cli", "up", "--run", run, "--runs-dir", str(tmp)]
     cmd += ["--minutes", str(args.minutes), "--actors", str(args.actors), "--env", args.env]
     cmd += ["--depth", args.depth, "--learner-arg=--checkpoint-every=0"]
+    # today's settings before issue 18 also meant the eager depth forward
+    cmd += ["--depth-backend", "eager" if mode == "fixed" else "onnx"]
     env = os.environ | {"ODA_DELIVERY": mode, "OMP_NUM_THREADS": "1"}
     log = (tmp / f"{run}.log").open("wb")
     proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)

@@ -47,10 +47,13 @@ def test_default_replica_is_host_and_pid() -> None:
 def test_oda_up_starts_one_depth_replica_on_its_endpoint() -> None:
     from common.app.run_cli import _depthsvc_command
 
-    cmd = _depthsvc_command("r1", "tcp/127.0.0.1:7447")
+    cmd = _depthsvc_command("onnx")("r1", "tcp/127.0.0.1:7447")
     assert cmd[:4] == [sys.executable, "-m", "common.app.cli", "depthsvc"]
     for opt, value in (("--run", "r1"), ("--connect", "tcp/127.0.0.1:7447"), ("--replica", "up-0")):
         assert cmd[cmd.index(opt) + 1] == value
+    assert cmd[cmd.index("--backend") + 1] == "onnx"
+    eager = _depthsvc_command("eager")("r1", "tcp/127.0.0.1:7447")
+    assert eager[eager.index("--backend") + 1] == "eager"
 
 
 def test_the_depth_client_and_the_svc_source_import_no_torch() -> None:

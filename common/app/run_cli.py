@@ -33,13 +33,17 @@ PassThroughOpt = Annotated[
 ]
 
 
-def _depthsvc_command(run: str, endpoint: str) -> list[str]:
+def _depthsvc_command(backend: str):
     """The depth service for `oda up --depth svc`: one replica, the shipped model, one torch
-    thread (it shares the machine with the learner and the actors)."""
-    from common.app.up import oda_command
+    thread (it shares the machine with the learner and the actors), `backend`'s forward."""
 
-    args = ("--run", run, "--replica", "up-0", "--connect", endpoint, "--torch-threads", "1")
-    return oda_command("depthsvc", *args)
+    def command(run: str, endpoint: str) -> list[str]:
+        from common.app.up import oda_command
+
+        args = ("--run", run, "--replica", "up-0", "--connect", endpoint, "--torch-threads", "1")
+        return oda_command("depthsvc", *args, "--backend", backend)
+
+    return command
 
 
 def up_command(
@@ -115,6 +119,15 @@ def up_command(
             "Default: the recipe's.",
         ),
     ] = None,
+    depth_backend: Annotated[
+        str,
+        typer.Option(
+            "--depth-backend",
+            help="With --depth svc: the depth service's forward pass, onnx (default: ONNX "
+            "Runtime, batch norm folded) or eager, folded, compile, onnx-int8 "
+            "(docs/DEPTHSVC.md).",
+        ),
+    ] = "onnx",
     recipe: Annotated[
         str,
         typer.Option(
@@ -168,7 +181,7 @@ def up_command(
         learner_args=(*preset.learner_args, *(learner_arg or ())),  # the user's last: they win
         actor_args=tuple(actor_arg or ()),
         teachers=teachers, teacher=teacher, train_shield=train_shield,
-        services=(("depthsvc", _depthsvc_command),) if depth == "svc" else (),
+        services=(("depthsvc", _depthsvc_command(depth_backend)),) if depth == "svc" else (),
     )  # fmt: skip
     _run_live(cfg)
 
