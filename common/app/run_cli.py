@@ -144,6 +144,13 @@ def up_command(
         depth = "svc" if env.startswith("oda/") else "gt"
     if depth not in ("gt", "svc"):
         raise typer.BadParameter(f"{depth!r} is not gt or svc", param_hint="--depth")
+    if depth == "svc":
+        from depthsvc.inference import BACKENDS
+
+        if depth_backend not in BACKENDS:
+            raise typer.BadParameter(
+                f"{depth_backend!r}: one of {', '.join(BACKENDS)}", param_hint="--depth-backend"
+            )
     from common.app.up import RECIPES
 
     if recipe not in RECIPES:
