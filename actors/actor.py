@@ -1,4 +1,4 @@
-"""One actor process: its own env, a local Q-network copy, ε-greedy, experience out.
+"""One actor process: its envs, a local Q-network copy, ε-greedy, experience out.
 
 The loop (Acme's actor shape: select_action / observe_first / observe / update):
 each step it adopts new weights if some arrived (never waiting), picks an ε-greedy
@@ -6,6 +6,12 @@ action, steps the env, records the new observation into the chunk builder, hands
 chunks to the credit-window sender and pumps it, and publishes a summary per finished
 episode. While the learner is away it keeps acting, its backlog bounded; Zenoh re-dials
 the learner by itself. Metrics queryable + liveliness token for `oda metrics`.
+
+With `envs` N > 1 the process steps N envs in lock step (a vector step): the N new
+observations go to the depth source together (`frames`: one round of N concurrent
+depth-service queries, which the service's batcher groups), ε is drawn per env and the
+greedy envs share one batched Q-network forward (`WeightsClient.greedy_actions`). Each env
+is its own experience stream (actors/env_slot.py). N = 1 is the single-env actor exactly.
 """
 
 from __future__ import annotations
@@ -22,13 +28,13 @@ import numpy as np
 import zenoh
 
 from actors.depth_source import DepthSource, SourceStopped, make_depth_source
+from actors.env_slot import EnvSlot, senders_snapshot, stream_name
 from actors.experience import ADAPTIVE, ChunkBuilder, CreditSender
 from actors.exploration import Exploration
-from actors.frame_stack import FrameStack
 from actors.teacher import TrainingShieldConfig, penalised
 from actors.weights_client import WeightsClient
-from common import keys, wire
 from common import metric_names as M
+from common import wire
 from common.metrics import serve_metrics
 from common.task import ENV_ID, STACK
 
@@ -84,6 +90,10 @@ class ActorConfig:
     train_shield: bool = False
     """Fly inside the depth shield, annealed off over training (actors/teacher.py)."""
     shield: TrainingShieldConfig = field(default_factory=TrainingShieldConfig)
+    envs: int = 1
+    """Envs this process steps together (one batched depth request and Q-network forward
+    per vector step); each is its own experience stream `<name>.<i>` (1: `<name>`, as
+    before). max_env_steps and max_episodes count all of them together."""
 
     def actor_name(self) -> str:
         prefix = "a" if self.teacher == "none" else "t"  # a teacher: t<index>-<4 hex>
@@ -124,6 +134,10 @@ class Actor:
         stop: threading.Event | None = None,
         sender: CreditSender | None = None,
     ) -> None:
+        if cfg.envs < 1:
+            raise ActorSetupError(f"envs must be ≥ 1, got {cfg.envs}")
+        if cfg.envs > 1 and (cfg.teacher != "none" or cfg.train_shield or sender is not None):
+            raise ActorSetupError("--envs > 1 is for students: drop --teacher / --train-shield")
         self.cfg, self.session = cfg, session
         self.name = cfg.actor_name()
         self.stop = stop or threading.Event()
@@ -132,30 +146,48 @@ class Actor:
             cfg.depth, oda_env=oda_env, session=session, run=cfg.run, actor=self.name,
             outage_s=cfg.depth_outage_s, stop=self.stop,
         )  # fmt: skip
-        self.env = make_env(cfg.env_id, cfg.scene, self.source.obs_mode)
+        self.slots: list[EnvSlot] = []
+        try:
+            for i in range(cfg.envs):
+                self.slots.append(self._open_slot(i, sender))
+        except ActorSetupError:
+            self._close_slots()
+            self.source.close()
+            raise
+        self.env, self.sender = self.slots[0].env, self.slots[0].sender  # env 0 (the only one)
         self.n_actions = int(self.env.action_space.n)
         self.rng = np.random.default_rng(cfg.seed)
         try:
             self.teacher, self.train_shield = self._make_layers(cfg, oda_env)
         except ActorSetupError:
-            self.env.close()
+            self._close_slots()
             self.source.close()
             raise
-        self.builder = ChunkBuilder(self.name, cfg.chunk_steps, demo=self.teacher is not None)
-        self.sender = sender or CreditSender(
-            session, cfg.run, self.name, cfg.window, cfg.backlog, cfg.ack_timeout_s,
-            delivery=cfg.delivery, pace_backlog=cfg.pace_backlog,
-        )  # fmt: skip
         self.paced_s = 0.0  # env-loop time spent waiting for credit (issue 18, part 2)
-        self.episodes_pub = session.declare_publisher(
-            keys.episodes(cfg.run, self.name), congestion_control=zenoh.CongestionControl.BLOCK
-        )
         self.weights: WeightsClient | None = None  # made at the first reset (needs shapes)
-        self.stack = FrameStack(1)
         self.env_steps = self.episodes = 0
         self.recent = deque(maxlen=100)  # (return, success) of the last 100 episodes
         self.epsilon = 1.0
         self._rate = (time.monotonic(), 0, 0.0)  # (t0, steps at t0, steps/s)
+
+    def _open_slot(self, i: int, sender: CreditSender | None) -> EnvSlot:
+        cfg = self.cfg
+        name = stream_name(self.name, i, cfg.envs)
+        env = make_env(cfg.env_id, cfg.scene, self.source.obs_mode)
+        builder = ChunkBuilder(name, cfg.chunk_steps, demo=cfg.teacher != "none")
+        sender = sender or CreditSender(
+            self.session, cfg.run, name, cfg.window, cfg.backlog, cfg.ack_timeout_s,
+            delivery=cfg.delivery, pace_backlog=cfg.pace_backlog,
+        )  # fmt: skip
+        return EnvSlot.open(self.session, cfg.run, i, name, env, builder, sender)
+
+    @property
+    def builder(self) -> ChunkBuilder:
+        return self.slots[0].builder
+
+    @property
+    def stack(self):
+        return self.slots[0].stack
 
     def _make_layers(self, cfg: ActorConfig, oda_env: bool):
         """(the teacher, the training shield): None each unless asked for."""
@@ -183,92 +215,105 @@ class Actor:
         except (ValueError, PrivilegedError) as exc:
             raise ActorSetupError(str(exc)) from None
 
-    # ------------------------------------------------------------ one episode
+    # ------------------------------------------------------------ one vector step
 
-    def _observe_first(self) -> np.ndarray:
-        seed = None if self.cfg.seed is None else self.cfg.seed + self.episodes
-        obs, info = self.env.reset(seed=seed)
-        frame, vec = self.source.frame(obs, info)
+    def _observe_first(self, slots: list[EnvSlot]) -> None:
+        """Reset `slots`' envs; their reset frames come from the source together."""
+        seeds = [s.episode_seed(self.cfg.seed, self.cfg.envs) for s in slots]
+        resets = [s.env.reset(seed=seed) for s, seed in zip(slots, seeds, strict=True)]
+        frames = self.source.frames(resets)
         if self.weights is None:
+            frame, vec = frames[0]
             # UavNav: 4 stacked frames (DESIGN.md); others: 1, until weights say otherwise.
             stack = STACK if self.cfg.env_id.startswith("oda/") else 1
             self.weights = WeightsClient(
                 self.session, self.cfg.run, frame.shape, vec.shape[0], self.n_actions, stack=stack
             )
         self.weights.poll()  # the start-up query's answer: act with it from the first step
-        self.builder.add(frame, vec, True, self.weights.version)
-        self._restack(frame)
-        if self.teacher is not None:
-            self.teacher.reset(seed)
-        if self.train_shield is not None:
-            self.train_shield.start_episode(self.weights.step)
-        return vec
+        for slot, seed, (frame, vec) in zip(slots, seeds, frames, strict=True):
+            slot.builder.add(frame, vec, True, self.weights.version)
+            slot.restack(self.weights.stack, frame)
+            slot.vec, slot.ret, slot.length, slot.needs_reset = vec, 0.0, 0, False
+            if self.teacher is not None:
+                self.teacher.reset(seed)
+            if self.train_shield is not None:
+                self.train_shield.start_episode(self.weights.step)
 
-    def _restack(self, frame: np.ndarray) -> None:
-        if self.stack.k != self.weights.stack:
-            self.stack = FrameStack(self.weights.stack)
-        self.stack.reset(frame)
-
-    def _select_action(self, vec: np.ndarray) -> tuple[int, bool]:
-        """(the action to fly, whether the training shield vetoed the student's proposal)."""
+    def _select_actions(self) -> list[tuple[int, bool]]:
+        """Per env: (the action to fly, whether the training shield vetoed the student's
+        proposal). ε is drawn per env; the greedy envs share one batched forward."""
         w = self.weights
         if self.teacher is not None:  # asked every step: the guide's map follows the flight
+            slot = self.slots[0]
             self.epsilon = self.cfg.teacher_epsilon
-            action = self.teacher.act({"depth": self.stack.stack(), "goal": vec})
+            action = self.teacher.act({"depth": slot.stack.stack(), "goal": slot.vec})
             if self.rng.random() < self.epsilon:
                 action = int(self.rng.integers(self.n_actions))
-            return action, False
+            return [(action, False)]
         self.epsilon = 1.0 if w.net is None else self.cfg.exploration.epsilon(w.step)
-        if w.net is None or self.rng.random() < self.epsilon:
-            action = int(self.rng.integers(self.n_actions))
-        else:
-            action = w.greedy_action(self.stack.stack(), vec)
-        if self.train_shield is not None:
-            return self.train_shield.filter({"depth": self.stack.stack(), "goal": vec}, action)
-        return action, False
+        actions: list[int | None] = []
+        for _ in self.slots:
+            explore = w.net is None or self.rng.random() < self.epsilon
+            actions.append(int(self.rng.integers(self.n_actions)) if explore else None)
+        greedy = [i for i, a in enumerate(actions) if a is None]
+        if greedy:
+            frames = np.stack([self.slots[i].stack.stack() for i in greedy])  # [G, stack, ...]
+            vecs = np.stack([self.slots[i].vec for i in greedy])  # [G, vec_dim]
+            for i, a in zip(greedy, w.greedy_actions(frames, vecs), strict=True):
+                actions[i] = int(a)
+        if self.train_shield is not None:  # one env (checked at start)
+            slot = self.slots[0]
+            return [self.train_shield.filter({"depth": slot.stack.stack(), "goal": slot.vec}, actions[0])]  # fmt: skip
+        return [(int(a), False) for a in actions]
 
-    def _run_episode(self) -> None:
-        self._vec = self._observe_first()
-        ret, length, event = 0.0, 0, None
-        while not self.stop.is_set():
-            if self.weights.poll() and self.stack.k != self.weights.stack:
-                self._restack(self.stack.stack()[-1])  # a net with another stack depth
-            action, vetoed = self._select_action(self._vec)
-            obs, reward, terminated, truncated, info = self.env.step(action)
-            frame, self._vec = self.source.frame(obs, info)
-            self.stack.push(frame)
+    def _vector_step(self) -> None:
+        """Reset the envs whose episode ended, then step every env once."""
+        ended = [s for s in self.slots if s.needs_reset]
+        if ended:
+            self._observe_first(ended)
+        if self.weights.poll():
+            for slot in self.slots:
+                if slot.stack.k != self.weights.stack:  # a net with another stack depth
+                    slot.restack(self.weights.stack, slot.stack.stack()[-1])
+        chosen = self._select_actions()
+        steps = [s.env.step(a) for s, (a, _) in zip(self.slots, chosen, strict=True)]
+        frames = self.source.frames([(obs, info) for obs, _, _, _, info in steps])
+        for slot, (action, vetoed), step, (frame, vec) in zip(
+            self.slots, chosen, steps, frames, strict=True
+        ):
+            _, reward, terminated, truncated, info = step
+            slot.vec = vec
+            slot.stack.push(frame)
             stored = penalised(reward, vetoed, self.cfg.shield.veto_penalty)  # (s, a′, r − p, s′)
-            self.builder.add(
-                frame, self._vec, False, self.weights.version, action, stored, terminated, truncated
+            slot.builder.add(
+                frame, vec, False, self.weights.version, action, stored, terminated, truncated
             )
-            ret, length, self.env_steps = ret + float(reward), length + 1, self.env_steps + 1
-            self._after_step()
+            slot.ret, slot.length = slot.ret + float(reward), slot.length + 1
+            self.env_steps += 1
+            slot.submit_full_chunk()
             if terminated or truncated:
                 event = info.get("event") or ("timeout" if truncated else "terminated")
-                self._publish_episode(ret, length, str(event))
-                return
-            if self._budget_spent():
-                return
+                self._publish_episode(slot, str(event))
+                slot.needs_reset = True
+        self._pace()
 
-    def _after_step(self) -> None:
-        if self.builder.full:
-            self.sender.submit(self.builder.take())
-        self.sender.pump()
-        if self.sender.needs_pacing():  # the learner is behind: wait rather than drop
-            self.paced_s += self.sender.wait_for_room(self.cfg.pace_timeout_s, self.stop)
+    def _pace(self) -> None:
+        for slot in self.slots:
+            if slot.sender.needs_pacing():  # the learner is behind: wait rather than drop
+                self.paced_s += slot.sender.wait_for_room(self.cfg.pace_timeout_s, self.stop)
         t0, s0, _ = self._rate
         now = time.monotonic()
         if now - t0 >= 1.0:
             self._rate = (now, self.env_steps, (self.env_steps - s0) / (now - t0))
 
-    def _publish_episode(self, ret: float, length: int, event: str) -> None:
+    def _publish_episode(self, slot: EnvSlot, event: str) -> None:
         success = event == SUCCESS_EVENT
-        self.recent.append((ret, success))
+        self.recent.append((slot.ret, success))
         msg = wire.Episode(
-            actor=self.name,
-            episode=self.episodes,
-            return_=ret,
-            length=length,
+            actor=slot.name,
+            episode=slot.episodes,
+            return_=slot.ret,
+            length=slot.length,
             event=event,
             success=success,
             policy_version=self.weights.version,
@@ -276,8 +321,9 @@ class Actor:
             scene=self.cfg.scene if self.cfg.env_id.startswith("oda/") else self.cfg.env_id,
             env_steps=self.env_steps,
         )
+        slot.episodes += 1
         self.episodes += 1
-        self.episodes_pub.put(wire.encode(msg))
+        slot.episodes_pub.put(wire.encode(msg))
 
     def _budget_spent(self) -> bool:
         c = self.cfg
@@ -300,7 +346,7 @@ class Actor:
             M.DEPTH_SOURCE: self.source.name,
             M.PACED_S: round(self.paced_s, 3),
             **self._layers_snapshot(),
-            **self.sender.snapshot(),
+            **senders_snapshot([s.sender for s in self.slots]),
             **self.source.snapshot(),
         }
         if self.weights is not None:
@@ -316,26 +362,40 @@ class Actor:
         return {}
 
     def run(self) -> dict:
-        """Act until stopped or the budget is spent; drain the backlog; return the metrics."""
+        """Act until stopped or the budget is spent; drain the backlogs; return the metrics."""
         try:
             with serve_metrics(self.session, self.cfg.run, "actor", self.name, self.snapshot):
                 while not self.stop.is_set() and not self._budget_spent():
                     try:
-                        self._run_episode()
+                        self._vector_step()
                     except SourceStopped:  # stopped mid-step in a depth outage: drop that step
                         break
-                last = self.builder.take()
-                if last is not None:
-                    self.sender.submit(last)
-                self.sender.drain(self.cfg.drain_s)
+                for slot in self.slots:
+                    last = slot.builder.take()
+                    if last is not None:
+                        slot.sender.submit(last)
+                self._drain(self.cfg.drain_s)
                 return self.snapshot()
         finally:
             self.close()
 
+    def _drain(self, timeout_s: float) -> None:
+        if len(self.slots) == 1:
+            self.sender.drain(timeout_s)
+            return
+        deadline = time.monotonic() + timeout_s  # the streams drain side by side
+        while (left := deadline - time.monotonic()) > 0 and (
+            pending := [s.sender for s in self.slots if s.sender.pending]
+        ):
+            for sender in pending:
+                sender.drain(min(0.02, left))
+
+    def _close_slots(self) -> None:
+        for slot in self.slots:
+            slot.close()
+
     def close(self) -> None:
-        self.env.close()
+        self._close_slots()
         self.source.close()
-        self.sender.close()
-        self.episodes_pub.undeclare()
         if self.weights is not None:
             self.weights.close()

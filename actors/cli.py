@@ -75,6 +75,17 @@ WindowOpt = Annotated[
 BacklogOpt = Annotated[
     int, typer.Option("--backlog", min=1, help="Chunks kept while the learner is away.")
 ]
+EnvsOpt = Annotated[
+    int,
+    typer.Option(
+        "--envs",
+        min=1,
+        max=64,
+        help="Envs each actor process steps together: one batched depth request and one "
+        "batched Q-network forward per step; each env is its own experience stream "
+        "<name>.<i>. Students only.",
+    ),
+]
 IndexOpt = Annotated[
     int, typer.Option("--index", min=0, help="Index of the first actor started here (Ape-X ε).")
 ]
@@ -164,6 +175,7 @@ def actor(
     chunk_steps: ChunkStepsOpt = 8,
     window: WindowOpt = 8,
     backlog: BacklogOpt = 256,
+    envs: EnvsOpt = 1,
     index: IndexOpt = 0,
     of: OfOpt = None,
     name: NameOpt = None,
@@ -186,6 +198,10 @@ def actor(
     """Run simulation actors: act ε-greedily, publish experience, adopt new weights."""
     _check_choice(epsilon_mode, EPSILON_MODES, "--epsilon-mode")
     _check_layers(env, teacher, teacher_base, train_shield, seed)
+    if envs > 1 and (teacher != "none" or train_shield):
+        raise typer.BadParameter(
+            "--envs > 1 is for students: drop --teacher / --train-shield", param_hint="--envs"
+        )
     if name is not None and count > 1:
         raise typer.BadParameter(
             "--name names one actor; drop it with --count > 1", param_hint="--name"
@@ -211,6 +227,7 @@ def actor(
         max_env_steps=max_steps, max_episodes=max_episodes, teacher=teacher,
         teacher_base=teacher_base, teacher_epsilon=teacher_epsilon, train_shield=train_shield,
         shield=TrainingShieldConfig(anneal_steps=shield_anneal_steps, veto_penalty=veto_penalty),
+        envs=envs,
     )  # fmt: skip
     raise typer.Exit(run_actors(cfg, ActorProcess(zopts, torch_threads), count))
 

@@ -8,6 +8,9 @@ every source yields the same thing the learner rebuilds from the frame sequence.
 - `gt`: the simulator's own depth (the newest frame of the env's depth stack).
 - `obs`: generic Gymnasium envs: the observation itself is the frame (vector float32 or
   image uint8), no vector part.
+`frames` does the same for the N envs of a vectorised actor at once (`svc`: N concurrent
+queries, which the service's dynamic batcher groups into one batch).
+
 - `svc`: the depth service (actors/svc_depth.py), imported only when asked for, so an
   actor on simulator depth never loads the depth client.
 """
@@ -36,6 +39,10 @@ class DepthSource(Protocol):
         """(newest frame, vec) for this step's observation."""
         ...
 
+    def frames(self, steps: list[tuple[Any, dict]]) -> list[tuple[np.ndarray, np.ndarray]]:
+        """`frame` of each (obs, info) of a vectorised actor's envs, asked together."""
+        ...
+
     def snapshot(self) -> dict:
         """Metrics of the source (latency, errors); {} if none."""
         ...
@@ -55,6 +62,9 @@ class GroundTruthDepth:
             return np.asarray(obs["depth"][-1], dtype=np.uint8), goal  # [120, 160]
         return quantize(info["depth_m"]), goal
 
+    def frames(self, steps: list[tuple[Any, dict]]) -> list[tuple[np.ndarray, np.ndarray]]:
+        return [self.frame(obs, info) for obs, info in steps]
+
     def snapshot(self) -> dict:
         return {}
 
@@ -71,6 +81,9 @@ class ObservationFrame:
     def frame(self, obs: Any, info: dict) -> tuple[np.ndarray, np.ndarray]:
         a = np.asarray(obs)
         return (a if a.dtype == np.uint8 else a.astype(np.float32)), EMPTY_VEC
+
+    def frames(self, steps: list[tuple[Any, dict]]) -> list[tuple[np.ndarray, np.ndarray]]:
+        return [self.frame(obs, info) for obs, info in steps]
 
     def snapshot(self) -> dict:
         return {}

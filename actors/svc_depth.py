@@ -62,18 +62,26 @@ class ServiceDepth:
 
     def frame(self, obs: Any, info: dict) -> tuple[np.ndarray, np.ndarray]:
         """(uint8 inverse-depth frame [120, 160], goal [4]) for this step's RGB observation."""
-        goal = np.asarray(obs["goal"], dtype=np.float32)
-        result = self._ask(np.asarray(obs["rgb"], dtype=np.uint8))
-        self.round_trip_ms.append(result.round_trip_ms)
-        self.model_version = result.model_version
-        return quantize(result.depth), goal
+        return self.frames([(obs, info)])[0]
 
-    def _ask(self, rgb: np.ndarray):
-        self.requests += 1
+    def frames(self, steps: list[tuple[Any, dict]]) -> list[tuple[np.ndarray, np.ndarray]]:
+        """`frame` for each env of a vectorised actor: one round of concurrent queries."""
+        rgbs = [np.asarray(obs["rgb"], dtype=np.uint8) for obs, _ in steps]
+        out = []
+        for (obs, _), result in zip(steps, self._ask(rgbs), strict=True):
+            self.round_trip_ms.append(result.round_trip_ms)
+            self.model_version = result.model_version
+            out.append((quantize(result.depth), np.asarray(obs["goal"], dtype=np.float32)))
+        return out
+
+    def _ask(self, rgbs: list[np.ndarray]) -> list:
+        self.requests += len(rgbs)
         first_failure: float | None = None
         while True:
             try:
-                return self.client.depth(rgb)
+                if len(rgbs) == 1:
+                    return [self.client.depth(rgbs[0])]
+                return self.client.depth_many(rgbs)
             except DepthUnavailable as exc:
                 now = time.monotonic()
                 if first_failure is None:

@@ -102,12 +102,17 @@ class WeightsClient:
 
     def greedy_action(self, frames: np.ndarray, vec: np.ndarray) -> int:
         """argmax_a Q(s, a) with the local copy. frames [stack, *frame_shape], vec [vec_dim]."""
+        return int(self.greedy_actions(np.asarray(frames)[None], np.asarray(vec)[None])[0])
+
+    def greedy_actions(self, frames: np.ndarray, vecs: np.ndarray) -> np.ndarray:
+        """argmax_a Q(s_i, a) for N states in one forward (a vectorised actor's envs).
+        frames [N, stack, *frame_shape], vecs [N, vec_dim] → int64 [N]."""
         import torch
 
         with torch.inference_mode():
-            f = torch.from_numpy(np.ascontiguousarray(frames)[None])  # [1, stack, ...]
-            v = torch.from_numpy(np.asarray(vec, dtype=np.float32)[None])  # [1, vec_dim]
-            return int(self.net(f, v).argmax(dim=1).item())
+            f = torch.from_numpy(np.ascontiguousarray(frames))  # [N, stack, ...]
+            v = torch.from_numpy(np.ascontiguousarray(vecs, dtype=np.float32))  # [N, vec_dim]
+            return self.net(f, v).argmax(dim=1).numpy()  # [N]
 
     def snapshot(self) -> dict:
         return {

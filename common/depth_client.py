@@ -9,6 +9,7 @@ longer than one timeout per replica (plus the discovery wait when none is known)
 
     client = DepthClient(session, "actor-3", DepthClientConfig(run="r1"))
     result = client.depth(rgb)          # rgb: uint8 [120, 160, 3]; result.depth: float32 m
+    results = client.depth_many(rgbs)   # N frames asked at once (a vectorised actor)
 """
 
 from __future__ import annotations
@@ -130,12 +131,45 @@ class DepthClient:
             f"no depth-service replica answered on {keys.depth_all(self.config.run)} ({tried})"
         )
 
-    def _ask(self, replica: str, payload: bytes) -> wire.DepthReply | str:
-        """One attempt at one replica: the reply, or why it failed (a short string)."""
+    def depth_many(self, frames: list[np.ndarray]) -> list[DepthResult]:
+        """Metric depth of N RGB frames: N queries put to the home replica at once and
+        awaited together, so its dynamic batcher runs them as one batch (the wire stays one
+        frame per request). A frame whose query fails there goes through `depth()`'s
+        failover on its own; raises `DepthUnavailable` as `depth()` does."""
+        payloads = [wire.encode(wire.DepthRequest(_checked_frame(f))) for f in frames]
         t0 = time.monotonic()
-        replies = self.session.get(
+        order = self.replicas()
+        if not order and self.wait_for_replica(self.config.discovery_timeout_s):
+            order = self.replicas()
+        if not order or len(frames) == 1:
+            return [self.depth(f) for f in frames]  # one frame, or none alive: depth()'s path
+        replica = order[0]
+        pending = [self._query(replica, p) for p in payloads]  # all N in flight
+        results = []
+        for frame, replies in zip(frames, pending, strict=True):
+            outcome = self._outcome(replica, replies, t0)
+            if isinstance(outcome, wire.DepthReply):
+                rtt = (time.monotonic() - t0) * 1000.0
+                results.append(DepthResult(
+                    outcome.depth, outcome.model_version, outcome.queue_ms, outcome.infer_ms,
+                    replica, rtt,
+                ))  # fmt: skip
+            else:
+                results.append(self.depth(frame))
+        return results
+
+    def _query(self, replica: str, payload: bytes):
+        """Put one query (non-blocking); its replies are read later."""
+        return self.session.get(
             keys.depth(self.config.run, replica), payload=payload, timeout=self.config.timeout_s
         )
+
+    def _ask(self, replica: str, payload: bytes) -> wire.DepthReply | str:
+        """One attempt at one replica: the reply, or why it failed (a short string)."""
+        return self._outcome(replica, self._query(replica, payload), time.monotonic())
+
+    def _outcome(self, replica: str, replies, t0: float) -> wire.DepthReply | str:
+        """The reply of one query, or why it failed (a short string)."""
         for reply in replies:
             if reply.ok is None:
                 return f"zenoh error {reply.err.payload.to_bytes()[:80]!r}"

@@ -236,6 +236,7 @@ def test_frame_stack_over_gt_depth_equals_the_envs_own_stack():
         (["--epsilon-mode", "greedy"], "'greedy' is not one of linear, apex"),
         (["--connect", "localhost:7447"], "bad Zenoh endpoint 'localhost:7447'"),
         (["--count", "2", "--name", "x"], "--name names one actor"),
+        (["--envs", "2", "--teacher", "guide"], "--envs > 1 is for students"),
     ],
 )
 def test_oda_actor_bad_options_are_named_errors(args, message):

@@ -44,7 +44,7 @@ def _config(index: int, count: int, **kw) -> ActorConfig:
 
 
 CONFIGS = {  # between them, every field with a flag off its default
-    "student": _config(3, 7, name="s9", env_id="CartPole-v1", scene="random"),
+    "student": _config(3, 7, name="s9", env_id="CartPole-v1", scene="random", envs=3),
     "shielded": _config(0, 2, scene="crowded", train_shield=True),
     "teacher": _config(5, 9, name="t-x", teacher="planner"),
 }
@@ -114,3 +114,12 @@ def test_up_builds_its_actor_commands_from_a_config(monkeypatch):
     teachers, _, count = _parse(teachers_command(cfg, ep), monkeypatch)
     assert count == 2 and (teachers.index, teachers.count, teachers.teacher) == (3, 5, "guide")
     assert not teachers.train_shield and teachers.exploration.decay_steps == 555
+
+
+def test_up_passes_envs_to_its_students_only(monkeypatch):
+    cfg = UpConfig(run="u", actors=2, teachers=1, envs=4)
+    ep = "tcp/127.0.0.1:7100"
+    students, _, count = _parse(actors_command(cfg, ep), monkeypatch)
+    assert (count, students.envs) == (2, 4)
+    teachers, _, _ = _parse(teachers_command(cfg, ep), monkeypatch)
+    assert teachers.envs == 1

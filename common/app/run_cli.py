@@ -113,6 +113,16 @@ def up_command(
             "(`oda actor --train-shield`; --actor-arg=--shield-anneal-steps=N to tune).",
         ),
     ] = False,
+    envs: Annotated[
+        int,
+        typer.Option(
+            "--envs",
+            min=1,
+            max=64,
+            help="Envs per student actor process (`oda actor --envs`): one batched depth "
+            "request and Q-network forward for all of them.",
+        ),
+    ] = 1,
 ) -> None:
     """Train on this machine: the learner and N actors on loopback, with live progress."""
     if depth is None:  # the shipped depth checkpoint makes the monocular pipeline the default
@@ -121,6 +131,8 @@ def up_command(
         raise typer.BadParameter(f"{depth!r} is not gt or svc", param_hint="--depth")
     if teacher not in ("guide", "planner"):
         raise typer.BadParameter(f"{teacher!r} is not guide or planner", param_hint="--teacher")
+    if envs > 1 and train_shield:
+        raise typer.BadParameter("--envs > 1 flies without --train-shield", param_hint="--envs")
     if resume and run is None:
         raise typer.BadParameter(
             "--resume needs --run NAME (the run to continue)", param_hint="--resume"
@@ -146,7 +158,7 @@ def up_command(
         env=env, scene=scene, depth=depth, algo=algo, eps_decay_steps=eps_decay_steps,
         port=port, runs_dir=runs_dir, resume=resume, extra_listen=extra_listen,
         learner_args=tuple(learner_arg or ()), actor_args=tuple(actor_arg or ()),
-        teachers=teachers, teacher=teacher, train_shield=train_shield,
+        teachers=teachers, teacher=teacher, train_shield=train_shield, envs=envs,
         services=(("depthsvc", _depthsvc_command),) if depth == "svc" else (),
     )  # fmt: skip
     _run_live(cfg)

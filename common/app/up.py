@@ -69,6 +69,8 @@ class UpConfig:
     """The teachers' teacher: guide or planner (actors/teacher.py)."""
     train_shield: bool = False
     """The students fly inside the annealed depth shield (`oda actor --train-shield`)."""
+    envs: int = 1
+    """Envs per student actor process (`oda actor --envs`): batched depth and forward."""
     services: tuple[tuple[str, ServiceCommand], ...] = field(default=(), repr=False)
     """Extra processes (name, command builder), e.g. the depth service for --depth svc."""
 
@@ -92,7 +94,7 @@ def learner_command(cfg: UpConfig, endpoint: str) -> list[str]:
 
 def actors_command(cfg: UpConfig, endpoint: str) -> list[str]:
     """The student actors: one `oda actor --count N`, indices 0..N-1."""
-    students = _actor_config(cfg, 0, cfg.actors, train_shield=cfg.train_shield)
+    students = _actor_config(cfg, 0, cfg.actors, train_shield=cfg.train_shield, envs=cfg.envs)
     return [*actor_command(students, _actor_process(endpoint), cfg.actors), *cfg.actor_args]
 
 
