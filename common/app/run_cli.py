@@ -138,6 +138,16 @@ def up_command(
             "given explicitly (--teachers, --teacher, --train-shield, --learner-arg) win.",
         ),
     ] = "thesis",
+    envs: Annotated[
+        int,
+        typer.Option(
+            "--envs",
+            min=1,
+            max=64,
+            help="Envs per student actor process (`oda actor --envs`): one batched depth "
+            "request and Q-network forward for all of them.",
+        ),
+    ] = 1,
 ) -> None:
     """Train on this machine: the learner and N actors on loopback, with live progress."""
     if depth is None:  # the shipped depth checkpoint makes the monocular pipeline the default
@@ -161,6 +171,8 @@ def up_command(
     train_shield = preset.train_shield if train_shield is None else train_shield
     if teacher not in ("guide", "planner"):
         raise typer.BadParameter(f"{teacher!r} is not guide or planner", param_hint="--teacher")
+    if envs > 1 and train_shield:
+        raise typer.BadParameter("--envs > 1 flies without --train-shield", param_hint="--envs")
     if resume and run is None:
         raise typer.BadParameter(
             "--resume needs --run NAME (the run to continue)", param_hint="--resume"
@@ -187,7 +199,7 @@ def up_command(
         port=port, runs_dir=runs_dir, resume=resume, extra_listen=extra_listen,
         learner_args=(*preset.learner_args, *(learner_arg or ())),  # the user's last: they win
         actor_args=tuple(actor_arg or ()),
-        teachers=teachers, teacher=teacher, train_shield=train_shield,
+        teachers=teachers, teacher=teacher, train_shield=train_shield, envs=envs,
         services=(("depthsvc", _depthsvc_command(depth_backend)),) if depth == "svc" else (),
     )  # fmt: skip
     _run_live(cfg)
