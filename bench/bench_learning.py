@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -72,6 +73,7 @@ def train_oda(name: str, flags: list[str], budget_s: float, runs: Path, ckpt_eve
         while proc.poll() is None:
             peak = max(peak, tree_cpu_s(ps))  # children that exit take their time along
             samples.append((time.time(), peak))
+            keep_models(runs / name)
             if peak >= budget_s:
                 proc.send_signal(signal.SIGINT)  # actors drain, the learner checkpoints
                 proc.wait(timeout=300)
@@ -86,16 +88,24 @@ def train_oda(name: str, flags: list[str], budget_s: float, runs: Path, ckpt_eve
     return samples
 
 
+def keep_models(run_dir: Path) -> None:
+    """Copy each new checkpoint's online net to run_dir/curve/ (the learner keeps only its
+    last two checkpoints; the curve needs them all), keeping the checkpoint's mtime."""
+    curve = run_dir / "curve"
+    for model in (run_dir / "checkpoints").glob("ckpt-*/model.safetensors"):
+        kept = curve / f"{model.parent.name}.safetensors"
+        if not kept.exists():
+            curve.mkdir(exist_ok=True)
+            shutil.copy2(model, kept)
+
+
 def oda_checkpoints(run_dir: Path, samples: list[tuple[float, float]]):
     """(cpu_s, model path) for every checkpoint, its CPU read off the samples at its mtime."""
+    keep_models(run_dir)
     times = np.array([t for t, _ in samples])
     cpus = np.array([c for _, c in samples])
-    out = []
-    for ckpt in sorted((run_dir / "checkpoints").glob("ckpt-*")):
-        model = ckpt / "model.safetensors"
-        if model.is_file():
-            out.append((float(np.interp(model.stat().st_mtime, times, cpus)), model))
-    return out
+    models = sorted((run_dir / "curve").glob("ckpt-*.safetensors"))
+    return [(float(np.interp(m.stat().st_mtime, times, cpus)), m) for m in models]
 
 
 def fly_policy(policy, flights: int, seed_base: int) -> dict[str, float]:
