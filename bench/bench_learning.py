@@ -193,6 +193,8 @@ def plot(results: dict[str, list[dict]], out: Path) -> None:
     for ax, title in zip(axes, ("mean of the three scenes", *SCENES), strict=True):
         ax.set_title(title)
         ax.set_xlabel("training CPU-hours")
+        ax.set_xlim(left=0.0)
+        ax.set_ylim(-2, 102)
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("bare success % (unseen layouts)")
     axes[0].legend()
