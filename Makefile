@@ -15,8 +15,9 @@ $(BIN)/.installed: pyproject.toml Makefile
 	$(BIN)/python -m pip install -q -e '.[dev]'
 	touch $@
 
+# the recipe that won bench/bench_learning.py (docs/RESULTS.md "Learning"); `oda up` alone: the thesis's
 up: $(BIN)/.installed
-	$(BIN)/oda up
+	$(BIN)/oda up --recipe fast
 
 test: $(BIN)/.installed
 	$(BIN)/ruff check .
@@ -28,8 +29,10 @@ lint: $(BIN)/.installed
 	$(BIN)/ruff check --fix .
 	$(BIN)/ruff format .
 
+# bench_learning.py is left out: it trains for CPU-hours (and wants `pip install -e .[bench]`)
 bench: $(BIN)/.installed
-	for b in bench/bench_*.py; do $(BIN)/python $$b || exit 1; done
+	for b in bench/bench_*.py; do \
+	  case $$b in *bench_learning.py) continue;; esac; $(BIN)/python $$b || exit 1; done
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .ruff_cache
