@@ -115,8 +115,12 @@ def run_mode(mode: str, args, tmp: Path) -> dict:
     return {"cpu": cpu, "metrics": metrics, "exit_code": proc.returncode}
 
 
-def calibrate(env_id: str, depth: str, n_steps: int = 300, n_updates: int = 15) -> dict:
-    """CPU-seconds of each kind of work done alone, on one thread (this process)."""
+def calibrate(
+    env_id: str, depth: str, backend: str = "onnx", n_steps: int = 300, n_updates: int = 15
+) -> dict:
+    """CPU-seconds of each kind of work done alone, on one thread (this process). With the
+    depth service (`svc`): the env step in rgb mode with the actor's own quantise and
+    stacking, and the service's forward of one frame under `backend`, apart."""
     import numpy as np
     import torch
 
@@ -132,8 +136,10 @@ def calibrate(env_id: str, depth: str, n_steps: int = 300, n_updates: int = 15) 
 
     torch.set_num_threads(1)
     oda_env = env_id.startswith("oda/")
-    source = make_depth_source(depth, oda_env=oda_env)
-    env = make_env(env_id, "train", source.obs_mode)
+    # the actor's own work per frame; with svc the frame's depth comes from the service,
+    # whose forward is measured apart below (depth_frame_s), so gt in rgb mode stands in
+    source = make_depth_source("gt" if depth == "svc" else depth, oda_env=oda_env)
+    env = make_env(env_id, "train", "rgb" if depth == "svc" else source.obs_mode)
     obs, info = env.reset(seed=0)
     frame, vec = source.frame(obs, info)
     records, c0 = [], time.process_time()
@@ -177,7 +183,18 @@ def calibrate(env_id: str, depth: str, n_steps: int = 300, n_updates: int = 15) 
     for _ in range(n_updates):
         agent.update(buf.sample(64))
     update_s = (time.process_time() - c0) / n_updates
-    return {"env_step_s": step_s, "forward_s": forward_s, "chunk_s": chunk_s, "update_s": update_s}
+    cost = {"env_step_s": step_s, "forward_s": forward_s, "chunk_s": chunk_s, "update_s": update_s}
+    if depth == "svc":
+        from depthsvc.predictor import DepthPredictor
+
+        predictor = DepthPredictor.load(torch_threads=1, backend=backend)
+        rgb = np.asarray(obs["rgb"], dtype=np.uint8)[None]  # [1, 120, 160, 3]
+        predictor.predict(rgb)
+        c0 = time.process_time()
+        for _ in range(50):
+            predictor.predict(rgb)
+        cost["depth_frame_s"] = (time.process_time() - c0) / 50
+    return cost
 
 
 def account(result: dict, cost: dict, chunk_steps: int = 8) -> dict:
@@ -218,6 +235,10 @@ def account(result: dict, cost: dict, chunk_steps: int = 8) -> dict:
         "learner": new_chunks * cost["chunk_s"]
         + float(learner.get(M.UPDATES) or 0) * cost["update_s"],
     }
+    if "depth_frame_s" in cost:  # the depth service: each frame's forward once
+        svc = [v for k, v in m.items() if k.startswith("depthsvc/")]
+        work["depth_frames"] = sum(float(s.get(M.SVC_REPLIES) or 0) for s in svc)
+        useful["depthsvc"] = work["depth_frames"] * cost["depth_frame_s"]
     cpu: dict[str, float] = {}
     for rec in result["cpu"].values():
         cpu[rec["role"]] = cpu.get(rec["role"], 0.0) + rec.get("cpu_s", 0.0)
@@ -256,7 +277,7 @@ def main() -> None:
             try:
                 load_before = os.getloadavg()[0]
                 result = run_mode(mode, args, Path(d))
-                cost = calibrate(args.env, args.depth)
+                cost = calibrate(args.env, args.depth, "eager" if mode == "fixed" else "onnx")
             finally:
                 if load is not None:
                     load.kill()
