@@ -43,6 +43,7 @@ sys.path.insert(0, str(ROOT))
 
 from common import keys, wire  # noqa: E402
 from common import metric_names as M  # noqa: E402
+from common.app.progress import flatten  # noqa: E402
 from common.metrics import collect_metrics  # noqa: E402
 from common.zenoh_setup import ZenohOptions, build_config  # noqa: E402
 
@@ -189,23 +190,12 @@ WATCH = (
 )
 
 
-def _flat(values: dict, prefix: str = "") -> dict:
-    """{'a': {'b': 3}} → {'a/b': 3} (nested counters, should any component send them)."""
-    out = {}
-    for k, v in values.items():
-        if isinstance(v, dict):
-            out |= _flat(v, f"{prefix}{k}/")
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
-
-
 def counters_delta(before: dict[str, dict], after: dict[str, dict]) -> dict[str, dict]:
     """Per component, how much each fault-related counter grew (names containing WATCH;
     rates left out). A component that restarted in between shows negative growth."""
     out = {}
     for comp, raw in after.items():
-        values, old = _flat(raw), _flat(before.get(comp, {}))
+        values, old = flatten(raw), flatten(before.get(comp, {}))
         grew = {
             k: v - old.get(k, 0)
             for k, v in values.items()

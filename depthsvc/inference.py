@@ -24,7 +24,8 @@ from collections.abc import Callable
 import torch
 from torch import nn
 
-BACKENDS = ("eager", "folded", "compile", "onnx", "onnx-int8")
+from depthsvc import BACKENDS
+
 Forward = Callable[[torch.Tensor], torch.Tensor]  # image [B,3,H,W] in [0,1] → disp [B,1,h,w]
 
 

@@ -155,7 +155,7 @@ def up_command(
     if depth not in ("gt", "svc"):
         raise typer.BadParameter(f"{depth!r} is not gt or svc", param_hint="--depth")
     if depth == "svc":
-        from depthsvc.inference import BACKENDS
+        from depthsvc import BACKENDS  # torch-free: no model is loaded to check a name
 
         if depth_backend not in BACKENDS:
             raise typer.BadParameter(
