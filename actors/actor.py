@@ -31,6 +31,7 @@ from actors.depth_source import DepthSource, SourceStopped, make_depth_source
 from actors.env_slot import EnvSlot, senders_snapshot, stream_name
 from actors.experience import ADAPTIVE, ChunkBuilder, CreditSender
 from actors.exploration import Exploration
+from actors.map_memory import MapMemory, with_memory
 from actors.teacher import TrainingShieldConfig, penalised
 from actors.weights_client import WeightsClient
 from common import metric_names as M
@@ -95,6 +96,9 @@ class ActorConfig:
     """Envs this process steps together (one batched depth request and Q-network forward
     per vector step); each is its own experience stream `<name>.<i>` (1: `<name>`, as
     before). max_env_steps and max_episodes count all of them together."""
+    memory: int = 0
+    """Map-memory sectors appended to the goal (actors/map_memory.py: memory for traps);
+    the learner must have the same `--memory`. 0: none. UavNav only."""
 
     def actor_name(self) -> str:
         prefix = "a" if self.teacher == "none" else "t"  # a teacher: t<index>-<4 hex>
@@ -137,6 +141,10 @@ class Actor:
     ) -> None:
         if cfg.envs < 1:
             raise ActorSetupError(f"envs must be ≥ 1, got {cfg.envs}")
+        if cfg.memory < 0:
+            raise ActorSetupError(f"memory must be ≥ 0 sectors, got {cfg.memory}")
+        if cfg.memory and not cfg.env_id.startswith("oda/"):
+            raise ActorSetupError(f"--memory maps depth frames: it needs oda/UavNav-v0, not {cfg.env_id!r}")  # fmt: skip
         if cfg.envs > 1 and (cfg.teacher != "none" or cfg.train_shield or sender is not None):
             raise ActorSetupError("--envs > 1 is for students: drop --teacher / --train-shield")
         self.cfg, self.session = cfg, session
@@ -180,7 +188,9 @@ class Actor:
             self.session, cfg.run, name, cfg.window, cfg.backlog, cfg.ack_timeout_s,
             delivery=cfg.delivery, pace_backlog=cfg.pace_backlog,
         )  # fmt: skip
-        return EnvSlot.open(self.session, cfg.run, i, name, env, builder, sender)
+        slot = EnvSlot.open(self.session, cfg.run, i, name, env, builder, sender)
+        slot.memory = MapMemory(cfg.memory) if cfg.memory else None
+        return slot
 
     @property
     def builder(self) -> ChunkBuilder:
@@ -222,7 +232,13 @@ class Actor:
         """Reset `slots`' envs; their reset frames come from the source together."""
         seeds = [s.episode_seed(self.cfg.seed, self.cfg.envs) for s in slots]
         resets = [s.env.reset(seed=seed) for s, seed in zip(slots, seeds, strict=True)]
-        frames = self.source.frames(resets)
+        for slot in slots:
+            if slot.memory is not None:
+                slot.memory.reset()
+        frames = [
+            (frame, with_memory(vec, slot.memory, frame))
+            for slot, (frame, vec) in zip(slots, self.source.frames(resets), strict=True)
+        ]
         if self.weights is None:
             frame, vec = frames[0]
             # UavNav: 4 stacked frames (DESIGN.md); others: 1, until weights say otherwise.
@@ -247,7 +263,7 @@ class Actor:
         if self.teacher is not None:  # asked every step: the guide's map follows the flight
             slot = self.slots[0]
             self.epsilon = self.cfg.teacher_epsilon
-            action = self.teacher.act({"depth": slot.stack.stack(), "goal": slot.vec})
+            action = self.teacher.act(slot.observation())
             if self.rng.random() < self.epsilon:
                 action = int(self.rng.integers(self.n_actions))
             return [(action, False)]
@@ -264,7 +280,7 @@ class Actor:
                 actions[i] = int(a)
         if self.train_shield is not None:  # one env (checked at start)
             slot = self.slots[0]
-            return [self.train_shield.filter({"depth": slot.stack.stack(), "goal": slot.vec}, actions[0])]  # fmt: skip
+            return [self.train_shield.filter(slot.observation(), actions[0])]
         return [(int(a), False) for a in actions]
 
     def _vector_step(self) -> None:
@@ -283,6 +299,7 @@ class Actor:
             self.slots, chosen, steps, frames, strict=True
         ):
             _, reward, terminated, truncated, info = step
+            vec = with_memory(vec, slot.memory, frame)
             slot.vec = vec
             slot.stack.push(frame)
             stored = penalised(reward, vetoed, self.cfg.shield.veto_penalty)  # (s, a′, r − p, s′)

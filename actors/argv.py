@@ -41,6 +41,7 @@ def actor_argv(cfg: ActorConfig, process: ActorProcess | None = None) -> list[st
         *("--epsilon-mode", ex.mode, "--eps-start", str(ex.start), "--eps-end", str(ex.end)),
         *("--eps-decay-steps", str(ex.decay_steps), "--chunk-steps", str(cfg.chunk_steps)),
         *("--window", str(cfg.window), "--backlog", str(cfg.backlog), "--envs", str(cfg.envs)),
+        *("--memory", str(cfg.memory)),
         *("--teacher", cfg.teacher, "--teacher-base", cfg.teacher_base),
         *("--teacher-epsilon", str(cfg.teacher_epsilon)),
         *("--shield-anneal-steps", str(sh.anneal_steps), "--veto-penalty", str(sh.veto_penalty)),

@@ -86,6 +86,16 @@ EnvsOpt = Annotated[
         "<name>.<i>. Students only.",
     ),
 ]
+MemoryOpt = Annotated[
+    int,
+    typer.Option(
+        "--memory",
+        min=0,
+        help="Map memory for traps: append this many bearing sectors of the surfaces the "
+        "flight has seen (from its depth and goal vectors; actors/map_memory.py) to the "
+        "goal. Must match the learner's --memory. 0: none (the thesis).",
+    ),
+]
 IndexOpt = Annotated[
     int, typer.Option("--index", min=0, help="Index of the first actor started here (Ape-X ε).")
 ]
@@ -177,6 +187,7 @@ def actor(
     window: WindowOpt = 8,
     backlog: BacklogOpt = 256,
     envs: EnvsOpt = 1,
+    memory: MemoryOpt = 0,
     index: IndexOpt = 0,
     of: OfOpt = None,
     name: NameOpt = None,
@@ -203,6 +214,8 @@ def actor(
         raise typer.BadParameter(
             "--envs > 1 is for students: drop --teacher / --train-shield", param_hint="--envs"
         )
+    if memory and not env.startswith("oda/"):
+        raise typer.BadParameter(f"the map memory needs oda/UavNav-v0, not {env!r}", param_hint="--memory")  # fmt: skip
     if name is not None and count > 1:
         raise typer.BadParameter(
             "--name names one actor; drop it with --count > 1", param_hint="--name"
@@ -228,7 +241,7 @@ def actor(
         max_env_steps=max_steps, max_episodes=max_episodes, teacher=teacher,
         teacher_base=teacher_base, teacher_epsilon=teacher_epsilon, train_shield=train_shield,
         shield=TrainingShieldConfig(anneal_steps=shield_anneal_steps, veto_penalty=veto_penalty),
-        envs=envs,
+        envs=envs, memory=memory,
     )  # fmt: skip
     raise typer.Exit(run_actors(cfg, ActorProcess(zopts, torch_threads), count))
 

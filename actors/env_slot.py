@@ -20,6 +20,7 @@ import zenoh
 
 from actors.experience import ChunkBuilder, CreditSender
 from actors.frame_stack import FrameStack
+from actors.map_memory import MapMemory
 from common import keys
 from common import metric_names as M
 
@@ -46,6 +47,15 @@ class EnvSlot:
     ret: float = 0.0
     length: int = 0
     needs_reset: bool = True  # next-step autoreset: reset before this env's next step
+    memory: MapMemory | None = None  # the map memory (`--memory`), appended to the goal
+
+    def observation(self) -> dict[str, np.ndarray]:
+        """The thesis observation of the latest step, for a teacher or the training shield:
+        {"depth": the stack, "goal"} (+ "memory": the vector's tail)."""
+        if self.memory is None:
+            return {"depth": self.stack.stack(), "goal": self.vec}
+        goal_dim = len(self.vec) - self.memory.sectors
+        return {"depth": self.stack.stack(), "goal": self.vec[:goal_dim], "memory": self.vec[goal_dim:]}  # fmt: skip
 
     @classmethod
     def open(

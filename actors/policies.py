@@ -3,7 +3,8 @@
 Every policy has the same three methods, so the evaluator treats them alike:
 - `reset(seed)` — a new flight (a random policy reseeds, so flights are reproducible);
 - `act(obs) -> int` — the action for a thesis observation {"depth": [4,120,160] uint8,
-  "goal": [4] float32};
+  "goal": [4] float32} (and "memory": [K] float32 for a net with a map memory, which the
+  flight builds: actors/map_memory.py; `memory_sectors` says how many it wants);
 - `q_values(batch) -> [B, A] | None` — action values for a list of observations (what the
   temporary-goal escape ranks its candidates by); None for policies without values.
 
@@ -35,25 +36,37 @@ class Policy(Protocol):
     def q_values(self, batch: list[Obs]) -> np.ndarray | None: ...
 
 
+def net_vec(obs: Obs) -> np.ndarray:
+    """The Q-network's vector for an observation: the goal, then the map memory if any."""
+    goal = np.asarray(obs["goal"], dtype=np.float32)
+    memory = obs.get("memory")
+    return goal if memory is None else np.concatenate([goal, np.asarray(memory, np.float32)])
+
+
+def q_forward(net: Any, batch: list[Obs]) -> np.ndarray:
+    """Q(s, ·) [B, A] for a list of observations, in one forward of a torch Q-network."""
+    import torch
+
+    frames = torch.from_numpy(np.stack([o["depth"] for o in batch]))  # [B, 4, H, W] uint8
+    vecs = torch.from_numpy(np.stack([net_vec(o) for o in batch]))  # [B, 4 (+ K)]
+    with torch.inference_mode():
+        return net(frames, vecs).numpy()  # [B, A]
+
+
 class QNetPolicy:
     """Greedy in a Q-network's values (evaluation flies with ε = 0)."""
 
     def __init__(self, net: Any, name: str) -> None:
-        import torch
-
         self.name = name
-        self._torch = torch
         self.net = net.eval()
+        config = getattr(net, "net_config", None)
+        self.memory_sectors = config.memory if config is not None else 0
 
     def reset(self, seed: int) -> None:
         pass
 
     def _forward(self, batch: list[Obs]) -> np.ndarray:
-        torch = self._torch
-        frames = torch.from_numpy(np.stack([o["depth"] for o in batch]))  # [B, 4, H, W] uint8
-        vecs = torch.from_numpy(np.stack([o["goal"] for o in batch]).astype(np.float32))  # [B, 4]
-        with torch.inference_mode():
-            return self.net(frames, vecs).numpy()  # [B, A]
+        return q_forward(self.net, batch)
 
     def act(self, obs: Obs) -> int:
         return int(np.argmax(self._forward([obs])[0]))
@@ -89,11 +102,12 @@ UAV_INPUT = {
 
 
 def _check_uav_net(config, path: Path) -> None:
-    """The network must read the thesis state of oda/UavNav-v0 (not another env's)."""
-    wrong = {k: getattr(config, k) for k, v in UAV_INPUT.items() if getattr(config, k) != v}
+    """The network must read the thesis state of oda/UavNav-v0 (not another env's); a map memory widens the vector."""
+    expected = {**UAV_INPUT, "vec_dim": GOAL_DIM + config.memory}  # goal (+ map memory)
+    wrong = {k: getattr(config, k) for k, v in expected.items() if getattr(config, k) != v}
     if wrong:
         raise PolicyError(
-            f"{path}: this Q-network was not built for {ENV_ID} ({wrong}; expected {UAV_INPUT})"
+            f"{path}: this Q-network was not built for {ENV_ID} ({wrong}; expected {expected})"
         )
 
 

@@ -36,7 +36,7 @@ import numpy as np
 from actors.avoid.guide import GuidedPolicy
 from actors.avoid.shield import ShieldConfig, ShieldedPolicy
 from actors.eval.flights import EVAL_SEED_BASE  # validation seeds start here
-from actors.policies import Obs, Policy
+from actors.policies import Obs, Policy, q_forward
 from actors.sim.baselines import ApfPolicy
 from actors.sim.planner import LayoutPlanner, PlannerConfig, env_obstacles
 from actors.sim.spec import ENV_ID
@@ -67,12 +67,7 @@ class LiveQNetPolicy:
         net = self.net_of()
         if net is None:
             return self.fallback.q_values(batch)
-        import torch
-
-        frames = torch.from_numpy(np.stack([o["depth"] for o in batch]))  # [B, 4, H, W] uint8
-        vecs = torch.from_numpy(np.stack([o["goal"] for o in batch]).astype(np.float32))  # [B, 4]
-        with torch.inference_mode():
-            return net(frames, vecs).numpy()  # [B, A]
+        return q_forward(net, batch)
 
     def act(self, obs: Obs) -> int:
         if self.net_of() is None:

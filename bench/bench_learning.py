@@ -13,6 +13,8 @@ CPU-hours spent up to that checkpoint is plotted:
   4.3: 1-step, uniform replay), one actor;
 - `recipe`: `oda up --depth gt --recipe fast` (3-step returns, prioritized replay, DrQ, a
   planner teacher's demonstrations with DQfD's margin loss, the annealed training shield);
+- `memory`: `recipe` with the map memory (`--memory 16`, actors/map_memory.py): 16 bearing
+  sectors of remembered surfaces beside the goal;
 - `sb3`: Stable-Baselines3's DQN on `oda/UavNav-v0`, one process (MultiInputPolicy,
   its Atari-style defaults scaled to this budget), the peer a user would pick instead.
 
@@ -43,6 +45,7 @@ SCENES = ("random", "crowded", "horizontal")
 CONFIGS: dict[str, list[str]] = {
     "thesis": ["--recipe", "thesis"],  # learner defaults (thesis table 4.3), one actor
     "recipe": ["--recipe", "fast"],  # + 3-step, PER, DrQ, a planner teacher, the shield
+    "memory": ["--recipe", "fast", "--memory", "16"],  # + the map memory (memory for traps)
 }
 
 

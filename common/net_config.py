@@ -62,6 +62,10 @@ class NetConfig:
     """The conv layers (conv trunk only)."""
     downsample: int = 1
     """Frames averaged f×f inside the net before the convs (the small input: 2)."""
+    memory: int = 0
+    """The last `memory` entries of the vector are the map memory's bearing sectors
+    (actors/map_memory.py), appended to the goal; 0: none. Whoever feeds the net builds
+    them: the actors and the evaluation flights."""
 
     def __post_init__(self) -> None:
         if self.trunk not in TRUNKS:
@@ -71,13 +75,16 @@ class NetConfig:
         sizes = (self.stack, self.n_actions, self.hidden, self.downsample, *self.frame_shape)
         if min(sizes) < 1 or self.vec_dim < 0 or (self.trunk == "conv" and not self.conv):
             raise ValueError(f"net config out of range: {self}")
+        if not 0 <= self.memory <= self.vec_dim:
+            raise ValueError(f"memory {self.memory} must be within the vector ({self.vec_dim})")
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)
         d["frame_shape"] = list(self.frame_shape)
         d["conv"] = [[o, list(k), list(s)] for o, k, s in self.conv]
-        if self.downsample == 1:
-            del d["downsample"]  # the thesis config's JSON is what it always was
+        for key, default in (("downsample", 1), ("memory", 0)):
+            if d[key] == default:
+                del d[key]  # the thesis config's JSON is what it always was
         return d
 
     @classmethod
@@ -100,6 +107,7 @@ class NetConfig:
                     for o, k, s in d.get("conv", ())
                 ),
                 downsample=int(d.get("downsample", 1)),
+                memory=int(d.get("memory", 0)),
             )
         except (KeyError, TypeError, IndexError) as exc:
             raise ValueError(f"bad net config ({type(exc).__name__}: {exc})") from None
@@ -147,6 +155,18 @@ def generic_net_config(
         hidden=hidden,
         conv=_layers(NATURE_CONV) if image else (),
     )
+
+
+def with_map_memory(net_config: NetConfig, sectors: int) -> NetConfig:
+    """The same net with `sectors` map-memory entries appended to its vector (issue 17,
+    part 6; actors/map_memory.py); 0 leaves it as it is."""
+    if sectors < 0:
+        raise ValueError(f"map memory sectors must be ≥ 0, got {sectors}")
+    if sectors == 0:
+        return net_config
+    if net_config.memory:
+        raise ValueError("the net config already has a map memory")
+    return replace(net_config, vec_dim=net_config.vec_dim + sectors, memory=sectors)
 
 
 def small_input(net_config: NetConfig) -> NetConfig:

@@ -108,6 +108,16 @@ SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of init, sampling and
 NetInputOpt = Annotated[
     str, typer.Option("--net-input", help="thesis (120×160, default) or small (60×80).")
 ]
+MemoryOpt = Annotated[
+    int,
+    typer.Option(
+        "--memory",
+        min=0,
+        help="Map memory for traps: this many bearing sectors of remembered surfaces "
+        "appended to the goal (actors/map_memory.py; 16 is the tested width). The actors "
+        "need the same --memory. 0: none (the thesis).",
+    ),
+]
 
 # Beyond the thesis: prioritized replay, DrQ shifts, DQfD demonstrations
 PerOpt = Annotated[
@@ -174,6 +184,7 @@ def learner(
     demo_margin: DemoMarginOpt = 0.8,
     demo_weight: DemoWeightOpt = 1.0,
     net_input: NetInputOpt = "thesis",
+    memory: MemoryOpt = 0,
     checkpoint_every: CheckpointEveryOpt = 300.0,
     max_updates: MaxUpdatesOpt = None,
     device: DeviceOpt = "cpu",
@@ -190,6 +201,8 @@ def learner(
     _choice(algo, ALGOS, "--algo")
     _choice(loss, LOSSES, "--loss")
     _choice(net_input, NET_INPUTS, "--net-input")
+    if memory and not env.startswith("oda/"):
+        raise typer.BadParameter(f"the map memory needs oda/UavNav-v0, not {env!r}", param_hint="--memory")  # fmt: skip
     run = _resumed_run(run, resume)
     zopts = _zenoh_options(zenoh_config, connect, listen, mode, connect_timeout)
     _check_device(device)
@@ -204,7 +217,7 @@ def learner(
         n_step=n_step, prioritized=prioritized, per_alpha=per_alpha, per_beta0=per_beta0,
         per_beta_updates=per_beta_updates, augment=augment, augment_pad=augment_pad,
         demo_capacity=demo_capacity, demo_fraction=demo_fraction, demo_margin=demo_margin,
-        demo_weight=demo_weight, net_input=net_input,
+        demo_weight=demo_weight, net_input=net_input, memory=memory,
     )  # fmt: skip
     cfg = LearnerConfig(
         run=run, env_id=env, runs_dir=runs_dir, dqn=dqn, frame_stack=frame_stack, device=device,

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from common.net_config import NET_INPUTS, NetConfig, small_input
+from common.net_config import NET_INPUTS, NetConfig, small_input, with_map_memory
 from common.qnet import QNetwork, build_qnet
 from common.task import REPLAY_CAPACITY
 from learner.augment import random_shift
@@ -109,6 +109,9 @@ class DQNConfig:
     net_input: str = "thesis"
     """"thesis": the 120×160 network of fig. 4.10 (reference); "small": frames averaged
     2×2 to 60×80 inside the net, with a matching conv stack (common/qnet.py SMALL_CONV)."""
+    memory: int = 0
+    """Map-memory sectors appended to the goal in the net's vector (actors/map_memory.py:
+    memory for traps); the actors must fly with the same `--memory`. 0: none."""
 
     def __post_init__(self) -> None:
         if self.algo not in VARIANTS:
@@ -131,6 +134,8 @@ class DQNConfig:
             raise ValueError("demo_margin and demo_weight must be ≥ 0")
         if self.net_input not in NET_INPUTS:
             raise ValueError(f"unknown net_input {self.net_input!r}: {' or '.join(NET_INPUTS)}")
+        if self.memory < 0:
+            raise ValueError("memory (map-memory sectors) must be ≥ 0")
 
     @property
     def variant(self) -> Variant:
@@ -263,6 +268,8 @@ class DQNAgent:
         self.net_config = replace(net_config, dueling=config.variant.dueling)
         if config.net_input == "small":
             self.net_config = small_input(self.net_config)
+        if config.memory and not self.net_config.memory:  # a resumed config has it already
+            self.net_config = with_map_memory(self.net_config, config.memory)
         self.online: QNetwork = build_qnet(self.net_config).to(self.device)
         self.target: QNetwork = build_qnet(self.net_config).to(self.device)
         self.target.load_state_dict(self.online.state_dict())

@@ -78,7 +78,7 @@ class Learner:
             self.dqn_cfg = cfg.dqn
             net = net_config_for_env(cfg.env_id, cfg.dqn.variant.dueling, cfg.frame_stack)
         self.agent = DQNAgent(self.dqn_cfg, net, cfg.device)
-        self.replay = (loaded.replay if loaded else None) or self._new_replay(net)
+        self.replay = (loaded.replay if loaded else None) or self._new_replay(self.agent.net_config)
         if cfg.prefault_replay and not loaded:  # a loaded buffer was written whole already
             self.replay.prefault()
         if loaded:

@@ -262,7 +262,7 @@ def test_the_fence_is_the_airspace_ends_in_the_uav_frame():
     np.testing.assert_allclose(behind[:, 0], -2.0)
     assert len(behind) == 89  # y = −2.2 … 2.2 every 5 cm: √(3² − 2²) = 2.24
     assert np.abs(behind[:, 1]).max() == pytest.approx(2.2)
-    guided.pose = (11.0, 0.0, math.pi / 2)  # 1 m short of the far end, heading for +y
+    guided.odometry.pose = (11.0, 0.0, math.pi / 2)  # 1 m short of the far end, heading for +y
     ahead = guided.fence_points(1.5)  # |y| < √(1.5² − 1²) = 1.12: 45 points
     assert len(ahead) == 45
     np.testing.assert_allclose(ahead[:, 1], -1.0, atol=1e-12)  # 1 m to its right

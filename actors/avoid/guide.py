@@ -280,6 +280,45 @@ class OccupancyMap:
         return bool(np.all(np.isfinite(cost[ij[inside, 0], ij[inside, 1]])))
 
 
+class GoalOdometry:
+    """The UAV's pose in the flight's frame (start at the origin, goal on the x axis) from
+    the goal vectors alone (see the module docstring, "Pose"), and the map over its airspace.
+
+    `update(goal)` once per decision, the first of a flight included, returns (x, y, yaw);
+    `map` is None until then. The guide and the Q-network's map memory
+    (actors/map_memory.py) both keep one."""
+
+    def __init__(self, cfg: GuideConfig = GuideConfig()) -> None:
+        self.cfg = cfg
+        self.reset()
+
+    def reset(self) -> None:
+        self.map: OccupancyMap | None = None
+        self.goal = np.zeros(2)
+        self.airspace = (np.zeros(2), np.zeros(2))  # the map's corners (lo, hi)
+        self.yaw = 0.0
+        self.pose = (0.0, 0.0, 0.0)
+
+    def update(self, goal) -> tuple[float, float, float]:
+        omega, d, theta = (float(v) for v in np.asarray(goal)[1:4])
+        if self.map is None:  # the first decision: the start, and the goal on the x axis
+            self.goal, self.yaw = np.array([d, 0.0]), -theta
+            lo = np.array([-self.cfg.overshoot_m, -self.cfg.corridor_m])
+            hi = np.array([d + self.cfg.overshoot_m, self.cfg.corridor_m])
+            self.map, self.airspace = OccupancyMap(lo, hi, self.cfg), (lo, hi)
+        else:  # ω is the yaw rate of the step just flown, whoever chose it
+            self.yaw = math.remainder(self.yaw + omega * DT_S, math.tau)
+        bearing = self.yaw + theta
+        xy = self.goal - d * np.array([math.cos(bearing), math.sin(bearing)])
+        self.pose = (float(xy[0]), float(xy[1]), self.yaw)
+        return self.pose
+
+    def observe(self, depth_u8: np.ndarray, band: ShieldConfig, camera: CameraConfig | None):
+        """Map one depth frame [H, W] uint8 from the latest pose."""
+        nearest, lateral = column_surfaces(depth_u8, band, camera)
+        self.map.observe(self.pose, deblend(nearest, self.cfg.edge_px, self.cfg.edge_tol), lateral)
+
+
 class GuidedPolicy:
     """A Policy that flies `policy` towards a map-guided goal (see the module docstring);
     fly it inside the shield, `ShieldedPolicy(GuidedPolicy(policy))`, which checks what it
@@ -298,24 +337,32 @@ class GuidedPolicy:
         camera: CameraConfig | None = None,
     ) -> None:
         self.policy = policy
+        self.memory_sectors = getattr(policy, "memory_sectors", 0)  # what the flight feeds
         self.cfg, self.camera = cfg, camera
         self.band = band or ShieldConfig()  # which pixels are surfaces: the shield's band
         self.name = f"{policy.name} + guide"
-        self.map: OccupancyMap | None = None
+        self.odometry = GoalOdometry(cfg)
         self.route: list[np.ndarray] = []  # cell centres, from near the UAV to the goal
         self.guided = self.steered = self.plans = 0
-        self.pose = (0.0, 0.0, 0.0)
-        self._yaw = 0.0
-        self._goal = np.zeros(2)
-        self._airspace = (np.zeros(2), np.zeros(2))  # the map's corners (lo, hi)
         self._virtual: np.ndarray | None = None  # this decision's goal vector, if virtual
 
     def reset(self, seed: int) -> None:
         self.policy.reset(seed)
-        self.map, self.route, self._virtual = None, [], None
+        self.odometry.reset()
+        self.route, self._virtual = [], None
         self.guided = self.steered = self.plans = 0
-        self.pose = (0.0, 0.0, 0.0)
-        self._yaw = 0.0
+
+    @property
+    def map(self) -> OccupancyMap | None:
+        return self.odometry.map
+
+    @property
+    def pose(self) -> tuple[float, float, float]:
+        return self.odometry.pose
+
+    @property
+    def _goal(self) -> np.ndarray:
+        return self.odometry.goal
 
     def q_values(self, batch: list[Obs]) -> np.ndarray | None:
         """The policy's values for the goal it is flying to: the virtual one while guided."""
@@ -324,23 +371,9 @@ class GuidedPolicy:
         return self.policy.q_values(batch)
 
     def act(self, obs: Obs) -> int:
-        omega, d, theta = (float(v) for v in np.asarray(obs["goal"])[1:4])
-        if self.map is None:  # the first decision: the start, and the goal on the x axis
-            self._goal, self._yaw = np.array([d, 0.0]), -theta
-            lo = np.array([-self.cfg.overshoot_m, -self.cfg.corridor_m])
-            hi = np.array([d + self.cfg.overshoot_m, self.cfg.corridor_m])
-            self.map, self._airspace = OccupancyMap(lo, hi, self.cfg), (lo, hi)
-        else:  # ω is the yaw rate of the step just flown, whoever chose it
-            self._yaw = math.remainder(self._yaw + omega * DT_S, math.tau)
-        bearing = self._yaw + theta
-        xy = self._goal - d * np.array([math.cos(bearing), math.sin(bearing)])
-        self.pose = (float(xy[0]), float(xy[1]), self._yaw)
-        nearest, lateral = column_surfaces(np.asarray(obs["depth"])[-1], self.band, self.camera)
-        self.map.observe(
-            (xy[0], xy[1], self._yaw),
-            deblend(nearest, self.cfg.edge_px, self.cfg.edge_tol),
-            lateral,
-        )
+        x, y, _ = self.odometry.update(obs["goal"])
+        xy = np.array([x, y])
+        self.odometry.observe(np.asarray(obs["depth"])[-1], self.band, self.camera)
         target = self._target(xy)
         if target is None:
             self._virtual = None
@@ -360,7 +393,7 @@ class GuidedPolicy:
         forward, y left); [0, 2] before the first decision or with `fence_ends` off."""
         if self.map is None or not self.cfg.fence_ends:
             return np.zeros((0, 2))
-        lo, hi = self._airspace
+        lo, hi = self.odometry.airspace
         across = np.arange(lo[1], hi[1] + spacing_m / 2, spacing_m)
         ends = np.concatenate(
             [np.stack([np.full_like(across, x), across], 1) for x in (lo[0], hi[0])]
@@ -413,7 +446,7 @@ class GuidedPolicy:
     def _goal_vector(self, obs: Obs, xy: np.ndarray, point: np.ndarray, dist: float):
         """The goal vector [v, ω, d, θ] for `point`, d the route's length `dist`."""
         v, omega = (float(g) for g in np.asarray(obs["goal"])[:2])
-        goal = goal_vector(v, omega, (xy[0], xy[1], self._yaw), point)
+        goal = goal_vector(v, omega, (xy[0], xy[1], self.odometry.yaw), point)
         limit = self.cfg.max_bearing_rad
         goal[2], goal[3] = min(dist, MAX_GOAL_DISTANCE_M), np.clip(goal[3], -limit, limit)
         return goal

@@ -352,6 +352,7 @@ class ShieldedPolicy:
 
     def __init__(self, policy: Policy, cfg: ShieldConfig = ShieldConfig()) -> None:
         self.policy = policy
+        self.memory_sectors = getattr(policy, "memory_sectors", 0)  # what the flight feeds
         self.shield = Shield(cfg)
         self.name = f"{policy.name} + shield"
         self.overrides = self.captures = 0

@@ -28,6 +28,7 @@ import numpy as np
 
 from actors.avoid.escape import EscapeConfig, TemporaryGoalEscape
 from actors.eval.report import FlightResult, Summary, summarize
+from actors.map_memory import MapMemory
 from actors.policies import Obs, Policy
 from actors.sim.spec import ARENA_LENGTH_M, ARENA_WIDTH_M, ENV_ID, goal_vector
 
@@ -82,6 +83,13 @@ def retarget(obs: Obs, pose: Sequence[float], goal_xy: Sequence[float]) -> Obs:
 DepthHook = Callable[[dict, dict], Obs]  # (raw obs, info) → thesis obs {"depth", "goal"}
 
 
+def remember(obs: Obs, memory: MapMemory | None) -> Obs:
+    """The observation with the map memory's vector under "memory" (none: unchanged)."""
+    if memory is None:
+        return obs
+    return {**obs, "memory": memory.observe(np.asarray(obs["depth"])[-1], obs["goal"])}
+
+
 def fly(
     env,
     policy: Policy,
@@ -92,14 +100,16 @@ def fly(
 ) -> FlightResult:
     """One validation flight from `reset(seed=seed)` to the end of the episode.
 
-    The time spent deciding (depth estimation via the hooks, the escape logic, the policy)
-    is measured apart from the simulator's step.
+    The time spent deciding (depth estimation via the hooks, the map memory a policy may
+    want, the escape logic, the policy) is measured apart from the simulator's step.
     """
     policy.reset(seed)
+    sectors = getattr(policy, "memory_sectors", 0)
+    memory = MapMemory(sectors) if sectors else None  # built from the flight's own depth
     t_start = time.perf_counter()
     raw, info = env.reset(seed=seed)
     t0 = time.perf_counter()
-    obs = depth_reset(raw, info) if depth_reset else raw
+    obs = remember(depth_reset(raw, info) if depth_reset else raw, memory)
     decide_s = time.perf_counter() - t0
     if escape is not None:
         escape.reset(np.random.default_rng(seed))
@@ -121,7 +131,7 @@ def fly(
             event = info.get("event") or ("timeout" if truncated else "collision")
             break
         t0 = time.perf_counter()
-        obs = depth_step(raw, info) if depth_step else raw
+        obs = remember(depth_step(raw, info) if depth_step else raw, memory)
         decide_s += time.perf_counter() - t0
     path = getattr(env.unwrapped, "path", None)  # the env's 5 cm path, finer than per step
     if path is not None and len(path):

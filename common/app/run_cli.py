@@ -148,6 +148,16 @@ def up_command(
             "request and Q-network forward for all of them.",
         ),
     ] = 1,
+    memory: Annotated[
+        int | None,
+        typer.Option(
+            "--memory",
+            min=0,
+            help="Map memory for traps: bearing sectors of remembered surfaces appended to "
+            "the goal, for the learner and every actor (actors/map_memory.py; 0: none). "
+            "Default: the recipe's.",
+        ),
+    ] = None,
 ) -> None:
     """Train on this machine: the learner and N actors on loopback, with live progress."""
     if depth is None:  # the shipped depth checkpoint makes the monocular pipeline the default
@@ -169,6 +179,9 @@ def up_command(
     teachers = preset.teachers if teachers is None else teachers
     teacher = preset.teacher if teacher is None else teacher
     train_shield = preset.train_shield if train_shield is None else train_shield
+    memory = preset.memory if memory is None else memory
+    if memory and not env.startswith("oda/"):
+        raise typer.BadParameter(f"the map memory needs oda/UavNav-v0, not {env!r}", param_hint="--memory")  # fmt: skip
     if teacher not in ("guide", "planner"):
         raise typer.BadParameter(f"{teacher!r} is not guide or planner", param_hint="--teacher")
     if envs > 1 and train_shield:
@@ -200,7 +213,7 @@ def up_command(
         learner_args=(*preset.learner_args, *(learner_arg or ())),  # the user's last: they win
         actor_args=tuple(actor_arg or ()),
         teachers=teachers, teacher=teacher, train_shield=train_shield, envs=envs,
-        services=(("depthsvc", _depthsvc_command(depth_backend)),) if depth == "svc" else (),
+        memory=memory, services=(("depthsvc", _depthsvc_command(depth_backend)),) if depth == "svc" else (),
     )  # fmt: skip
     _run_live(cfg)
 

@@ -48,6 +48,7 @@ class Recipe:
     teachers: int = 0
     teacher: str = "guide"
     train_shield: bool = False
+    memory: int = 0
 
 
 RECIPES: dict[str, Recipe] = {
@@ -104,6 +105,8 @@ class UpConfig:
     """The students fly inside the annealed depth shield (`oda actor --train-shield`)."""
     envs: int = 1
     """Envs per student actor process (`oda actor --envs`): batched depth and forward."""
+    memory: int = 0
+    """Map-memory sectors for the learner and every actor (`--memory`; 0: none)."""
     services: tuple[tuple[str, ServiceCommand], ...] = field(default=(), repr=False)
     """Extra processes (name, command builder), e.g. the depth service for --depth svc."""
 
@@ -122,6 +125,8 @@ def learner_command(cfg: UpConfig, endpoint: str) -> list[str]:
     args += ["--runs-dir", str(cfg.runs_dir), "--torch-threads", "1"]
     if cfg.resume:
         args += ["--resume", cfg.run]
+    if cfg.memory:
+        args += ["--memory", str(cfg.memory)]
     return oda_command(*args, *cfg.learner_args)
 
 
@@ -143,7 +148,7 @@ def _actor_config(cfg: UpConfig, index: int, of: int, **layers) -> ActorConfig:
     explore = Exploration(decay_steps=cfg.eps_decay_steps, index=index, count=of)
     return ActorConfig(
         run=cfg.run, index=index, count=of, env_id=cfg.env, scene=cfg.scene, depth=cfg.depth,
-        exploration=explore, **layers,
+        exploration=explore, memory=cfg.memory, **layers,
     )  # fmt: skip
 
 
