@@ -338,6 +338,7 @@ class Actor:
             epsilon=float(self.epsilon),
             scene=self.cfg.scene if self.cfg.env_id.startswith("oda/") else self.cfg.env_id,
             env_steps=self.env_steps,
+            demo=self.teacher is not None,
         )
         slot.episodes += 1
         self.episodes += 1

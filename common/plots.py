@@ -221,7 +221,8 @@ def plot_density_sweep(rows: Sequence[Mapping], out: Path) -> Path:
 
 def _draw_reward_curves(ax, logs: Mapping[str, Path], window: int) -> None:
     for i, (label, path) in enumerate(logs.items()):
-        returns = [float(e["return"]) for e in read_episode_log(path)]
+        # a teacher's flights (`demo`) are demonstrations, not the policy's training curve
+        returns = [float(e["return"]) for e in read_episode_log(path) if not e.get("demo")]
         colour = _COLOURS[i % len(_COLOURS)]
         if not returns:
             ax.plot([], [], color=colour, label=f"{label} (no episodes)")

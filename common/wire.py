@@ -140,10 +140,12 @@ class Episode:
     epsilon: float
     scene: str
     env_steps: int
+    demo: bool = False  # a teacher's flight (a demonstration); absent on the wire: False
 
     def to_wire(self) -> dict:
-        d = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "return_"}
-        return {**d, "return": float(self.return_)}
+        skip = ("return_", "demo")
+        d = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in skip}
+        return {**d, "return": float(self.return_), **({"demo": True} if self.demo else {})}
 
     @classmethod
     def from_wire(cls, d: dict) -> Episode:
@@ -158,6 +160,7 @@ class Episode:
             epsilon=float_field(d, "epsilon"),
             scene=str_field(d, "scene", 64),
             env_steps=int_field(d, "env_steps"),
+            demo=bool_field(d, "demo") if "demo" in d else False,
         )
 
     def as_json(self) -> dict:

@@ -278,3 +278,28 @@ def test_episode_log_lines_carry_cleanrl_names_beside_the_wire_fields():
     assert wire.Episode.from_wire(line) == ep  # the wire fields are all still there
     assert names.by("rejected", {"b": 1, "a": 2}) == {"rejected/a": 2, "rejected/b": 1}
     assert names.group_of("perf/update_ms") == "perf" and names.group_of("env") == ""
+
+
+def test_the_live_tally_and_the_reward_curve_leave_teacher_flights_out(pair, tmp_path):
+    from waiting import wait_for
+
+    from common import keys
+    from common.app.up import EpisodeLog
+    from common.plots import read_episode_log
+
+    learner_side, actor_side = pair
+    log = EpisodeLog(learner_side, "t-demo", tmp_path / "episodes.jsonl")
+    student = wire.Episode("a0", 0, 10.0, 40, "goal", True, 2, 0.1, "train", 40)
+    teacher = wire.Episode("t1", 0, 90.0, 30, "goal", True, 2, 0.0, "train", 30, demo=True)
+    assert wire.Episode.from_wire(teacher.to_wire()).demo
+    assert "demo" not in student.to_wire()  # absent on the wire: today's messages unchanged
+    pubs = {n: actor_side.declare_publisher(keys.episodes("t-demo", n)) for n in ("a0", "t1")}
+    wait_for(lambda: all(p.matching_status.matching for p in pubs.values()), 10, "subscriber")
+    for ep in (student, teacher, student):
+        pubs[ep.actor].put(wire.encode(ep))
+    wait_for(lambda: (log.flush(), log.tally.count + log.teacher_episodes)[1] == 3, 10, "episodes")
+    assert (log.tally.count, log.teacher_episodes) == (2, 1)
+    assert log.tally.mean_return() == 10.0  # the teacher's 90 does not lift the students' row
+    log.close()
+    lines = read_episode_log(tmp_path / "episodes.jsonl")
+    assert [e.get("demo", False) for e in lines] == [False, True, False]  # all are logged

@@ -158,10 +158,13 @@ def _actor_process(endpoint: str) -> ActorProcess:
 
 
 class EpisodeLog:
-    """Episode summaries → runs/<run>/episodes.jsonl; the Zenoh callback only enqueues."""
+    """Episode summaries → runs/<run>/episodes.jsonl; the Zenoh callback only enqueues.
+    The tally (the live table, `--episodes`) counts the students' episodes: a teacher's
+    flights are logged (marked `demo`) and counted apart, as the learner's charts do."""
 
     def __init__(self, session, run: str, path: Path) -> None:
         self.path, self.tally, self.rejected = path, EpisodeTally(), 0
+        self.teacher_episodes = 0
         self._inbox: deque[bytes] = deque(maxlen=100_000)
         self._file = path.open("a", encoding="utf-8")
         self._sub = session.declare_subscriber(
@@ -177,7 +180,10 @@ class EpisodeLog:
                 self.rejected += 1
                 continue
             self._file.write(json.dumps(M.episode_log_line(ep.as_json())) + "\n")
-            self.tally.add(ep.return_, ep.success)
+            if ep.demo:
+                self.teacher_episodes += 1
+            else:
+                self.tally.add(ep.return_, ep.success)
         self._file.flush()
 
     def close(self) -> None:
