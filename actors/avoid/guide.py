@@ -210,11 +210,16 @@ class OccupancyMap:
     def centre(self, cell) -> np.ndarray:
         return self.origin + (np.asarray(cell, dtype=np.float64) + 0.5) * self.cfg.cell_m
 
-    def _cells(self, xy: np.ndarray) -> np.ndarray:
-        """[N, 2] points → flat indices of the cells inside the map."""
-        ij = np.floor((xy - self.origin) / self.cfg.cell_m).astype(np.int64)
-        inside = np.all((ij >= 0) & (ij < np.asarray(self.score.shape)), axis=1)
-        return np.ravel_multi_index(ij[inside].T, self.score.shape)
+    def _mask(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+        """The flat mask of the cells that hold points (xs[k], ys[k]) inside the map (a
+        boolean scatter: each cell counts once per frame, however many points fall in it)."""
+        nx, ny = self.score.shape
+        i = np.floor((xs - self.origin[0]) / self.cfg.cell_m).astype(np.int64)
+        j = np.floor((ys - self.origin[1]) / self.cfg.cell_m).astype(np.int64)
+        inside = (i >= 0) & (i < nx) & (j >= 0) & (j < ny)
+        mask = np.zeros(nx * ny, dtype=bool)
+        mask[i[inside] * ny + j[inside]] = True
+        return mask
 
     def observe(self, pose, nearest: np.ndarray, lateral: np.ndarray) -> None:
         """One frame's column surfaces (`column_surfaces`), seen from pose (x, y, yaw)."""
@@ -222,26 +227,16 @@ class OccupancyMap:
         x, y, yaw = pose
         seen = nearest * np.sqrt(1.0 + lateral**2)  # along each ray, in the floor plane
         heading = yaw + np.arctan(lateral)
+        cos, sin = np.cos(heading), np.sin(heading)
         hit = seen < cfg.max_range_m
         reach = np.where(hit, seen - cfg.cell_m, cfg.max_range_m)
         steps = np.arange(cfg.cell_m, cfg.max_range_m, cfg.cell_m / 2)  # [S]
-        along = np.where(steps[None, :] < reach[:, None], steps[None, :], np.nan)  # [W, S]
-        ok = np.isfinite(along)
-        passed = np.stack(
-            [
-                x + (along * np.cos(heading)[:, None])[ok],
-                y + (along * np.sin(heading)[:, None])[ok],
-            ],
-            axis=1,
-        )
-        surfaces = np.stack(
-            [x + seen[hit] * np.cos(heading[hit]), y + seen[hit] * np.sin(heading[hit])], axis=1
-        )
-        hit_cells = np.unique(self._cells(surfaces))
-        pass_cells = np.setdiff1d(self._cells(passed), hit_cells)
+        ray, k = np.nonzero(steps[None, :] < reach[:, None])  # the free points of each ray
+        passed = self._mask(x + steps[k] * cos[ray], y + steps[k] * sin[ray])
+        hits = self._mask(x + seen[hit] * cos[hit], y + seen[hit] * sin[hit])
         flat = self.score.reshape(-1)
-        flat[pass_cells] -= cfg.pass_score
-        flat[hit_cells] += cfg.hit_score
+        flat[passed & ~hits] -= cfg.pass_score  # a cell seen as a surface is not passed
+        flat[hits] += cfg.hit_score
         np.clip(self.score, cfg.min_score, cfg.max_score, out=self.score)
 
     @property
