@@ -35,6 +35,7 @@ from actors.teacher import TrainingShieldConfig, penalised
 from actors.weights_client import WeightsClient
 from common import metric_names as M
 from common import wire
+from common.image_codec import DEFAULT_JPEG_QUALITY
 from common.metrics import serve_metrics
 from common.task import ENV_ID, STACK
 
@@ -56,6 +57,8 @@ class ActorConfig:
     """gt (the simulator's depth) or svc (the depth service)."""
     depth_outage_s: float = 60.0
     """svc: how long the depth service may stay silent before the actor gives up."""
+    depth_jpeg_quality: int = DEFAULT_JPEG_QUALITY
+    """svc: camera frames go to the depth service as JPEG of this quality (0: raw RGB)."""
     exploration: Exploration = field(default_factory=Exploration)
     chunk_steps: int = 8
     """Records per experience chunk (8 depth frames ≈ 154 KB)."""
@@ -145,7 +148,7 @@ class Actor:
         oda_env = cfg.env_id.startswith("oda/")
         self.source: DepthSource = make_depth_source(
             cfg.depth, oda_env=oda_env, session=session, run=cfg.run, actor=self.name,
-            outage_s=cfg.depth_outage_s, stop=self.stop,
+            outage_s=cfg.depth_outage_s, stop=self.stop, jpeg_quality=cfg.depth_jpeg_quality,
         )  # fmt: skip
         self.slots: list[EnvSlot] = []
         try:

@@ -38,6 +38,7 @@ def actor_argv(cfg: ActorConfig, process: ActorProcess | None = None) -> list[st
         *("--run", cfg.run, "--index", str(cfg.index), "--of", str(cfg.count)),
         *("--env", cfg.env_id, "--scene", cfg.scene, "--depth", cfg.depth),
         *("--depth-outage", str(cfg.depth_outage_s)),
+        *("--depth-jpeg-quality", str(cfg.depth_jpeg_quality)),
         *("--epsilon-mode", ex.mode, "--eps-start", str(ex.start), "--eps-end", str(ex.end)),
         *("--eps-decay-steps", str(ex.decay_steps), "--chunk-steps", str(cfg.chunk_steps)),
         *("--window", str(cfg.window), "--backlog", str(cfg.backlog), "--envs", str(cfg.envs)),

@@ -17,6 +17,7 @@ from typing import Annotated
 
 import typer
 
+from common.image_codec import DEFAULT_JPEG_QUALITY
 from common.options import (
     ConnectOpt,
     ConnectTimeoutOpt,
@@ -51,6 +52,16 @@ DepthOutageOpt = Annotated[
         "--depth-outage",
         min=0.0,
         help="svc: seconds without any depth-service answer before the actor gives up.",
+    ),
+]
+DepthJpegQualityOpt = Annotated[
+    int,
+    typer.Option(
+        "--depth-jpeg-quality",
+        min=0,
+        max=100,
+        help="svc: send camera frames to the depth service as JPEG of this quality "
+        "(1-100; 7.5 KB a frame at 90 instead of 57.6 KB raw), or 0 for raw RGB.",
     ),
 ]
 EpsilonModeOpt = Annotated[
@@ -169,6 +180,7 @@ def actor(
     scene: SceneOpt = "train",
     depth: DepthOpt = "gt",
     depth_outage: DepthOutageOpt = 60.0,
+    depth_jpeg_quality: DepthJpegQualityOpt = DEFAULT_JPEG_QUALITY,
     epsilon_mode: EpsilonModeOpt = "linear",
     eps_start: EpsStartOpt = 1.0,
     eps_end: EpsEndOpt = 0.1,
@@ -219,7 +231,7 @@ def actor(
     of = of or index + count
     cfg = ActorConfig(
         run=run, name=name or "", index=index, count=of, env_id=env, scene=scene, depth=depth,
-        depth_outage_s=depth_outage,
+        depth_outage_s=depth_outage, depth_jpeg_quality=depth_jpeg_quality,
         exploration=Exploration(
             mode=epsilon_mode, start=eps_start, end=eps_end, decay_steps=eps_decay_steps,
             index=index, count=of,

@@ -2,7 +2,8 @@
 
 `ChunkBuilder` turns the actor's observation records into `ExpChunk`s of `chunk_steps`
 records with a per-actor `seq` and a random `incarnation` drawn once per builder, i.e. per
-actor start (TEAM.md "Experience chunk"; docs/PROTOCOL.md). `CreditSender` delivers them
+actor start (TEAM.md "Experience chunk"; docs/PROTOCOL.md); image frames (uint8 depth)
+travel as lossless PNG, which the learner decodes back to the same bytes. `CreditSender` delivers them
 reliably without ever making the env loop wait for the network (docs/PROTOCOL.md):
 a bounded backlog (drop oldest, counted), at most `window` chunks in flight, puts with
 congestion control BLOCK (bounded by the window), cumulative acks from the learner on
@@ -32,7 +33,12 @@ class ChunkBuilder:
     """Collects observation records; `take()` gives the next chunk with seq 0, 1, 2, ..."""
 
     def __init__(
-        self, actor: str, chunk_steps: int, incarnation: int | None = None, demo: bool = False
+        self,
+        actor: str,
+        chunk_steps: int,
+        incarnation: int | None = None,
+        demo: bool = False,
+        png: bool = True,
     ) -> None:
         if chunk_steps < 1:
             raise ValueError(f"chunk_steps must be ≥ 1, got {chunk_steps}")
@@ -43,6 +49,7 @@ class ChunkBuilder:
         self.incarnation = secrets.randbits(64) if incarnation is None else incarnation
         self.next_seq = 0
         self.demo = demo  # a teacher's builder: every chunk is a demonstration (ExpChunk.demo)
+        self.png = png  # uint8 image frames as PNG: a UavNav depth frame 19.2 KB → ~1–3 KB
         self._records: list[tuple] = []
         self._version = 0
 
@@ -74,12 +81,13 @@ class ChunkBuilder:
         if not self._records:
             return None
         frames, vecs, first, actions, rewards, term, trunc = zip(*self._records, strict=True)
+        stacked = np.stack(frames)  # [N, *frame_shape]
         chunk = wire.ExpChunk(
             actor=self.actor,
             seq=self.next_seq,
             incarnation=self.incarnation,
             policy_version=self._version,
-            frames=np.stack(frames),  # [N, *frame_shape]
+            frames=stacked,
             vecs=np.stack(vecs).astype(np.float32).reshape(len(frames), -1),  # [N, vec_dim]
             first=np.array(first, dtype=bool),
             actions=np.array(actions, dtype=np.int64),
@@ -87,10 +95,18 @@ class ChunkBuilder:
             terminated=np.array(term, dtype=bool),
             truncated=np.array(trunc, dtype=bool),
             demo=self.demo,
+            frame_codec="png" if self.png and _is_image_stack(stacked) else None,
         )
         self.next_seq += 1
         self._records = []
         return chunk
+
+
+def _is_image_stack(frames: np.ndarray) -> bool:
+    """[N, H, W] or [N, H, W, 3] uint8: frames PNG can carry (vector observations cannot)."""
+    return frames.dtype == np.uint8 and (
+        frames.ndim == 3 or (frames.ndim == 4 and frames.shape[3] == 3)
+    )
 
 
 @dataclass

@@ -1,7 +1,9 @@
 """The `svc` depth source: the full monocular pipeline through the depth service.
 
-RGB observation → depth service (common/depth_client.py, no torch) → metric depth →
-`common.depth_codec.quantize` → the actor's 4-frame stack → Q-network. The env runs in
+RGB observation → (JPEG, `jpeg_quality`; 0: raw) → depth service (common/depth_client.py,
+no torch) → the depth as the uint8 code of `common.depth_codec` (quantised by the service:
+19.2 KB a reply instead of 76.8 KB of float32 metres, the same bytes the actor made itself
+before) → the actor's 4-frame stack → Q-network. The env runs in
 `obs_mode="rgb"`; the simulator's depth is never read. The validation flights use the same
 source (actors/eval/depth.py).
 
@@ -24,7 +26,7 @@ import zenoh
 from actors.depth_source import SourceStopped
 from common import metric_names as M
 from common.depth_client import DepthClient, DepthClientConfig, DepthUnavailable
-from common.depth_codec import quantize
+from common.image_codec import DEFAULT_JPEG_QUALITY
 
 RETRY_PAUSE_S = 0.05  # between rounds when every replica refused (overloaded)
 RTT_WINDOW = 256
@@ -46,12 +48,16 @@ class ServiceDepth:
         outage_s: float = 60.0,
         discovery_timeout_s: float = 2.0,
         stop: threading.Event | None = None,
+        jpeg_quality: int = DEFAULT_JPEG_QUALITY,
         **_: Any,
     ) -> None:
         # Rounds wait for discovery in short slices: the outage limit bounds the total wait,
         # and the stop event is looked at between rounds.
         discovery_s = min(discovery_timeout_s, STOP_POLL_S)
-        self.client = DepthClient(session, actor, DepthClientConfig(run, timeout_s, discovery_s))
+        config = DepthClientConfig(
+            run, timeout_s, discovery_s, jpeg_quality=jpeg_quality or None, reply_dtype="uint8"
+        )
+        self.client = DepthClient(session, actor, config)
         self.outage_s = outage_s
         self.stop = stop or threading.Event()
         self.requests = 0
@@ -71,7 +77,7 @@ class ServiceDepth:
         for (obs, _), result in zip(steps, self._ask(rgbs), strict=True):
             self.round_trip_ms.append(result.round_trip_ms)
             self.model_version = result.model_version
-            out.append((quantize(result.depth), np.asarray(obs["goal"], dtype=np.float32)))
+            out.append((result.code, np.asarray(obs["goal"], dtype=np.float32)))
         return out
 
     def _ask(self, rgbs: list[np.ndarray]) -> list:

@@ -10,6 +10,11 @@ longer than one timeout per replica (plus the discovery wait when none is known)
     client = DepthClient(session, "actor-3", DepthClientConfig(run="r1"))
     result = client.depth(rgb)          # rgb: uint8 [120, 160, 3]; result.depth: float32 m
     results = client.depth_many(rgbs)   # N frames asked at once (a vectorised actor)
+
+What travels is the config's choice: the frame raw (57.6 KB) or as a JPEG (`jpeg_quality`,
+about 4–7 KB), the depth back as float32 metres (76.8 KB), float16 metres or the actors'
+uint8 code (19.2 KB; `reply_dtype`). `result.depth` is float32 metres and `result.code`
+the uint8 code whichever form came back.
 """
 
 from __future__ import annotations
@@ -47,16 +52,48 @@ class DepthClientConfig:
     """When no replica is known: how long to wait for one to appear."""
     suspect_s: float = 5.0
     """A replica that timed out is tried last for this long."""
+    jpeg_quality: int | None = None
+    """Send frames as JPEG of this quality (1..100); None: raw RGB bytes, exact."""
+    reply_dtype: str = "float32"
+    """The depth's form in the reply: float32 or float16 metres, or uint8 (depth_codec's code)."""
+
+    def __post_init__(self) -> None:
+        if self.jpeg_quality is not None and not 1 <= self.jpeg_quality <= 100:
+            raise ValueError(f"jpeg_quality must be 1..100 or None, got {self.jpeg_quality}")
+        if self.reply_dtype not in wire.DEPTH_REPLY_DTYPES:
+            raise ValueError(
+                f"reply_dtype must be one of {', '.join(wire.DEPTH_REPLY_DTYPES)}, "
+                f"got {self.reply_dtype!r}"
+            )
 
 
 @dataclass(frozen=True, eq=False)
 class DepthResult:
-    depth: np.ndarray  # [120, 160] float32 metres
-    model_version: str
-    queue_ms: float  # the service's queue wait
-    infer_ms: float  # the service's forward pass (the whole batch)
+    reply: wire.DepthReply  # the depth as it came (the form the config asked for)
     replica: str  # who answered
     round_trip_ms: float  # as the client saw it, failed attempts included
+
+    @property
+    def depth(self) -> np.ndarray:
+        """[120, 160] float32 metres."""
+        return self.reply.metres()
+
+    @property
+    def code(self) -> np.ndarray:
+        """[120, 160] uint8 inverse depth (common/depth_codec.py), what an actor stacks."""
+        return self.reply.code()
+
+    @property
+    def model_version(self) -> str:
+        return self.reply.model_version
+
+    @property
+    def queue_ms(self) -> float:  # the service's queue wait
+        return self.reply.queue_ms
+
+    @property
+    def infer_ms(self) -> float:  # the service's forward pass (the whole batch)
+        return self.reply.infer_ms
 
 
 class DepthClient:
@@ -109,7 +146,7 @@ class DepthClient:
 
     def depth(self, frame: np.ndarray) -> DepthResult:
         """Metric depth of one RGB frame; fails over between replicas, raises when none answers."""
-        payload = wire.encode(wire.DepthRequest(_checked_frame(frame)))
+        payload = self._request(frame)
         t0 = time.monotonic()
         order = self.replicas()
         if not order and self.wait_for_replica(self.config.discovery_timeout_s):
@@ -118,11 +155,7 @@ class DepthClient:
         for replica in order:
             outcome = self._ask(replica, payload)
             if isinstance(outcome, wire.DepthReply):
-                rtt = (time.monotonic() - t0) * 1000.0
-                return DepthResult(
-                    outcome.depth, outcome.model_version, outcome.queue_ms, outcome.infer_ms,
-                    replica, rtt,
-                )  # fmt: skip
+                return DepthResult(outcome, replica, (time.monotonic() - t0) * 1000.0)
             failures.append(f"{replica}: {outcome}")
         tried = "; ".join(failures) if failures else (
             f"none alive within {self.config.discovery_timeout_s:g} s"
@@ -136,7 +169,7 @@ class DepthClient:
         awaited together, so its dynamic batcher runs them as one batch (the wire stays one
         frame per request). A frame whose query fails there goes through `depth()`'s
         failover on its own; raises `DepthUnavailable` as `depth()` does."""
-        payloads = [wire.encode(wire.DepthRequest(_checked_frame(f))) for f in frames]
+        payloads = [self._request(f) for f in frames]
         t0 = time.monotonic()
         order = self.replicas()
         if not order and self.wait_for_replica(self.config.discovery_timeout_s):
@@ -149,14 +182,21 @@ class DepthClient:
         for frame, replies in zip(frames, pending, strict=True):
             outcome = self._outcome(replica, replies, t0)
             if isinstance(outcome, wire.DepthReply):
-                rtt = (time.monotonic() - t0) * 1000.0
-                results.append(DepthResult(
-                    outcome.depth, outcome.model_version, outcome.queue_ms, outcome.infer_ms,
-                    replica, rtt,
-                ))  # fmt: skip
+                results.append(DepthResult(outcome, replica, (time.monotonic() - t0) * 1000.0))
             else:
                 results.append(self.depth(frame))
         return results
+
+    def _request(self, frame: np.ndarray) -> bytes:
+        """One frame's request payload, in the config's codec and reply form."""
+        quality = self.config.jpeg_quality
+        request = wire.DepthRequest(
+            _checked_frame(frame),
+            codec=None if quality is None else "jpeg",
+            quality=quality or 90,
+            reply_dtype=self.config.reply_dtype,
+        )
+        return wire.encode(request)
 
     def _query(self, replica: str, payload: bytes):
         """Put one query (non-blocking); its replies are read later."""

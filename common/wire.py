@@ -3,7 +3,8 @@
 Every message is a frozen dataclass with `to_wire()` and `from_wire()`; `encode(msg)` gives
 bytes and `decode(payload, Kind, ...)` validates everything on the way in, raising
 `WireError(reason)` (common/wire_codec.py). Arrays travel as `{dtype, shape, data}` with raw
-little-endian bytes; nothing is ever unpickled.
+little-endian bytes, or as PNG / JPEG images where a message allows it (experience frames:
+PNG; depth requests: JPEG or PNG); nothing is ever unpickled.
 """
 
 from __future__ import annotations
@@ -13,6 +14,8 @@ from typing import ClassVar
 
 import numpy as np
 
+from common.depth_codec import dequantize, quantize
+from common.image_codec import JPEG, PNG
 from common.task import FRAME_SHAPE
 from common.wire_codec import (
     DTYPES,
@@ -37,6 +40,7 @@ from common.wire_codec import (
 __all__ = [
     "DEPTH_ERRORS",
     "DEPTH_FRAME_SHAPE",
+    "DEPTH_REPLY_DTYPES",
     "DTYPES",
     "MAX_MESSAGE_BYTES",
     "MAX_RECORDS",
@@ -68,6 +72,8 @@ class ExpChunk:
     this actor's chunk `seq - 1` of the same `incarnation` (a number the actor draws once
     per start: a restarted actor under the same name is a new stream, its seq from 0).
     `demo` marks a chunk of demonstrations (DQfD): the learner keeps them apart.
+    `frame_codec` "png" sends uint8 frames as lossless PNG images (the wire's `frames` map
+    says `codec: png`); a decoded chunk holds the same uint8 frames either way.
     """
 
     KIND: ClassVar[str] = "exp"
@@ -83,13 +89,17 @@ class ExpChunk:
     truncated: np.ndarray  # [N] bool
     incarnation: int = 0  # uint64, drawn per actor start (required on the wire)
     demo: bool = False  # a demonstration (a teacher flew it); absent on the wire: False
+    frame_codec: str | None = None  # "png": frames travel as PNG images; None: raw bytes
 
     def __len__(self) -> int:
         return int(self.first.shape[0])
 
     def to_wire(self) -> dict:
-        arrays = ("frames", "vecs", "first", "actions", "rewards", "terminated", "truncated")
+        arrays = ("vecs", "first", "actions", "rewards", "terminated", "truncated")
         return {
+            "frames": pack_array(self.frames, self.frame_codec, stack=True)
+            if self.frame_codec
+            else pack_array(self.frames),
             "actor": self.actor,
             "seq": int(self.seq),
             "policy_version": int(self.policy_version),
@@ -104,7 +114,8 @@ class ExpChunk:
         n = first.shape[0]
         if not 1 <= n <= MAX_RECORDS:
             raise WireError("bad_shape", f"{n} records (1..{MAX_RECORDS})")
-        frames = unpack_array(field_of(d, "frames"), "frames", ("uint8", "float32"))
+        # PNG only: lossless, so the replay buffer holds exactly the actor's frames
+        frames = unpack_array(field_of(d, "frames"), "frames", ("uint8", "float32"), codecs=(PNG,))
         if frames.ndim < 2 or frames.shape[0] != n:
             raise WireError("bad_shape", f"frames {list(frames.shape)} for {n} records")
         vecs = unpack_array(field_of(d, "vecs"), "vecs", ("float32",), shape=(n, None))
@@ -122,6 +133,7 @@ class ExpChunk:
             # optional (v1 senders before it: 0); msgpack ints end at uint64
             incarnation=int_field(d, "incarnation"),
             demo=bool_field(d, "demo") if "demo" in d else False,  # optional: absent = False
+            frame_codec=d["frames"].get("codec"),
         )
 
 
@@ -234,31 +246,73 @@ class Ack:
 DEPTH_FRAME_SHAPE = FRAME_SHAPE  # a camera frame (common/task.py)
 
 
+DEPTH_REPLY_DTYPES = ("float32", "float16", "uint8")  # metres, metres, depth_codec's code
+
+
 @dataclass(frozen=True, eq=False)
 class DepthRequest:
+    """One RGB frame to the depth service, raw or as a JPEG / PNG image (`codec`), and the
+    form the client wants the depth back in (`reply_dtype`, one of DEPTH_REPLY_DTYPES)."""
+
     KIND: ClassVar[str] = "depth_request"
-    frame: np.ndarray  # [120, 160, 3] uint8 RGB
+    frame: np.ndarray  # [120, 160, 3] uint8 RGB (decoded, on the receiving side)
+    codec: str | None = None  # None: raw bytes; "jpeg" or "png"
+    quality: int = 90  # JPEG's quality, 1..100 (the sender's choice; not on the wire)
+    reply_dtype: str = "float32"  # optional on the wire: absent = float32 (old clients)
 
     def to_wire(self) -> dict:
-        return {"frame": pack_array(self.frame)}
+        d: dict = {"frame": pack_array(self.frame, self.codec, self.quality)}
+        if self.reply_dtype != "float32":
+            d["reply_dtype"] = self.reply_dtype
+        return d
 
     @classmethod
     def from_wire(cls, d: dict) -> DepthRequest:
         shape = (*DEPTH_FRAME_SHAPE, 3)
-        return cls(frame=unpack_array(field_of(d, "frame"), "frame", ("uint8",), shape=shape))
+        obj = field_of(d, "frame")
+        frame = unpack_array(obj, "frame", ("uint8",), shape=shape, codecs=(JPEG, PNG))
+        reply_dtype = str_field(d, "reply_dtype", 16) if "reply_dtype" in d else "float32"
+        if reply_dtype not in DEPTH_REPLY_DTYPES:
+            raise WireError("bad_value", f"reply_dtype={reply_dtype!r}: {DEPTH_REPLY_DTYPES}")
+        return cls(frame=frame, codec=obj.get("codec"), reply_dtype=reply_dtype)
 
 
 @dataclass(frozen=True, eq=False)
 class DepthReply:
+    """The depth of one request's frame: float32 or float16 metres, or the uint8 inverse
+    depth code (common/depth_codec.py) that actors store, as the request asked."""
+
     KIND: ClassVar[str] = "depth_reply"
-    depth: np.ndarray  # [120, 160] float32 metres
+    depth: np.ndarray  # [120, 160] float32 / float16 metres, or uint8 code
     model_version: str
     queue_ms: float
     infer_ms: float
 
+    @classmethod
+    def of(cls, depth_m: np.ndarray, reply_dtype: str, model_version: str, queue_ms, infer_ms):
+        """A reply carrying float32 metres `depth_m` in the form `reply_dtype`."""
+        if reply_dtype == "uint8":
+            depth = quantize(depth_m)
+        else:
+            depth = np.asarray(depth_m, dtype=reply_dtype)
+        return cls(depth, model_version, queue_ms, infer_ms)
+
+    def metres(self) -> np.ndarray:
+        """The depth as float32 metres (a uint8 code through `dequantize`)."""
+        if self.depth.dtype == np.uint8:
+            return dequantize(self.depth)
+        return np.asarray(self.depth, dtype=np.float32)
+
+    def code(self) -> np.ndarray:
+        """The depth as the actors' uint8 code (metres through `quantize`)."""
+        return self.depth if self.depth.dtype == np.uint8 else quantize(self.depth)
+
     def to_wire(self) -> dict:
+        depth = np.asarray(self.depth)
+        if depth.dtype.name not in DEPTH_REPLY_DTYPES:
+            depth = depth.astype(np.float32)
         return {
-            "depth": pack_array(np.asarray(self.depth, dtype=np.float32)),
+            "depth": pack_array(depth),
             "model_version": self.model_version,
             "queue_ms": float(self.queue_ms),
             "infer_ms": float(self.infer_ms),
@@ -268,7 +322,7 @@ class DepthReply:
     def from_wire(cls, d: dict) -> DepthReply:
         return cls(
             depth=unpack_array(
-                field_of(d, "depth"), "depth", ("float32",), shape=DEPTH_FRAME_SHAPE
+                field_of(d, "depth"), "depth", DEPTH_REPLY_DTYPES, shape=DEPTH_FRAME_SHAPE
             ),
             model_version=str_field(d, "model_version"),
             queue_ms=float_field(d, "queue_ms"),

@@ -4,8 +4,11 @@
 validates size, msgpack, `v` and `kind`, then the message class checks its fields with the
 helpers here (types, array dtype/shape/size, finite numbers). Every failure is a
 `WireError(reason)` with a short, stable reason that receivers count in their `rejected`
-metrics. Arrays travel as `{dtype, shape, data}` with raw little-endian bytes. Nothing is
-ever unpickled: msgpack only builds maps, lists, strings, bytes and numbers.
+metrics. Arrays travel as `{dtype, shape, data}` with raw little-endian bytes, or, where a
+receiver allows it, as `{dtype, shape, codec, data}` with uint8 images in PNG or JPEG
+(common/image_codec.py): `data` is then one image of `shape`, or a list of `shape[0]`
+images of `shape[1:]` (a stack of frames). Nothing is ever unpickled: msgpack only builds
+maps, lists, strings, bytes and numbers.
 """
 
 from __future__ import annotations
@@ -15,6 +18,8 @@ from typing import Any, TypeVar
 
 import msgpack
 import numpy as np
+
+from common import image_codec
 
 VERSION = 1
 MAX_MESSAGE_BYTES = 64 * 1024 * 1024  # weights of a big net still fit; a chunk is ~0.1-1 MB
@@ -26,6 +31,7 @@ DTYPES: dict[str, np.dtype] = {
     "uint8": np.dtype("u1"),
     "bool": np.dtype("?"),
     "int64": np.dtype("<i8"),
+    "float16": np.dtype("<f2"),
     "float32": np.dtype("<f4"),
 }
 
@@ -43,6 +49,8 @@ REASONS = (
     "bad_size",
     "non_finite",
     "bad_value",
+    "bad_codec",  # an image codec this field does not allow (JPEG in experience, say)
+    "bad_image",  # image bytes that are not the declared shape, or do not decode
 )
 
 
@@ -59,14 +67,25 @@ class WireError(ValueError):
 # ---------------------------------------------------------------- arrays
 
 
-def pack_array(a: np.ndarray) -> dict[str, Any]:
-    """numpy array → `{dtype, shape, data}` with raw little-endian bytes."""
+def pack_array(
+    a: np.ndarray, codec: str | None = None, quality: int = 90, stack: bool = False
+) -> dict[str, Any]:
+    """numpy array → `{dtype, shape, data}` with raw little-endian bytes; with `codec`
+    (png, jpeg: uint8 only), `{dtype, shape, codec, data}`: one image ([H, W] or [H, W, 3]),
+    or with `stack` a list of the images along axis 0. `quality`: JPEG's, 1..100."""
     arr = np.asarray(a)
     name = arr.dtype.name  # "float32" also for a big-endian float32
     if name not in DTYPES:
         raise ValueError(f"dtype {arr.dtype} cannot travel; one of {list(DTYPES)}")
     arr = np.ascontiguousarray(arr, dtype=DTYPES[name])
-    return {"dtype": name, "shape": list(arr.shape), "data": arr.tobytes()}
+    if codec is None:
+        return {"dtype": name, "shape": list(arr.shape), "data": arr.tobytes()}
+    data: bytes | list[bytes] = (
+        [image_codec.encode(img, codec, quality) for img in arr]
+        if stack
+        else image_codec.encode(arr, codec, quality)
+    )
+    return {"dtype": name, "shape": list(arr.shape), "codec": codec, "data": data}
 
 
 def unpack_array(
@@ -75,8 +94,10 @@ def unpack_array(
     dtypes: tuple[str, ...],
     ndim: int | None = None,
     shape: tuple[int | None, ...] | None = None,
+    codecs: tuple[str, ...] = (),
 ) -> np.ndarray:
-    """`{dtype, shape, data}` → read-only numpy array, validated (None in `shape`: any)."""
+    """`{dtype, shape, data}` → read-only numpy array, validated (None in `shape`: any);
+    `codecs`: the image codecs this field accepts besides raw bytes (none by default)."""
     if not isinstance(obj, dict):
         raise WireError("bad_field", f"{name} is not an array map")
     dt, shp, data = obj.get("dtype"), obj.get("shape"), obj.get("data")
@@ -95,6 +116,8 @@ def unpack_array(
         or any(w is not None and w != s for s, w in zip(shp, shape, strict=False))
     ):
         raise WireError("bad_shape", f"{name}: {shp}, expected {list(shape)}")
+    if "codec" in obj:
+        return _unpack_images(obj["codec"], dt, shp, data, name, codecs)
     if not isinstance(data, bytes):
         raise WireError("bad_field", f"{name}.data is not bytes")
     dtype = DTYPES[dt]
@@ -104,6 +127,30 @@ def unpack_array(
     if dtype.kind == "f" and not np.isfinite(arr).all():
         raise WireError("non_finite", name)
     return arr
+
+
+def _unpack_images(codec: Any, dt: str, shp: list[int], data: Any, name: str, codecs) -> np.ndarray:
+    """An image-coded array: the codec allowed here, then each image decoded to its shape."""
+    if codec not in codecs:
+        allowed = ", ".join(codecs) if codecs else "none"
+        raise WireError("bad_codec", f"{name}: codec {str(codec)[:20]!r} (allowed: {allowed})")
+    if dt != "uint8":
+        raise WireError("bad_dtype", f"{name}: {codec} images are uint8, not {dt}")
+    if math.prod(shp) > MAX_MESSAGE_BYTES:  # decoded, it must fit what raw bytes could carry
+        raise WireError("bad_size", f"{name}: {shp} decodes to more than {MAX_MESSAGE_BYTES} B")
+    try:
+        if isinstance(data, bytes):
+            return image_codec.decode(data, codec, tuple(shp))
+        if not isinstance(data, list) or not shp or len(data) != shp[0]:
+            raise WireError("bad_size", f"{name}: {codec} data is not {shp[:1]} images")
+        if not all(isinstance(x, bytes) for x in data):
+            raise WireError("bad_field", f"{name}: {codec} images are not bytes")
+        out = np.empty(shp, np.uint8)
+        for i, img in enumerate(data):
+            out[i] = image_codec.decode(img, codec, tuple(shp[1:]))
+        return out
+    except image_codec.ImageError as exc:
+        raise WireError("bad_image", f"{name}: {exc}") from None
 
 
 # ---------------------------------------------------------------- fields

@@ -1,7 +1,9 @@
 """The depth-inference service: one replica's queryable `oda/<run>/depth/<replica>`.
 
-Requests flow: Zenoh callback → bounded queue (DynamicBatcher) → one forward pass per
-batch → one reply per request → the query is finalised (dropped). The callback only
+Requests flow: Zenoh callback → bounded queue (DynamicBatcher) → decode (raw, JPEG or PNG
+RGB) → one forward pass per batch → one reply per request, its depth in the form the
+request asked (float32 or float16 metres, or the actors' uint8 code) → the query is
+finalised (dropped). The callback only
 enqueues: a request that finds the queue full goes to a small rejection queue that a
 second thread answers with an explicit "overloaded" error, so no Zenoh call and no
 decoding ever runs on Zenoh's own thread. Every query is answered exactly once, with a
@@ -132,6 +134,7 @@ class DepthService:
         started = time.monotonic()
         good: list[Job[zenoh.Query]] = []
         frames: list[np.ndarray] = []
+        reply_dtypes: list[str] = []
         for job in jobs:
             try:
                 request = wire.decode(_payload(job.payload), wire.DepthRequest)
@@ -139,7 +142,8 @@ class DepthService:
                 self._reply_error(job.payload, "bad_request", str(exc))
                 continue
             good.append(job)
-            frames.append(request.frame)
+            frames.append(request.frame)  # JPEG / PNG already decoded by wire.decode
+            reply_dtypes.append(request.reply_dtype)
         if not good:
             return
         batch = np.stack(frames)  # [B, 120, 160, 3] uint8
@@ -153,8 +157,8 @@ class DepthService:
         infer_ms = (time.monotonic() - t0) * 1000.0
         queue_ms = [(started - job.enqueued_at) * 1000.0 for job in good]
         self.stats.batch_done(queue_ms, infer_ms)  # before the replies: a client may look next
-        for job, depth_map, waited in zip(good, depth, queue_ms, strict=True):
-            reply = wire.DepthReply(depth_map, self.predictor.version, waited, infer_ms)
+        for job, depth_map, waited, form in zip(good, depth, queue_ms, reply_dtypes, strict=True):
+            reply = wire.DepthReply.of(depth_map, form, self.predictor.version, waited, infer_ms)
             self._reply(job.payload, wire.encode(reply))
 
     def _on_batch_error(self, jobs: list[Job[zenoh.Query]], exc: BaseException) -> None:

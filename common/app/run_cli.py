@@ -14,6 +14,7 @@ from typing import Annotated
 
 import typer
 
+from common.image_codec import DEFAULT_JPEG_QUALITY
 from common.options import (
     ConnectOpt,
     ConnectTimeoutOpt,
@@ -138,6 +139,16 @@ def up_command(
             "given explicitly (--teachers, --teacher, --train-shield, --learner-arg) win.",
         ),
     ] = "thesis",
+    depth_jpeg_quality: Annotated[
+        int,
+        typer.Option(
+            "--depth-jpeg-quality",
+            min=0,
+            max=100,
+            help="With --depth svc: the actors send camera frames to the depth service as "
+            "JPEG of this quality (1-100), or 0 for raw RGB (`oda actor --depth-jpeg-quality`).",
+        ),
+    ] = DEFAULT_JPEG_QUALITY,
     envs: Annotated[
         int,
         typer.Option(
@@ -195,7 +206,8 @@ def up_command(
         raise typer.BadParameter(f"no run folder {runs_dir / name} to resume", param_hint="--run")
     cfg = UpConfig(
         run=name, actors=actors, minutes=minutes, episodes=episodes,
-        env=env, scene=scene, depth=depth, algo=algo, eps_decay_steps=eps_decay_steps,
+        env=env, scene=scene, depth=depth, depth_jpeg_quality=depth_jpeg_quality, algo=algo,
+        eps_decay_steps=eps_decay_steps,
         port=port, runs_dir=runs_dir, resume=resume, extra_listen=extra_listen,
         learner_args=(*preset.learner_args, *(learner_arg or ())),  # the user's last: they win
         actor_args=tuple(actor_arg or ()),

@@ -31,6 +31,7 @@ from actors.exploration import Exploration
 from common import keys, wire
 from common import metric_names as M
 from common.app.progress import EpisodeTally, summarize
+from common.image_codec import DEFAULT_JPEG_QUALITY
 from common.metrics import collect_metrics
 from common.task import ENV_ID
 from common.zenoh_setup import ZenohOptions, free_port, has_peer, loopback, open_session
@@ -83,6 +84,8 @@ class UpConfig:
     env: str = ENV_ID
     scene: str = "train"
     depth: str = "gt"
+    depth_jpeg_quality: int = DEFAULT_JPEG_QUALITY
+    """--depth svc: the actors' JPEG quality for camera frames (0: raw RGB)."""
     algo: str = "dqn"
     eps_decay_steps: int = 10_000
     """The ε schedule's length (eq. 4.12), given to every actor (ε is the actors' alone)."""
@@ -143,7 +146,7 @@ def _actor_config(cfg: UpConfig, index: int, of: int, **layers) -> ActorConfig:
     explore = Exploration(decay_steps=cfg.eps_decay_steps, index=index, count=of)
     return ActorConfig(
         run=cfg.run, index=index, count=of, env_id=cfg.env, scene=cfg.scene, depth=cfg.depth,
-        exploration=explore, **layers,
+        depth_jpeg_quality=cfg.depth_jpeg_quality, exploration=explore, **layers,
     )  # fmt: skip
 
 
