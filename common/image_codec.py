@@ -21,7 +21,10 @@ import numpy as np
 PNG, JPEG = "png", "jpeg"
 CODECS = (PNG, JPEG)
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-PNG_COMPRESSION = 1  # zlib level: 1 is OpenCV's default, the fastest; 9 saved ~8 % more here
+# zlib level 1, run-length strategy, the "up" filter: on the depth codes of the test split
+# 2.4× faster to encode, 1.9× to decode and 17 % smaller than OpenCV's default (level 1,
+# adaptive filters); higher levels saved < 1 % more at 2–6× the CPU (bench/bench_codecs.py)
+PNG_LEVEL = 1
 PNG_COLOUR_TYPES = {1: 0, 3: 2}  # channels → PNG colour type (grey, RGB), 8 bits each
 DEFAULT_JPEG_QUALITY = 90  # depth test split: Abs Rel +0.00001 against raw (bench_codecs.py)
 JPEG_SOF = {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF}
@@ -61,7 +64,11 @@ def encode(frame: np.ndarray, codec: str, quality: int = 90) -> bytes:
     if channels == 3:
         a = cv2.cvtColor(np.ascontiguousarray(a), cv2.COLOR_RGB2BGR)
     if codec == PNG:
-        params = [cv2.IMWRITE_PNG_COMPRESSION, PNG_COMPRESSION]
+        params = [
+            *(cv2.IMWRITE_PNG_COMPRESSION, PNG_LEVEL),
+            *(cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE),
+            *(cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_UP),
+        ]
         ok, buf = cv2.imencode(".png", a, params)
     elif codec == JPEG:
         if not 1 <= quality <= 100:
