@@ -15,6 +15,7 @@ from pathlib import Path
 
 from actors.eval.flights import EVAL_SEED_BASE, CellResult, EvalConfig, eval_seeds
 from actors.eval.run import plan_jobs, run_jobs, write_outputs
+from actors.eval.video import EvalVideos
 from actors.policies import Policy
 
 DEPTH_SOURCES = ("gt", "svc")
@@ -50,6 +51,7 @@ class CampaignRequest:
     shield: bool = False  # fly every policy bare and inside the depth shield
     guide: bool = False  # and guided by a map, inside the shield (actors.avoid.guide)
     seed_base: int = EVAL_SEED_BASE  # flight i flies seed_base + i
+    video: int = 0  # an MP4 of each cell's first `video` flights, in out/videos/
 
     def __post_init__(self) -> None:
         if self.depth not in DEPTH_SOURCES:
@@ -66,6 +68,8 @@ class CampaignRequest:
                 "temporary goal); fly them in separate runs",
                 "--guide",
             )
+        if self.video < 0:
+            raise RequestError(f"--video must be ≥ 0 flights, got {self.video}", "--video")
         if not self.targets and not self.baselines:
             raise RequestError(
                 "nothing to fly: give a target or drop --no-baselines", "--baselines"
@@ -164,14 +168,17 @@ def run_campaign(req: CampaignRequest, show_progress: bool = True) -> list[CellR
         f"{req.flights} flights, step limit {req.max_steps}, depth {req.depth}, "
         f"seeds {eval_seeds(1, req.seed_base)[0]}+i"
     )
+    videos = EvalVideos(req.out / "videos", req.video) if req.video else None
     if req.depth == "svc":
-        cells = _run_with_service(req, jobs, make_eval_env, show_progress)
+        cells = _run_with_service(req, jobs, make_eval_env, show_progress, videos)
     else:
-        cells = run_jobs(jobs, make_eval_env, None, show_progress)
+        cells = run_jobs(jobs, make_eval_env, None, show_progress, videos)
     written = write_outputs(cells, req.out, _meta(req, flown, sources))
     print(written["md"].read_text(), flush=True)  # the markdown itself: pasteable as is
     for path in written.values():
         console.print(f"wrote {path}")
+    if videos is not None:
+        console.print(f"wrote {len(videos.written)} videos to {videos.out_dir}")
     return cells
 
 
@@ -191,7 +198,9 @@ def _variants(policies: Sequence[Policy], shield: bool, guide: bool) -> list[Pol
     return flown
 
 
-def _run_with_service(req: CampaignRequest, jobs, make_env, show_progress) -> list[CellResult]:
+def _run_with_service(
+    req: CampaignRequest, jobs, make_env, show_progress, videos=None
+) -> list[CellResult]:
     """Fly with depth from the depth service over one Zenoh session (closed at the end)."""
     from actors.eval.depth import StackedDepth
     from actors.svc_depth import ServiceDepth
@@ -206,6 +215,6 @@ def _run_with_service(req: CampaignRequest, jobs, make_env, show_progress) -> li
                 hooks = StackedDepth(source)  # a fresh stack per cell, one client for all
                 return hooks.reset, hooks.step
 
-            return run_jobs(jobs, make_env, hooks_for, show_progress)
+            return run_jobs(jobs, make_env, hooks_for, show_progress, videos)
         finally:
             source.close()

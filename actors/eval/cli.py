@@ -122,6 +122,16 @@ SeedBaseOpt = Annotated[
         "layouts for a held-out check of anything tuned on the usual ones.",
     ),
 ]
+VideoOpt = Annotated[
+    int,
+    typer.Option(
+        "--video",
+        min=0,
+        help="Write an MP4 of the first N flights of each cell to OUT/videos/ (camera | "
+        "depth the policy saw | top view with the path so far, the action under them; one "
+        "frame per step). 0: none.",
+    ),
+]
 DensitySweepOpt = Annotated[
     bool,
     typer.Option(
@@ -150,6 +160,7 @@ def eval_command(
     guide: GuideOpt = False,
     seed_base: SeedBaseOpt = 1_000_000_000,  # EVAL_SEED_BASE (not imported: --help stays light)
     density_sweep: DensitySweepOpt = False,
+    video: VideoOpt = 0,
     baselines: BaselinesOpt = True,
     out: OutOpt = None,
     run: RunOpt = "default",
@@ -188,6 +199,7 @@ def eval_command(
             shield=shield,
             guide=guide,
             seed_base=seed_base,
+            video=video,
         )
     except RequestError as exc:
         raise typer.BadParameter(str(exc), param_hint=exc.option) from None

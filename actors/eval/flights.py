@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -80,6 +81,8 @@ def retarget(obs: Obs, pose: Sequence[float], goal_xy: Sequence[float]) -> Obs:
 
 
 DepthHook = Callable[[dict, dict], Obs]  # (raw obs, info) → thesis obs {"depth", "goal"}
+StepHook = Callable[[Obs, int, dict], None]  # (obs acted on, action, info of its pose): videos
+Recorder = Callable[[int, object], AbstractContextManager[StepHook | None]]  # (flight i, env)
 
 
 def fly(
@@ -89,6 +92,7 @@ def fly(
     escape: TemporaryGoalEscape | None = None,
     depth_reset: DepthHook | None = None,
     depth_step: DepthHook | None = None,
+    on_step: StepHook | None = None,
 ) -> FlightResult:
     """One validation flight from `reset(seed=seed)` to the end of the episode.
 
@@ -113,6 +117,8 @@ def fly(
             acting_obs = escape.observation(obs, info["pose"], goal_xy, policy.q_values)
         action = policy.act(acting_obs)
         decide_s += time.perf_counter() - t0
+        if on_step is not None:  # before the step: the frame at the pose it was decided at
+            on_step(acting_obs, action, info)
         raw, reward, terminated, truncated, info = env.step(action)
         ret += float(reward)
         steps += 1
@@ -158,15 +164,18 @@ def evaluate_cell(
     hooks: tuple[DepthHook | None, DepthHook | None] = (None, None),
     on_flight: Callable[[FlightResult], None] | None = None,
     escape_cfg: EscapeConfig | None = None,
+    recorder: Recorder | None = None,
 ) -> CellResult:
-    """All flights of one policy on one scene (one env, reset per seed)."""
+    """All flights of one policy on one scene (one env, reset per seed); `recorder(i, env)`
+    gives flight i a step hook (a video) or None."""
     env = make_env(scene, cfg)
     escape_cfg = escape_cfg or EscapeConfig(reading=cfg.escape_reading)
     escape = TemporaryGoalEscape(escape_cfg, retarget) if cfg.escape else None
     results, layout = [], None
     try:
         for i, seed in enumerate(eval_seeds(cfg.flights, cfg.seed_base)):
-            r = fly(env, policy, seed, escape, *hooks)
+            with recorder(i, env) if recorder else nullcontext() as on_step:
+                r = fly(env, policy, seed, escape, *hooks, on_step=on_step)
             if i == 0:
                 layout = getattr(env.unwrapped, "layout", None)
             if i >= cfg.keep_paths:

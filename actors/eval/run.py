@@ -26,6 +26,7 @@ from actors.eval.flights import (
     evaluate_cell,
 )
 from actors.eval.report import markdown_tables, policy_label, results_json
+from actors.eval.video import EvalVideos
 from actors.policies import Policy
 from common.plots import Flight, SceneMap, plot_density_sweep, plot_trajectories
 
@@ -75,8 +76,10 @@ def run_jobs(
     make_env: Callable[[str, EvalConfig], object],
     hooks_for: HooksFactory | None = None,
     show_progress: bool = True,
+    videos: EvalVideos | None = None,
 ) -> list[CellResult]:
-    """Fly every job's flights, one progress bar over all of them."""
+    """Fly every job's flights, one progress bar over all of them (`videos`: MP4s of each
+    cell's first flights)."""
     from rich.progress import (
         BarColumn,
         MofNCompleteColumn,
@@ -108,6 +111,7 @@ def run_jobs(
                 job.cfg,
                 hooks,
                 on_flight=lambda _r: progress.advance(task),
+                recorder=videos.for_cell(label) if videos else None,
             )
             cells.append(cell)
             s = cell.summary  # one line per finished cell: readable in a log file too

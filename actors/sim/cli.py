@@ -62,6 +62,14 @@ def fly_command(
     out: Annotated[
         Path, typer.Option("--out", help="Where to save the top-view PNG of the trajectories.")
     ] = Path("runs/sim/fly.png"),
+    video: Annotated[
+        Path | None,
+        typer.Option(
+            "--video",
+            help="Also write an MP4 of every flight (camera | depth the policy saw | top view "
+            "with the path so far, the action under them; one frame per step, 4 per second).",
+        ),
+    ] = None,
 ) -> None:
     """Fly a baseline policy; print outcome rates and save a top view of the paths."""
     from rich.console import Console
@@ -80,7 +88,7 @@ def fly_command(
         task = progress.add_task(f"{policy} in {scene}", total=episodes)
         report = fly(
             policy=policy, episodes=episodes, seed=seed, density=density, max_steps=max_steps,
-            on_episode=lambda f: progress.advance(task), **kwargs,
+            on_episode=lambda f: progress.advance(task), video=video, **kwargs,
         )  # fmt: skip
     table = Table(title=f"{policy} in scene {report.scene}: {episodes} flights")
     for col in ("outcome", "rate", "mean steps"):
@@ -90,6 +98,9 @@ def fly_command(
     console = Console()
     console.print(table)
     console.print(f"top view saved to {plot_flights(report, out)}")
+    if video is not None:
+        steps = sum(f.steps for f in report.flights)
+        console.print(f"video saved to {video} ({steps} frames, one a step)")
 
 
 @sim_app.command("show")

@@ -8,6 +8,7 @@ every machine.
 from __future__ import annotations
 
 from collections.abc import Callable
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -65,18 +66,31 @@ def fly(
     scene_file: str | None = None,
     max_steps: int = 80,
     on_episode: Callable[[Flight], None] | None = None,
+    video: Path | None = None,
 ) -> FlightReport:
-    """Fly `episodes` flights of a baseline; `on_episode` is called after each (progress)."""
+    """Fly `episodes` flights of a baseline; `on_episode` is called after each (progress).
+    `video`: an MP4 of every flight, one frame per step (actors/sim/video.py)."""
     env = UavNavEnv(scene=scene, density=density, scene_file=scene_file, max_steps=max_steps)
     pilot = make_policy(policy, seed, env.intrinsics)
     report = FlightReport(env.scene, policy)
-    try:
+    with ExitStack() as stack:
+        stack.callback(env.close)
+        recorder = None
+        if video is not None:
+            from actors.sim.video import FlightVideo, StepRecorder
+
+            recorder = StepRecorder(env, stack.enter_context(FlightVideo(video)))
         for i in range(episodes):
             obs, info = env.reset(seed=seed + i)
             pilot.reset(seed + i)
+            if recorder is not None:
+                recorder.caption = f"{policy} in scene-{env.scene}, seed {seed + i}"
             ret, done = 0.0, False
             while not done:
-                obs, r, terminated, truncated, info = env.step(pilot.act(obs))
+                action = pilot.act(obs)
+                if recorder is not None:
+                    recorder.record(obs, action, info)
+                obs, r, terminated, truncated, info = env.step(action)
                 ret += r
                 done = terminated or truncated
             flight = Flight(
@@ -86,8 +100,6 @@ def fly(
             report.flights.append(flight)
             if on_episode is not None:
                 on_episode(flight)
-    finally:
-        env.close()
     return report
 
 
