@@ -60,6 +60,9 @@ class ActorConfig:
     depth_jpeg_quality: int = DEFAULT_JPEG_QUALITY
     """svc: camera frames go to the depth service as JPEG of this quality (0: raw RGB)."""
     exploration: Exploration = field(default_factory=Exploration)
+    exp_png: bool = True
+    """Depth frames of experience chunks as PNG (lossless, ~0.2 of the bytes; ~0.2 ms a
+    frame to encode here and to decode at the learner): off for a learner CPU-bound on ingest."""
     chunk_steps: int = 8
     """Records per experience chunk (8 depth frames ≈ 154 KB)."""
     window: int = 8
@@ -178,7 +181,7 @@ class Actor:
         cfg = self.cfg
         name = stream_name(self.name, i, cfg.envs)
         env = make_env(cfg.env_id, cfg.scene, self.source.obs_mode)
-        builder = ChunkBuilder(name, cfg.chunk_steps, demo=cfg.teacher != "none")
+        builder = ChunkBuilder(name, cfg.chunk_steps, demo=cfg.teacher != "none", png=cfg.exp_png)
         sender = sender or CreditSender(
             self.session, cfg.run, name, cfg.window, cfg.backlog, cfg.ack_timeout_s,
             delivery=cfg.delivery, pace_backlog=cfg.pace_backlog,

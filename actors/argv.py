@@ -46,6 +46,7 @@ def actor_argv(cfg: ActorConfig, process: ActorProcess | None = None) -> list[st
         *("--teacher-epsilon", str(cfg.teacher_epsilon)),
         *("--shield-anneal-steps", str(sh.anneal_steps), "--veto-penalty", str(sh.veto_penalty)),
         *(["--train-shield"] if cfg.train_shield else []),
+        *([] if cfg.exp_png else ["--exp-raw"]),
         *_optional("--name", cfg.name or None),
         *_optional("--seed", cfg.seed),
         *_optional("--max-steps", cfg.max_env_steps),

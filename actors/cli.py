@@ -80,6 +80,15 @@ ChunkStepsOpt = Annotated[
         help="Records per experience chunk (≤ 1024: a UavNav chunk stays ≤ 20 MB).",
     ),
 ]
+ExpPngOpt = Annotated[
+    bool,
+    typer.Option(
+        "--exp-png/--exp-raw",
+        help="Experience depth frames as lossless PNG (19.2 KB a frame → ~3.6 KB on learned "
+        "depth, ~0.5 KB on the simulator's; ~0.2 ms of CPU a frame at each end) or raw bytes "
+        "(for a learner whose ingest is short of CPU).",
+    ),
+]
 WindowOpt = Annotated[
     int, typer.Option("--window", min=1, help="Chunks in flight without an ack (credit).")
 ]
@@ -186,6 +195,7 @@ def actor(
     eps_end: EpsEndOpt = 0.1,
     eps_decay_steps: EpsDecayStepsOpt = 10_000,
     chunk_steps: ChunkStepsOpt = 8,
+    exp_png: ExpPngOpt = True,
     window: WindowOpt = 8,
     backlog: BacklogOpt = 256,
     envs: EnvsOpt = 1,
@@ -236,7 +246,7 @@ def actor(
             mode=epsilon_mode, start=eps_start, end=eps_end, decay_steps=eps_decay_steps,
             index=index, count=of,
         ),
-        chunk_steps=chunk_steps, window=window, backlog=backlog, seed=seed,
+        chunk_steps=chunk_steps, exp_png=exp_png, window=window, backlog=backlog, seed=seed,
         max_env_steps=max_steps, max_episodes=max_episodes, teacher=teacher,
         teacher_base=teacher_base, teacher_epsilon=teacher_epsilon, train_shield=train_shield,
         shield=TrainingShieldConfig(anneal_steps=shield_anneal_steps, veto_penalty=veto_penalty),

@@ -67,6 +67,11 @@ def actor_rate() -> Figure:
 
 
 def wire_bytes_per_transition() -> Figure:
+    """Experience bytes per transition: PNG depth frames as the actors send them (issue 20),
+    else the raw chunks of bench_ingest."""
+    png = _get(_load("codecs"), "bytes", "experience_per_transition", "svc_png")
+    if png is not None:
+        return Figure(png, "bench_codecs.json experience_per_transition.svc_png (PNG depth)")
     ing = _load("ingest")
     if ing and ing.get("chunk_bytes") and ing.get("records_per_chunk"):
         return Figure(
@@ -78,10 +83,27 @@ def wire_bytes_per_transition() -> Figure:
 
 
 def learner_ingest() -> Figure:
-    return Figure(
-        _get(_load("ingest"), "transitions_per_learner_cpu_s"),
-        "bench_ingest.json transitions_per_learner_cpu_s",
+    """bench_ingest's raw-chunk rate, plus decoding one PNG frame per transition when the
+    actors send PNG (bench_codecs.json): the costs per transition add."""
+    raw = _get(_load("ingest"), "transitions_per_learner_cpu_s")
+    source = "bench_ingest.json transitions_per_learner_cpu_s"
+    png_us = _get(_load("codecs"), "cpu_us_per_frame", "png_decode_us")
+    if raw and png_us:
+        return Figure(
+            1.0 / (1.0 / raw + png_us * 1e-6), source + " + bench_codecs.json png_decode_us"
+        )
+    return Figure(raw, source)
+
+
+def depth_bytes_per_step() -> Figure:
+    """Depth-service traffic per env step (JPEG request + uint8 reply), bench_codecs.json."""
+    steps = _get(_load("codecs"), "bytes_per_env_step")
+    if not steps:
+        return Figure(None, "bench_codecs.json")
+    value = steps["svc_after"] - _get(
+        _load("codecs"), "bytes", "experience_per_transition", "svc_png"
     )
+    return Figure(value, "bench_codecs.json bytes_per_env_step.svc_after − experience")
 
 
 def learner_updates() -> Figure:
@@ -165,7 +187,8 @@ def render() -> str:
         f"- one actor: **{rate.fmt(',.1f')} env steps per CPU-second** ({rate.source});",
         f"- each transition on the wire: **{wire.fmt(',.0f')} bytes** ({wire.source}): the new",
         "  depth frame once, never the 4-frame stack;",
-        f"- so one actor sends {Figure(rate.value * wire.value if None not in (rate.value, wire.value) else None, '').fmt(',.0f')} bytes/s.",
+        f"- so one actor sends {Figure(rate.value * wire.value if None not in (rate.value, wire.value) else None, '').fmt(',.0f')} bytes/s of experience;",
+        f"- and to and from the depth service, per step: {depth_bytes_per_step().fmt(',.0f')} bytes ({depth_bytes_per_step().source}).",
         "",
         "| stage (one core of it) | measured rate | actors it serves | source |",
         "|---|---|---|---|",

@@ -46,7 +46,7 @@ def _config(index: int, count: int, **kw) -> ActorConfig:
 CONFIGS = {  # between them, every field with a flag off its default
     "student": _config(3, 7, name="s9", env_id="CartPole-v1", scene="random", envs=3),
     "shielded": _config(0, 2, scene="crowded", train_shield=True, depth_jpeg_quality=0),
-    "teacher": _config(5, 9, name="t-x", teacher="planner"),
+    "teacher": _config(5, 9, name="t-x", teacher="planner", exp_png=False),
 }
 
 
