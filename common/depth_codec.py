@@ -5,7 +5,7 @@ Inverse depth keeps the near range, where collisions happen, finely resolved (â‰
 step at 0.5 m) and the far range coarse (â‰ˆ6 m per step at 20 m). 255 is D_MIN (or
 closer), 0 is D_MAX (or farther). The env's observation, the experience messages, the
 replay buffer and the Q-network input all use these bytes; the depth service returns
-float32 metres, which an actor passes through `quantize` like the simulator's own depth.
+float32 metres, or (what actors ask for) these bytes, quantised by the service itself.
 """
 
 from __future__ import annotations

@@ -4,7 +4,8 @@
 Zenoh; a message that does not fit (too large, or the inbox full by count or bytes) is
 dropped and counted. The actor's credit window resends an unacknowledged chunk, so a full
 inbox costs time, not data. `decode_chunk` runs on the learner thread: the wire checks of
-`common/wire.py` plus the ones only this run knows (frame shape, action range).
+`common/wire.py` (PNG frames decoded there, headers checked first) plus the ones only this
+run knows (frame shape, action range).
 """
 
 from __future__ import annotations
