@@ -21,9 +21,10 @@ import numpy as np
 PNG, JPEG = "png", "jpeg"
 CODECS = (PNG, JPEG)
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-# zlib level 1, run-length strategy, the "up" filter: on the depth codes of the test split
-# 2.4× faster to encode, 1.9× to decode and 17 % smaller than OpenCV's default (level 1,
-# adaptive filters); higher levels saved < 1 % more at 2–6× the CPU (bench/bench_codecs.py)
+# zlib level 1, run-length strategy, the "up" filter. On the learned depth of the test split
+# (bench/bench_codecs.py, shared machine): 231 µs to encode a frame instead of 506, 211 to
+# decode instead of 273, 3.6 KB instead of 4.2 KB, against OpenCV's default (level 1,
+# adaptive filters); trying every filter on each row saved 11 % more at 2.6× the encode CPU.
 PNG_LEVEL = 1
 PNG_COLOUR_TYPES = {1: 0, 3: 2}  # channels → PNG colour type (grey, RGB), 8 bits each
 DEFAULT_JPEG_QUALITY = 90  # depth test split: Abs Rel +0.00001 against raw (bench_codecs.py)
@@ -40,9 +41,8 @@ def _cv2() -> Any:
     import cv2
 
     cv2.setNumThreads(1)  # one frame at a time on a shared CPU: threads only add overhead
-    cv2.utils.logging.setLogLevel(
-        cv2.utils.logging.LOG_LEVEL_ERROR
-    )  # errors only: a bad frame from the network is counted, not logged
+    log = cv2.utils.logging
+    log.setLogLevel(log.LOG_LEVEL_ERROR)  # a bad frame from the network is counted, not logged
     return cv2
 
 
