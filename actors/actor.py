@@ -36,6 +36,7 @@ from actors.teacher import TrainingShieldConfig, penalised
 from actors.weights_client import WeightsClient
 from common import metric_names as M
 from common import wire
+from common.image_codec import DEFAULT_JPEG_QUALITY
 from common.metrics import serve_metrics
 from common.task import ENV_ID, STACK
 
@@ -57,7 +58,12 @@ class ActorConfig:
     """gt (the simulator's depth) or svc (the depth service)."""
     depth_outage_s: float = 60.0
     """svc: how long the depth service may stay silent before the actor gives up."""
+    depth_jpeg_quality: int = DEFAULT_JPEG_QUALITY
+    """svc: camera frames go to the depth service as JPEG of this quality (0: raw RGB)."""
     exploration: Exploration = field(default_factory=Exploration)
+    exp_png: bool = True
+    """Depth frames of experience chunks as PNG (lossless, ~0.2 of the bytes; ~0.2 ms a
+    frame to encode here and to decode at the learner): off for a learner CPU-bound on ingest."""
     chunk_steps: int = 8
     """Records per experience chunk (8 depth frames ≈ 154 KB)."""
     window: int = 8
@@ -153,7 +159,7 @@ class Actor:
         oda_env = cfg.env_id.startswith("oda/")
         self.source: DepthSource = make_depth_source(
             cfg.depth, oda_env=oda_env, session=session, run=cfg.run, actor=self.name,
-            outage_s=cfg.depth_outage_s, stop=self.stop,
+            outage_s=cfg.depth_outage_s, stop=self.stop, jpeg_quality=cfg.depth_jpeg_quality,
         )  # fmt: skip
         self.slots: list[EnvSlot] = []
         try:
@@ -183,7 +189,7 @@ class Actor:
         cfg = self.cfg
         name = stream_name(self.name, i, cfg.envs)
         env = make_env(cfg.env_id, cfg.scene, self.source.obs_mode)
-        builder = ChunkBuilder(name, cfg.chunk_steps, demo=cfg.teacher != "none")
+        builder = ChunkBuilder(name, cfg.chunk_steps, demo=cfg.teacher != "none", png=cfg.exp_png)
         sender = sender or CreditSender(
             self.session, cfg.run, name, cfg.window, cfg.backlog, cfg.ack_timeout_s,
             delivery=cfg.delivery, pace_backlog=cfg.pace_backlog,

@@ -17,6 +17,7 @@ from typing import Annotated
 
 import typer
 
+from common.image_codec import DEFAULT_JPEG_QUALITY
 from common.options import (
     ConnectOpt,
     ConnectTimeoutOpt,
@@ -53,6 +54,16 @@ DepthOutageOpt = Annotated[
         help="svc: seconds without any depth-service answer before the actor gives up.",
     ),
 ]
+DepthJpegQualityOpt = Annotated[
+    int,
+    typer.Option(
+        "--depth-jpeg-quality",
+        min=0,
+        max=100,
+        help="svc: send camera frames to the depth service as JPEG of this quality "
+        "(1-100; 7.5 KB a frame at 90 instead of 57.6 KB raw), or 0 for raw RGB.",
+    ),
+]
 EpsilonModeOpt = Annotated[
     str,
     typer.Option(
@@ -67,6 +78,15 @@ ChunkStepsOpt = Annotated[
         min=1,
         max=1024,
         help="Records per experience chunk (≤ 1024: a UavNav chunk stays ≤ 20 MB).",
+    ),
+]
+ExpPngOpt = Annotated[
+    bool,
+    typer.Option(
+        "--exp-png/--exp-raw",
+        help="Experience depth frames as lossless PNG (19.2 KB a frame → ~3.6 KB on learned "
+        "depth, ~0.5 KB on the simulator's; ~0.2 ms of CPU a frame at each end) or raw bytes "
+        "(for a learner whose ingest is short of CPU).",
     ),
 ]
 WindowOpt = Annotated[
@@ -179,11 +199,13 @@ def actor(
     scene: SceneOpt = "train",
     depth: DepthOpt = "gt",
     depth_outage: DepthOutageOpt = 60.0,
+    depth_jpeg_quality: DepthJpegQualityOpt = DEFAULT_JPEG_QUALITY,
     epsilon_mode: EpsilonModeOpt = "linear",
     eps_start: EpsStartOpt = 1.0,
     eps_end: EpsEndOpt = 0.1,
     eps_decay_steps: EpsDecayStepsOpt = 10_000,
     chunk_steps: ChunkStepsOpt = 8,
+    exp_png: ExpPngOpt = True,
     window: WindowOpt = 8,
     backlog: BacklogOpt = 256,
     envs: EnvsOpt = 1,
@@ -232,12 +254,12 @@ def actor(
     of = of or index + count
     cfg = ActorConfig(
         run=run, name=name or "", index=index, count=of, env_id=env, scene=scene, depth=depth,
-        depth_outage_s=depth_outage,
+        depth_outage_s=depth_outage, depth_jpeg_quality=depth_jpeg_quality,
         exploration=Exploration(
             mode=epsilon_mode, start=eps_start, end=eps_end, decay_steps=eps_decay_steps,
             index=index, count=of,
         ),
-        chunk_steps=chunk_steps, window=window, backlog=backlog, seed=seed,
+        chunk_steps=chunk_steps, exp_png=exp_png, window=window, backlog=backlog, seed=seed,
         max_env_steps=max_steps, max_episodes=max_episodes, teacher=teacher,
         teacher_base=teacher_base, teacher_epsilon=teacher_epsilon, train_shield=train_shield,
         shield=TrainingShieldConfig(anneal_steps=shield_anneal_steps, veto_penalty=veto_penalty),
