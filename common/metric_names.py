@@ -43,6 +43,7 @@ Q_VALUES = "losses/q_values"  # mean Q(s, a) of the batch, last 100 updates
 
 # ---- perf/ ------------------------------------------------------------------------------
 ENV_STEPS_PER_S = "perf/env_steps_per_s"  # CleanRL's SPS
+SPS = "charts/SPS"  # CleanRL's own name: TensorBoard's env steps/s (learner/tensorboard.py)
 PACED_S = "perf/paced_s"  # seconds the env loop waited for room in the backlog
 UPDATES_PER_S = "perf/updates_per_s"
 INSERTS_PER_S = "perf/inserts_per_s"
@@ -99,7 +100,8 @@ LEARNER_STEP = "weights/learner_step"  # actor: the step the adopted weights car
 CHECKPOINTS = "checkpoint/written"
 CHECKPOINT_S = "checkpoint/last_s"
 CHECKPOINT_ERROR = "checkpoint/error"
-BEST_WINDOW_SUCCESS = "best/window_success"
+BEST_WINDOW_SUCCESS = "best/window_success"  # envs with a success flag (oda/UavNav-v0)
+BEST_WINDOW_RETURN = "best/window_return"  # envs without one: by mean return (CartPole-v1)
 BEST_ERROR = "best/error"
 
 # ---- depth/: an actor's depth-service client --------------------------------------------

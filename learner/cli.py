@@ -57,6 +57,14 @@ CheckpointEveryOpt = Annotated[
 MaxUpdatesOpt = Annotated[
     int | None, typer.Option("--max-updates", min=1, help="Stop after N updates.")
 ]
+TensorBoardOpt = Annotated[
+    bool,
+    typer.Option(
+        "--tensorboard/--no-tensorboard",
+        help="Write TensorBoard event files to <runs-dir>/<run>/tensorboard/ (CleanRL's "
+        "metric names; view with `tensorboard --logdir runs`).",
+    ),
+]
 DeviceOpt = Annotated[
     str, typer.Option("--device", help="torch device for training: cpu, cuda, cuda:N or auto.")
 ]
@@ -176,6 +184,7 @@ def learner(
     net_input: NetInputOpt = "thesis",
     checkpoint_every: CheckpointEveryOpt = 300.0,
     max_updates: MaxUpdatesOpt = None,
+    tensorboard: TensorBoardOpt = True,
     device: DeviceOpt = "cpu",
     seed: SeedOpt = 0,
     ident: IdentOpt = "main",
@@ -209,7 +218,7 @@ def learner(
     cfg = LearnerConfig(
         run=run, env_id=env, runs_dir=runs_dir, dqn=dqn, frame_stack=frame_stack, device=device,
         resume=resume is not None, checkpoint_every_s=checkpoint_every, ident=ident,
-        max_updates=max_updates,
+        max_updates=max_updates, tensorboard=tensorboard,
     )  # fmt: skip
     raise typer.Exit(run_learner(cfg, zopts, torch_threads))
 

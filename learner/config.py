@@ -74,3 +74,8 @@ class LearnerConfig:
     experience is not slowed by page faults."""
     max_updates: int | None = None
     """Stop after this many updates (tests, benches); None: run until stopped."""
+    best_by: str | None = None
+    """What picks best.safetensors' window: success (rate) or return (mean); None: success
+    on oda/ envs (the only ones with a success flag), return on any other env."""
+    tensorboard: bool = True
+    """Write TensorBoard event files to runs/<run>/tensorboard/ (learner/tensorboard.py)."""

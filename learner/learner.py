@@ -30,7 +30,7 @@ from common.metrics import serve_metrics
 from common.net_config import NetConfig
 from common.weights import net_to_bytes
 from learner.acks import AckSender
-from learner.best import BestKeeper
+from learner.best import RETURN, SUCCESS, BestKeeper, best_by_env
 from learner.broadcast import WeightsBroadcaster
 from learner.checkpoint import (
     CheckpointWriter,
@@ -56,6 +56,7 @@ from learner.ingest import (
 )
 from learner.replay import ReplayBuffer
 from learner.stats import LearnerStats
+from learner.tensorboard import TB_DIR, TensorBoardLog
 
 
 class LearnerError(RuntimeError):
@@ -93,11 +94,12 @@ class Learner:
         self.staging = Staging(cfg.staging_chunks, cfg.credit_per_actor)
         self._next_ack_refresh = 0.0
         self.writer = CheckpointWriter(self.ckpt_dir, cfg.keep_checkpoints)
-        self.best = BestKeeper(self.run_dir)
+        self.best = BestKeeper(self.run_dir, by=cfg.best_by or best_by_env(cfg.env_id))
         self._stack = ExitStack()
         self._can_sample = True
         self._episode_log: TextIO | None = None  # opened by __enter__, with the run folder
         self._teachers: set[str] = set()  # actors whose chunks are demonstrations
+        self.tensorboard: TensorBoardLog | None = None  # opened by __enter__
         # Zenoh publishers: declared here, closed by __exit__
         self.broadcaster = WeightsBroadcaster(session, cfg.run)
         self.acks = AckSender(session, cfg.run)
@@ -132,6 +134,9 @@ class Learner:
             self._stack.callback(sub.undeclare)
         self._stack.callback(self.broadcaster.close)
         self._stack.callback(self.acks.close)
+        if self.cfg.tensorboard:  # runs/<run>/tensorboard/: CleanRL's names, global step
+            self.tensorboard = TensorBoardLog(self.run_dir / TB_DIR, s, run)
+            self._stack.callback(self.tensorboard.close)
         self._publish_metrics()
         self._stack.enter_context(
             serve_metrics(s, run, "learner", self.cfg.ident, lambda: self.stats.frozen)
@@ -187,6 +192,8 @@ class Learner:
         while item := self.staging.pop():  # acked chunks are kept: into the last checkpoint
             self._insert(*item)
         self._publish_metrics()
+        if self.tensorboard is not None:  # the final figures, whatever the throttle says
+            self.tensorboard.scalars(self.stats.frozen, self.stats.inserted, force=True)
 
     def _budget_spent(self) -> bool:
         return self.cfg.max_updates is not None and self.agent.updates >= self.cfg.max_updates
@@ -295,10 +302,12 @@ class Learner:
             self.stats.teacher_episodes += 1
             return
         self.stats.episode(ep.return_, ep.success, ep.event)
-        rate = self.best.offer(ep.success)
-        if rate is not None:  # the best training window so far: keep these weights
+        if self.tensorboard is not None:
+            self.tensorboard.episode(ep.return_, ep.length, ep.success, self.stats.inserted)
+        score = self.best.offer(ep.success, ep.return_)
+        if score is not None:  # the best training window so far: keep these weights
             meta = weights_metadata(self.agent, self.counters())
-            meta.update(window_success=f"{rate:.4f}", window_episodes=str(self.best.window))
+            meta |= {self.best.meta_key: f"{score:.4f}", "window_episodes": str(self.best.window)}
             try:
                 self.best.save(net_to_bytes(self.agent.online, meta))
             except OSError as exc:  # e.g. a full disk: keep training, say so in the metrics
@@ -364,7 +373,7 @@ class Learner:
         return started
 
     def _publish_metrics(self) -> None:
-        r, d, w = self.replay, self.dqn_cfg, self.writer
+        r, d, w, b = self.replay, self.dqn_cfg, self.writer, self.best
         learning_inserts = max(self.stats.inserted - d.min_fill, 1)
         rejected = dict(self.stats.rejected)
         for reason, n in self.inbox.dropped.items():  # dropped before decoding, same counter
@@ -389,10 +398,13 @@ class Learner:
                 M.DELIVERY_MODE: self.cfg.delivery,
                 M.ACKS_SENT: self.acks.sent,
                 M.WEIGHTS_QUERIES: self.broadcaster.queries,
-                M.BEST_WINDOW_SUCCESS: self.best.best if self.best.best >= 0 else None,
+                M.BEST_WINDOW_SUCCESS: b.best if b.has_best and b.by == SUCCESS else None,
+                M.BEST_WINDOW_RETURN: b.best if b.has_best and b.by == RETURN else None,
                 M.BEST_ERROR: self.best.last_error,
                 M.CHECKPOINTS: w.written,
                 M.CHECKPOINT_S: w.last_seconds,
                 M.CHECKPOINT_ERROR: w.last_error,
             }
         )
+        if self.tensorboard is not None:
+            self.tensorboard.scalars(self.stats.frozen, self.stats.inserted)

@@ -175,7 +175,7 @@ def test_ingest_ack_train_reject_and_weights(tmp_path):
 
 def test_best_training_window_keeps_its_weights(tmp_path):
     port = zs.free_port()
-    with running_learner(tmp_path, port) as learner, client(port) as s:
+    with running_learner(tmp_path, port, best_by="success") as learner, client(port) as s:
         wait_for(lambda: learner_metrics(s).get("charts/episodes") == 0, what="learner metrics")
         for i in range(150):  # 50 failures, then 100 successes: the second full window wins
             ok = i >= 50
@@ -193,6 +193,25 @@ def test_best_training_window_keeps_its_weights(tmp_path):
         net = build_qnet(NetConfig.from_json(json.loads(meta["net"])))
         load_net_bytes(net, best.read_bytes())  # the online net's weights, loadable
         assert learner.best.saved >= 2  # the window improved as failures left it
+
+
+def test_without_a_success_flag_the_best_window_is_the_best_mean_return(tmp_path):
+    """CartPole-v1 reports no success: the best window is chosen by mean return (a
+    success-rate choice would keep the weights of update 0 for ever)."""
+    port = zs.free_port()
+    with running_learner(tmp_path, port), client(port) as s:
+        wait_for(lambda: learner_metrics(s).get("charts/episodes") == 0, what="learner metrics")
+        for i in range(150):  # 50 short episodes, then 100 of return 500
+            ret = 500.0 if i >= 50 else 12.0
+            ep = wire.Episode("syn", i, ret, int(ret), "timeout", False, 0, 1.0, "CartPole-v1", i)
+            s.put(keys.episodes(RUN, "syn"), wire.encode(ep))
+        m = wait_for(
+            lambda: (m := learner_metrics(s)).get("best/window_return") == 500.0 and m,
+            what="a best window of mean return 500",
+        )
+        assert m["best/window_success"] is None
+    meta = read_metadata((tmp_path / RUN / "best.safetensors").read_bytes())
+    assert meta["window_return"] == "500.0000" and "window_success" not in meta
 
 
 def test_a_teachers_episodes_stay_out_of_the_charts(tmp_path):

@@ -222,6 +222,7 @@ def _run_live(cfg) -> None:
     console.print(
         f"oda up: run [bold]{cfg.run}[/] → {cfg.run_dir}/ ({cfg.actors} actors, {budget})"
     )
+    console.print(f"curves:   tensorboard --logdir {cfg.runs_dir}  (then http://localhost:6006)")
     # Not a terminal (a log, a pipe): no live table, one plain status line every few s.
     live = Live(console=console, refresh_per_second=2) if console.is_terminal else None
     next_line = [0.0]
@@ -244,7 +245,9 @@ def _run_live(cfg) -> None:
     console.print(
         f"stopped after {result.elapsed_s / 60:.1f} min: {result.reason}; {result.episodes} episodes"
     )
-    console.print(f"run folder: {cfg.run_dir}/ (up.json, episodes.jsonl, checkpoints, logs/)")
+    console.print(
+        f"run folder: {cfg.run_dir}/ (up.json, episodes.jsonl, checkpoints, tensorboard/, logs/)"
+    )
     if result.reward_png:
         console.print(f"reward curve: {result.reward_png}")
     where = "" if cfg.runs_dir == Path("runs") else f" --runs-dir {cfg.runs_dir}"
@@ -253,6 +256,7 @@ def _run_live(cfg) -> None:
         f" --actors {cfg.actors}{where}"
     )
     console.print(f"evaluate: oda eval {cfg.run_dir}")
+    console.print(f"curves:   tensorboard --logdir {cfg.runs_dir}")
     if (cfg.run_dir / "best.safetensors").is_file():
         console.print(f"          oda eval {cfg.run_dir}/best.safetensors  (best training window)")
     bad = {k: v for k, v in result.exit_codes.items() if v not in (0, -15)}
