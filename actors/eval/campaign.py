@@ -50,6 +50,13 @@ class CampaignRequest:
     shield: bool = False  # fly every policy bare and inside the depth shield
     guide: bool = False  # and guided by a map, inside the shield (actors.avoid.guide)
     seed_base: int = EVAL_SEED_BASE  # flight i flies seed_base + i
+    scene_files: tuple[tuple[str, Path], ...] = ()  # (name, file): the user's own scenes
+    depth_why: str = "asked for"  # why this depth source (--depth, or the run's own)
+
+    @property
+    def all_scenes(self) -> tuple[str, ...]:
+        """The named scenes, then the scene files' (by their names)."""
+        return (*self.scenes, *(name for name, _ in self.scene_files))
 
     def __post_init__(self) -> None:
         if self.depth not in DEPTH_SOURCES:
@@ -66,6 +73,14 @@ class CampaignRequest:
                 "temporary goal); fly them in separate runs",
                 "--guide",
             )
+        if self.scene_files and self.density_sweep:
+            raise RequestError(
+                "--density-sweep draws scene-random at several densities; a scene file's "
+                "layout is fixed: fly them in separate runs",
+                "--scene-file",
+            )
+        if not self.all_scenes:
+            raise RequestError("no scene to fly: give --scenes or --scene-file", "--scenes")
         if not self.targets and not self.baselines:
             raise RequestError(
                 "nothing to fly: give a target or drop --no-baselines", "--baselines"
@@ -111,13 +126,16 @@ def _meta(req: CampaignRequest, flown: Sequence[Policy], sources: dict[str, str]
         "seeds": f"{req.seed_base} + i for flight i = 0..{req.flights - 1}",
         "max_steps": req.max_steps,
         "depth": req.depth,
+        "depth_why": req.depth_why,
+        "scene_files": {name: str(path) for name, path in req.scene_files},
     }
 
 
 def _flags(req: CampaignRequest) -> str:
     flags = f" --flights {req.flights} --max-steps {req.max_steps} --depth {req.depth}"
-    if not req.density_sweep:
+    if not req.density_sweep and req.scenes:
         flags += " --scenes " + ",".join(req.scenes)
+    flags += "".join(f" --scene-file {path}" for _, path in req.scene_files)
     flags += " --escape" * req.escape + " --density-sweep" * req.density_sweep
     flags += " --shield" * req.shield + " --guide" * req.guide
     if req.seed_base != CampaignRequest.seed_base:
@@ -131,7 +149,7 @@ def run_campaign(req: CampaignRequest, show_progress: bool = True) -> list[CellR
     """Resolve the policies, fly every cell, print the tables and write the outputs."""
     from rich.console import Console
 
-    from actors.eval.flights import make_eval_env
+    from actors.eval.scene_files import env_maker
     from actors.eval.targets import resolve_targets
 
     policies = resolve_targets(list(req.targets), req.baselines)
@@ -144,8 +162,9 @@ def run_campaign(req: CampaignRequest, show_progress: bool = True) -> list[CellR
             bare = bare.policy
         if bare.name in sources:
             sources[variant.name] = sources[bare.name]
+    make_env = env_maker(dict(req.scene_files))
     cfg = EvalConfig(
-        scenes=req.scenes,
+        scenes=req.all_scenes,
         flights=req.flights,
         max_steps=req.max_steps,
         depth=req.depth,
@@ -161,13 +180,14 @@ def run_campaign(req: CampaignRequest, show_progress: bool = True) -> list[CellR
     console = Console()
     console.print(
         f"[bold]oda eval[/]: {len(flown)} policies × {len(jobs) // len(flown)} cells × "
-        f"{req.flights} flights, step limit {req.max_steps}, depth {req.depth}, "
+        f"{req.flights} flights, step limit {req.max_steps}, depth {req.depth} "
+        f"({req.depth_why}), "
         f"seeds {eval_seeds(1, req.seed_base)[0]}+i"
     )
     if req.depth == "svc":
-        cells = _run_with_service(req, jobs, make_eval_env, show_progress)
+        cells = _run_with_service(req, jobs, make_env, show_progress)
     else:
-        cells = run_jobs(jobs, make_eval_env, None, show_progress)
+        cells = run_jobs(jobs, make_env, None, show_progress)
     written = write_outputs(cells, req.out, _meta(req, flown, sources))
     print(written["md"].read_text(), flush=True)  # the markdown itself: pasteable as is
     for path in written.values():

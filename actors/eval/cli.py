@@ -40,9 +40,35 @@ MaxStepsOpt = Annotated[
     ),
 ]
 DepthOpt = Annotated[
-    str,
+    str | None,
     typer.Option(
-        "--depth", help="Depth source: gt (the simulator's depth) or svc (the depth service)."
+        "--depth",
+        help="Depth source: gt (the simulator's depth) or svc (the depth service). Default: "
+        "the one the run trained on (its up.json), else gt. With svc and no --connect / "
+        "--zenoh-config, a depth service is started for the evaluation (the run's backend "
+        "and checkpoint) and stopped at the end.",
+        show_default=False,
+    ),
+]
+SceneFileOpt = Annotated[
+    list[Path] | None,
+    typer.Option(
+        "--scene-file",
+        help="A scene JSON file of your own (format in docs/SIMULATOR.md), or a folder of "
+        "them, flown like a named scene (same seeds, tables, figure, baselines). "
+        "Repeatable. Without --scenes, only the files are flown.",
+        show_default=False,
+    ),
+]
+EnvOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--env",
+        help="Gymnasium env id to fly on. Default: the env the targets' run trained on "
+        "(learner_config.json / up.json), else oda/UavNav-v0. On any other env (e.g. "
+        "CartPole-v1) each target flies greedily for --flights episodes and the table "
+        "gives mean ± s.d. return beside a random policy.",
+        show_default=False,
     ),
 ]
 OutOpt = Annotated[
@@ -139,11 +165,14 @@ BaselinesOpt = Annotated[
 
 
 def eval_command(
+    ctx: typer.Context,
     targets: TargetsArg = None,
     flights: FlightsOpt = 100,
     scenes: ScenesOpt = "random,crowded,horizontal",
     max_steps: MaxStepsOpt = 200,
-    depth: DepthOpt = "gt",
+    depth: DepthOpt = None,
+    scene_file: SceneFileOpt = None,
+    env: EnvOpt = None,
     escape: EscapeOpt = False,
     escape_reading: EscapeReadingOpt = "goal-line",
     shield: ShieldOpt = False,
@@ -158,15 +187,34 @@ def eval_command(
     mode: ModeOpt = None,
     torch_threads: ThreadsOpt = 1,
 ) -> None:
-    """Validation flights on fixed seeds (disjoint from training): the tables 4.4–4.6."""
+    """Validation flights on fixed seeds (disjoint from training): the tables 4.4–4.6
+    (oda/UavNav-v0), or mean ± s.d. greedy return on any other Gymnasium env."""
     import torch
 
     from actors.eval.campaign import CampaignRequest, RequestError, run_campaign
+    from actors.eval.own_depth import OwnDepthError, own_depth
     from actors.policies import PolicyError
     from common.depth_client import DepthRejected, DepthUnavailable
     from common.zenoh_setup import ZenohSetupError
 
+    def given(param: str) -> bool:
+        source = ctx.get_parameter_source(param)  # None or DEFAULT: left alone
+        return source is not None and source.name != "DEFAULT"
+
     targets = list(targets or [])
+    torch.set_num_threads(torch_threads)
+    if not _env_of(targets, env).startswith("oda/"):  # CartPole-v1 and the like
+        _eval_any_env(targets, _env_of(targets, env), flights, seed_base, out, baselines,
+                      max_steps if given("max_steps") else None)  # fmt: skip
+        return
+    files = _scene_files(scene_file)
+    named = _parse_scenes(scenes) if given("scenes") or not files else ()
+    why, run_doc = "--depth", None
+    if depth is None:
+        try:
+            depth, why, run_doc = own_depth(targets)
+        except OwnDepthError as exc:
+            raise typer.BadParameter(str(exc), param_hint="--depth") from None
     suffix = "-density" if density_sweep else "-escape" if escape else ""
     suffix += "-shield" * shield + "-guide" * guide
     try:
@@ -174,7 +222,7 @@ def eval_command(
             targets=tuple(targets),
             baselines=baselines,
             flights=flights,
-            scenes=_parse_scenes(scenes),
+            scenes=named,
             max_steps=max_steps,
             depth=depth,
             escape=escape,
@@ -188,15 +236,68 @@ def eval_command(
             shield=shield,
             guide=guide,
             seed_base=seed_base,
+            scene_files=tuple(files.items()),
+            depth_why=why,
         )
     except RequestError as exc:
         raise typer.BadParameter(str(exc), param_hint=exc.option) from None
-    torch.set_num_threads(torch_threads)
     try:
-        run_campaign(request)
-    except (PolicyError, DepthUnavailable, DepthRejected, ZenohSetupError) as exc:
+        if depth == "svc" and not connect and zenoh_config is None:  # nothing to reach
+            _run_with_own_service(request, run_doc)
+        else:
+            run_campaign(request)
+    except (PolicyError, DepthUnavailable, DepthRejected, ZenohSetupError, OwnDepthError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
+
+
+def _env_of(targets: list[str], env: str | None) -> str:
+    from actors.eval.gym_eval import targets_env
+    from actors.policies import PolicyError
+
+    try:
+        return targets_env(targets, env)
+    except PolicyError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--env") from None
+
+
+def _eval_any_env(targets, env_id, episodes, seed_base, out, baselines, max_steps) -> None:
+    from actors.eval.gym_eval import evaluate_any_env
+    from actors.policies import PolicyError
+
+    if not targets and not baselines:
+        raise typer.BadParameter("nothing to fly: give a target or drop --no-baselines")
+    try:
+        evaluate_any_env(targets, env_id, episodes, seed_base,
+                         out or _default_out(targets, ""), baselines, max_steps)  # fmt: skip
+    except PolicyError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+
+
+def _scene_files(paths: list[Path] | None) -> dict[str, Path]:
+    from actors.eval.scene_files import SceneFileError, load_scene_files
+
+    try:
+        return load_scene_files(list(paths or []))
+    except SceneFileError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--scene-file") from None
+
+
+def _run_with_own_service(request, run_doc: dict | None) -> None:
+    """The campaign with a depth service of its own (the run's backend and checkpoint)."""
+    from dataclasses import replace
+
+    from actors.eval.campaign import run_campaign
+    from actors.eval.own_depth import eval_run_name, local_depth_service, service_args
+
+    name, extra = eval_run_name(), service_args(run_doc)
+    log = request.out / "depthsvc.log"
+    typer.echo(f"starting a depth service for the evaluation ({' '.join(extra) or 'defaults'}; "
+               f"log {log})")  # fmt: skip
+    with local_depth_service(name, log, extra) as endpoint:
+        why = f"{request.depth_why}; a depth service started for it"
+        run_campaign(replace(request, run=name, connect=(endpoint,), depth_why=why))
 
 
 def compare_command(

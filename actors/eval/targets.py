@@ -102,3 +102,15 @@ def resolve_targets(targets: list[str], with_baselines: bool = True) -> list[Pol
         if names.count(p.name) > 1:
             p.name = f"{p.name} #{i + 1}"
     return policies
+
+
+def run_folders(target: str) -> list[Path]:
+    """Where a target's run records itself (learner_config.json, up.json): a run folder
+    itself; a checkpoint folder's run; a weights file's folder (best.safetensors) and, for
+    a checkpoint's model.safetensors, its run. Nothing further up: a stray file there is
+    no record of this target."""
+    path = Path(target)
+    if not path.exists():
+        return []
+    folder = path if path.is_dir() else path.parent
+    return [folder, folder.parent.parent] if folder.name.startswith("ckpt-") else [folder]

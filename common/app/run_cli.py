@@ -47,6 +47,7 @@ def _depthsvc_command(backend: str):
 
 
 def up_command(
+    ctx: typer.Context,
     actors: Annotated[int, typer.Option("--actors", min=1, help="Actor processes to start.")] = 2,
     minutes: Annotated[
         float, typer.Option("--minutes", min=0.05, help="Stop after this many minutes.")
@@ -138,6 +139,14 @@ def up_command(
             "given explicitly (--teachers, --teacher, --train-shield, --learner-arg) win.",
         ),
     ] = "thesis",
+    env_preset: Annotated[
+        str | None,
+        typer.Option(
+            "--preset",
+            help="An env with the settings that suit it: cartpole (CartPole-v1 with CleanRL's "
+            'DQN settings; docs/LEARNER.md "Presets"). Flags given explicitly win.',
+        ),
+    ] = None,
     envs: Annotated[
         int,
         typer.Option(
@@ -150,6 +159,10 @@ def up_command(
     ] = 1,
 ) -> None:
     """Train on this machine: the learner and N actors on loopback, with live progress."""
+    if env_preset is not None:
+        actors, minutes, env, eps_decay_steps, learner_arg, actor_arg = _apply_preset(
+            ctx, env_preset, actors, minutes, env, eps_decay_steps, learner_arg, actor_arg
+        )
     if depth is None:  # the shipped depth checkpoint makes the monocular pipeline the default
         depth = "svc" if env.startswith("oda/") else "gt"
     if depth not in ("gt", "svc"):
@@ -203,6 +216,34 @@ def up_command(
         services=(("depthsvc", _depthsvc_command(depth_backend)),) if depth == "svc" else (),
     )  # fmt: skip
     _run_live(cfg)
+
+
+def _apply_preset(ctx: typer.Context, name: str, actors, minutes, env, eps_decay_steps,
+                  learner_arg, actor_arg):  # fmt: skip
+    """The preset's values for every option left at its default; its learner and actor
+    options go first, so the user's own --learner-arg / --actor-arg come later and win."""
+    from common.app.presets import PRESETS
+
+    if name not in PRESETS:
+        raise typer.BadParameter(f"{name!r}: one of {', '.join(PRESETS)}", param_hint="--preset")
+    p = PRESETS[name]
+
+    def given(param: str) -> bool:
+        source = ctx.get_parameter_source(param)  # None or DEFAULT: left alone
+        return source is not None and source.name != "DEFAULT"
+
+    if given("env") and env != p.env:
+        raise typer.BadParameter(
+            f"--preset {name} is for {p.env}, not {env}", param_hint="--preset"
+        )
+    return (
+        actors if given("actors") else p.actors,
+        minutes if given("minutes") else p.minutes,
+        p.env,
+        eps_decay_steps if given("eps_decay_steps") else p.eps_decay_steps,
+        [*p.learner_args, *(learner_arg or ())],
+        [*p.actor_args, *(actor_arg or ())],
+    )
 
 
 def _run_live(cfg) -> None:
