@@ -79,7 +79,7 @@ def run_count(actors: int, args, tmp: Path) -> dict:
     run, port = f"cartpole-{actors}a", free_port()
     cmd = [sys.executable, "-m", "common.app.cli", "up", "--preset", "cartpole", "--run", run]
     cmd += ["--actors", str(actors), "--minutes", str(args.minutes), "--port", str(port)]
-    cmd += ["--runs-dir", str(tmp)]
+    cmd += ["--runs-dir", str(tmp), *args.up_arg]
     log = (tmp / f"{run}.log").open("wb")
     env = os.environ | {"OMP_NUM_THREADS": "1"}
     t0 = time.monotonic()
@@ -118,6 +118,10 @@ def main() -> None:
     ap.add_argument("--every-s", type=float, default=15.0, help="Seconds between snapshots.")
     ap.add_argument("--episodes", type=int, default=10, help="Greedy episodes per snapshot.")
     ap.add_argument("--final-episodes", type=int, default=20, help="For last and best.")
+    ap.add_argument("--up-arg", action="append", default=[],
+                    help="One more `oda up` option (repeatable), e.g. --up-arg=--learner-arg=--lr=1e-3: "
+                    "a variant of the preset.")  # fmt: skip
+    ap.add_argument("--label", default="", help="Suffix of the JSON key (a variant's name).")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "bench_cartpole.json")
     args = ap.parse_args()
     import torch
@@ -131,9 +135,10 @@ def main() -> None:
             res["command"] = (
                 f"python bench/bench_cartpole.py --actors {n} --minutes {args.minutes:g} "
                 f"--every-s {args.every_s:g} --episodes {args.episodes}"
+                + "".join(f" --up-arg={a}" for a in args.up_arg)
             )
             res["load_average_1min"] = os.getloadavg()[0]
-            doc["runs"][f"{n}_actors"] = res
+            doc["runs"][f"{n}_actors{args.label}"] = res
             print(n, "actors:", json.dumps(res["final"]), flush=True)
     args.out.write_text(json.dumps(doc, indent=1))
     print(f"wrote {args.out}")

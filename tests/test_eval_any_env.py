@@ -75,6 +75,8 @@ def test_the_env_comes_from_the_run_and_a_mismatch_is_a_clear_error(tmp_path):
     wrong = CliRunner().invoke(app, ["eval", str(run), "--env", "Acrobot-v1", "--flights", "1",
                                      "--out", str(tmp_path / "e")])  # fmt: skip
     assert wrong.exit_code == 2 and "(4,)" in wrong.output and "(6,)" in wrong.output
+    uav = CliRunner().invoke(app, ["eval", str(run), "--shield", "--scenes", "random"])
+    assert uav.exit_code == 2 and "--scenes, --shield: only for oda/UavNav-v0" in uav.output
     (tmp_path / "b").mkdir()
     other = always_right_run(tmp_path / "b", env_id="Acrobot-v1")
     mixed = CliRunner().invoke(app, ["eval", str(run), str(other)])

@@ -13,7 +13,7 @@ Which env a target was trained on: its run folder's `learner_config.json` (`env_
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -219,16 +219,20 @@ def evaluate_any_env(
         import gymnasium as gym
 
         try:
-            n = int(gym.make(env_id).action_space.n)
-        except Exception as exc:
+            env = gym.make(env_id)
+        except Exception as exc:  # gymnasium raises several error types for unknown ids
             raise PolicyError(f"cannot make env {env_id!r}: {exc}") from None
-        policies.append(RandomPolicy(n))
+        n = getattr(env.action_space, "n", None)
+        env.close()
+        if n is None:
+            raise PolicyError(f"env {env_id!r} has no Discrete action space: {env.action_space}")
+        policies.append(RandomPolicy(int(n)))
     rows = [fly_episodes(p, env_id, episodes, seed_base, max_steps) for p in policies]
     out.mkdir(parents=True, exist_ok=True)
     text = markdown(rows, seed_base)
     (out / "results.md").write_text(text, encoding="utf-8")
     doc = {"env": env_id, "episodes": episodes, "seed_base": seed_base,
-           "rows": [r.__dict__ | {"returns": list(r.returns)} for r in rows]}  # fmt: skip
+           "rows": [asdict(r) | {"returns": list(r.returns)} for r in rows]}  # fmt: skip
     (out / "results.json").write_text(json.dumps(doc, indent=1, allow_nan=False))
     print(text, flush=True)
     print(f"wrote {out / 'results.md'}\nwrote {out / 'results.json'}", flush=True)
