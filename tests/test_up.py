@@ -278,3 +278,26 @@ def test_episode_log_lines_carry_cleanrl_names_beside_the_wire_fields():
     assert wire.Episode.from_wire(line) == ep  # the wire fields are all still there
     assert names.by("rejected", {"b": 1, "a": 2}) == {"rejected/a": 2, "rejected/b": 1}
     assert names.group_of("perf/update_ms") == "perf" and names.group_of("env") == ""
+
+
+def test_a_preset_names_the_env_and_its_settings_and_explicit_flags_win(monkeypatch):
+    import common.app.run_cli as run_cli
+    from common.app.presets import PRESETS
+
+    seen = []
+    monkeypatch.setattr(run_cli, "_run_live", seen.append)
+    assert runner.invoke(app, ["up", "--preset", "cartpole"]).exit_code == 0
+    args = ["up", "--preset", "cartpole", "--actors", "4", "--learner-arg=--lr=1e-3"]
+    assert runner.invoke(app, [*args, "--env", "CartPole-v1"]).exit_code == 0
+    preset, mine = seen
+    p = PRESETS["cartpole"]
+    assert (preset.env, preset.depth, preset.services) == ("CartPole-v1", "gt", ())
+    assert (preset.actors, preset.minutes, preset.eps_decay_steps) == (2, 8.0, 20_000)
+    assert preset.learner_args == p.learner_args and preset.actor_args == ("--eps-end=0.05",)
+    assert mine.actors == 4 and mine.learner_args[-1] == "--lr=1e-3"  # after the preset's
+    other = runner.invoke(app, ["up", "--preset", "cartpole", "--env", "Acrobot-v1"])
+    assert (
+        other.exit_code == 2 and "is for CartPole-v1" in other.output and "Acrobot" in other.output
+    )
+    unknown = runner.invoke(app, ["up", "--preset", "atari"])
+    assert unknown.exit_code == 2 and "one of cartpole" in unknown.output
