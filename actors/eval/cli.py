@@ -203,15 +203,16 @@ def eval_command(
 
     targets = list(targets or [])
     torch.set_num_threads(torch_threads)
-    if not _env_of(targets, env).startswith("oda/"):  # CartPole-v1 and the like
+    env_id = _env_of(targets, env)
+    if not env_id.startswith("oda/"):  # CartPole-v1 and the like
         uav_only = ("scenes", "scene_file", "depth", "escape", "shield", "guide", "density_sweep")
         if asked := [f"--{p.replace('_', '-')}" for p in uav_only if given(p)]:
             raise typer.BadParameter(
-                f"{', '.join(asked)}: only for oda/UavNav-v0; {_env_of(targets, env)} flies "
-                "greedily for --flights episodes",
+                f"{', '.join(asked)}: only for oda/UavNav-v0; {env_id} flies greedily for "
+                "--flights episodes",
                 param_hint=asked[0],
             )
-        _eval_any_env(targets, _env_of(targets, env), flights, seed_base, out, baselines,
+        _eval_any_env(targets, env_id, flights, seed_base, out, baselines,
                       max_steps if given("max_steps") else None)  # fmt: skip
         return
     files = _scene_files(scene_file)

@@ -297,9 +297,9 @@ def _run_live(cfg) -> None:
         f" --actors {cfg.actors}{where}"
     )
     console.print(f"evaluate: oda eval {cfg.run_dir}")
-    console.print(f"curves:   tensorboard --logdir {cfg.runs_dir}")
     if (cfg.run_dir / "best.safetensors").is_file():
         console.print(f"          oda eval {cfg.run_dir}/best.safetensors  (best training window)")
+    console.print(f"curves:   tensorboard --logdir {cfg.runs_dir}")
     bad = {k: v for k, v in result.exit_codes.items() if v not in (0, -15)}
     if bad:
         console.print(f"[yellow]exit codes:[/] {bad} (see {cfg.run_dir}/logs/)")
