@@ -303,3 +303,26 @@ def test_the_live_tally_and_the_reward_curve_leave_teacher_flights_out(pair, tmp
     log.close()
     lines = read_episode_log(tmp_path / "episodes.jsonl")
     assert [e.get("demo", False) for e in lines] == [False, True, False]  # all are logged
+
+
+def test_a_preset_names_the_env_and_its_settings_and_explicit_flags_win(monkeypatch):
+    import common.app.run_cli as run_cli
+    from common.app.presets import PRESETS
+
+    seen = []
+    monkeypatch.setattr(run_cli, "_run_live", seen.append)
+    assert runner.invoke(app, ["up", "--preset", "cartpole"]).exit_code == 0
+    args = ["up", "--preset", "cartpole", "--actors", "4", "--learner-arg=--lr=1e-3"]
+    assert runner.invoke(app, [*args, "--env", "CartPole-v1"]).exit_code == 0
+    preset, mine = seen
+    p = PRESETS["cartpole"]
+    assert (preset.env, preset.depth, preset.services) == ("CartPole-v1", "gt", ())
+    assert (preset.actors, preset.minutes, preset.eps_decay_steps) == (2, 8.0, 20_000)
+    assert preset.learner_args == p.learner_args and preset.actor_args == ("--eps-end=0.05",)
+    assert mine.actors == 4 and mine.learner_args[-1] == "--lr=1e-3"  # after the preset's
+    other = runner.invoke(app, ["up", "--preset", "cartpole", "--env", "Acrobot-v1"])
+    assert (
+        other.exit_code == 2 and "is for CartPole-v1" in other.output and "Acrobot" in other.output
+    )
+    unknown = runner.invoke(app, ["up", "--preset", "atari"])
+    assert unknown.exit_code == 2 and "one of cartpole" in unknown.output

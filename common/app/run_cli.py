@@ -48,6 +48,7 @@ def _depthsvc_command(backend: str):
 
 
 def up_command(
+    ctx: typer.Context,
     actors: Annotated[int, typer.Option("--actors", min=1, help="Actor processes to start.")] = 2,
     minutes: Annotated[
         float, typer.Option("--minutes", min=0.05, help="Stop after this many minutes.")
@@ -149,6 +150,14 @@ def up_command(
             "JPEG of this quality (1-100), or 0 for raw RGB (`oda actor --depth-jpeg-quality`).",
         ),
     ] = DEFAULT_JPEG_QUALITY,
+    env_preset: Annotated[
+        str | None,
+        typer.Option(
+            "--preset",
+            help="An env with the settings that suit it: cartpole (CartPole-v1 with CleanRL's "
+            'DQN settings; docs/LEARNER.md "Presets"). Flags given explicitly win.',
+        ),
+    ] = None,
     envs: Annotated[
         int,
         typer.Option(
@@ -171,6 +180,10 @@ def up_command(
     ] = None,
 ) -> None:
     """Train on this machine: the learner and N actors on loopback, with live progress."""
+    if env_preset is not None:
+        actors, minutes, env, eps_decay_steps, learner_arg, actor_arg = _apply_preset(
+            ctx, env_preset, actors, minutes, env, eps_decay_steps, learner_arg, actor_arg
+        )
     if depth is None:  # the shipped depth checkpoint makes the monocular pipeline the default
         depth = "svc" if env.startswith("oda/") else "gt"
     if depth not in ("gt", "svc"):
@@ -230,6 +243,34 @@ def up_command(
     _run_live(cfg)
 
 
+def _apply_preset(ctx: typer.Context, name: str, actors, minutes, env, eps_decay_steps,
+                  learner_arg, actor_arg):  # fmt: skip
+    """The preset's values for every option left at its default; its learner and actor
+    options go first, so the user's own --learner-arg / --actor-arg come later and win."""
+    from common.app.presets import PRESETS
+
+    if name not in PRESETS:
+        raise typer.BadParameter(f"{name!r}: one of {', '.join(PRESETS)}", param_hint="--preset")
+    p = PRESETS[name]
+
+    def given(param: str) -> bool:
+        source = ctx.get_parameter_source(param)  # None or DEFAULT: left alone
+        return source is not None and source.name != "DEFAULT"
+
+    if given("env") and env != p.env:
+        raise typer.BadParameter(
+            f"--preset {name} is for {p.env}, not {env}", param_hint="--preset"
+        )
+    return (
+        actors if given("actors") else p.actors,
+        minutes if given("minutes") else p.minutes,
+        p.env,
+        eps_decay_steps if given("eps_decay_steps") else p.eps_decay_steps,
+        [*p.learner_args, *(learner_arg or ())],
+        [*p.actor_args, *(actor_arg or ())],
+    )
+
+
 def _run_live(cfg) -> None:
     import signal
     import threading
@@ -247,6 +288,7 @@ def _run_live(cfg) -> None:
     console.print(
         f"oda up: run [bold]{cfg.run}[/] → {cfg.run_dir}/ ({cfg.actors} actors, {budget})"
     )
+    console.print(f"curves:   tensorboard --logdir {cfg.runs_dir}  (then http://localhost:6006)")
     # Not a terminal (a log, a pipe): no live table, one plain status line every few s.
     live = Live(console=console, refresh_per_second=2) if console.is_terminal else None
     next_line = [0.0]
@@ -269,7 +311,9 @@ def _run_live(cfg) -> None:
     console.print(
         f"stopped after {result.elapsed_s / 60:.1f} min: {result.reason}; {result.episodes} episodes"
     )
-    console.print(f"run folder: {cfg.run_dir}/ (up.json, episodes.jsonl, checkpoints, logs/)")
+    console.print(
+        f"run folder: {cfg.run_dir}/ (up.json, episodes.jsonl, checkpoints, tensorboard/, logs/)"
+    )
     if result.reward_png:
         console.print(f"reward curve: {result.reward_png}")
     where = "" if cfg.runs_dir == Path("runs") else f" --runs-dir {cfg.runs_dir}"
@@ -280,6 +324,7 @@ def _run_live(cfg) -> None:
     console.print(f"evaluate: oda eval {cfg.run_dir}")
     if (cfg.run_dir / "best.safetensors").is_file():
         console.print(f"          oda eval {cfg.run_dir}/best.safetensors  (best training window)")
+    console.print(f"curves:   tensorboard --logdir {cfg.runs_dir}")
     bad = {k: v for k, v in result.exit_codes.items() if v not in (0, -15)}
     if bad:
         console.print(f"[yellow]exit codes:[/] {bad} (see {cfg.run_dir}/logs/)")
