@@ -14,6 +14,7 @@ from actors.avoid.shield import (
     Shield,
     ShieldConfig,
     ShieldedPolicy,
+    _nearest_distance,
     action_tree,
     leaf_poses,
     move_points,
@@ -362,3 +363,48 @@ def test_with_no_safe_action_the_policys_choice_among_the_next_clearance_wins():
     assert tiered._choose(obs, 2, points) == 2  # the policy's own choice
     # a hard left (0.53 m) is not among them: the one of them the policy values most
     assert ShieldedPolicy(Fixed(4, [0, 0, 5.0, 1.0, 9.0]))._choose(obs, 4, points) == 2
+
+
+def wall_like_points(rng: np.random.Generator) -> np.ndarray:
+    """Points as the shield sees them: a few walls and columns (5 cm apart, thickened 0.2
+    and 0.4 m along their rays), some scatter, and a point or two beyond the table."""
+    parts = []
+    for _ in range(rng.integers(1, 5)):
+        a, b = rng.uniform(-4.5, 4.5, 2), rng.uniform(-4.5, 4.5, 2)
+        n = max(2, int(np.hypot(*(b - a)) / 0.05))
+        parts.append(a + np.linspace(0, 1, n)[:, None] * (b - a))
+    parts.append(rng.uniform(-4.5, 4.5, (rng.integers(0, 40), 2)))
+    parts.append(rng.uniform(4.4, 6.0, (rng.integers(0, 3), 2)) * rng.choice([-1, 1], 2))
+    points = np.concatenate(parts)
+    points = points[np.hypot(*points.T) > 0.05]
+    return thicken(points, 0.4)
+
+
+def test_the_tabled_lookahead_gives_the_one_by_one_distances_to_the_last_bit():
+    shield = Shield()
+    rng = np.random.default_rng(7)
+    for k in range(25):
+        points = wall_like_points(rng)
+        if k == 0:  # hand-computable: one point 2.5 m dead ahead
+            points = np.array([[2.5, 0.0]])
+        clear, circle, straight = shield._measure(points)
+        for level, samples in enumerate(shield.levels):
+            one_by_one = _nearest_distance(samples, points)
+            if level:
+                one_by_one = np.minimum(np.repeat(clear[level - 1], 5), one_by_one)
+            assert np.array_equal(clear[level], one_by_one), level
+        ref_circle, ref_straight = way_out_clearances(shield.leaves, points, 2.0)
+        assert np.array_equal(circle, ref_circle) and np.array_equal(straight, ref_straight)
+        if k == 0:  # three steps straight on (leaf 62) end at (1.5, 0), 1 m short of it:
+            assert clear[0][2] == 2.0  # the first step's nearest sample, (0.5, 0), is 2 m off
+            assert straight[62] == 0.0  # the straight on from there runs through the point
+            assert circle[62] == pytest.approx(math.hypot(1.0, 0.6366) - 0.6366, abs=1e-3)
+    empty = shield._measure(np.zeros((0, 2)))
+    assert all(np.isinf(v).all() for v in [*empty[0], empty[1], empty[2]])
+
+
+def test_nearby_keeps_each_cells_first_point_in_order():
+    shield = Shield()
+    points = np.array([[1.01, 0.01], [-0.0, 0.5], [1.02, 0.02], [0.0, 0.51], [9.0, 0.0]])
+    # (1.01, 0.01) and (1.02, 0.02) share a 5 cm cell, −0 and 0 are one: first ones kept
+    np.testing.assert_array_equal(shield.nearby(points), points[[0, 1]])

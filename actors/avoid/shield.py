@@ -72,6 +72,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from actors.avoid.lookahead import circle_centres, lookahead_distances, straight_distance
 from actors.policies import Obs, Policy
 from actors.sim.geometry import arc_samples
 from actors.sim.spec import (
@@ -220,24 +221,24 @@ def way_out_clearances(
     leaves: np.ndarray, points: np.ndarray, straight_m: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per leaf pose, two ways out and their clearance to the nearest point: ([leaves] the
-    better of its two full-turn circles, |‖p − c‖ − R|; [leaves] `straight_m` straight on)."""
+    better of its two full-turn circles, |‖p − c‖ − R|; [leaves] `straight_m` straight on).
+    Every leaf against every point: the Shield gets the same numbers from its table
+    (actors.avoid.lookahead)."""
     if not len(points):
         return np.full(len(leaves), np.inf), np.full(len(leaves), np.inf)
-    x, y, yaw = leaves[:, :1], leaves[:, 1:2], leaves[:, 2:]
-    c, s = np.cos(yaw), np.sin(yaw)
     px, py = points[None, :, 0], points[None, :, 1]
     circles = [
-        np.abs(np.hypot(px - (x - side * LOITER_RADIUS_M * s), py - (y + side * LOITER_RADIUS_M * c))
-               - LOITER_RADIUS_M).min(axis=1)
-        for side in (1.0, -1.0)
-    ]  # fmt: skip
-    along = np.clip((px - x) * c + (py - y) * s, 0.0, straight_m)  # nearest point on the segment
-    straight = np.hypot(px - (x + along * c), py - (y + along * s)).min(axis=1)
-    return np.maximum(*circles), straight
+        np.abs(np.hypot(px - cx[:, None], py - cy[:, None]) - LOITER_RADIUS_M).min(axis=1)
+        for cx, cy in circle_centres(leaves, LOITER_RADIUS_M)
+    ]
+    x, y, yaw = leaves[:, :1], leaves[:, 1:2], leaves[:, 2:]
+    straight = straight_distance(px, py, x, y, np.cos(yaw), np.sin(yaw), straight_m)
+    return np.maximum(*circles), straight.min(axis=1)
 
 
 def _nearest_distance(samples: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """[nodes, S, 2] samples, [N, 2] points → [nodes] smallest sample–point distance."""
+    """[nodes, S, 2] samples, [N, 2] points → [nodes] smallest sample–point distance (every
+    sample against every point: the Shield gets the same numbers from its table)."""
     flat = samples.reshape(-1, 2)
     d2 = (flat[:, :1] - points[None, :, 0]) ** 2 + (flat[:, 1:] - points[None, :, 1]) ** 2
     return np.sqrt(d2.min(axis=1)).reshape(len(samples), -1).min(axis=1)
@@ -282,23 +283,37 @@ class Shield:
         # change a margin below the clearance that decides.
         way_out = max(2 * LOITER_RADIUS_M, cfg.straight_m)
         self.reach_m = SPEED_MPS * DT_S * cfg.horizon_steps + way_out + cfg.clearance_m
+        # every distance of the look-ahead, tabled over the points `nearby` keeps
+        self.distances = lookahead_distances(
+            cfg.horizon_steps, LOITER_RADIUS_M, cfg.straight_m, round(self.reach_m + 0.1, 6)
+        )
+        self._level_ends = np.cumsum([len(level) for level in self.levels])[:-1]
 
     def nearby(self, points: np.ndarray, cell_m: float = 0.05) -> np.ndarray:
         """The points within reach, one per `cell_m` grid cell (frames seen from nearby
         poses repeat the same surfaces)."""
         points = points[np.hypot(points[:, 0], points[:, 1]) < self.reach_m + cell_m]
-        _, first = np.unique(np.floor(points / cell_m), axis=0, return_index=True)
+        cells = np.floor(points / cell_m).astype(np.int64)
+        key = (cells[:, 0] << 32) + cells[:, 1]  # one int per cell: a 1-D unique is faster
+        _, first = np.unique(key, return_index=True)  # each cell's first point
         return points[np.sort(first)]
 
     def clearances(self, points: np.ndarray) -> list[np.ndarray]:
         """Per level, [A**(k+1)]: the path's smallest distance to a point up to that step."""
+        return self._measure(points)[0]
+
+    def _measure(self, points: np.ndarray) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
+        """(`clearances`, and per leaf the circle's and the straight's clearance: as
+        `way_out_clearances` gives them)."""
+        if len(points):
+            nodes, circle, straight = self.distances(points)
+        else:
+            nodes = np.full(self.distances.n_nodes, np.inf)
+            circle = straight = np.full(len(self.leaves), np.inf)
         out: list[np.ndarray] = []
-        for samples in self.levels:
-            here = (
-                _nearest_distance(samples, points) if len(points) else np.full(len(samples), np.inf)
-            )
+        for here in np.split(nodes, self._level_ends):
             out.append(here if not out else np.minimum(np.repeat(out[-1], N_ACTIONS), here))
-        return out
+        return out, circle, straight
 
     def margins(self, points: np.ndarray) -> np.ndarray:
         """[A] each first action's best continuation's clearance (inf: no points)."""
@@ -319,8 +334,7 @@ class Shield:
     def assess(self, points: np.ndarray, goal_xy: np.ndarray | None = None) -> Assessment:
         """Margins, ways out and (with `goal_xy`) goal-reaching first actions, from one
         pass over the points."""
-        clear = self.clearances(points)
-        circle, straight = way_out_clearances(self.leaves, points, self.cfg.straight_m)
+        clear, circle, straight = self._measure(points)
         onto_goal = [] if goal_xy is None else self._goal_actions(clear, np.asarray(goal_xy, float))
         return Assessment(
             margins=clear[-1].reshape(N_ACTIONS, -1).max(axis=1),
