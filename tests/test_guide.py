@@ -3,6 +3,7 @@ the map's evidence, the pose it keeps, and real flights in the real env."""
 
 from __future__ import annotations
 
+import heapq
 import itertools
 import json
 import math
@@ -12,7 +13,15 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from actors.avoid.guide import GuideConfig, GuidedPolicy, OccupancyMap, astar, deblend, dilate
+from actors.avoid.guide import (
+    GuideConfig,
+    GuidedPolicy,
+    OccupancyMap,
+    astar,
+    deblend,
+    dilate,
+    squared_distances,
+)
 from actors.avoid.shield import ShieldedPolicy
 from actors.eval.flights import fly
 from actors.sim.env import UavNavEnv
@@ -65,6 +74,99 @@ def test_dilate_grows_a_cell_by_a_disc_of_centre_distances():
     assert dilate(mask, 1.5).sum() == 9  # corners at √2 ≈ 1.41 join
     assert dilate(mask, 2.0).sum() == 13  # (±2, 0) and (0, ±2) too
     assert not dilate(mask, 2.0)[1, 2]  # √5 > 2
+
+
+def test_squared_distances_are_the_nearest_cells_within_the_radius():
+    mask = np.zeros((7, 7), bool)
+    mask[3, 3] = True
+    d2 = squared_distances(mask, 2)
+    assert d2[3, 3] == 0 and d2[3, 5] == 4 and d2[1, 2] == 5 and d2[2, 2] == 2
+    assert d2[0, 0] == 9  # (3, 3) away: beyond the radius along both axes, 2·2² + 1
+    rng = np.random.default_rng(3)
+    for _ in range(20):  # a disc's dilation is the cells within its radius², squared
+        mask = rng.random((23, 17)) < rng.uniform(0.01, 0.2)
+        d2 = squared_distances(mask, 5)
+        for radius in (1.0, 1.4, 2.0, 3.5, 5.0):
+            np.testing.assert_array_equal(d2 <= radius * radius, dilate(mask, radius))
+
+
+def costs_by_dilation(m: OccupancyMap, free_at=None) -> np.ndarray:
+    """The cost field as the guide computed it before its distance pass: a dilation per
+    near distance (the reference `OccupancyMap.costs` must equal)."""
+    cfg, occupied = m.cfg, m.occupied
+    blocked = dilate(occupied, cfg.blocked_m / cfg.cell_m)
+    if free_at is not None:
+        i, j = m.cell(free_at)
+        r = math.ceil(cfg.blocked_m / cfg.cell_m)
+        blocked[max(i - r, 0) : i + r + 1, max(j - r, 0) : j + r + 1] = False
+    if cfg.near_falloff:
+        dist = np.where(occupied, 0.0, np.inf)
+        for k in range(1, math.floor(cfg.near_m / cfg.cell_m) + 1):
+            dist[np.isinf(dist) & dilate(occupied, k)] = k * cfg.cell_m
+        cost = 1.0 + cfg.near_cost * np.clip(1.0 - dist / cfg.near_m, 0.0, 1.0)
+    else:
+        cost = np.where(dilate(occupied, cfg.near_m / cfg.cell_m), 1.0 + cfg.near_cost, 1.0)
+    cost[blocked] = np.inf
+    return cost
+
+
+def test_costs_equal_the_dilations_bit_for_bit_and_follow_the_map():
+    rng = np.random.default_rng(5)
+    configs = [
+        GuideConfig(),
+        GuideConfig(near_falloff=False),
+        GuideConfig(blocked_m=0.6, near_m=0.4),
+    ]
+    for cfg in configs:
+        m = OccupancyMap(np.array([-2.0, -7.0]), np.array([14.0, 7.0]), cfg)
+        for _ in range(6):  # the map changes between calls: the cached fields must follow
+            m.score[:] = np.where(rng.random(m.score.shape) < 0.03, 2, -1)
+            free_at = rng.uniform((-2, -7), (14, 7))
+            np.testing.assert_array_equal(m.costs(free_at), costs_by_dilation(m, free_at))
+            np.testing.assert_array_equal(m.costs(), costs_by_dilation(m))
+
+
+def astar_by_tuples(cost: np.ndarray, start, goal):
+    """A* as the guide ran it before flat indices (cells as (i, j), dicts, bounds checks):
+    the reference whose ties `astar` must break alike."""
+    h, w = cost.shape
+    best, parent, heap, closed = {start: 0.0}, {start: None}, [(0.0, 0.0, start)], set()
+    moves = [(-1, 0, 1.0), (1, 0, 1.0), (0, -1, 1.0), (0, 1, 1.0)]
+    moves += [(-1, -1, math.sqrt(2)), (-1, 1, math.sqrt(2)), (1, -1, math.sqrt(2))]
+    moves += [(1, 1, math.sqrt(2))]
+    while heap:
+        _, g, cell = heapq.heappop(heap)
+        if cell == goal:
+            path = []
+            while cell is not None:
+                path.append(cell)
+                cell = parent[cell]
+            return path[::-1]
+        if cell in closed:
+            continue
+        closed.add(cell)
+        for di, dj, length in moves:
+            ni, nj = cell[0] + di, cell[1] + dj
+            if not (0 <= ni < h and 0 <= nj < w) or cost[ni, nj] == math.inf:
+                continue
+            ng = g + length * cost[ni, nj]
+            if ng < best.get((ni, nj), math.inf):
+                best[(ni, nj)], parent[(ni, nj)] = ng, cell
+                a, b = abs(ni - goal[0]), abs(nj - goal[1])
+                octile = max(a, b) + (math.sqrt(2) - 1.0) * min(a, b)
+                heapq.heappush(heap, (ng + octile, ng, (ni, nj)))
+    return None
+
+
+def test_astar_finds_the_very_path_of_the_tuple_keyed_search():
+    rng = np.random.default_rng(11)
+    for k in range(30):  # uniform costs have many equal paths: the ties decide
+        cost = np.where(rng.random((30, 20)) < 0.25, np.inf, 1.0)
+        if k % 2:
+            cost[np.isfinite(cost)] = rng.choice([1.0, 1.4, 2.2, 3.0], np.isfinite(cost).sum())
+        start, goal = (0, 0), (29, 19)
+        cost[start] = cost[goal] = 1.0
+        assert astar(cost, start, goal) == astar_by_tuples(cost, start, goal)
 
 
 def test_deblend_moves_an_edge_blend_onto_the_near_surface_and_keeps_the_rest():

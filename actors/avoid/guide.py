@@ -128,7 +128,8 @@ class GuideConfig:
 
 
 def dilate(mask: np.ndarray, radius_cells: float) -> np.ndarray:
-    """Every cell within `radius_cells` (centre to centre) of a True cell."""
+    """Every cell within `radius_cells` (centre to centre) of a True cell (the definition;
+    `costs` gets the same cells from `squared_distances`, in one pass for every radius)."""
     r = math.floor(radius_cells)
     h, w = mask.shape
     padded = np.pad(mask, r)
@@ -153,42 +154,69 @@ def deblend(nearest: np.ndarray, px: int, tol: float) -> np.ndarray:
     return np.where(blend, lo, nearest)
 
 
+def squared_distances(mask: np.ndarray, radius_cells: int) -> np.ndarray:
+    """[int32] per cell, the squared centre distance (in cells) to the nearest True cell
+    no more than `radius_cells` away along either axis; 2·radius² + 1 where there is none.
+    Along the rows, then the columns (a distance transform's two passes): 8·radius array
+    operations, where `dilate` takes one per cell of its disc for each radius. The cells
+    within r of a True cell, `dilate(mask, r)`, are those with a value ≤ r²."""
+    r = radius_cells
+    h, w = mask.shape
+    none = 2 * r * r + 1
+    far = np.pad(np.where(mask, 0, none).astype(np.int32), r, constant_values=none)
+    along = far[:, r : r + w].copy()  # the nearest in the same row, squared
+    for dj in range(1, r + 1):
+        np.minimum(along, far[:, r + dj : r + dj + w] + dj * dj, out=along)
+        np.minimum(along, far[:, r - dj : r - dj + w] + dj * dj, out=along)
+    out = along[r : r + h].copy()
+    for di in range(1, r + 1):
+        np.minimum(out, along[r + di : r + di + h] + di * di, out=out)
+        np.minimum(out, along[r - di : r - di + h] + di * di, out=out)
+    return np.minimum(out, none)
+
+
 def astar(cost: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) -> list | None:
     """Cheapest 8-connected path of cells from start to goal (both included); a move costs
     its length (1 or √2) times the cost of the cell it enters, inf = impassable. None when
     the goal cannot be reached."""
     h, w = cost.shape
     gi, gj = goal
-    best = {start: 0.0}
-    parent: dict[tuple[int, int], tuple[int, int] | None] = {start: None}
-    heap = [(0.0, 0.0, start)]
-    closed: set[tuple[int, int]] = set()
+    # flat indices into the grid with an impassable border: no bounds to check, and they
+    # order the cells as (i, j) tuples do, so ties in the heap break as they always have
+    width = w + 2
+    padded = np.full((h + 2, width), math.inf)
+    padded[1:-1, 1:-1] = cost
+    costs = padded.ravel().tolist()
+    a = np.abs(np.arange(-1, h + 1) - gi)[:, None]
+    b = np.abs(np.arange(-1, w + 1) - gj)[None, :]
+    octile = (np.maximum(a, b) + (_SQRT2 - 1.0) * np.minimum(a, b)).ravel().tolist()  # costs ≥ 1
+    moves = [(di * width + dj, length) for di, dj, length in _MOVES]
+    source, target = (start[0] + 1) * width + start[1] + 1, (gi + 1) * width + gj + 1
+    best = [math.inf] * len(costs)
+    best[source] = 0.0
+    parent = {source: -1}
+    closed = bytearray(len(costs))
+    heap = [(0.0, 0.0, source)]
     while heap:
         _, g, cell = heapq.heappop(heap)
-        if cell == goal:
+        if cell == target:
             path = []
-            while cell is not None:
-                path.append(cell)
+            while cell >= 0:
+                path.append(divmod(cell, width))
                 cell = parent[cell]
-            return path[::-1]
-        if cell in closed:
+            return [(i - 1, j - 1) for i, j in reversed(path)]
+        if closed[cell]:
             continue
-        closed.add(cell)
-        i, j = cell
-        for di, dj, length in _MOVES:
-            ni, nj = i + di, j + dj
-            if not (0 <= ni < h and 0 <= nj < w):
-                continue
-            c = cost[ni, nj]
+        closed[cell] = 1
+        for step, length in moves:
+            nxt = cell + step
+            c = costs[nxt]
             if c == math.inf:
                 continue
             ng = g + length * c
-            nxt = (ni, nj)
-            if ng < best.get(nxt, math.inf):
+            if ng < best[nxt]:
                 best[nxt], parent[nxt] = ng, cell
-                a, b = abs(ni - gi), abs(nj - gj)
-                octile = max(a, b) + (_SQRT2 - 1.0) * min(a, b)  # admissible: costs ≥ 1
-                heapq.heappush(heap, (ng + octile, ng, nxt))
+                heapq.heappush(heap, (ng + octile[nxt], ng, nxt))
     return None
 
 
@@ -200,6 +228,7 @@ class OccupancyMap:
         self.origin = np.asarray(lo, dtype=np.float64)
         shape = np.ceil((np.asarray(hi) - self.origin) / cfg.cell_m).astype(int) + 1
         self.score = np.zeros(tuple(shape), dtype=np.int16)  # [x cells, y cells]
+        self._fields: tuple | None = None  # (occupied, near cost, blocked) of the last costs
 
     def cell(self, xy) -> tuple[int, int]:
         """The cell holding a point (clamped to the map)."""
@@ -249,20 +278,46 @@ class OccupancyMap:
         nothing is impassable (the UAV's own position)."""
         cfg = self.cfg
         occupied = self.occupied
-        blocked = dilate(occupied, cfg.blocked_m / cfg.cell_m)
+        if self._fields is None or not np.array_equal(self._fields[0], occupied):
+            self._fields = (occupied, *self._near_fields(occupied))  # the map changed
+        _, near, blocked = self._fields
         if free_at is not None:
             i, j = self.cell(free_at)
             r = math.ceil(cfg.blocked_m / cfg.cell_m)
+            blocked = blocked.copy()
             blocked[max(i - r, 0) : i + r + 1, max(j - r, 0) : j + r + 1] = False
-        if cfg.near_falloff:
-            dist = np.where(occupied, 0.0, np.inf)
-            for k in range(1, math.floor(cfg.near_m / cfg.cell_m) + 1):
-                dist[np.isinf(dist) & dilate(occupied, k)] = k * cfg.cell_m
-            cost = 1.0 + cfg.near_cost * np.clip(1.0 - dist / cfg.near_m, 0.0, 1.0)
-        else:
-            cost = np.where(dilate(occupied, cfg.near_m / cfg.cell_m), 1.0 + cfg.near_cost, 1.0)
+        cost = near.copy()
         cost[blocked] = np.inf
         return cost
+
+    def _near_fields(self, occupied: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(each cell's cost per metre before blocking, [bool] the impassable cells): the
+        cells within a radius of an occupied one are those whose squared distance to the
+        nearest is at most its square (`dilate`'s disc)."""
+        cfg = self.cfg
+        blocked_r, near_r = cfg.blocked_m / cfg.cell_m, cfg.near_m / cfg.cell_m
+        reach = max(math.floor(blocked_r), math.floor(near_r))
+        d2 = squared_distances(occupied, reach)
+        blocked = d2 <= blocked_r * blocked_r
+        if cfg.near_falloff:
+            # the distance in whole cells, rounded up: the first k whose disc holds the cell
+            ks = range(1, math.floor(near_r) + 1)
+            metres = np.full(2 * reach * reach + 2, np.inf)
+            for d2_cells in range(len(metres) - 1, 0, -1):
+                k = next((k for k in ks if d2_cells <= k * k), None)
+                metres[d2_cells] = np.inf if k is None else k * cfg.cell_m
+            metres[0] = 0.0
+            dist = metres[d2]
+            near = 1.0 + cfg.near_cost * np.clip(1.0 - dist / cfg.near_m, 0.0, 1.0)
+        else:
+            near = np.where(d2 <= near_r * near_r, 1.0 + cfg.near_cost, 1.0)
+        return near, blocked
+
+    def cells(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """`cell` of each of the points [N, 2]: (i [N], j [N])."""
+        ij = np.floor((np.asarray(xy, dtype=np.float64) - self.origin) / self.cfg.cell_m)
+        ij = np.clip(ij, 0, np.asarray(self.score.shape) - 1).astype(int)
+        return ij[:, 0], ij[:, 1]
 
     def in_sight(self, cost: np.ndarray, a, b) -> bool:
         """Whether the straight segment a → b crosses no impassable cell (cells outside the
@@ -435,8 +490,7 @@ class GuidedPolicy:
         if gaps[k] > self.cfg.off_route_m:
             return False
         self.route = self.route[k:]
-        ij = [self.map.cell(p) for p in self.route]
-        return all(math.isfinite(cost[i, j]) for i, j in ij)
+        return bool(np.isfinite(cost[self.map.cells(route[k:])]).all())
 
     def _goal_vector(self, obs: Obs, xy: np.ndarray, point: np.ndarray, dist: float):
         """The goal vector [v, ω, d, θ] for `point`, d the route's length `dist`."""
