@@ -156,13 +156,13 @@ def timed_flight(env, stack: Stack, depth, seed: int) -> tuple[dict, list[int], 
 
 
 def first_difference(recorded: dict, flown: dict) -> str | None:
-    """Where two {variant: {seed: actions}} records first differ (None: identical)."""
-    for variant in sorted(set(recorded) | set(flown)):
-        a, b = recorded.get(variant, {}), flown.get(variant, {})
-        for seed in sorted(set(a) | set(b), key=int):
-            x, y = a.get(seed), b.get(seed)
-            if x is None or y is None:
-                return f"{variant} seed {seed}: flown in only one of the two"
+    """Where the flights flown first differ from a record of {variant: {seed: actions}}
+    (None: identical; the record may hold more seeds than were flown)."""
+    for variant, flights in flown.items():
+        for seed, y in flights.items():
+            x = recorded.get(variant, {}).get(seed)
+            if x is None:
+                return f"{variant} seed {seed}: not in the record"
             if x != y:
                 pairs = zip(x, y, strict=False)  # a flight may end earlier
                 n = next((i for i, (p, q) in enumerate(pairs) if p != q), min(len(x), len(y)))

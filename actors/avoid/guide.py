@@ -148,8 +148,11 @@ def deblend(nearest: np.ndarray, px: int, tol: float) -> np.ndarray:
     if px <= 0:
         return nearest
     padded = np.pad(nearest, px, mode="edge")
-    windows = np.lib.stride_tricks.sliding_window_view(padded, 2 * px + 1)
-    lo, hi = windows.min(axis=1), windows.max(axis=1)
+    w = len(nearest)
+    lo, hi = nearest.copy(), nearest.copy()
+    for k in range(2 * px + 1):  # a few shifted copies: cheaper than a window view's reduce
+        np.minimum(lo, padded[k : k + w], out=lo)
+        np.maximum(hi, padded[k : k + w], out=hi)
     blend = (nearest > lo * (1 + tol)) & (nearest < hi / (1 + tol))
     return np.where(blend, lo, nearest)
 
@@ -322,12 +325,22 @@ class OccupancyMap:
     def in_sight(self, cost: np.ndarray, a, b) -> bool:
         """Whether the straight segment a → b crosses no impassable cell (cells outside the
         map do not count)."""
-        a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-        n = max(2, int(np.hypot(*(b - a)) / (self.cfg.cell_m / 2)) + 1)
-        pts = a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)
+        return bool(self.sights(cost, a, [b])[0])
+
+    def sights(self, cost: np.ndarray, a, targets) -> np.ndarray:
+        """[T] bool: `in_sight` from a to each of the targets [T, 2], in one pass."""
+        a = np.asarray(a, dtype=np.float64)
+        pieces = []
+        for b in np.asarray(targets, dtype=np.float64).reshape(-1, 2):
+            n = max(2, int(np.hypot(*(b - a)) / (self.cfg.cell_m / 2)) + 1)
+            pieces.append(a + np.linspace(0.0, 1.0, n)[:, None] * (b - a))
+        pts = np.concatenate(pieces)
         ij = np.floor((pts - self.origin) / self.cfg.cell_m).astype(int)
         inside = np.all((ij >= 0) & (ij < np.asarray(cost.shape)), axis=1)
-        return bool(np.all(np.isfinite(cost[ij[inside, 0], ij[inside, 1]])))
+        free = np.ones(len(pts), dtype=bool)
+        free[inside] = np.isfinite(cost[ij[inside, 0], ij[inside, 1]])
+        starts = np.cumsum([0] + [len(p) for p in pieces[:-1]])
+        return np.logical_and.reduceat(free, starts)
 
 
 class GoalOdometry:
@@ -395,6 +408,7 @@ class GuidedPolicy:
         self.route: list[np.ndarray] = []  # cell centres, from near the UAV to the goal
         self.guided = self.steered = self.plans = 0
         self._virtual: np.ndarray | None = None  # this decision's goal vector, if virtual
+        self._fence: tuple | None = None  # (airspace, its two ends' points)
 
     def reset(self, seed: int) -> None:
         self.policy.reset(seed)
@@ -444,10 +458,14 @@ class GuidedPolicy:
         if self.map is None or not self.cfg.fence_ends:
             return np.zeros((0, 2))
         lo, hi = self.odometry.airspace
-        across = np.arange(lo[1], hi[1] + spacing_m / 2, spacing_m)
-        ends = np.concatenate(
-            [np.stack([np.full_like(across, x), across], 1) for x in (lo[0], hi[0])]
-        )
+        key = (*lo, *hi, spacing_m)
+        if self._fence is None or self._fence[0] != key:  # the same all flight long
+            across = np.arange(lo[1], hi[1] + spacing_m / 2, spacing_m)
+            ends = np.concatenate(
+                [np.stack([np.full_like(across, x), across], 1) for x in (lo[0], hi[0])]
+            )
+            self._fence = (key, ends)
+        ends = self._fence[1]
         x, y, yaw = self.pose
         ends = ends[np.hypot(ends[:, 0] - x, ends[:, 1] - y) < reach_m]
         c, s = math.cos(yaw), math.sin(yaw)
@@ -471,12 +489,9 @@ class GuidedPolicy:
         along = np.cumsum(np.hypot(*np.diff(np.vstack([xy, route]), axis=0).T))
         if along[-1] - np.hypot(*(self._goal - xy)) < self.cfg.detour_m:
             return None  # the way round is short: the policy's (the route is kept)
-        pick = 0
-        for k in range(len(route)):
-            if along[k] > self.cfg.lookahead_m:
-                break
-            if self.map.in_sight(cost, xy, route[k]):
-                pick = k
+        ahead = int(np.searchsorted(along, self.cfg.lookahead_m, side="right"))  # within reach
+        seen = np.flatnonzero(self.map.sights(cost, xy, route[:ahead])) if ahead else []
+        pick = int(seen[-1]) if len(seen) else 0  # the furthest in sight
         remaining = float(np.hypot(*(route[pick] - xy))) + float(along[-1] - along[pick])
         return route[pick], remaining
 

@@ -144,6 +144,11 @@ def column_surfaces(
     (inf where none is nearer than `max_range_m`) and the ray's y/x (left positive), both
     [W] float64 — the point is (x, lateral·x) in the UAV's frame."""
     camera = camera or CameraConfig()
+    global _last_columns
+    band = (cfg.min_height_m, cfg.max_height_m, cfg.max_range_m, camera)
+    last = _last_columns  # one read: another thread may replace it meanwhile
+    if last is not None and last[0] == band and np.array_equal(last[1], depth_u8):
+        return last[2].copy(), last[3].copy()
     k = intrinsics(camera)
     f, cx, cy = k[0, 0], k[0, 2], k[1, 2]
     z = dequantize(depth_u8)  # [H, W]: distance along the optical axis
@@ -152,7 +157,12 @@ def column_surfaces(
     surface = (height > cfg.min_height_m) & (height < cfg.max_height_m) & (z < cfg.max_range_m)
     nearest = np.where(surface, z, np.inf).min(axis=0).astype(np.float64)
     lateral = -(np.arange(z.shape[1]) - cx) / f  # image right is the UAV's right (−y)
+    _last_columns = (band, np.array(depth_u8), nearest.copy(), lateral.copy())
     return nearest, lateral
+
+
+# The last frame's column surfaces: the guide and the shield read the same frame each step.
+_last_columns: tuple | None = None
 
 
 def thicken(points: np.ndarray, depth_m: float, step_m: float = 0.2) -> np.ndarray:
@@ -391,7 +401,8 @@ class ShieldedPolicy:
         self.overrides += int(action != wanted)
         omega = YAW_RATES[action]
         kept = [newest, *self._memory][: max(cfg.memory_frames, cfg.side_memory_frames)]
-        self._memory = [move_points(p, omega) for p in kept]
+        moved = move_points(np.concatenate(kept), omega)  # every frame in one go
+        self._memory = np.split(moved, np.cumsum([len(p) for p in kept[:-1]]))
         return action
 
     def remembered(self) -> list[np.ndarray]:
