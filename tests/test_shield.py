@@ -16,6 +16,7 @@ from actors.avoid.shield import (
     ShieldedPolicy,
     _nearest_distance,
     action_tree,
+    column_surfaces,
     leaf_poses,
     move_points,
     out_of_view,
@@ -408,3 +409,19 @@ def test_nearby_keeps_each_cells_first_point_in_order():
     points = np.array([[1.01, 0.01], [-0.0, 0.5], [1.02, 0.02], [0.0, 0.51], [9.0, 0.0]])
     # (1.01, 0.01) and (1.02, 0.02) share a 5 cm cell, −0 and 0 are one: first ones kept
     np.testing.assert_array_equal(shield.nearby(points), points[[0, 1]])
+
+
+def test_column_surfaces_shared_by_guide_and_shield_follow_the_band_and_the_frame():
+    depth = FAR.copy()
+    depth[int(CY) + 20 :, 70:90] = 2.0  # low on a surface 2 m off: 0.5–1.0 m above the floor
+    depth[: int(CY) - 20, 10:20] = 2.0  # high up, above the horizon: outside the default band
+    frame = quantize(depth)
+    nearest, _ = column_surfaces(frame, ShieldConfig())
+    nearest[:] = 0.0  # a caller's change must not reach the next caller
+    again, _ = column_surfaces(frame, ShieldConfig())
+    assert np.isfinite(again[70:90]).all() and np.isinf(again[10:20]).all()
+    tall, _ = column_surfaces(frame, ShieldConfig(max_height_m=2.0))  # another band
+    assert np.isfinite(tall[10:20]).all()
+    other = frame.copy()
+    other[:, 70:90] = quantize(FAR)[:, 70:90]  # another frame
+    assert np.isinf(column_surfaces(other, ShieldConfig())[0][70:90]).all()

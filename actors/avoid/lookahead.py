@@ -98,11 +98,10 @@ class LookaheadDistances:
         order = np.argsort(q.astype(small), kind="stable")
         return q[order], p[order]
 
-    def __call__(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """For N ≥ 1 points [N, 2]: ([nodes] each node's smallest sample–point distance,
-        [leaves] the better full-turn circle's clearance, [leaves] the straight on's)."""
-        q, p = self._candidates(points)
-        first = np.flatnonzero(np.r_[True, q[1:] != q[:-1]])  # every query has a candidate
+    def _exact(self, points: np.ndarray, q: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """[queries] each query's smallest distance over its (query, point) pairs, sorted by
+        query, every query among them: the one-by-one functions' arithmetic."""
+        first = np.flatnonzero(np.r_[True, q[1:] != q[:-1]])
         bounds = np.r_[first, len(q)]
         px, py = points[p, 0], points[p, 1]
 
@@ -114,16 +113,27 @@ class LookaheadDistances:
         n, m = self.n_nodes, self.n_leaves
         pairs, node, starts = group(0, n)
         d2 = (self.x[node] - px[pairs, None]) ** 2 + (self.y[node] - py[pairs, None]) ** 2
-        nodes = np.sqrt(np.minimum.reduceat(d2.min(axis=1), starts))
-        circles = []
+        out = [np.sqrt(np.minimum.reduceat(d2.min(axis=1), starts))]
         for side, (cx, cy) in enumerate(self.circles):
             pairs, leaf, starts = group(n + side * m, n + (side + 1) * m)
             d = np.abs(np.hypot(px[pairs] - cx[leaf], py[pairs] - cy[leaf]) - self.radius_m)
-            circles.append(np.minimum.reduceat(d, starts))
+            out.append(np.minimum.reduceat(d, starts))
         pairs, leaf, starts = group(n + 2 * m, n + 3 * m)
         x, y, c, s = (v[leaf] for v in self.leaf)
         d = straight_distance(px[pairs], py[pairs], x, y, c, s, self.straight_m)
-        return nodes, np.maximum(*circles), np.minimum.reduceat(d, starts)
+        out.append(np.minimum.reduceat(d, starts))
+        return np.concatenate(out)
+
+    def __call__(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """For N ≥ 1 points [N, 2]: ([nodes] each node's smallest sample–point distance,
+        [leaves] the better full-turn circle's clearance, [leaves] the straight on's)."""
+        values = self._exact(points, *self._candidates(points))
+        n, m = self.n_nodes, self.n_leaves
+        return (
+            values[:n],
+            np.maximum(values[n : n + m], values[n + m : n + 2 * m]),
+            values[n + 2 * m :],
+        )
 
 
 @functools.lru_cache(maxsize=8)

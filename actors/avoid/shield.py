@@ -151,8 +151,12 @@ def column_surfaces(
         return last[2].copy(), last[3].copy()
     k = intrinsics(camera)
     f, cx, cy = k[0, 0], k[0, 2], k[1, 2]
-    z = dequantize(depth_u8)  # [H, W]: distance along the optical axis
-    rows = np.arange(z.shape[0], dtype=np.float32)[:, None]
+    top = 0
+    if cfg.max_height_m <= camera.altitude_m:  # no row at or above the horizon is lower
+        top = max(math.floor(cy) + 1, 0)
+    depth_u8 = np.asarray(depth_u8)
+    z = dequantize(depth_u8[top:])  # [H - top, W]: distance along the optical axis
+    rows = np.arange(top, depth_u8.shape[0], dtype=np.float32)[:, None]
     height = camera.altitude_m - (rows - cy) / f * z
     surface = (height > cfg.min_height_m) & (height < cfg.max_height_m) & (z < cfg.max_range_m)
     nearest = np.where(surface, z, np.inf).min(axis=0).astype(np.float64)
