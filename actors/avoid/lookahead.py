@@ -12,9 +12,9 @@ can be the nearest, and only they are measured, with the same arithmetic as the 
 functions — so the results are the same numbers to the last bit (tests/test_shield.py
 checks it against them on wall-like point sets, `bench/bench_guide.py --check` on whole
 flights: the same actions). Points outside the grid are measured against every query.
-About 6× faster than one by one on real flights' point sets (2.3 against 14.9 ms a
-decision, both on this shared 2-vCPU machine); the table takes 16 MB and a third of a
-second to build, once a process.
+About 6.5× faster than one by one on two real flights' point sets (1.9 against 12.8 ms
+a decision, side by side on this shared 2-vCPU machine); the table takes 16 MB and a
+third of a second to build, once a process.
 """
 
 from __future__ import annotations
