@@ -1,5 +1,7 @@
-"""The decision rate of the whole stack — RGB in → depth → policy → guide → shield →
-action — beside the bare policy and the shield alone, with each stage's share.
+"""Decisions per CPU-second of the whole stack, bare and shielded beside it, by stage.
+
+RGB in → depth → policy → guide → shield → action, beside the bare policy and the shield
+alone, with each stage's share.
 
 The guide and the shield keep state a recorded observation cannot replay (the map, the
 route, the pose integrated from the actions issued, the shield's memory), so this flies:
@@ -187,7 +189,9 @@ def stage_row(total: dict[str, float], decisions: int, goals: int) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--flights", type=int, default=10, help="validation seeds flown")
-    ap.add_argument("--scene", default="horizontal", help="validation scene flown")
+    ap.add_argument(
+        "--scene", default="horizontal", help="validation scene flown (random, crowded, horizontal)"
+    )
     ap.add_argument("--max-steps", type=int, default=200, help="step limit of a flight")
     ap.add_argument(
         "--depth",
@@ -195,7 +199,12 @@ def main() -> None:
         default="learned",
         help="learned: the shipped depth model from RGB, in this process; gt: the simulator's",
     )
-    ap.add_argument("--backend", default="onnx", help="depth forward (depthsvc/inference.py)")
+    ap.add_argument(
+        "--backend",
+        default="onnx",
+        help="the depth forward: eager, folded, compile, onnx (the service's default and the "
+        "fastest here), onnx-int8 (depthsvc/inference.py)",
+    )
     ap.add_argument(
         "--weights",
         type=Path,
@@ -209,7 +218,12 @@ def main() -> None:
     )
     ap.add_argument("--actions", type=Path, help="write every flight's actions here (JSON)")
     ap.add_argument("--check", type=Path, help="compare the actions with this file (JSON)")
-    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "bench_guide.json")
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=ROOT / "docs" / "bench_guide.json",
+        help="the figures (JSON)",
+    )
     args = ap.parse_args()
 
     import torch

@@ -141,7 +141,7 @@ def lookahead_distances(
     horizon_steps: int, radius_m: float, straight_m: float, extent_m: float
 ) -> LookaheadDistances:
     """The table for one look-ahead (built once a process: about a third of a second)."""
-    from actors.avoid.shield import action_tree, leaf_poses
+    from actors.avoid.shield import action_tree, leaf_poses  # shield imports this module
 
     nodes = np.concatenate(action_tree(horizon_steps))
     return LookaheadDistances(nodes, leaf_poses(horizon_steps), radius_m, straight_m, extent_m)
