@@ -1,7 +1,8 @@
 """`oda actor`: launch simulation actors that publish experience.
 
 `oda actor --count N` starts N actor processes (each with `--torch-threads 1` by default)
-and watches them: one that fails stops the others (actors/spawn.py); `--count 1` runs the
+and watches them: one that crashes is restarted with backoff, and more than
+`--max-restarts` crashes within `--restart-window` stop them all (actors/spawn.py); `--count 1` runs the
 actor in this process. Actors on another machine
 join a running learner with `--connect tcp/HOST:PORT`.
 
@@ -24,11 +25,14 @@ from common.options import (
     EpsEndOpt,
     EpsStartOpt,
     ListenOpt,
+    MaxRestartsOpt,
     ModeOpt,
+    RestartWindowOpt,
     RunOpt,
     ThreadsOpt,
     ZenohConfigOpt,
 )
+from common.restarts import MAX_CRASHES, WINDOW_S
 from common.task import ENV_ID
 
 actor_app = typer.Typer()
@@ -189,6 +193,8 @@ def actor(
     train_shield: TrainShieldOpt = False,
     shield_anneal_steps: ShieldAnnealStepsOpt = 20_000,
     veto_penalty: VetoPenaltyOpt = 10.0,
+    max_restarts: MaxRestartsOpt = MAX_CRASHES,
+    restart_window: RestartWindowOpt = WINDOW_S / 60,
     torch_threads: ThreadsOpt = 1,
     zenoh_config: ZenohConfigOpt = None,
     connect: ConnectOpt = None,
@@ -230,7 +236,10 @@ def actor(
         shield=TrainingShieldConfig(anneal_steps=shield_anneal_steps, veto_penalty=veto_penalty),
         envs=envs,
     )  # fmt: skip
-    raise typer.Exit(run_actors(cfg, ActorProcess(zopts, torch_threads), count))
+    from common.restarts import RestartPolicy
+
+    policy = RestartPolicy(max_crashes=max_restarts, window_s=60 * restart_window)
+    raise typer.Exit(run_actors(cfg, ActorProcess(zopts, torch_threads), count, policy))
 
 
 def _check_choice(value: str, choices: tuple[str, ...] | list[str], option: str) -> str:

@@ -6,10 +6,15 @@ here (`run_actor`). With more, each child is `python -m common.app.cli actor --c
 (actors/argv.py; torch threads 1 by default, so N actors share a machine) and its seed
 seed + 1000·i; the parent picks the names so that it can name a child in its messages (a
 teacher's, with `--teacher`: t<i>-<hex>). SIGINT/SIGTERM to the
-parent is passed on to every child, which drains its backlog and exits (exit 0). A child
-that exits non-zero on its own (a crash, a SIGKILL) is named in one line, the others are
-stopped (SIGTERM, SIGKILL after `grace_s`), and the parent exits non-zero, so that
-whoever watches the parent (`oda up`, a supervisor) learns of it at once.
+parent is passed on to every child, which drains its backlog and exits (exit 0); a child
+that exits 0 by itself has spent its budget and stays down. A child that exits non-zero on
+its own (a crash, a SIGKILL) is named in one line and restarted, under the same name and
+config, after the restart policy's backoff (common/restarts.py); the learner sees a new
+stream (a new incarnation). When the actors crash more than `--max-restarts` times within
+`--restart-window`, the others are stopped (SIGTERM, SIGKILL after `grace_s`) and the
+parent exits non-zero, so that whoever watches it (`oda up`) learns of it at once. The
+restarts are counted on the parent's own metrics queryable (`restarts/actor`, role
+`supervisor`).
 """
 
 from __future__ import annotations
@@ -19,21 +24,26 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import replace
 
 from actors.actor import ActorConfig
 from actors.argv import ActorProcess, actor_command
 from common import metric_names as M
+from common.restarts import CrashLog, RestartPolicy
 
 GRACE_S = 10.0  # SIGTERM → SIGKILL; a stopped actor drains its backlog for ≤ 2 s first
 POLL_S = 0.1
 
 
-def run_actors(cfg: ActorConfig, process: ActorProcess, count: int = 1) -> int:
+def run_actors(
+    cfg: ActorConfig, process: ActorProcess, count: int = 1, policy: RestartPolicy | None = None
+) -> int:
     """`oda actor --count <count>`: actors cfg.index.. of cfg.count; returns the exit code."""
     if count == 1:
         return run_actor(cfg, process)
-    return spawn_children(cfg, process, count)
+    return spawn_children(cfg, process, count, policy=policy)
 
 
 def run_actor(cfg: ActorConfig, process: ActorProcess) -> int:
@@ -88,62 +98,119 @@ def child_config(cfg: ActorConfig, i: int) -> ActorConfig:
 
 
 def spawn_children(
-    cfg: ActorConfig, process: ActorProcess, count: int, grace_s: float = GRACE_S
+    cfg: ActorConfig,
+    process: ActorProcess,
+    count: int,
+    grace_s: float = GRACE_S,
+    policy: RestartPolicy | None = None,
 ) -> int:
-    """Run `count` actors (indices cfg.index..cfg.index+count-1) until they all exit, a
-    stop is asked (0 unless a child failed), or one fails (its code; signals as 128 + signum)."""
-    return _watch([child_config(cfg, i) for i in range(count)], process, grace_s)
+    """Run `count` actors (indices cfg.index..cfg.index+count-1), restarting any that crash,
+    until they all exit cleanly, a stop is asked (0), or the role crashes more than the
+    policy allows (the last crash's code; signals as 128 + signum)."""
+    children = [child_config(cfg, i) for i in range(count)]
+    role = "actor" if cfg.teacher == "none" else "teacher"
+    watch = Watch(children, process, grace_s, policy or RestartPolicy(), role)
+    with _serve_restarts(process, cfg, watch):
+        return watch.run()
 
 
-def _watch(children: list[ActorConfig], process: ActorProcess, grace_s: float) -> int:
-    procs: dict[str, subprocess.Popen] = {}
-    stopping = False
+class Watch:
+    """The children of one `oda actor --count N`: started, restarted, stopped."""
 
-    def forward(signum: int, _frame: object) -> None:
-        nonlocal stopping
-        stopping = True
-        _terminate(procs.values())
+    def __init__(
+        self,
+        children: list[ActorConfig],
+        process: ActorProcess,
+        grace_s: float,
+        policy: RestartPolicy,
+        role: str,
+    ) -> None:
+        self.configs = {c.name: c for c in children}
+        self.process, self.grace_s, self.role = process, grace_s, role
+        self.crashes = CrashLog(policy)
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.due: dict[str, float] = {}  # name → when its restart is due (backoff)
+        self.stopping = False
 
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, forward)
-    for child in children:
-        if stopping:
-            break
-        procs[child.name] = subprocess.Popen(actor_command(child, process))
-    while True:
-        if not stopping and (failed := _first_failure(procs)) is not None:
-            _stop_failed(procs, *failed, grace_s)
-            return failed[1] if failed[1] > 0 else 128 - failed[1]
-        if all(p.poll() is not None for p in procs.values()):
-            break
-        time.sleep(POLL_S)
-    # all done, or a stop asked: a child that our SIGTERM caught before it set its own
-    # handler (code < 0) stopped as asked
-    return max((p.returncode for p in procs.values() if p.returncode > 0), default=0)
+    def snapshot(self) -> dict:
+        return {f"{M.RESTARTS}/{self.role}": self.crashes.restarts}
+
+    def run(self) -> int:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._forward)
+        for name in self.configs:
+            if self.stopping:
+                break
+            self._start(name)
+        while not self.stopping:
+            if (gave_up := self._tend()) is not None:
+                return gave_up
+            if not self.due and all(p.poll() is not None for p in self.procs.values()):
+                break  # every actor finished its budget
+            time.sleep(POLL_S)
+        for p in self.procs.values():
+            p.wait()
+        # all done, or a stop asked: a child that our SIGTERM caught before it set its own
+        # handler (code < 0) stopped as asked
+        return max((p.returncode for p in self.procs.values() if p.returncode > 0), default=0)
+
+    def _forward(self, signum: int, _frame: object) -> None:
+        self.stopping = True
+        _terminate(self.procs.values())
+
+    def _start(self, name: str) -> None:
+        self.procs[name] = subprocess.Popen(actor_command(self.configs[name], self.process))
+
+    def _tend(self) -> int | None:
+        """Restart what is due; note new crashes. The exit code when giving up."""
+        now = time.monotonic()
+        for name, at in list(self.due.items()):
+            if now >= at and not self.stopping:
+                del self.due[name]
+                self._start(name)
+                self.crashes.restarts += 1
+        for name, p in self.procs.items():
+            code = p.poll()
+            if code in (None, 0) or name in self.due:
+                continue
+            delay = self.crashes.crashed(now)
+            how = f" ({signal.Signals(-code).name})" if -code in signal.valid_signals() else ""
+            if delay is None:
+                others = sum(q.poll() is None for q in self.procs.values())
+                _say(
+                    f"oda actor: actor {name} exited with code {code}{how}: "
+                    f"{self.crashes.describe()}; stopping the other {others} actor(s)"
+                )
+                _stop_all(self.procs.values(), self.grace_s)
+                return code if code > 0 else 128 - code
+            _say(
+                f"oda actor: actor {name} exited with code {code}{how}; restarting it in "
+                f"{delay:.1f} s (crash {self.crashes.recent()} of at most "
+                f"{self.crashes.policy.max_crashes} in {self.crashes.policy.window_s / 60:g} min)"
+            )
+            self.due[name] = now + delay
+        return None
+
+
+@contextmanager
+def _serve_restarts(process: ActorProcess, cfg: ActorConfig, watch: Watch) -> Iterator[None]:
+    """The restart count on `oda/<run>/metrics/supervisor/<role>s-<index>`, over a session
+    that does not wait for a peer (the learner may come up later); none if it cannot open."""
+    from common.metrics import serve_metrics
+    from common.zenoh_setup import ZenohSetupError, open_session
+
+    try:
+        with open_session(replace(process.zenoh, connect_timeout_s=0)) as session:
+            ident = f"{watch.role}s-{cfg.index}"
+            with serve_metrics(session, cfg.run, M.SUPERVISOR, ident, watch.snapshot):
+                yield
+    except ZenohSetupError as exc:
+        _say(f"oda actor: restarts are not served as metrics: {exc}")
+        yield
 
 
 def _say(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
-
-
-def _first_failure(procs: dict[str, subprocess.Popen]) -> tuple[str, int] | None:
-    """(name, exit code) of a child that exited non-zero, if any."""
-    for name, p in procs.items():
-        if p.poll() not in (None, 0):
-            return name, p.returncode
-    return None
-
-
-def _stop_failed(procs: dict[str, subprocess.Popen], name: str, code: int, grace_s: float) -> None:
-    others = sum(p.poll() is None for p in procs.values())
-    how = f" ({signal.Signals(-code).name})" if -code in signal.valid_signals() else ""
-    print(
-        f"oda actor: actor {name} exited with code {code}{how}; "
-        f"stopping the other {others} actor(s)",
-        file=sys.stderr,
-        flush=True,
-    )
-    _stop_all(procs.values(), grace_s)
 
 
 def _terminate(procs) -> None:

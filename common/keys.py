@@ -12,7 +12,7 @@ from __future__ import annotations
 import re
 
 ROOT = "oda"
-ROLES = ("actor", "learner", "depthsvc")
+ROLES = ("actor", "learner", "depthsvc", "supervisor")  # supervisor: oda up, oda actor --count N
 
 # One key chunk: no '/', no wildcards or Zenoh's reserved characters ('*', '$', '?', '#').
 _CHUNK = re.compile(r"^[A-Za-z0-9_.\-:@+=,]+$")

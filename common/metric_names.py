@@ -14,6 +14,7 @@ the figure is about (docs/PROTOCOL.md "Metric names" has the table):
 - `depth/`    an actor's depth-service client; `depthsvc/` the service's own figures
 - `shield/`, `teacher/` the training layers of an actor
 - `checkpoint/`, `best/` the learner's checkpoints and best-window weights
+- `restarts/<role>` a supervisor's restarts of crashed children (`oda up`, `oda actor`)
 - `rejected/<reason>`, `events/<event>`: counters by reason / episode end
 
 Identity fields stay un-prefixed: `role`, `id`, `time`, `error`, `algo`, `env`,
@@ -93,6 +94,8 @@ EVENTS = "events"  # episode ends by event: EVENTS + "/<event>"
 WEIGHTS_QUERIES = "weights/queries"  # learner: queries for the latest weights answered
 WEIGHTS_ADOPTED = "weights/adopted"  # actor
 WEIGHTS_REJECTED = "weights/rejected"  # actor, by reason: WEIGHTS_REJECTED + "/<reason>"
+WEIGHTS_SIGNED = "weights/signed"  # learner: whether its broadcasts carry a signature
+WEIGHTS_VERIFIED = "weights/verified"  # actor: whether it checks signatures (--weights-key)
 LEARNER_STEP = "weights/learner_step"  # actor: the step the adopted weights carry
 
 # ---- checkpoint/, best/ -----------------------------------------------------------------
@@ -101,6 +104,10 @@ CHECKPOINT_S = "checkpoint/last_s"
 CHECKPOINT_ERROR = "checkpoint/error"
 BEST_WINDOW_SUCCESS = "best/window_success"
 BEST_ERROR = "best/error"
+
+# ---- restarts/: a supervisor's (role "supervisor") -------------------------------------
+RESTARTS = "restarts"  # by role: RESTARTS + "/<role>"; the live row: the sum
+SUPERVISOR = "supervisor"  # the role a supervisor's metrics answer under
 
 # ---- depth/: an actor's depth-service client --------------------------------------------
 DEPTH_REQUESTS = "depth/requests"
@@ -143,7 +150,7 @@ SVC_P99_MS = "depthsvc/p99_ms"  # worst replica's queue p99 + forward p99
 # The order `oda metrics` shows the groups in (identity first; others after, by name).
 GROUPS = (
     "", "charts", "losses", "perf", "replay", "delivery", "weights", "rejected", "events",
-    "depth", "depthsvc", "shield", "teacher", "checkpoint", "best",
+    "depth", "depthsvc", "shield", "teacher", "checkpoint", "best", "restarts",
 )  # fmt: skip
 
 

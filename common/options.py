@@ -73,3 +73,21 @@ EpsDecayStepsOpt = Annotated[
         help="Learner steps (transitions inserted) over which ε decays linearly (eq. 4.12).",
     ),
 ]
+MaxRestartsOpt = Annotated[
+    int,
+    typer.Option(
+        "--max-restarts",
+        min=0,
+        help="A crashed child (an actor, the depth service; the learner with "
+        "--restart-learner) is restarted with exponential backoff; one role crashing more "
+        "than this many times within --restart-window stops the run (0: no restarts).",
+    ),
+]
+RestartWindowOpt = Annotated[
+    float,
+    typer.Option(
+        "--restart-window",
+        min=0.01,
+        help="Minutes over which --max-restarts counts a role's crashes (a sliding window).",
+    ),
+]

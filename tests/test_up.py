@@ -24,6 +24,7 @@ from common.app.progress import (
 )
 from common.app.up import UpConfig, actors_command, learner_command, run_up
 from common.metrics import ComponentMetrics, collect_metrics, serve_metrics
+from common.restarts import RestartPolicy
 from depthsvc.service_stats import ServiceStats
 
 runner = CliRunner()
@@ -186,14 +187,16 @@ def _dies_on(marker) -> list[str]:
 
 
 @pytest.mark.slow
-def test_up_stops_everything_in_order_when_the_depth_service_dies(tmp_path):
+def test_up_stops_everything_in_order_when_the_depth_service_dies_for_good(tmp_path):
     """Learner and actor are the real processes (CartPole); the service dies once the actor
-    reports: up names it and its log, stops the rest (the learner checkpoints), fails."""
+    reports and may not restart (--max-restarts 0): up names it and its log, stops the rest
+    (the learner checkpoints), fails. (Restarts: test_supervision.py.)"""
     marker = tmp_path / "die"
     cfg = UpConfig(
         run="died", actors=1, minutes=1.5, env="CartPole-v1", runs_dir=tmp_path,
         learner_args=("--min-fill=64", "--capacity=2000"),
         services=(("depthsvc", lambda run, endpoint: _dies_on(marker)),),
+        restart=RestartPolicy(max_crashes=0),
     )  # fmt: skip
 
     def tick(row: dict, _elapsed: float) -> None:
@@ -203,7 +206,9 @@ def test_up_stops_everything_in_order_when_the_depth_service_dies(tmp_path):
     result = run_up(cfg, tick)
     log = tmp_path / "died" / "logs" / "depthsvc.log"
     assert result.failed and result.elapsed_s < 60, result
-    assert result.reason == f"depthsvc exited unexpectedly (code 3); see {log}"
+    assert result.reason == (
+        f"depthsvc exited unexpectedly (code 3): more than 0 crashes in 10 min; see {log}"
+    )
     assert list(result.exit_codes) == ["actors", "depthsvc", "learner"]  # the stop order
     assert result.exit_codes["depthsvc"] == 3 and result.exit_codes["learner"] == 0
     assert any((tmp_path / "died" / "checkpoints").iterdir())  # written on SIGTERM

@@ -2,7 +2,7 @@
 
 Both read the components' metrics queryables (common/metrics.py). `summarize` folds them
 (and the episode log's tally) into one row: episodes, success rate, env steps/s summed
-over actors, updates/s, replay fill, policy version, ε, and, when a depth service runs
+over actors, updates/s, replay fill, policy version, ε, the supervisors' restarts, and, when a depth service runs
 (`oda/<run>/metrics/depthsvc/*`), its requests/s, mean batch size and p99 latency. The
 row is keyed by the metric names (common/metric_names.py) it shows. `metrics_table` shows
 every component's metrics side by side: one column per component, one row per metric,
@@ -60,7 +60,14 @@ def summarize(components: Iterable[ComponentMetrics], tally: EpisodeTally) -> di
         M.POLICY_VERSION: learner.get(M.POLICY_VERSION),
         M.EPSILON: (sum(eps) / len(eps)) if eps else None,
         M.TD_LOSS: learner.get(M.TD_LOSS),
+        M.RESTARTS: _restarts([c.values for c in comps if c.role == M.SUPERVISOR]),
     } | _depth_service([c.values for c in comps if c.role == "depthsvc"])
+
+
+def _restarts(supervisors: list[dict]) -> int:
+    """Restarts of every role by every supervisor (`oda up`, each `oda actor --count N`)."""
+    prefix = M.RESTARTS + "/"
+    return sum(int(v or 0) for s in supervisors for k, v in s.items() if k.startswith(prefix))
 
 
 def _depth_service(replicas: list[dict]) -> dict:
@@ -110,6 +117,7 @@ PROGRESS_COLUMNS = (
     (M.POLICY_VERSION, "policy"),
     (M.EPSILON, "ε"),
     (M.TD_LOSS, "loss"),
+    (M.RESTARTS, "restarts"),
 )
 DEPTH_COLUMNS = (
     (M.SVC_REPLICAS, "depth replicas"),

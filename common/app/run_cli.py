@@ -18,10 +18,13 @@ from common.options import (
     ConnectOpt,
     ConnectTimeoutOpt,
     EpsDecayStepsOpt,
+    MaxRestartsOpt,
     ModeOpt,
+    RestartWindowOpt,
     RunOpt,
     ZenohConfigOpt,
 )
+from common.restarts import MAX_CRASHES, WINDOW_S  # stdlib only: --help stays fast
 
 STATUS_EVERY_S = 5.0  # `oda up` into a log: one status line this often
 
@@ -148,6 +151,16 @@ def up_command(
             "request and Q-network forward for all of them.",
         ),
     ] = 1,
+    max_restarts: MaxRestartsOpt = MAX_CRASHES,
+    restart_window: RestartWindowOpt = WINDOW_S / 60,
+    restart_learner: Annotated[
+        bool,
+        typer.Option(
+            "--restart-learner",
+            help="A crashed learner restarts from its last checkpoint (--resume), replay "
+            "buffer included; without it, a learner crash ends the run.",
+        ),
+    ] = False,
 ) -> None:
     """Train on this machine: the learner and N actors on loopback, with live progress."""
     if depth is None:  # the shipped depth checkpoint makes the monocular pipeline the default
@@ -179,6 +192,7 @@ def up_command(
         )
     from common import keys
     from common.app.up import UpConfig
+    from common.restarts import RestartPolicy
     from common.zenoh_setup import ZenohSetupError, check_endpoint
 
     try:
@@ -201,6 +215,8 @@ def up_command(
         actor_args=tuple(actor_arg or ()),
         teachers=teachers, teacher=teacher, train_shield=train_shield, envs=envs,
         services=(("depthsvc", _depthsvc_command(depth_backend)),) if depth == "svc" else (),
+        restart=RestartPolicy(max_crashes=max_restarts, window_s=60 * restart_window),
+        restart_learner=restart_learner,
     )  # fmt: skip
     _run_live(cfg)
 
@@ -244,6 +260,8 @@ def _run_live(cfg) -> None:
     console.print(
         f"stopped after {result.elapsed_s / 60:.1f} min: {result.reason}; {result.episodes} episodes"
     )
+    if any(result.restarts.values()):
+        console.print(f"restarts: {', '.join(f'{k} {v}' for k, v in result.restarts.items())}")
     console.print(f"run folder: {cfg.run_dir}/ (up.json, episodes.jsonl, checkpoints, logs/)")
     if result.reward_png:
         console.print(f"reward curve: {result.reward_png}")

@@ -7,16 +7,18 @@ process connect to it. This process subscribes to the episode summaries (the epi
 `runs/<run>/episodes.jsonl`), reads every component's metrics queryable once a second for
 the live table, stops everything on the budget (`--minutes`, `--episodes`) — actors first,
 so their backlogs drain into the learner, then the learner, which checkpoints — and
-writes the reward-curve PNG. Any child that exits on its own (the learner, a service,
-the actors) is a failure: the rest are stopped in that same order and the result says
-which one died and where its log is.
+writes the reward-curve PNG. The children are supervised (common/app/supervisor.py): a
+crashed actor or service is restarted with backoff, a crashed learner too with
+`--restart-learner` (from its last checkpoint), and the restarts are counted on this
+process's metrics (`restarts/<role>`, role `supervisor`). The run fails only when the
+learner is gone for good or a role crashes more than `--max-restarts` times within
+`--restart-window`: the rest are stopped in that same order and the result says which one
+died and where its log is. A child that exits cleanly by itself ends the run.
 """
 
 from __future__ import annotations
 
 import json
-import signal
-import subprocess
 import sys
 import threading
 import time
@@ -31,7 +33,9 @@ from actors.exploration import Exploration
 from common import keys, wire
 from common import metric_names as M
 from common.app.progress import EpisodeTally, summarize
-from common.metrics import collect_metrics
+from common.app.supervisor import Child, Supervisor
+from common.metrics import collect_metrics, serve_metrics
+from common.restarts import RestartPolicy
 from common.task import ENV_ID
 from common.zenoh_setup import ZenohOptions, free_port, has_peer, loopback, open_session
 
@@ -106,6 +110,10 @@ class UpConfig:
     """Envs per student actor process (`oda actor --envs`): batched depth and forward."""
     services: tuple[tuple[str, ServiceCommand], ...] = field(default=(), repr=False)
     """Extra processes (name, command builder), e.g. the depth service for --depth svc."""
+    restart: RestartPolicy = field(default_factory=RestartPolicy)
+    """How often a role may crash and come back (`--max-restarts` in `--restart-window`)."""
+    restart_learner: bool = False
+    """A crashed learner restarts from its last checkpoint (`--restart-learner`)."""
 
     @property
     def run_dir(self) -> Path:
@@ -116,11 +124,12 @@ def oda_command(*args: str) -> list[str]:
     return [sys.executable, "-m", "common.app.cli", *args]
 
 
-def learner_command(cfg: UpConfig, endpoint: str) -> list[str]:
+def learner_command(cfg: UpConfig, endpoint: str, resume: bool | None = None) -> list[str]:
+    """`oda learner` for the run (`resume`: continue from its checkpoint; default cfg's)."""
     args = ["learner", "--run", cfg.run, "--env", cfg.env, "--listen", endpoint, "--algo", cfg.algo]
     args += [a for e in cfg.extra_listen for a in ("--listen", e)]
     args += ["--runs-dir", str(cfg.runs_dir), "--torch-threads", "1"]
-    if cfg.resume:
+    if cfg.resume if resume is None else resume:
         args += ["--resume", cfg.run]
     return oda_command(*args, *cfg.learner_args)
 
@@ -128,14 +137,27 @@ def learner_command(cfg: UpConfig, endpoint: str) -> list[str]:
 def actors_command(cfg: UpConfig, endpoint: str) -> list[str]:
     """The student actors: one `oda actor --count N`, indices 0..N-1."""
     students = _actor_config(cfg, 0, cfg.actors, train_shield=cfg.train_shield, envs=cfg.envs)
-    return [*actor_command(students, _actor_process(endpoint), cfg.actors), *cfg.actor_args]
+    head = actor_command(students, _actor_process(endpoint), cfg.actors)
+    return [*head, *_restart_args(cfg), *cfg.actor_args]
 
 
 def teachers_command(cfg: UpConfig, endpoint: str) -> list[str]:
     """The teacher actors: one `oda actor --count T --teacher ...`, indices after the students'."""
     of = cfg.actors + cfg.teachers
     teachers = _actor_config(cfg, cfg.actors, of, teacher=cfg.teacher)
-    return [*actor_command(teachers, _actor_process(endpoint), cfg.teachers), *cfg.actor_args]
+    head = actor_command(teachers, _actor_process(endpoint), cfg.teachers)
+    return [*head, *_restart_args(cfg), *cfg.actor_args]
+
+
+def _restart_args(cfg: UpConfig) -> list[str]:
+    """An actor tree restarts its own actors with the run's policy."""
+    p = cfg.restart
+    return ["--max-restarts", str(p.max_crashes), "--restart-window", str(p.window_s / 60)]
+
+
+def has_checkpoint(cfg: UpConfig) -> bool:
+    """Whether the run has a checkpoint a restarted learner can resume from."""
+    return any((cfg.run_dir / "checkpoints").glob("ckpt-*/state.json"))
 
 
 def _actor_config(cfg: UpConfig, index: int, of: int, **layers) -> ActorConfig:
@@ -181,46 +203,6 @@ class EpisodeLog:
         self._file.close()
 
 
-class Processes:
-    """The child processes, each logging to runs/<run>/logs/<name>.log."""
-
-    def __init__(self, log_dir: Path) -> None:
-        self.log_dir = log_dir
-        self.procs: dict[str, subprocess.Popen] = {}
-        log_dir.mkdir(parents=True, exist_ok=True)
-
-    def start(self, name: str, cmd: list[str]) -> None:
-        log = (self.log_dir / f"{name}.log").open("ab")
-        # A session of its own: Ctrl-C reaches only `oda up`, which stops them in order.
-        self.procs[name] = subprocess.Popen(
-            cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
-        )
-
-    def exited(self, name: str) -> int | None:
-        return self.procs[name].poll()
-
-    def first_exited(self) -> tuple[str, int] | None:
-        """(name, exit code) of a child that is no longer running, if any."""
-        for name, p in self.procs.items():
-            if p.poll() is not None:
-                return name, p.returncode
-        return None
-
-    def log_path(self, name: str) -> Path:
-        return self.log_dir / f"{name}.log"
-
-    def stop(self, name: str, timeout_s: float) -> int:
-        """SIGTERM, wait up to timeout_s, then SIGKILL. Returns the exit code."""
-        p = self.procs[name]
-        if p.poll() is None:
-            p.send_signal(signal.SIGTERM)
-            try:
-                return p.wait(timeout_s)
-            except subprocess.TimeoutExpired:
-                p.kill()
-        return p.wait()
-
-
 @dataclass
 class UpResult:
     reason: str
@@ -230,24 +212,19 @@ class UpResult:
     exit_codes: dict[str, int]
     reward_png: Path | None
     failed: bool = False
-    """A child exited on its own (the reason names it and its log)."""
+    """A child crashed for good (the reason names it and its log)."""
+    restarts: dict[str, int] = field(default_factory=dict)
+    """Restarts by role (learner, actors, teachers, depthsvc)."""
 
 
 def write_config(cfg: UpConfig, endpoint: str, commands: dict[str, list[str]]) -> Path:
     cfg.run_dir.mkdir(parents=True, exist_ok=True)
     doc = {k: v for k, v in asdict(cfg).items() if k != "services"}
+    doc["restart"] = asdict(cfg.restart)
     doc |= {"runs_dir": str(cfg.runs_dir), "endpoint": endpoint, "commands": commands}
     path = cfg.run_dir / "up.json"
     path.write_text(json.dumps(doc, indent=2, default=str))
     return path
-
-
-def _died(procs: Processes) -> str | None:
-    """Why the run cannot go on: a child that exited unexpectedly, named with its log."""
-    if (gone := procs.first_exited()) is None:
-        return None
-    name, code = gone
-    return f"{name} exited unexpectedly (code {code}); see {procs.log_path(name)}"
 
 
 def _stop_reason(cfg: UpConfig, start: float, log: EpisodeLog) -> str | None:
@@ -258,12 +235,12 @@ def _stop_reason(cfg: UpConfig, start: float, log: EpisodeLog) -> str | None:
     return None
 
 
-def _wait_for_learner(session, procs: Processes, timeout_s: float) -> None:
-    """Until the learner's endpoint answers; fail fast if any child process dies."""
+def _wait_for_learner(session, procs: Supervisor, timeout_s: float) -> None:
+    """Until the learner's endpoint answers; fail fast if a child process dies for good."""
     deadline = time.monotonic() + timeout_s
     while not has_peer(session):
-        if (died := _died(procs)) is not None:
-            raise UpError(f"at start, {died}")
+        if (ended := procs.tend()) is not None:
+            raise UpError(f"at start, {ended[0]}")
         if time.monotonic() >= deadline:
             raise UpError(
                 f"the learner did not come up within {timeout_s:g} s; "
@@ -276,6 +253,25 @@ class UpError(RuntimeError):
     """oda up could not start (the message says what and where to look)."""
 
 
+def children(cfg: UpConfig, endpoint: str) -> list[Child]:
+    """What `oda up` runs, the learner first (the others wait for it)."""
+    first_start = [True]
+
+    def learner() -> list[str]:  # a restart resumes from the last checkpoint, if any
+        resume = None if first_start[0] else cfg.resume or has_checkpoint(cfg)
+        first_start[0] = False
+        return learner_command(cfg, endpoint, resume)
+
+    kids = [
+        Child("learner", learner, restartable=cfg.restart_learner),
+        Child("actors", lambda: actors_command(cfg, endpoint), supervises_itself=True),
+    ]
+    kids += [Child(name, lambda b=build: b(cfg.run, endpoint)) for name, build in cfg.services]
+    if cfg.teachers:  # stopped after the students, before the learner (_stop_order)
+        kids.append(Child("teachers", lambda: teachers_command(cfg, endpoint), True, True))
+    return kids
+
+
 def run_up(
     cfg: UpConfig,
     on_tick: Callable[[dict, float], None] | None = None,
@@ -284,17 +280,18 @@ def run_up(
     """Start everything, watch until the budget is spent (or `stop`), stop it all in order."""
     stop = stop or threading.Event()
     endpoint = loopback(cfg.port or free_port())
-    commands = {"learner": learner_command(cfg, endpoint), "actors": actors_command(cfg, endpoint)}
-    commands |= {name: build(cfg.run, endpoint) for name, build in cfg.services}
-    if cfg.teachers:  # stopped after the students, before the learner (_stop_order)
-        commands["teachers"] = teachers_command(cfg, endpoint)
-    write_config(cfg, endpoint, commands)
-    procs = Processes(cfg.run_dir / "logs")
-    for name, cmd in commands.items():  # the learner first; the others wait for it
-        procs.start(name, cmd)
+    procs = Supervisor(cfg.run_dir / "logs", cfg.restart)
+    kids = children(cfg, endpoint)
+    for kid in kids:
+        procs.start(kid)
+    write_config(cfg, endpoint, dict(procs.commands))
+    names = list(procs.commands)
     start, row, reason, codes, episodes, failed = time.monotonic(), {}, "stopped", {}, 0, False
     try:
-        with open_session(ZenohOptions(connect=(endpoint,), connect_timeout_s=0)) as session:
+        with (
+            open_session(ZenohOptions(connect=(endpoint,), connect_timeout_s=0)) as session,
+            serve_metrics(session, cfg.run, M.SUPERVISOR, "up", procs.snapshot),
+        ):
             log = EpisodeLog(session, cfg.run, cfg.run_dir / "episodes.jsonl")
             try:
                 _wait_for_learner(session, procs, LEARNER_START_S)
@@ -303,33 +300,34 @@ def run_up(
                     row = summarize(collect_metrics(session, cfg.run, timeout_s=1.0), log.tally)
                     if on_tick:
                         on_tick(row, time.monotonic() - start)
-                    if (died := _died(procs)) is not None:
-                        reason, failed = died, True
+                    if (ended := procs.tend()) is not None:
+                        reason, failed = ended
                         break
                     if (why := _stop_reason(cfg, start, log)) is not None:
                         reason = why
                         break
                     stop.wait(1.0)
-                codes = _stop_all(procs, commands)
+                codes = _stop_all(procs, names)
             finally:
                 log.close()
                 episodes = log.tally.count
     finally:
-        for name in _stop_order(commands):  # after an error: whatever still runs, in order
+        for name in _stop_order(names):  # after an error: whatever still runs, in order
             procs.stop(name, 5)
     png = _plot(cfg)
-    return UpResult(reason, time.monotonic() - start, episodes, row, codes, png, failed)
+    elapsed = time.monotonic() - start
+    return UpResult(reason, elapsed, episodes, row, codes, png, failed, procs.restarts())
 
 
-def _stop_order(commands: dict) -> list[str]:
+def _stop_order(names: list[str]) -> list[str]:
     """Actors first (they drain into the learner), services next, the learner last."""
-    return ["actors", *(n for n in commands if n not in ("actors", "learner")), "learner"]
+    return ["actors", *(n for n in names if n not in ("actors", "learner")), "learner"]
 
 
-def _stop_all(procs: Processes, commands: dict) -> dict[str, int]:
+def _stop_all(procs: Supervisor, names: list[str]) -> dict[str, int | None]:
     # The learner writes its checkpoint on SIGTERM; the actors drain their backlogs.
     limits = {"actors": 20, "learner": 60}
-    return {name: procs.stop(name, limits.get(name, 10)) for name in _stop_order(commands)}
+    return {name: procs.stop(name, limits.get(name, 10)) for name in _stop_order(names)}
 
 
 def _plot(cfg: UpConfig) -> Path | None:
