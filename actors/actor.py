@@ -22,6 +22,7 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -36,6 +37,7 @@ from actors.weights_client import WeightsClient
 from common import metric_names as M
 from common import wire
 from common.metrics import serve_metrics
+from common.signing import verifier_from
 from common.task import ENV_ID, STACK
 
 SUCCESS_EVENT = "goal"
@@ -95,6 +97,8 @@ class ActorConfig:
     """Envs this process steps together (one batched depth request and Q-network forward
     per vector step); each is its own experience stream `<name>.<i>` (1: `<name>`, as
     before). max_env_steps and max_episodes count all of them together."""
+    weights_key: str | None = None
+    """The run's Ed25519 public key (PEM): only weights it signed are loaded (None: any)."""
 
     def actor_name(self) -> str:
         prefix = "a" if self.teacher == "none" else "t"  # a teacher: t<index>-<4 hex>
@@ -228,8 +232,9 @@ class Actor:
             # UavNav: 4 stacked frames (DESIGN.md); others: 1, until weights say otherwise.
             stack = STACK if self.cfg.env_id.startswith("oda/") else 1
             self.weights = WeightsClient(
-                self.session, self.cfg.run, frame.shape, vec.shape[0], self.n_actions, stack=stack
-            )
+                self.session, self.cfg.run, frame.shape, vec.shape[0], self.n_actions, stack=stack,
+                verifier=verifier_from(Path(k), self.cfg.run) if (k := self.cfg.weights_key) else None,
+            )  # fmt: skip
         self.weights.poll()  # the start-up query's answer: act with it from the first step
         for slot, seed, (frame, vec) in zip(slots, seeds, frames, strict=True):
             slot.builder.add(frame, vec, True, self.weights.version)

@@ -49,6 +49,7 @@ def actor_argv(cfg: ActorConfig, process: ActorProcess | None = None) -> list[st
         *_optional("--seed", cfg.seed),
         *_optional("--max-steps", cfg.max_env_steps),
         *_optional("--max-episodes", cfg.max_episodes),
+        *_optional("--weights-key", cfg.weights_key),
     ]
     return argv + process_argv(process or ActorProcess())
 

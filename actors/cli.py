@@ -163,6 +163,16 @@ VetoPenaltyOpt = Annotated[
         help="--train-shield: taken off the stored reward of a vetoed step (collision: −100).",
     ),
 ]
+WeightsKeyOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--weights-key",
+        help="The run's Ed25519 public key (PEM; the learner's runs/<run>/weights-key.pub, "
+        "copied here on another machine): only weights it signed for this run are loaded, "
+        "others are counted in weights/rejected/. Default: load any well-formed weights.",
+        dir_okay=False,
+    ),
+]
 
 
 @actor_app.callback(invoke_without_command=True)
@@ -193,6 +203,7 @@ def actor(
     train_shield: TrainShieldOpt = False,
     shield_anneal_steps: ShieldAnnealStepsOpt = 20_000,
     veto_penalty: VetoPenaltyOpt = 10.0,
+    weights_key: WeightsKeyOpt = None,
     max_restarts: MaxRestartsOpt = MAX_CRASHES,
     restart_window: RestartWindowOpt = WINDOW_S / 60,
     torch_threads: ThreadsOpt = 1,
@@ -214,6 +225,7 @@ def actor(
             "--name names one actor; drop it with --count > 1", param_hint="--name"
         )
     zopts = _zenoh_options(zenoh_config, connect, listen, mode, connect_timeout)
+    _check_weights_key(weights_key, run)
     if count == 1:  # more: each child checks its own (actors/spawn.py)
         _check_env(env, scene, depth)
     from actors.actor import ActorConfig
@@ -234,7 +246,7 @@ def actor(
         max_env_steps=max_steps, max_episodes=max_episodes, teacher=teacher,
         teacher_base=teacher_base, teacher_epsilon=teacher_epsilon, train_shield=train_shield,
         shield=TrainingShieldConfig(anneal_steps=shield_anneal_steps, veto_penalty=veto_penalty),
-        envs=envs,
+        envs=envs, weights_key=None if weights_key is None else str(weights_key),
     )  # fmt: skip
     from common.restarts import RestartPolicy
 
@@ -265,6 +277,18 @@ def _check_layers(env: str, teacher: str, base: str, train_shield: bool, seed: i
             "the planner reads the true layout: keep --seed below the validation seeds (10⁹)",
             param_hint="--seed",
         )
+
+
+def _check_weights_key(path: Path | None, run: str) -> None:
+    """A key that cannot be read or is not Ed25519 fails here, naming the file."""
+    if path is None:
+        return
+    from common.signing import SigningError, verifier_from
+
+    try:
+        verifier_from(path, run)
+    except SigningError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--weights-key") from None
 
 
 def _check_env(env: str, scene: str, depth: str) -> None:

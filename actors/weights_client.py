@@ -4,6 +4,11 @@ A subscriber on `oda/<run>/weights` with a ring channel of capacity 1 (a slow ac
 stale versions, never queues them) and, at start, a query of the same key so a new actor
 acts with the latest weights at once. `poll()` runs between env steps: it never waits, and
 loads a new version only when one has arrived. Bad weights are counted, never fatal.
+
+With a verifier (`oda actor --weights-key`, common/signing.py) a message is loaded only if
+its signature holds for this run (else `weights/rejected/signature`) and its (epoch,
+version) is above the adopted one's (else `weights/rejected/replayed`): a restarted
+learner has a later epoch, so its first versions count even below the last ones seen.
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ import zenoh
 from common import keys, wire
 from common import metric_names as M
 from common.net_config import NetConfig
+from common.signing import WeightsVerifier
 
 
 class WeightsClient:
@@ -30,10 +36,13 @@ class WeightsClient:
         n_actions: int,
         query_timeout_s: float = 5.0,
         stack: int = 1,
+        verifier: WeightsVerifier | None = None,
     ) -> None:
+        self.verifier = verifier
         self.frame_shape, self.vec_dim, self.n_actions = tuple(frame_shape), vec_dim, n_actions
         self.net: Any = None
         self.version = 0  # 0 with net None: no weights yet (random actions)
+        self.epoch = 0  # the adopted weights' learner epoch (signed weights)
         self.step = 0
         self.stack = stack  # frames per network input; the net config's once weights arrive
         self.adopted = 0
@@ -67,7 +76,14 @@ class WeightsClient:
             msg = wire.decode(payload, wire.Weights)
         except wire.WireError as err:
             return self._reject(err.reason)
-        if self.net is not None and (
+        if self.verifier is not None:
+            if not self.verifier.verify(msg):  # before anything of it is used
+                return self._reject("signature")
+            if self.net is not None and (msg.epoch, msg.version) <= (self.epoch, self.version):
+                # the same message again (a query's answer and the broadcast): not an attack
+                same = (msg.epoch, msg.version) == (self.epoch, self.version)
+                return False if same else self._reject("replayed")
+        elif self.net is not None and (
             msg.version == self.version or (only_newer and msg.version < self.version)
         ):
             return False
@@ -85,7 +101,7 @@ class WeightsClient:
             self._load(net, msg.data)
         except (ValueError, RuntimeError):
             return self._reject("bad_value")
-        self.version, self.step = msg.version, msg.step
+        self.version, self.step, self.epoch = msg.version, msg.step, msg.epoch
         self.adopted += 1
         self.adoptions.append((msg.version, time.monotonic()))  # adoption latency (bench)
         return True
@@ -119,6 +135,7 @@ class WeightsClient:
             M.POLICY_VERSION: self.version,
             M.LEARNER_STEP: self.step,
             M.WEIGHTS_ADOPTED: self.adopted,
+            M.WEIGHTS_VERIFIED: self.verifier is not None,
             **M.by(M.WEIGHTS_REJECTED, self.rejected),
         }
 

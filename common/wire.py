@@ -175,6 +175,8 @@ class Weights:
     net: dict = field(default_factory=dict)  # the net config (common/qnet.py)
     step: int = 0  # the learner's global training step (drives the ε schedule)
     data: bytes = b""
+    epoch: int = 0  # the sending learner's start (ms); with `sig` only (common/signing.py)
+    sig: bytes = b""  # Ed25519 signature of common/signing.py's signed bytes; b"": unsigned
 
     def to_wire(self) -> dict:
         return {
@@ -183,6 +185,7 @@ class Weights:
             "net": self.net,
             "step": int(self.step),
             "data": self.data,
+            **({"epoch": int(self.epoch), "sig": self.sig} if self.sig else {}),
         }
 
     @classmethod
@@ -196,6 +199,8 @@ class Weights:
             net=net,
             step=int_field(d, "step"),
             data=bytes_field(d, "data"),
+            epoch=int_field(d, "epoch") if "epoch" in d else 0,
+            sig=bytes_field(d, "sig") if "sig" in d else b"",
         )
 
 

@@ -60,6 +60,16 @@ MaxUpdatesOpt = Annotated[
 DeviceOpt = Annotated[
     str, typer.Option("--device", help="torch device for training: cpu, cuda, cuda:N or auto.")
 ]
+SigningKeyOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--signing-key",
+        help="Ed25519 private key (PEM) that signs every weights broadcast; default: the "
+        "run's own runs/<run>/weights-key.pem, made if absent (actors verify with its "
+        ".pub: oda actor --weights-key).",
+        dir_okay=False,
+    ),
+]
 IdentOpt = Annotated[str, typer.Option("--id", help="This learner's id in metrics/alive keys.")]
 FrameStackOpt = Annotated[
     int | None,
@@ -175,6 +185,7 @@ def learner(
     demo_weight: DemoWeightOpt = 1.0,
     net_input: NetInputOpt = "thesis",
     checkpoint_every: CheckpointEveryOpt = 300.0,
+    signing_key: SigningKeyOpt = None,
     max_updates: MaxUpdatesOpt = None,
     device: DeviceOpt = "cpu",
     seed: SeedOpt = 0,
@@ -209,7 +220,7 @@ def learner(
     cfg = LearnerConfig(
         run=run, env_id=env, runs_dir=runs_dir, dqn=dqn, frame_stack=frame_stack, device=device,
         resume=resume is not None, checkpoint_every_s=checkpoint_every, ident=ident,
-        max_updates=max_updates,
+        max_updates=max_updates, signing_key=signing_key,
     )  # fmt: skip
     raise typer.Exit(run_learner(cfg, zopts, torch_threads))
 

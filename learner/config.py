@@ -32,6 +32,9 @@ class LearnerConfig:
     """Continue from runs/<run>/checkpoints/latest (weights, optimiser, counters, buffer)."""
     checkpoint_every_s: float = 300.0
     """Seconds between background checkpoints (0: only at exit)."""
+    signing_key: Path | None = None
+    """The Ed25519 private key that signs every weights message (common/signing.py);
+    None: the run's own, runs/<run>/weights-key.pem, made if absent."""
     checkpoint_on_exit: bool = True
     """Write a last checkpoint when the learner stops."""
     keep_checkpoints: int = 2

@@ -28,6 +28,7 @@ from common import keys, wire
 from common import metric_names as M
 from common.metrics import serve_metrics
 from common.net_config import NetConfig
+from common.signing import SigningError, WeightsSigner, run_key, signer_from
 from common.weights import net_to_bytes
 from learner.acks import AckSender
 from learner.best import BestKeeper
@@ -99,10 +100,17 @@ class Learner:
         self._episode_log: TextIO | None = None  # opened by __enter__, with the run folder
         self._teachers: set[str] = set()  # actors whose chunks are demonstrations
         # Zenoh publishers: declared here, closed by __exit__
-        self.broadcaster = WeightsBroadcaster(session, cfg.run)
+        self.broadcaster = WeightsBroadcaster(session, cfg.run, self._signer())
         self.acks = AckSender(session, cfg.run)
 
     # ---- set-up ------------------------------------------------------------------------
+    def _signer(self) -> WeightsSigner:
+        """The weights' signer: --signing-key, or the run's own key (made if absent)."""
+        try:
+            return signer_from(self.cfg.signing_key or run_key(self.run_dir)[0])
+        except SigningError as exc:
+            raise LearnerError(f"--signing-key: {exc}") from None
+
     def _load_resume(self):
         path = latest_checkpoint(self.ckpt_dir)
         if path is None:
@@ -389,6 +397,7 @@ class Learner:
                 M.DELIVERY_MODE: self.cfg.delivery,
                 M.ACKS_SENT: self.acks.sent,
                 M.WEIGHTS_QUERIES: self.broadcaster.queries,
+                M.WEIGHTS_SIGNED: self.broadcaster.signer is not None,
                 M.BEST_WINDOW_SUCCESS: self.best.best if self.best.best >= 0 else None,
                 M.BEST_ERROR: self.best.last_error,
                 M.CHECKPOINTS: w.written,

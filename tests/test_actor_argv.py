@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import dataclasses
 import re
+import tempfile
+from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
@@ -16,6 +18,7 @@ from actors.argv import NO_FLAG, ActorProcess, actor_argv, actor_command
 from actors.exploration import Exploration
 from actors.spawn import child_config
 from actors.teacher import TrainingShieldConfig
+from common import signing
 from common.app.cli import app
 from common.app.up import UpConfig, actors_command, teachers_command
 from common.zenoh_setup import ZenohOptions
@@ -26,7 +29,7 @@ ACTOR = ("python", "-m", "common.app.cli", "actor")
 def _parse(cmd: list[str], monkeypatch) -> tuple[ActorConfig, ActorProcess, int]:
     """What `oda actor` would run for `cmd` (its parser, its checks; nothing started)."""
     seen = []
-    monkeypatch.setattr(actors.spawn, "run_actors", lambda *a: seen.append(a) or 0)
+    monkeypatch.setattr(actors.spawn, "run_actors", lambda *a: seen.append(a[:3]) or 0)  # not the policy
     assert cmd[1:4] == list(ACTOR[1:]), cmd
     result = CliRunner().invoke(app, cmd[3:])
     assert result.exit_code == 0 and len(seen) == 1, result.output
@@ -43,8 +46,13 @@ def _config(index: int, count: int, **kw) -> ActorConfig:
     )  # fmt: skip
 
 
+KEY_DIR = Path(tempfile.mkdtemp(prefix="oda-argv-"))  # a real key: the CLI reads it
+PUBLIC_KEY = str(signing.run_key(KEY_DIR)[1])
+
 CONFIGS = {  # between them, every field with a flag off its default
-    "student": _config(3, 7, name="s9", env_id="CartPole-v1", scene="random", envs=3),
+    "student": _config(
+        3, 7, name="s9", env_id="CartPole-v1", scene="random", envs=3, weights_key=PUBLIC_KEY
+    ),
     "shielded": _config(0, 2, scene="crowded", train_shield=True),
     "teacher": _config(5, 9, name="t-x", teacher="planner"),
 }
@@ -100,24 +108,28 @@ def test_count_children_get_index_of_name_and_seed_from_the_parents_config(monke
     assert child_config(CONFIGS["teacher"], 1).name.startswith("t6-")
 
 
-def test_up_builds_its_actor_commands_from_a_config(monkeypatch):
+def test_up_builds_its_actor_commands_from_a_config(monkeypatch, tmp_path):
     cfg = UpConfig(
         run="u", actors=3, teachers=2, teacher="guide", env="oda/UavNav-v0", scene="crowded",
         depth="svc", eps_decay_steps=555, train_shield=True, actor_args=("--window=5",),
+        runs_dir=tmp_path,
     )  # fmt: skip
+    _, public = signing.run_key(cfg.run_dir)  # what run_up makes before it starts them
     ep = "tcp/127.0.0.1:7100"
     students, process, count = _parse(actors_command(cfg, ep), monkeypatch)
     assert count == 3 and (students.index, students.count, students.window) == (0, 3, 5)
     assert (students.scene, students.depth, students.train_shield) == ("crowded", "svc", True)
     assert students.exploration.decay_steps == 555 and students.teacher == "none"
     assert process.zenoh.connect == (ep,) and process.torch_threads == 1
+    assert students.weights_key == str(public)  # they load only what the run's key signed
     teachers, _, count = _parse(teachers_command(cfg, ep), monkeypatch)
     assert count == 2 and (teachers.index, teachers.count, teachers.teacher) == (3, 5, "guide")
     assert not teachers.train_shield and teachers.exploration.decay_steps == 555
 
 
-def test_up_passes_envs_to_its_students_only(monkeypatch):
-    cfg = UpConfig(run="u", actors=2, teachers=1, envs=4)
+def test_up_passes_envs_to_its_students_only(monkeypatch, tmp_path):
+    cfg = UpConfig(run="u", actors=2, teachers=1, envs=4, runs_dir=tmp_path)
+    signing.run_key(cfg.run_dir)
     ep = "tcp/127.0.0.1:7100"
     students, _, count = _parse(actors_command(cfg, ep), monkeypatch)
     assert (count, students.envs) == (2, 4)

@@ -10,7 +10,9 @@ so their backlogs drain into the learner, then the learner, which checkpoints â€
 writes the reward-curve PNG. The children are supervised (common/app/supervisor.py): a
 crashed actor or service is restarted with backoff, a crashed learner too with
 `--restart-learner` (from its last checkpoint), and the restarts are counted on this
-process's metrics (`restarts/<role>`, role `supervisor`). The run fails only when the
+process's metrics (`restarts/<role>`, role `supervisor`). Before anything starts it makes
+the run's weights key (runs/<run>/weights-key.pem, .pub: common/signing.py): the learner
+signs every broadcast with it and the actors load only what it signed. The run fails only when the
 learner is gone for good or a role crashes more than `--max-restarts` times within
 `--restart-window`: the rest are stopped in that same order and the result says which one
 died and where its log is. A child that exits cleanly by itself ends the run.
@@ -30,7 +32,7 @@ from pathlib import Path
 from actors.actor import ActorConfig
 from actors.argv import ActorProcess, actor_command
 from actors.exploration import Exploration
-from common import keys, wire
+from common import keys, signing, wire
 from common import metric_names as M
 from common.app.progress import EpisodeTally, summarize
 from common.app.supervisor import Child, Supervisor
@@ -165,7 +167,7 @@ def _actor_config(cfg: UpConfig, index: int, of: int, **layers) -> ActorConfig:
     explore = Exploration(decay_steps=cfg.eps_decay_steps, index=index, count=of)
     return ActorConfig(
         run=cfg.run, index=index, count=of, env_id=cfg.env, scene=cfg.scene, depth=cfg.depth,
-        exploration=explore, **layers,
+        exploration=explore, weights_key=str(cfg.run_dir / signing.PUBLIC_NAME), **layers,
     )  # fmt: skip
 
 
@@ -280,6 +282,7 @@ def run_up(
     """Start everything, watch until the budget is spent (or `stop`), stop it all in order."""
     stop = stop or threading.Event()
     endpoint = loopback(cfg.port or free_port())
+    signing.run_key(cfg.run_dir)  # the learner signs with it, the actors check (--weights-key)
     procs = Supervisor(cfg.run_dir / "logs", cfg.restart)
     kids = children(cfg, endpoint)
     for kid in kids:
