@@ -13,10 +13,14 @@ Layout of `runs/<run>/checkpoints/`:
       replay/<array>.npy      the replay buffer's arrays (np.save, loaded without pickle);
                               with the recipe also priorities.npy (the sum tree's leaves)
                               and demo.<array>.npy (the demonstration partition)
+      manifest.json           size and SHA-256 of every file above, written last
     latest                    the name of the newest complete checkpoint
 
 A checkpoint is written into `.tmp-<name>/` and renamed when complete, then `latest` is
 replaced (tmp + rename), so a crash never leaves a half checkpoint that `--resume` picks.
+And it proves itself (learner/manifest.py): `--resume` takes the newest checkpoint whose
+files all match its manifest and that loads, so one torn or corrupted later (a bad disk,
+a copy cut short) is named in one line and the one before it is used.
 The learner thread only takes a cheap snapshot (weights bytes, optimiser tensors cloned,
 replay meta); a background thread writes, reading the replay arrays live. Slots the ring
 overwrites while it writes are excluded on load (`ReplayBuffer.settle_meta`).
@@ -39,6 +43,7 @@ from safetensors.torch import load as st_load
 from safetensors.torch import save as st_save
 
 from common.weights import bytes_to_state_dict, net_to_bytes
+from learner import manifest
 from learner.dqn import DQNAgent
 from learner.replay import ARRAY_NAMES, ReplayBuffer
 
@@ -114,6 +119,7 @@ def write_checkpoint(
         demo_total = replay.demos.total if replay.demos is not None else None
         state["replay"] = ReplayBuffer.settle_meta(state["replay"], replay.total, demo_total)
     (tmp / "state.json").write_text(json.dumps(state, indent=1))
+    manifest.write_manifest(tmp)  # last: it vouches for everything above
     shutil.rmtree(final, ignore_errors=True)
     os.rename(tmp, final)
     _replace_text(root / LATEST, snap.name)
@@ -142,6 +148,32 @@ def latest_checkpoint(root: Path) -> Path | None:
             return path
     done = sorted(p for p in root.glob("ckpt-*") if (p / "state.json").is_file())
     return done[-1] if done else None
+
+
+def newest_first(root: Path) -> list[Path]:
+    """The complete checkpoints under `root`, `latest`'s first, then by name, newest first."""
+    done = sorted((p for p in root.glob("ckpt-*") if p.is_dir()), reverse=True)
+    marker = root / LATEST
+    named = root / marker.read_text().strip() if marker.is_file() else None
+    return sorted(done, key=lambda p: p != named)  # stable: the rest keep their order
+
+
+def load_sound_checkpoint(
+    root: Path, with_replay: bool = True
+) -> tuple[Loaded | None, list[tuple[Path, str]]]:
+    """The newest checkpoint that matches its manifest and loads, and the newer ones passed
+    over with why. (One written before manifests existed is loaded unverified.)"""
+    skipped: list[tuple[Path, str]] = []
+    for path in newest_first(root):
+        has_manifest = (path / manifest.MANIFEST).is_file()
+        problem = manifest.check(path) if has_manifest else None
+        if problem is None:
+            try:
+                return load_checkpoint(path, with_replay), skipped
+            except (OSError, ValueError, KeyError, TypeError) as exc:
+                problem = f"does not load ({type(exc).__name__}: {exc})"
+        skipped.append((path, problem))
+    return None, skipped
 
 
 @dataclass

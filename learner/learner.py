@@ -35,8 +35,7 @@ from learner.best import BestKeeper
 from learner.broadcast import WeightsBroadcaster
 from learner.checkpoint import (
     CheckpointWriter,
-    latest_checkpoint,
-    load_checkpoint,
+    load_sound_checkpoint,
     restore_agent,
     take_snapshot,
     weights_metadata,
@@ -70,6 +69,7 @@ class Learner:
         self.cfg, self.session = cfg, session
         self.run_dir = Path(cfg.runs_dir) / cfg.run
         self.ckpt_dir = self.run_dir / "checkpoints"
+        self.resume_note: str | None = None  # a newer checkpoint was torn or corrupt
         loaded = self._load_resume() if cfg.resume else None
         counters: dict[str, Any] = loaded.state["counters"] if loaded else {}
         if loaded:  # the saved hyper-parameters win: a resumed run is the same run
@@ -112,10 +112,15 @@ class Learner:
             raise LearnerError(f"--signing-key: {exc}") from None
 
     def _load_resume(self):
-        path = latest_checkpoint(self.ckpt_dir)
-        if path is None:
-            raise LearnerError(f"--resume {self.cfg.run}: no checkpoint under {self.ckpt_dir}")
-        return load_checkpoint(path)
+        """The newest sound checkpoint; the ones passed over are named in `resume_note`."""
+        loaded, skipped = load_sound_checkpoint(self.ckpt_dir)
+        passed = "; ".join(f"{p.name} {why}" for p, why in skipped)
+        if loaded is None:
+            what = f"sound checkpoint (passed over {passed})" if skipped else "checkpoint"
+            raise LearnerError(f"--resume {self.cfg.run}: no {what} under {self.ckpt_dir}")
+        if skipped:
+            self.resume_note = f"passed over {passed}; resuming from {loaded.path.name}"
+        return loaded
 
     def _new_replay(self, net: NetConfig) -> ReplayBuffer:
         return ReplayBuffer(

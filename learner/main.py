@@ -58,6 +58,8 @@ def _serve(cfg: LearnerConfig, zopts, console: Console, stop: threading.Event) -
         console.print(f"allocating the replay buffer ({cfg.dqn.capacity:,} transitions) …")
     try:
         with open_session(zopts) as session, Learner(cfg, session) as learner:
+            if learner.resume_note:  # one line: which checkpoint was unusable, which is used
+                console.print(f"[yellow]checkpoint:[/] {learner.resume_note}")
             where = f"resumed from {learner.resumed_from}" if learner.resumed_from else "new run"
             console.print(
                 f"learner run={cfg.run} algo={learner.dqn_cfg.algo} env={cfg.env_id} ({where})"

@@ -1,16 +1,19 @@
 """Checkpoints: a restored learner continues exactly (weights, target, Adam, counters,
 RNG, replay), writes are atomic and in the background, nothing needs pickle."""
 
+import hashlib
 import json
 
 import numpy as np
 import torch
 
 from common.net_config import NetConfig, generic_net_config
+from learner import manifest
 from learner.checkpoint import (
     CheckpointWriter,
     latest_checkpoint,
     load_checkpoint,
+    load_sound_checkpoint,
     restore_agent,
     take_snapshot,
     write_checkpoint,
@@ -135,3 +138,56 @@ def test_inserts_during_write_are_excluded_on_load(tmp_path):
     assert ids.max() >= total_at_snapshot  # torn slots are present in the file …
     live = (ids >= replay.floor) & (ids < replay.total)
     assert live.sum() == total_at_snapshot - replay.floor  # … but only consistent ones count
+
+
+def _two_checkpoints(root):
+    """ckpt-…1 and ckpt-…2 (the newest), each with its manifest."""
+    buf = _filled_replay()
+    agent = _trained_agent(buf, 1)
+    older = write_checkpoint(root, take_snapshot(agent, {"updates": 1}, buf), buf)
+    agent.update(buf.sample(16))
+    newest = write_checkpoint(root, take_snapshot(agent, {"updates": 2}, buf), buf)
+    return older, newest
+
+
+def test_every_file_is_in_the_manifest_with_its_sha256(tmp_path):
+    _, newest = _two_checkpoints(tmp_path)
+    listed = json.loads((newest / "manifest.json").read_text())["files"]
+    on_disk = {p.relative_to(newest).as_posix() for p in newest.rglob("*") if p.is_file()}
+    assert set(listed) == on_disk - {"manifest.json"} and "replay/frames.npy" in listed
+    model = (newest / "model.safetensors").read_bytes()
+    assert listed["model.safetensors"] == {
+        "bytes": len(model),
+        "sha256": hashlib.sha256(model).hexdigest(),
+    }
+    assert manifest.check(newest) is None
+
+
+def test_a_truncated_newest_checkpoint_is_passed_over_for_the_one_before(tmp_path):
+    older, newest = _two_checkpoints(tmp_path)
+    frames = newest / "replay" / "frames.npy"
+    size = frames.stat().st_size
+    with frames.open("r+b") as f:  # a write cut short
+        f.truncate(size - 100)
+    loaded, skipped = load_sound_checkpoint(tmp_path)
+    assert loaded.path == older and loaded.state["counters"]["updates"] == 1
+    assert skipped == [(newest, f"replay/frames.npy has {size - 100} bytes, the manifest {size}")]
+
+
+def test_a_flipped_byte_is_caught_and_the_learner_names_it_in_one_line(tmp_path, pair):
+    from learner.config import LearnerConfig
+    from learner.learner import Learner
+
+    older, newest = _two_checkpoints(tmp_path / "flip" / "checkpoints")
+    model = newest / "model.safetensors"
+    data = bytearray(model.read_bytes())
+    data[len(data) // 2] ^= 0x01  # one bit of one weight: safetensors would load it
+    model.write_bytes(bytes(data))
+    assert manifest.check(newest) == "model.safetensors does not match its sha256"
+    cfg = LearnerConfig(run="flip", env_id="CartPole-v1", runs_dir=tmp_path, resume=True)
+    learner = Learner(cfg, pair[0])
+    assert learner.resumed_from == str(older) and learner.agent.updates == 1
+    assert learner.resume_note == (
+        "passed over ckpt-000000002 model.safetensors does not match its sha256; "
+        "resuming from ckpt-000000001"
+    )
