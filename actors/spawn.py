@@ -130,6 +130,7 @@ class Watch:
         self.crashes = CrashLog(policy)
         self.procs: dict[str, subprocess.Popen] = {}
         self.due: dict[str, float] = {}  # name → when its restart is due (backoff)
+        self.started: dict[str, float] = {}  # name → when it last started (monotonic)
         self.stopping = False
 
     def snapshot(self) -> dict:
@@ -151,8 +152,9 @@ class Watch:
         for p in self.procs.values():
             p.wait()
         # all done, or a stop asked: a child that our SIGTERM caught before it set its own
-        # handler (code < 0) stopped as asked
-        return max((p.returncode for p in self.procs.values() if p.returncode > 0), default=0)
+        # handler (code < 0) stopped as asked; one waiting for its restart crashed earlier
+        codes = [p.returncode for n, p in self.procs.items() if n not in self.due]
+        return max((c for c in codes if c > 0), default=0)
 
     def _forward(self, signum: int, _frame: object) -> None:
         self.stopping = True
@@ -160,6 +162,7 @@ class Watch:
 
     def _start(self, name: str) -> None:
         self.procs[name] = subprocess.Popen(actor_command(self.configs[name], self.process))
+        self.started[name] = time.monotonic()
 
     def _tend(self) -> int | None:
         """Restart what is due; note new crashes. The exit code when giving up."""
@@ -173,7 +176,7 @@ class Watch:
             code = p.poll()
             if code in (None, 0) or name in self.due:
                 continue
-            delay = self.crashes.crashed(now)
+            delay = self.crashes.crashed(now, name, now - self.started[name])
             how = f" ({signal.Signals(-code).name})" if -code in signal.valid_signals() else ""
             if delay is None:
                 others = sum(q.poll() is None for q in self.procs.values())

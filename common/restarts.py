@@ -3,15 +3,18 @@
 
 A role (actor, depthsvc, learner, ...) may crash `max_crashes` times within a sliding
 window of `window_s` seconds; one crash more and the watcher gives up (the run stops with
-that role named). Each restart waits an exponential backoff, base · 2^(n-1) capped at
-`max_delay_s`, where n counts the role's crashes still inside the window: a child that
-crashes in a loop backs off, one that ran for a window before crashing comes back at once.
-Ray's `max_restarts` and systemd's `StartLimitBurst` in `StartLimitIntervalSec` are the
-same idea. Pure bookkeeping on the caller's clock: no processes here.
+that role named). Ray's `max_restarts` and systemd's `StartLimitBurst` in
+`StartLimitIntervalSec` are the same idea. Each restart waits an exponential backoff,
+base · 2^(n-1) capped at `max_delay_s`, where n counts the child's crashes in a row that
+each came less than `healthy_s` after its start: a child that crash-loops backs off, one
+that ran a while before it was killed comes back after the base delay (the soak in
+docs/RELIABILITY.md measured what a role-wide backoff costs). Pure bookkeeping on the
+caller's clock: no processes here.
 """
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -19,6 +22,7 @@ MAX_CRASHES = 5  # default K: crashes of one role tolerated ...
 WINDOW_S = 600.0  # ... within M = 10 minutes
 BASE_DELAY_S = 0.5
 MAX_DELAY_S = 30.0
+HEALTHY_S = 30.0  # a child that ran this long before it crashed was not crash-looping
 
 
 @dataclass(frozen=True)
@@ -27,6 +31,7 @@ class RestartPolicy:
     window_s: float = WINDOW_S
     base_delay_s: float = BASE_DELAY_S
     max_delay_s: float = MAX_DELAY_S
+    healthy_s: float = HEALTHY_S
 
     def __post_init__(self) -> None:
         if self.max_crashes < 0 or self.window_s <= 0 or self.base_delay_s < 0:
@@ -42,17 +47,21 @@ class CrashLog:
     policy: RestartPolicy = field(default_factory=RestartPolicy)
     restarts: int = 0
     _crashes: deque[float] = field(default_factory=deque)
+    _streaks: dict[str, int] = field(default_factory=dict)  # child → quick crashes in a row
 
-    def crashed(self, now: float) -> float | None:
-        """Record a crash at `now`: the backoff (s) before the restart, or None when the
-        role crashed more than max_crashes times within the window (give up)."""
+    def crashed(self, now: float, child: str = "", ran_s: float = math.inf) -> float | None:
+        """Record that `child` crashed at `now` after running `ran_s`: the backoff (s)
+        before its restart, or None when the role crashed more than max_crashes times
+        within the window (give up)."""
+        p = self.policy
         self._crashes.append(now)
-        while self._crashes and self._crashes[0] <= now - self.policy.window_s:
+        while self._crashes and self._crashes[0] <= now - p.window_s:
             self._crashes.popleft()
-        n = len(self._crashes)
-        if n > self.policy.max_crashes:
+        if len(self._crashes) > p.max_crashes:
             return None
-        return min(self.policy.base_delay_s * 2 ** (n - 1), self.policy.max_delay_s)
+        streak = 1 if ran_s >= p.healthy_s else self._streaks.get(child, 0) + 1
+        self._streaks[child] = streak
+        return min(p.base_delay_s * 2 ** (streak - 1), p.max_delay_s)
 
     def recent(self) -> int:
         """Crashes inside the window at the last `crashed` call."""

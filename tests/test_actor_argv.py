@@ -29,7 +29,9 @@ ACTOR = ("python", "-m", "common.app.cli", "actor")
 def _parse(cmd: list[str], monkeypatch) -> tuple[ActorConfig, ActorProcess, int]:
     """What `oda actor` would run for `cmd` (its parser, its checks; nothing started)."""
     seen = []
-    monkeypatch.setattr(actors.spawn, "run_actors", lambda *a: seen.append(a[:3]) or 0)  # not the policy
+    monkeypatch.setattr(
+        actors.spawn, "run_actors", lambda *a: seen.append(a[:3]) or 0
+    )  # not the policy
     assert cmd[1:4] == list(ACTOR[1:]), cmd
     result = CliRunner().invoke(app, cmd[3:])
     assert result.exit_code == 0 and len(seen) == 1, result.output

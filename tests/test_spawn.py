@@ -1,7 +1,7 @@
-"""`oda actor --count 2` watches its real child processes (CartPole-v1, no learner): a
-child that dies is restarted under its name and counted on the parent's metrics; past
---max-restarts it is named, the other is stopped and the parent exits non-zero at once; a
-SIGTERM to the parent still stops every child with exit 0."""
+"""`oda actor --count 2` watches its real child processes (CartPole-v1, no learner): past
+--max-restarts a child that dies is named, the other is stopped and the parent exits
+non-zero at once; a SIGTERM to the parent still stops every child with exit 0. (A child
+restarted under its name and counted: tests/test_supervision.py, inside `oda up`.)"""
 
 from __future__ import annotations
 
@@ -19,7 +19,6 @@ from waiting import wait_for
 
 from actors.spawn import GRACE_S, child_name
 from common import zenoh_setup as zs
-from common.metrics import collect_metrics
 
 REPO = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
@@ -28,10 +27,10 @@ pytestmark = pytest.mark.slow
 class Parent:
     """`oda actor --count 2` against an endpoint where no learner listens."""
 
-    def __init__(self, *extra: str, env: str = "CartPole-v1", port: int | None = None) -> None:
+    def __init__(self, *extra: str, env: str = "CartPole-v1") -> None:
         cmd = [sys.executable, "-m", "common.app.cli", "actor", "--count", "2"]
         cmd += ["--env", env, "--run", "spawn-test", "--connect-timeout", "0"]
-        cmd += ["--connect", zs.loopback(port or zs.free_port()), *extra]
+        cmd += ["--connect", zs.loopback(zs.free_port()), *extra]
         self.env = env
         self.proc = subprocess.Popen(cmd, cwd=REPO, stderr=subprocess.PIPE, text=True)
         self.lines: list[str] = []  # the parent's and the children's stderr
@@ -61,52 +60,11 @@ class Parent:
         self._reader.join(5)
 
 
-def _names(pid: int) -> dict[str, int]:
-    """name → pid of the live children of `pid` (a zombie not yet reaped is skipped)."""
-    out = {}
-    for kid in psutil.Process(pid).children():
-        try:
-            cmd = kid.cmdline()
-        except psutil.Error:
-            continue
-        out[cmd[cmd.index("--name") + 1]] = kid.pid
-    return out
-
-
 @pytest.fixture
 def parent():
     p = Parent("--max-restarts", "0")
     yield p
     p.close()
-
-
-def test_a_killed_child_comes_back_under_its_name_and_is_counted():
-    port = zs.free_port()  # a peer where the learner would be: it reads the parent's metrics
-    with zs.open_session(zs.ZenohOptions(listen=(zs.loopback(port),))) as session:
-        parent = Parent("--max-restarts", "3", port=port)
-        try:
-            kids = wait_for(parent.children_acting, 60, "both actors acting")
-            victim, victim_proc = sorted(kids.items())[0]
-            victim_proc.send_signal(signal.SIGKILL)
-
-            def back() -> bool:
-                now = _names(parent.proc.pid)
-                return now.keys() == kids.keys() and now[victim] != victim_proc.pid
-
-            wait_for(back, 30, f"{victim} restarted under its name")
-            sup = wait_for(
-                lambda: [c for c in collect_metrics(session, "spawn-test", 1.0)
-                         if c.role == "supervisor" and c.values.get("restarts/actor") == 1],
-                20, "the parent's restarts/actor = 1",
-            )  # fmt: skip
-            assert sup[0].ident == "actors-0" and parent.exited() is None
-            said = [ln for ln in parent.lines if ln.startswith("oda actor:")]
-            assert said == [
-                f"oda actor: actor {victim} exited with code -9 (SIGKILL); restarting it in "
-                "0.5 s (crash 1 of at most 3 in 10 min)"
-            ]
-        finally:
-            parent.close()
 
 
 def test_past_max_restarts_a_killed_child_stops_the_others_and_the_parent_fails(parent):

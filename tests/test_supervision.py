@@ -18,21 +18,23 @@ from common.app.up import UpConfig, run_up
 from common.restarts import CrashLog, RestartPolicy
 
 
-def test_backoff_doubles_within_the_window_and_gives_up_after_k_crashes():
-    log = CrashLog(RestartPolicy(max_crashes=3, window_s=60, base_delay_s=0.5, max_delay_s=1.5))
-    assert log.crashed(0.0) == 0.5  # 0.5 · 2⁰
-    assert log.crashed(10.0) == 1.0  # 0.5 · 2¹
-    assert log.crashed(20.0) == 1.5  # 0.5 · 2² = 2.0, capped at 1.5
-    assert log.crashed(30.0) is None  # a 4th crash within 60 s: more than K = 3
-    assert log.describe() == "more than 3 crashes in 1 min"
+def test_backoff_doubles_for_a_child_that_crashes_soon_after_its_start():
+    policy = RestartPolicy(max_crashes=5, window_s=60, base_delay_s=0.5, max_delay_s=1.5)
+    log = CrashLog(policy)  # healthy_s 30: a crash within 30 s of a start is a loop
+    assert log.crashed(0.0, "a", ran_s=1) == 0.5  # 0.5 · 2⁰
+    assert log.crashed(2.0, "a", ran_s=1) == 1.0  # 0.5 · 2¹
+    assert log.crashed(4.0, "b", ran_s=1) == 0.5  # another child: its own streak
+    assert log.crashed(6.0, "a", ran_s=1) == 1.5  # 0.5 · 2² = 2.0, capped at 1.5
+    assert log.crashed(50.0, "a", ran_s=40) == 0.5  # ran 40 s: not a loop, base delay
 
 
-def test_crashes_older_than_the_window_are_forgotten():
+def test_more_than_k_crashes_of_a_role_in_the_window_give_up():
     log = CrashLog(RestartPolicy(max_crashes=1, window_s=60, base_delay_s=2.0))
-    assert log.crashed(0.0) == 2.0
-    assert log.crashed(61.0) == 2.0  # the crash at 0 left the window: n = 1 again
+    assert log.crashed(0.0, "a") == 2.0
+    assert log.crashed(61.0, "b") == 2.0  # the crash at 0 left the window: 1 inside
     assert log.recent() == 1
-    assert log.crashed(70.0) is None  # two inside [10, 70]
+    assert log.crashed(70.0, "a") is None  # two inside [10, 70], of any children
+    assert log.describe() == "more than 1 crashes in 1 min"
 
 
 def test_a_bad_policy_is_refused_by_name():
@@ -63,11 +65,17 @@ def test_a_crash_beyond_the_limit_fails_naming_the_child_and_its_log(tmp_path):
     )
 
 
+def _name_of(proc: psutil.Process) -> str | None:
+    cmd = proc.cmdline()
+    return cmd[cmd.index("--name") + 1] if "--name" in cmd else None
+
+
 def _find(run: str, *words: str) -> psutil.Process | None:
     """The live process of this run whose command line holds every word."""
-    for p in psutil.process_iter(["cmdline"]):
+    for p in psutil.process_iter(["cmdline", "status"]):
         cmd = p.info["cmdline"] or []
-        if run in cmd and all(w in cmd for w in words):
+        alive = p.info["status"] != psutil.STATUS_ZOMBIE
+        if alive and run in cmd and all(w in cmd for w in words):
             return p
     return None
 
@@ -88,7 +96,7 @@ def test_each_role_sigkilled_mid_run_comes_back_and_training_goes_on(tmp_path):
         ("learner", ("learner",), 3),
     ]
     seen: list[tuple[str, int, int]] = []  # (victim, updates before, updates after)
-    state = {"before": None}
+    state: dict = {"before": None, "name": None}
 
     def tick(row: dict, _elapsed: float) -> None:
         updates = row.get(M.UPDATES) or 0
@@ -98,9 +106,12 @@ def test_each_role_sigkilled_mid_run_comes_back_and_training_goes_on(tmp_path):
         if state["before"] is None:  # kill once the learner trains (and checkpointed)
             ready = updates > 20 and any((tmp_path / run / "checkpoints").glob("ckpt-*"))
             if ready and (proc := _find(run, *words)) is not None:
+                state["name"] = _name_of(proc) if victim == "actor" else state["name"]
                 proc.send_signal(signal.SIGKILL)
                 state["before"] = updates
         elif row.get(M.RESTARTS) == restarts_after and updates > state["before"]:
+            if victim == "actor":  # it came back under its own name
+                assert _find(run, "actor", "--name", state["name"]) is not None
             seen.append((victim, state["before"], updates))
             plan.pop(0)
             state["before"] = None
@@ -112,8 +123,13 @@ def test_each_role_sigkilled_mid_run_comes_back_and_training_goes_on(tmp_path):
     assert all(after > before for _, before, after in seen)
     assert result.restarts == {"learner": 1, "actors": 0, "depthsvc": 1}
     assert result.last_row[M.RESTARTS] == 3  # + the actor tree's own restarts/actor: 1
-    learner_log = (tmp_path / run / "logs" / "learner.log").read_text()
-    assert "resumed from" in learner_log  # the second learner continued the checkpoint
+    logs = tmp_path / run / "logs"
+    assert "resumed from" in (logs / "learner.log").read_text()  # it continued the checkpoint
+    said = [ln for ln in (logs / "actors.log").read_text().splitlines() if "oda actor:" in ln]
+    assert said == [
+        f"oda actor: actor {state['name']} exited with code -9 (SIGKILL); restarting it in "
+        "0.5 s (crash 1 of at most 2 in 1 min)"  # the tree: the run's K and M, its own backoff
+    ]
 
 
 class _StopWhen:

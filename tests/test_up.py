@@ -177,6 +177,9 @@ def test_up_wires_learner_and_actors_to_one_loopback_endpoint():
         actors[actors.index("--connect") + 1] == ep and actors[actors.index("--count") + 1] == "3"
     )
     assert actors[actors.index("--torch-threads") + 1] == "1"
+    # the actor tree restarts its own actors with the run's policy (5 in 10 min by default)
+    assert actors[actors.index("--max-restarts") + 1] == "5"
+    assert actors[actors.index("--restart-window") + 1] == "10.0"
 
 
 def _dies_on(marker) -> list[str]:

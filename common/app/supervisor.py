@@ -53,6 +53,7 @@ class Supervisor:
         self.crashes: dict[str, CrashLog] = {}
         self.due: dict[str, float] = {}  # name → when its restart is due
         self.commands: dict[str, list[str]] = {}  # the last command line of each child
+        self.started: dict[str, float] = {}  # name → when it last started (monotonic)
         log_dir.mkdir(parents=True, exist_ok=True)
 
     # ---- starting ----------------------------------------------------------------------
@@ -64,6 +65,7 @@ class Supervisor:
             self.procs[child.name] = subprocess.Popen(
                 cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
             )
+        self.started[child.name] = time.monotonic()
 
     def log_path(self, name: str) -> Path:
         return self.log_dir / f"{name}.log"
@@ -107,7 +109,7 @@ class Supervisor:
             return f"{gone}; {where}"
         if child.supervises_itself and code > 0:  # it restarts its own; it gave up
             return f"{gone}: its children crashed too often; {where}"
-        delay = log.crashed(now)
+        delay = log.crashed(now, name, time.monotonic() - self.started[name])
         if delay is None:
             return f"{gone}: {log.describe()}; {where}"
         self.due[name] = now + delay
