@@ -1,6 +1,11 @@
 """Chaos on one machine: kill, restart and flood a real oda run, and count what survives.
 
     .venv/bin/python bench/chaos.py [--actors 2] [--out docs/chaos.json]
+    .venv/bin/python bench/chaos.py --soak-minutes 60 --baseline --netns   # the soak
+
+With `--soak-minutes` it is the soak instead (bench/soak.py): `oda up` and its supervisor
+under scheduled SIGKILLs, link cuts and a flood, beside an undisturbed run (`--baseline`).
+Without it, the fault sequence below:
 
 Real processes (`oda router`, `oda learner`, `oda depthsvc`, `oda actor --depth svc`),
 all Zenoh clients of the router on loopback, so that any of them can die and come back.
@@ -27,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import random
 import subprocess
 import sys
@@ -327,8 +333,45 @@ def main() -> None:
     ap.add_argument("--flood-rounds", type=int, default=30, help="Rounds of malformed messages.")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--outage-s", type=float, default=20.0, help="Long depth-service outage.")
-    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "chaos.json")
+    ap.add_argument(
+        "--out", type=Path, default=None, help="Default docs/chaos.json (soak: docs/soak.json)."
+    )
+    soak = ap.add_argument_group("soak (bench/soak.py): oda up under scheduled faults")
+    soak.add_argument(
+        "--soak-minutes", type=float, default=0.0, help="Soak this long (0: no soak)."
+    )
+    soak.add_argument(
+        "--actor-every", type=float, default=120.0, help="SIGKILL an actor every N s."
+    )
+    soak.add_argument(
+        "--depth-every", type=float, default=600.0, help="SIGKILL the depth service every N s."
+    )
+    soak.add_argument(
+        "--learner-at", type=float, default=1800.0, help="SIGKILL the learner once, at N s."
+    )
+    soak.add_argument(
+        "--cut-at",
+        type=float,
+        nargs="*",
+        default=[1200.0, 2400.0],
+        help="Cut the links at these s.",
+    )
+    soak.add_argument("--cut-s", type=float, default=12.0, help="How long each link cut lasts.")
+    soak.add_argument("--baseline", action="store_true", help="First an undisturbed run as long.")
+    soak.add_argument(
+        "--netns", action="store_true", help="Run in a new network namespace (root): link cuts."
+    )
+    soak.add_argument("--in-netns", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.soak_minutes:
+        if args.netns and not args.in_netns:  # re-run inside a namespace of its own
+            argv = ["unshare", "-n", sys.executable, __file__, *sys.argv[1:], "--in-netns"]
+            os.execvp("unshare", argv)
+        from bench import soak as soak_bench
+
+        args.out = args.out or ROOT / "docs" / "soak.json"
+        return soak_bench.main(args)
+    args.out = args.out or ROOT / "docs" / "chaos.json"
     random.seed(args.seed)
     tmp = Path(tempfile.mkdtemp(prefix="oda-chaos-"))
     from common.zenoh_setup import free_port
