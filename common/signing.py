@@ -7,8 +7,9 @@ an Ed25519 signature (`Weights.sig`) over `signed_bytes`: a domain tag, the run'
 the learner's `epoch` (its start time, ms), the version, the step, the algorithm, and
 SHA-256 digests of the net config and the safetensors bytes. So a message is accepted
 only if this run's private key signed exactly these weights for exactly this run; a
-message signed for another run (a key shared through `oda certs --weights-key`) or an
-older one of this run (replayed: actors keep (epoch, version) rising) is refused.
+message signed for another run (a key shared across runs: `oda certs --weights-key`,
+`oda learner --signing-key`) or an older one of this run (replayed: actors keep (epoch,
+version) rising) is refused.
 
 The run key lives in runs/<run>/: `weights-key.pem` (PKCS#8, private, mode 0600, the
 learner's) and `weights-key.pub` (the public half, for actors: `oda actor --weights-key`;

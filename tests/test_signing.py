@@ -148,3 +148,14 @@ def test_the_run_key_is_owner_only_and_a_bad_key_is_named(tmp_path):
     missing = tmp_path / "nope.pub"
     result = CliRunner().invoke(app, ["actor", "--weights-key", str(missing)])
     assert result.exit_code == 2 and "nope.pub" in result.output
+
+
+def test_oda_certs_writes_a_weights_key_the_learner_and_actors_load(tmp_path):
+    out = tmp_path / "site"
+    args = ["certs", "--out", str(out), "--actors", "0", "--no-users", "--weights-key"]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    private, public = out / signing.PRIVATE_NAME, out / signing.PUBLIC_NAME
+    assert stat.S_IMODE(private.stat().st_mode) == 0o600
+    msg = signing.signer_from(private).sign(RUN, _weights(3))
+    assert signing.verifier_from(public, RUN).verify(msg)

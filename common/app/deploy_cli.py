@@ -191,6 +191,15 @@ def certs_command(
             "--install-dir", help="Where a bundle goes on its host (the paths in its config)."
         ),
     ] = Path("/etc/oda"),
+    weights_key: Annotated[
+        bool,
+        typer.Option(
+            "--weights-key/--no-weights-key",
+            help="Also write weights-key.pem (private, 0600: oda learner --signing-key) and "
+            "weights-key.pub (for every actor: oda actor --weights-key), an Ed25519 pair "
+            "that signs the weights.",
+        ),
+    ] = False,
 ) -> None:
     """Make a CA and per-role certificates (and passwords) for TLS, mutual TLS and access control."""
     from common.app import bundles, certs, security
@@ -209,6 +218,12 @@ def certs_command(
         )
         typer.echo(f"{'passwords':>12}: {out / 'users.txt'} (user:password, keep it on the router)")
     typer.echo(f"subjectAltName of every certificate: {', '.join(hosts)}")
+    if weights_key:
+        from common import signing
+
+        private, public = out / signing.PRIVATE_NAME, out / signing.PUBLIC_NAME
+        signing.write_key_pair(private, public)
+        typer.echo(f"{'weights key':>12}: {private} (learner)  {public} (actors)")
     if router_host:
         configs = bundles.write_bundles(out, pairs, passwords, router_host, install_dir)
         typer.echo(
