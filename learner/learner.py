@@ -28,14 +28,14 @@ from common import keys, wire
 from common import metric_names as M
 from common.metrics import serve_metrics
 from common.net_config import NetConfig
+from common.signing import SigningError, WeightsSigner, run_key, signer_from
 from common.weights import net_to_bytes
 from learner.acks import AckSender
 from learner.best import RETURN, SUCCESS, BestKeeper, best_by_env
 from learner.broadcast import WeightsBroadcaster
 from learner.checkpoint import (
     CheckpointWriter,
-    latest_checkpoint,
-    load_checkpoint,
+    load_sound_checkpoint,
     restore_agent,
     take_snapshot,
     weights_metadata,
@@ -70,6 +70,7 @@ class Learner:
         self.cfg, self.session = cfg, session
         self.run_dir = Path(cfg.runs_dir) / cfg.run
         self.ckpt_dir = self.run_dir / "checkpoints"
+        self.resume_note: str | None = None  # a newer checkpoint was torn or corrupt
         loaded = self._load_resume() if cfg.resume else None
         counters: dict[str, Any] = loaded.state["counters"] if loaded else {}
         if loaded:  # the saved hyper-parameters win: a resumed run is the same run
@@ -101,15 +102,27 @@ class Learner:
         self._teachers: set[str] = set()  # actors whose chunks are demonstrations
         self.tensorboard: TensorBoardLog | None = None  # opened by __enter__
         # Zenoh publishers: declared here, closed by __exit__
-        self.broadcaster = WeightsBroadcaster(session, cfg.run)
+        self.broadcaster = WeightsBroadcaster(session, cfg.run, self._signer())
         self.acks = AckSender(session, cfg.run)
 
     # ---- set-up ------------------------------------------------------------------------
+    def _signer(self) -> WeightsSigner:
+        """The weights' signer: --signing-key, or the run's own key (made if absent)."""
+        try:
+            return signer_from(self.cfg.signing_key or run_key(self.run_dir)[0])
+        except SigningError as exc:
+            raise LearnerError(f"--signing-key: {exc}") from None
+
     def _load_resume(self):
-        path = latest_checkpoint(self.ckpt_dir)
-        if path is None:
-            raise LearnerError(f"--resume {self.cfg.run}: no checkpoint under {self.ckpt_dir}")
-        return load_checkpoint(path)
+        """The newest sound checkpoint; the ones passed over are named in `resume_note`."""
+        loaded, skipped = load_sound_checkpoint(self.ckpt_dir)
+        passed = "; ".join(f"{p.name} {why}" for p, why in skipped)
+        if loaded is None:
+            what = f"sound checkpoint (passed over {passed})" if skipped else "checkpoint"
+            raise LearnerError(f"--resume {self.cfg.run}: no {what} under {self.ckpt_dir}")
+        if skipped:
+            self.resume_note = f"passed over {passed}; resuming from {loaded.path.name}"
+        return loaded
 
     def _new_replay(self, net: NetConfig) -> ReplayBuffer:
         return ReplayBuffer(
@@ -398,6 +411,7 @@ class Learner:
                 M.DELIVERY_MODE: self.cfg.delivery,
                 M.ACKS_SENT: self.acks.sent,
                 M.WEIGHTS_QUERIES: self.broadcaster.queries,
+                M.WEIGHTS_SIGNED: self.broadcaster.signer is not None,
                 M.BEST_WINDOW_SUCCESS: b.best if b.has_best and b.by == SUCCESS else None,
                 M.BEST_WINDOW_RETURN: b.best if b.has_best and b.by == RETURN else None,
                 M.BEST_ERROR: self.best.last_error,

@@ -1,6 +1,7 @@
-"""`oda actor --count 2` watches its real child processes (CartPole-v1, no learner): a
-child that dies is named, the other is stopped and the parent exits non-zero at once; a
-SIGTERM to the parent still stops every child with exit 0."""
+"""`oda actor --count 2` watches its real child processes (CartPole-v1, no learner): past
+--max-restarts a child that dies is named, the other is stopped and the parent exits
+non-zero at once; a SIGTERM to the parent still stops every child with exit 0. (A child
+restarted under its name and counted: tests/test_supervision.py, inside `oda up`.)"""
 
 from __future__ import annotations
 
@@ -61,12 +62,12 @@ class Parent:
 
 @pytest.fixture
 def parent():
-    p = Parent()
+    p = Parent("--max-restarts", "0")
     yield p
     p.close()
 
 
-def test_a_child_killed_stops_the_others_and_the_parent_fails(parent):
+def test_past_max_restarts_a_killed_child_stops_the_others_and_the_parent_fails(parent):
     kids = wait_for(parent.children_acting, 60, "both actors acting")
     (victim, victim_proc), (other, other_proc) = sorted(kids.items())
     victim_proc.send_signal(signal.SIGKILL)
@@ -78,7 +79,8 @@ def test_a_child_killed_stops_the_others_and_the_parent_fails(parent):
     parent._reader.join(5)
     said = [ln for ln in parent.lines if ln.startswith("oda actor:")]
     assert said == [
-        f"oda actor: actor {victim} exited with code -9 (SIGKILL); stopping the other 1 actor(s)"
+        f"oda actor: actor {victim} exited with code -9 (SIGKILL): more than 0 crashes in "
+        "10 min; stopping the other 1 actor(s)"
     ]
     assert any(ln.startswith(f"actor {other}: ") and "steps" in ln for ln in parent.lines)
 

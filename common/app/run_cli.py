@@ -19,10 +19,13 @@ from common.options import (
     ConnectOpt,
     ConnectTimeoutOpt,
     EpsDecayStepsOpt,
+    MaxRestartsOpt,
     ModeOpt,
+    RestartWindowOpt,
     RunOpt,
     ZenohConfigOpt,
 )
+from common.restarts import MAX_CRASHES, WINDOW_S  # stdlib only: --help stays fast
 
 STATUS_EVERY_S = 5.0  # `oda up` into a log: one status line this often
 
@@ -178,6 +181,16 @@ def up_command(
             "Default: the recipe's.",
         ),
     ] = None,
+    max_restarts: MaxRestartsOpt = MAX_CRASHES,
+    restart_window: RestartWindowOpt = WINDOW_S / 60,
+    restart_learner: Annotated[
+        bool,
+        typer.Option(
+            "--restart-learner",
+            help="A crashed learner restarts from its last checkpoint (--resume), replay "
+            "buffer included; without it, a learner crash ends the run.",
+        ),
+    ] = False,
 ) -> None:
     """Train on this machine: the learner and N actors on loopback, with live progress."""
     if env_preset is not None:
@@ -216,6 +229,7 @@ def up_command(
         )
     from common import keys
     from common.app.up import UpConfig
+    from common.restarts import RestartPolicy
     from common.zenoh_setup import ZenohSetupError, check_endpoint
 
     try:
@@ -238,7 +252,10 @@ def up_command(
         learner_args=(*preset.learner_args, *(learner_arg or ())),  # the user's last: they win
         actor_args=tuple(actor_arg or ()),
         teachers=teachers, teacher=teacher, train_shield=train_shield, envs=envs,
-        memory=memory, services=(("depthsvc", _depthsvc_command(depth_backend)),) if depth == "svc" else (),
+        memory=memory,
+        services=(("depthsvc", _depthsvc_command(depth_backend)),) if depth == "svc" else (),
+        restart=RestartPolicy(max_crashes=max_restarts, window_s=60 * restart_window),
+        restart_learner=restart_learner,
     )  # fmt: skip
     _run_live(cfg)
 
@@ -311,6 +328,8 @@ def _run_live(cfg) -> None:
     console.print(
         f"stopped after {result.elapsed_s / 60:.1f} min: {result.reason}; {result.episodes} episodes"
     )
+    if any(result.restarts.values()):
+        console.print(f"restarts: {', '.join(f'{k} {v}' for k, v in result.restarts.items())}")
     console.print(
         f"run folder: {cfg.run_dir}/ (up.json, episodes.jsonl, checkpoints, tensorboard/, logs/)"
     )
