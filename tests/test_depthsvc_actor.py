@@ -145,7 +145,9 @@ def test_actor_process_in_a_depth_outage_stops_on_sigterm_and_gives_up_in_one_li
             for p in (waiting, giving_up):
                 p.kill()
                 p.wait()
-    assert waiting.returncode == 0 and stop_s < 2.0, (stop_s, wait_err)
+    # promptly, not after its 60 s outage limit: the bound leaves room for the interpreter's
+    # shutdown with torch and OpenCV loaded, which took 2.4–5.8 s on a loaded 2-vCPU machine
+    assert waiting.returncode == 0 and stop_s < 8.0, (stop_s, wait_err)
     assert "Traceback" not in wait_err
     assert giving_up.returncode == 1 and "Traceback" not in give_up_err, give_up_err
     last = give_up_err.strip().splitlines()[-1]
