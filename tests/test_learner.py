@@ -54,8 +54,8 @@ def chunk(actor: str, seq: int, n: int = 10, start_first: bool = True) -> wire.E
 
 @contextmanager
 def running_learner(tmp_path, port, **overrides):
-    settings = {"env_id": "CartPole-v1", "dqn": DQN, "metrics_every_s": 0.1, **overrides}
-    cfg = LearnerConfig(run=RUN, runs_dir=tmp_path, **settings)
+    settings = {"run": RUN, "env_id": "CartPole-v1", "dqn": DQN, "metrics_every_s": 0.1}
+    cfg = LearnerConfig(runs_dir=tmp_path, **{**settings, **overrides})
     stop = threading.Event()
     with (
         zs.open_session(zs.ZenohOptions(listen=(zs.loopback(port),))) as session,

@@ -5,9 +5,6 @@ malformed PNG is rejected and counted while the good chunks go on."""
 
 from __future__ import annotations
 
-import threading
-from contextlib import contextmanager
-
 import gymnasium as gym
 import msgpack
 import numpy as np
@@ -22,11 +19,12 @@ from common import zenoh_setup as zs
 from common.depth_client import DepthClient, DepthClientConfig
 from common.depth_codec import quantize
 from common.metrics import collect_metrics
+from common.task import ENV_ID
 from depthsvc.predictor import DepthPredictor
 from depthsvc.service import DepthService, ServiceConfig
 from learner.dqn import DQNConfig
-from learner.learner import Learner, LearnerConfig
 from tests.depthsvc_support import loopback_sessions
+from tests.test_learner import running_learner
 
 torch.set_num_threads(1)
 RUN = "t-img"
@@ -125,23 +123,10 @@ def jpeg_round_trip(rgb: np.ndarray) -> np.ndarray:
     return image_codec.decode(image_codec.encode(rgb, "jpeg", 90), "jpeg", rgb.shape)
 
 
-@contextmanager
 def uav_learner(tmp_path, port):
     """A real learner for oda/UavNav-v0 frames that only ingests (min_fill never reached)."""
     dqn = DQNConfig(batch_size=8, min_fill=1000, capacity=1000)
-    cfg = LearnerConfig(run=RUN, runs_dir=tmp_path, dqn=dqn, metrics_every_s=0.1)
-    stop = threading.Event()
-    with (
-        zs.open_session(zs.ZenohOptions(listen=(zs.loopback(port),))) as session,
-        Learner(cfg, session) as learner,
-    ):
-        thread = threading.Thread(target=learner.run, args=(stop,), daemon=True)
-        thread.start()
-        try:
-            yield learner
-        finally:
-            stop.set()
-            thread.join(30)
+    return running_learner(tmp_path, port, run=RUN, env_id=ENV_ID, dqn=dqn)
 
 
 def test_png_chunks_reach_the_replay_bit_identical_and_bad_png_is_counted(flight, tmp_path) -> None:
