@@ -227,6 +227,14 @@ def main() -> None:
     ap.add_argument("--points", type=int, default=3, help="checkpoints evaluated per config")
     ap.add_argument("--flights", type=int, default=30, help="flights per scene and point")
     ap.add_argument("--seed-base", type=int, default=BENCH_SEED_BASE)
+    ap.add_argument(
+        "--resume",
+        action="append",
+        default=[],
+        metavar="CONFIG=RUN",
+        help="continue CONFIG's earlier run RUN (oda up --resume) for the budget, its curve "
+        "points added to CONFIG's after the CPU-hours it had spent (repeatable)",
+    )
     ap.add_argument("--runs-dir", type=Path, default=ROOT / "runs" / "bench-learning")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "bench_learning.json")
     ap.add_argument(
@@ -239,19 +247,26 @@ def main() -> None:
     budget_s = args.budget_cpu_h * 3600
     args.runs_dir.mkdir(parents=True, exist_ok=True)
     results: dict[str, list[dict]] = {}
+    resumed = dict(r.split("=", 1) for r in args.resume)
+    earlier = json.loads(args.out.read_text()).get("results", {}) if args.out.is_file() else {}
     for name in args.configs.split(","):
         if name == "sb3":
             results[name] = train_sb3(budget_s, args.points, args.flights, args.seed_base)
         else:
             from actors.policies import load_qnet_policy
 
-            run = f"bench-{name}-{int(time.time())}"
+            run = resumed.get(name) or f"bench-{name}-{int(time.time())}"
+            flags = [*CONFIGS[name], *(["--resume"] if name in resumed else [])]
+            spent_s = 3600 * max((p["cpu_h"] for p in earlier.get(name, [])), default=0.0)
+            spent_s = spent_s if name in resumed else 0.0  # the CPU its checkpoint cost
             every = max(30, int(budget_s / 2 / args.points))  # wall ≈ CPU / 2 cores
-            samples = train_oda(run, CONFIGS[name], budget_s, args.runs_dir, every)
-            ckpts = oda_checkpoints(args.runs_dir / run, samples)
+            start = time.time()
+            samples = train_oda(run, flags, budget_s, args.runs_dir, every)
+            ckpts = [c for c in oda_checkpoints(args.runs_dir / run, samples) if c[1].stat().st_mtime >= start]  # fmt: skip
             picks = [ckpts[round(i)] for i in np.linspace(0, len(ckpts) - 1, args.points)]
-            results[name] = []
+            results[name] = list(earlier.get(name, [])) if name in resumed else []
             for cpu_s, model in dict.fromkeys(picks):
+                cpu_s += spent_s
                 success = fly_policy(load_qnet_policy(model), args.flights, args.seed_base)
                 results[name].append(
                     {"cpu_h": cpu_s / 3600, "success": success, "checkpoint": str(model)}
