@@ -263,7 +263,8 @@ def main() -> None:
             start = time.time()
             samples = train_oda(run, flags, budget_s, args.runs_dir, every)
             ckpts = [c for c in oda_checkpoints(args.runs_dir / run, samples) if c[1].stat().st_mtime >= start]  # fmt: skip
-            picks = [ckpts[round(i)] for i in np.linspace(0, len(ckpts) - 1, args.points)]
+            ends_last = np.linspace(len(ckpts) - 1, 0, args.points)[::-1]  # 1 point: the last
+            picks = [ckpts[round(i)] for i in ends_last]
             results[name] = list(earlier.get(name, [])) if name in resumed else []
             for cpu_s, model in dict.fromkeys(picks):
                 cpu_s += spent_s
