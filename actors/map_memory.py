@@ -18,9 +18,10 @@ the replay, the wire and the learner need nothing new. It uses only what an eval
 flight may use — the depth the policy sees and its own goal vectors — and no guide
 decides anything: the policy flies alone.
 
-Chosen over a recurrent Q-network (R2D2) by cost on this machine: the map costs ≈ 0.3 ms
-a step and sixteen numbers a transition, where sequence replay with burn-in multiplies
-every update's forward passes by the sequence length (docs/LEARNER.md "Memory").
+Chosen over a recurrent Q-network (R2D2) by cost on this machine: the map costs the actor
+2–4 ms a step and the replay sixteen numbers a transition, where sequence replay with
+burn-in multiplies every update's forward passes by the sequence length, on a learner
+that is already the bottleneck (docs/LEARNER.md "Memory for traps", with what it measured).
 """
 
 from __future__ import annotations
