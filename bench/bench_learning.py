@@ -16,8 +16,8 @@ CPU-hours spent up to that checkpoint is plotted:
 - `memory`: `recipe` with the map memory (`--memory 16`, actors/map_memory.py): 16 bearing
   sectors of remembered surfaces beside the goal;
 - `memory-dueling`, `memory-double`: `memory` with Dueling / Double DQN;
-- `memory-no-demos`, `-no-shield`, `-no-per`, `-no-nstep`, `-no-drq`: the ablation,
-  `memory` with one part of the recipe taken out;
+- `recipe-no-demos`, `-no-shield`, `-no-per`, `-no-nstep`, `-no-drq` (and the same after
+  `memory-`): the ablation, one part of the recipe taken out;
 - `sb3`: Stable-Baselines3's DQN on `oda/UavNav-v0`, one process (MultiInputPolicy,
   its Atari-style defaults scaled to this budget), the peer a user would pick instead.
 
@@ -52,7 +52,7 @@ CONFIGS: dict[str, list[str]] = {
     "memory-dueling": ["--recipe", "fast", "--memory", "16", "--algo", "dueling"],
     "memory-double": ["--recipe", "fast", "--memory", "16", "--algo", "double"],
 }
-# the ablation: `memory` with one part taken out (which parts pay, issue 17)
+# the ablation: `recipe` (or `memory`) with one part taken out (which parts pay, issue 17)
 ABLATIONS: dict[str, list[str]] = {
     "no-demos": ["--teachers", "0", "--learner-arg=--demo-capacity=0"],
     "no-shield": ["--no-train-shield"],
@@ -60,7 +60,9 @@ ABLATIONS: dict[str, list[str]] = {
     "no-nstep": ["--learner-arg=--n-step=1"],
     "no-drq": ["--learner-arg=--no-augment"],
 }
-CONFIGS |= {f"memory-{k}": [*CONFIGS["memory"], *v] for k, v in ABLATIONS.items()}
+CONFIGS |= {
+    f"{b}-{k}": [*CONFIGS[b], *v] for b in ("recipe", "memory") for k, v in ABLATIONS.items()
+}
 
 
 def tree_cpu_s(proc: psutil.Process) -> float:
