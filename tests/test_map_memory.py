@@ -17,10 +17,11 @@ from actors.avoid.shield import ShieldedPolicy
 from actors.eval.flights import EvalConfig, fly, make_eval_env
 from actors.map_memory import MapMemory, sector_ranges, with_memory
 from actors.policies import QNetPolicy, net_vec
+from actors.weights_client import WeightsClient
 from common.depth_codec import quantize
 from common.net_config import NetConfig, uav_net_config, with_map_memory
 from common.qnet import build_qnet
-from common.task import ENV_ID, GOAL_DIM
+from common.task import ENV_ID, FRAME_SHAPE, GOAL_DIM, N_ACTIONS, STACK
 from learner.dqn import DQNAgent, DQNConfig
 
 torch.set_num_threads(1)
@@ -134,4 +135,12 @@ def test_an_actor_with_memory_feeds_a_real_learner_twenty_wide_vectors(tmp_path)
         assert learner.replay.vecs.shape[1] == GOAL_DIM + 16
         memory = learner.replay.vecs[: learner.replay.size, GOAL_DIM:]
         assert memory.min() < 1.0 and memory.max() == 1.0  # walls remembered, open sectors
-        assert actor.weights.version > 0  # it adopted the learner's 20-wide net
+        # the learner's 20-wide net is what a memory actor adopts (a fresh client: the actor
+        # above may finish its 72 steps before the learner's first broadcast)
+        wait_for(lambda: learner.version > 0, 60, "a broadcast")
+        fresh = WeightsClient(s, "t", FRAME_SHAPE, GOAL_DIM + 16, N_ACTIONS, stack=STACK)
+        try:
+            wait_for(lambda: fresh.poll() or fresh.version > 0, 30, "weights adopted")
+            assert fresh.net.net_config.memory == 16 and not fresh.rejected
+        finally:
+            fresh.close()
