@@ -107,6 +107,10 @@ class ActorConfig:
     memory: int = 0
     """Map-memory sectors appended to the goal (actors/map_memory.py: memory for traps);
     the learner must have the same `--memory`. 0: none. UavNav only."""
+    dagger_every: int = 0
+    """DAgger (Ross et al. 2011): every K-th step of each student episode is labelled
+    with the action the privileged planner teacher would take in that state (training
+    seeds only; the student still flies its own action). 0: off. UavNav only."""
     weights_key: str | None = None
     """The run's Ed25519 public key (PEM): only weights it signed are loaded (None: any)."""
 
@@ -139,6 +143,25 @@ def make_env(env_id: str, scene: str, obs_mode: str | None) -> Any:
     return env
 
 
+def check_dagger(cfg: ActorConfig) -> None:
+    """--dagger-every: ≥ 0, students on oda/UavNav-v0, training seeds (the planner is
+    privileged); ActorSetupError naming what is wrong."""
+    if cfg.dagger_every < 0:
+        raise ActorSetupError(f"dagger_every must be ≥ 0 steps, got {cfg.dagger_every}")
+    if not cfg.dagger_every:
+        return
+    if not cfg.env_id.startswith("oda/"):
+        raise ActorSetupError(f"--dagger-every labels with the layout's planner: it needs oda/UavNav-v0, not {cfg.env_id!r}")  # fmt: skip
+    if cfg.teacher != "none":
+        raise ActorSetupError("a teacher actor's chunks are demonstrations already: drop --dagger-every")  # fmt: skip
+    from actors.teacher import PrivilegedError, check_training_seed
+
+    try:
+        check_training_seed(cfg.seed)
+    except PrivilegedError as exc:
+        raise ActorSetupError(str(exc)) from None
+
+
 class Actor:
     """The actor loop; `run()` returns when stopped or a budget is reached."""
 
@@ -157,6 +180,7 @@ class Actor:
             raise ActorSetupError(f"--memory maps depth frames: it needs oda/UavNav-v0, not {cfg.env_id!r}")  # fmt: skip
         if cfg.envs > 1 and (cfg.teacher != "none" or cfg.train_shield or sender is not None):
             raise ActorSetupError("--envs > 1 is for students: drop --teacher / --train-shield")
+        check_dagger(cfg)
         self.cfg, self.session = cfg, session
         self.name = cfg.actor_name()
         self.stop = stop or threading.Event()
@@ -183,6 +207,7 @@ class Actor:
             self.source.close()
             raise
         self.paced_s = 0.0  # env-loop time spent waiting for credit (issue 18, part 2)
+        self.dagger_labels = self.dagger_agree = 0  # DAgger labels, and flown == label
         self.weights: WeightsClient | None = None  # made at the first reset (needs shapes)
         self.env_steps = self.episodes = 0
         self.recent = deque(maxlen=100)  # (return, success) of the last 100 episodes
@@ -193,13 +218,20 @@ class Actor:
         cfg = self.cfg
         name = stream_name(self.name, i, cfg.envs)
         env = make_env(cfg.env_id, cfg.scene, self.source.obs_mode)
-        builder = ChunkBuilder(name, cfg.chunk_steps, demo=cfg.teacher != "none", png=cfg.exp_png)
+        builder = ChunkBuilder(
+            name, cfg.chunk_steps, demo=cfg.teacher != "none", png=cfg.exp_png,
+            labels=cfg.dagger_every > 0,
+        )  # fmt: skip
         sender = sender or CreditSender(
             self.session, cfg.run, name, cfg.window, cfg.backlog, cfg.ack_timeout_s,
             delivery=cfg.delivery, pace_backlog=cfg.pace_backlog,
         )  # fmt: skip
         slot = EnvSlot.open(self.session, cfg.run, i, name, env, builder, sender)
         slot.memory = MapMemory(cfg.memory) if cfg.memory else None
+        if cfg.dagger_every:
+            from actors.teacher import PlannerTeacher
+
+            slot.labeller = PlannerTeacher(env)
         return slot
 
     @property
@@ -264,6 +296,8 @@ class Actor:
             slot.vec, slot.ret, slot.length, slot.needs_reset = vec, 0.0, 0, False
             if self.teacher is not None:
                 self.teacher.reset(seed)
+            if slot.labeller is not None:
+                slot.labeller.reset(seed)  # refuses a validation seed (privileged)
             if self.train_shield is not None:
                 self.train_shield.start_episode(self.weights.step)
 
@@ -304,10 +338,11 @@ class Actor:
                 if slot.stack.k != self.weights.stack:  # a net with another stack depth
                     slot.restack(self.weights.stack, slot.stack.stack()[-1])
         chosen = self._select_actions()
+        labels = [self._label(s, a) for s, (a, _) in zip(self.slots, chosen, strict=True)]
         steps = [s.env.step(a) for s, (a, _) in zip(self.slots, chosen, strict=True)]
         frames = self.source.frames([(obs, info) for obs, _, _, _, info in steps])
-        for slot, (action, vetoed), step, (frame, vec) in zip(
-            self.slots, chosen, steps, frames, strict=True
+        for slot, (action, vetoed), label, step, (frame, vec) in zip(
+            self.slots, chosen, labels, steps, frames, strict=True
         ):
             _, reward, terminated, truncated, info = step
             vec = with_memory(vec, slot.memory, frame)
@@ -315,8 +350,9 @@ class Actor:
             slot.stack.push(frame)
             stored = penalised(reward, vetoed, self.cfg.shield.veto_penalty)  # (s, a′, r − p, s′)
             slot.builder.add(
-                frame, vec, False, self.weights.version, action, stored, terminated, truncated
-            )
+                frame, vec, False, self.weights.version, action, stored, terminated, truncated,
+                label,
+            )  # fmt: skip
             slot.ret, slot.length = slot.ret + float(reward), slot.length + 1
             self.env_steps += 1
             slot.submit_full_chunk()
@@ -325,6 +361,16 @@ class Actor:
                 self._publish_episode(slot, str(event))
                 slot.needs_reset = True
         self._pace()
+
+    def _label(self, slot: EnvSlot, action: int) -> int:
+        """DAgger: the planner's action in the state the slot is in, on every
+        `dagger_every`-th step of its episode; −1 otherwise (and without --dagger-every)."""
+        if slot.labeller is None or slot.length % self.cfg.dagger_every:
+            return -1
+        label = int(slot.labeller.act(slot.observation()))
+        self.dagger_labels += 1
+        self.dagger_agree += int(label == action)
+        return label
 
     def _pace(self) -> None:
         for slot in self.slots:
@@ -375,6 +421,7 @@ class Actor:
             M.ENV: self.cfg.env_id,
             M.DEPTH_SOURCE: self.source.name,
             M.PACED_S: round(self.paced_s, 3),
+            **self._dagger_snapshot(),
             **self._layers_snapshot(),
             **senders_snapshot([s.sender for s in self.slots]),
             **self.source.snapshot(),
@@ -382,6 +429,12 @@ class Actor:
         if self.weights is not None:
             snap |= self.weights.snapshot()
         return snap
+
+    def _dagger_snapshot(self) -> dict:
+        if not self.cfg.dagger_every:
+            return {}
+        agree = self.dagger_agree / self.dagger_labels if self.dagger_labels else None
+        return {M.DAGGER_LABELS: self.dagger_labels, M.DAGGER_AGREEMENT: agree}
 
     def _layers_snapshot(self) -> dict:
         if self.teacher is not None:

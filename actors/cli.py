@@ -120,6 +120,17 @@ MemoryOpt = Annotated[
         "goal. Must match the learner's --memory. 0: none (the thesis).",
     ),
 ]
+DaggerEveryOpt = Annotated[
+    int,
+    typer.Option(
+        "--dagger-every",
+        min=0,
+        help="DAgger: label every K-th step of each student episode with the action the "
+        "privileged planner teacher would take there (it reads the true layout: training "
+        "seeds only); the learner puts DQfD's margin loss on labelled states. The student "
+        "still flies its own action. 0: off.",
+    ),
+]
 IndexOpt = Annotated[
     int, typer.Option("--index", min=0, help="Index of the first actor started here (Ape-X ε).")
 ]
@@ -224,6 +235,7 @@ def actor(
     backlog: BacklogOpt = 256,
     envs: EnvsOpt = 1,
     memory: MemoryOpt = 0,
+    dagger_every: DaggerEveryOpt = 0,
     index: IndexOpt = 0,
     of: OfOpt = None,
     name: NameOpt = None,
@@ -281,9 +293,15 @@ def actor(
         max_env_steps=max_steps, max_episodes=max_episodes, teacher=teacher,
         teacher_base=teacher_base, teacher_epsilon=teacher_epsilon, train_shield=train_shield,
         shield=TrainingShieldConfig(anneal_steps=shield_anneal_steps, veto_penalty=veto_penalty),
-        envs=envs, memory=memory,
+        envs=envs, memory=memory, dagger_every=dagger_every,
         weights_key=None if weights_key is None else str(weights_key),
     )  # fmt: skip
+    from actors.actor import ActorSetupError, check_dagger
+
+    try:
+        check_dagger(cfg)
+    except ActorSetupError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--dagger-every") from None
     from common.restarts import RestartPolicy
 
     policy = RestartPolicy(max_crashes=max_restarts, window_s=60 * restart_window)

@@ -48,6 +48,7 @@ class EnvSlot:
     length: int = 0
     needs_reset: bool = True  # next-step autoreset: reset before this env's next step
     memory: MapMemory | None = None  # the map memory (`--memory`), appended to the goal
+    labeller: Any = None  # DAgger (`--dagger-every`): the planner teacher on this env
 
     def observation(self) -> dict[str, np.ndarray]:
         """The thesis observation of the latest step, for a teacher or the training shield:

@@ -39,6 +39,7 @@ class ChunkBuilder:
         incarnation: int | None = None,
         demo: bool = False,
         png: bool = True,
+        labels: bool = False,
     ) -> None:
         if chunk_steps < 1:
             raise ValueError(f"chunk_steps must be ≥ 1, got {chunk_steps}")
@@ -50,6 +51,7 @@ class ChunkBuilder:
         self.next_seq = 0
         self.demo = demo  # a teacher's builder: every chunk is a demonstration (ExpChunk.demo)
         self.png = png  # uint8 image frames as PNG: a UavNav depth frame 19.2 KB → ~1–3 KB
+        self.labels = labels  # a DAgger student's builder: chunks carry `expert` labels
         self._records: list[tuple] = []
         self._version = 0
 
@@ -63,11 +65,13 @@ class ChunkBuilder:
         reward: float = 0.0,
         terminated: bool = False,
         truncated: bool = False,
+        expert: int = -1,
     ) -> None:
-        """One record: a reset observation (`first`) or s' of the transition that led to it."""
+        """One record: a reset observation (`first`) or s' of the transition that led to it
+        (`expert`: a teacher's action in that transition's state, −1: none)."""
         if not self._records:
             self._version = policy_version  # the policy that chose this chunk's first action
-        self._records.append((frame, vec, first, action, reward, terminated, truncated))
+        self._records.append((frame, vec, first, action, reward, terminated, truncated, expert))
 
     @property
     def full(self) -> bool:
@@ -80,7 +84,9 @@ class ChunkBuilder:
         """The records so far as one chunk (None if there are none); starts a new one."""
         if not self._records:
             return None
-        frames, vecs, first, actions, rewards, term, trunc = zip(*self._records, strict=True)
+        frames, vecs, first, actions, rewards, term, trunc, expert = zip(
+            *self._records, strict=True
+        )
         stacked = np.stack(frames)  # [N, *frame_shape]
         chunk = wire.ExpChunk(
             actor=self.actor,
@@ -96,6 +102,7 @@ class ChunkBuilder:
             truncated=np.array(trunc, dtype=bool),
             demo=self.demo,
             frame_codec="png" if self.png and _is_image_stack(stacked) else None,
+            expert=np.array(expert, dtype=np.int64) if self.labels else None,
         )
         self.next_seq += 1
         self._records = []

@@ -15,7 +15,10 @@ CPU-hours spent up to that checkpoint is plotted:
   planner teacher's demonstrations with DQfD's margin loss, the annealed training shield);
 - `memory`: `recipe` with the map memory (`--memory 16`, actors/map_memory.py): 16 bearing
   sectors of remembered surfaces beside the goal;
-- `memory-dueling`, `memory-double`: `memory` with Dueling / Double DQN;
+- `recipe-dagger`: `recipe` with DAgger (`--dagger-every 2`: the planner labels every
+  second state a student visits; DQfD's margin loss on the label);
+- `recipe-dueling`, `recipe-double`, `memory-dueling`, `memory-double`: `recipe` and
+  `memory` with Dueling / Double DQN;
 - `recipe-no-demos`, `-no-shield`, `-no-per`, `-no-nstep`, `-no-drq` (and the same after
   `memory-`): the ablation, one part of the recipe taken out;
 - `sb3`: Stable-Baselines3's DQN on `oda/UavNav-v0`, one process (MultiInputPolicy,
@@ -48,6 +51,10 @@ SCENES = ("random", "crowded", "horizontal")
 CONFIGS: dict[str, list[str]] = {
     "thesis": ["--recipe", "thesis"],  # learner defaults (thesis table 4.3), one actor
     "recipe": ["--recipe", "fast"],  # + 3-step, PER, DrQ, a planner teacher, the shield
+    "recipe-dueling": ["--recipe", "fast", "--algo", "dueling"],
+    "recipe-double": ["--recipe", "fast", "--algo", "double"],
+    # + DAgger: every 2nd student step labelled by the planner (margin loss on the label)
+    "recipe-dagger": ["--recipe", "fast", "--dagger-every", "2"],
     "memory": ["--recipe", "fast", "--memory", "16"],  # + the map memory (memory for traps)
     "memory-dueling": ["--recipe", "fast", "--memory", "16", "--algo", "dueling"],
     "memory-double": ["--recipe", "fast", "--memory", "16", "--algo", "double"],

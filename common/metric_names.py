@@ -127,6 +127,8 @@ SHIELD_EPISODES = "shield/episodes"
 TEACHER = "teacher/name"
 TEACHER_BASE = "teacher/base"
 TEACHER_EPISODES = "teacher/episodes"  # the learner: demonstration flights, kept out of charts/
+DAGGER_LABELS = "teacher/dagger_labels"  # a DAgger student: states the planner labelled
+DAGGER_AGREEMENT = "teacher/dagger_agreement"  # … of which the flown action was the label's
 
 # ---- depthsvc/: the depth service -------------------------------------------------------
 SVC_REQUESTS = "depthsvc/requests"

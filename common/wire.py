@@ -72,6 +72,9 @@ class ExpChunk:
     this actor's chunk `seq - 1` of the same `incarnation` (a number the actor draws once
     per start: a restarted actor under the same name is a new stream, its seq from 0).
     `demo` marks a chunk of demonstrations (DQfD): the learner keeps them apart.
+    `expert` (optional) labels student records for DAgger: `expert[i]` is the action a
+    teacher would have taken in the state where the student took `actions[i]`; −1 where
+    no label was asked for.
     `frame_codec` "png" sends uint8 frames as lossless PNG images (the wire's `frames` map
     says `codec: png`); a decoded chunk holds the same uint8 frames either way.
     """
@@ -90,6 +93,7 @@ class ExpChunk:
     incarnation: int = 0  # uint64, drawn per actor start (required on the wire)
     demo: bool = False  # a demonstration (a teacher flew it); absent on the wire: False
     frame_codec: str | None = None  # "png": frames travel as PNG images; None: raw bytes
+    expert: np.ndarray | None = None  # [N] int64 DAgger labels, −1 none; absent: no labels
 
     def __len__(self) -> int:
         return int(self.first.shape[0])
@@ -105,6 +109,7 @@ class ExpChunk:
             "policy_version": int(self.policy_version),
             "incarnation": int(self.incarnation),
             **({"demo": True} if self.demo else {}),
+            **({} if self.expert is None else {"expert": pack_array(self.expert)}),
             **{a: pack_array(getattr(self, a)) for a in arrays},
         }
 
@@ -134,6 +139,9 @@ class ExpChunk:
             incarnation=int_field(d, "incarnation"),
             demo=bool_field(d, "demo") if "demo" in d else False,  # optional: absent = False
             frame_codec=d["frames"].get("codec"),
+            expert=unpack_array(d["expert"], "expert", ("int64",), shape=(n,))
+            if "expert" in d  # optional: absent = no labels
+            else None,
         )
 
 

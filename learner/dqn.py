@@ -207,12 +207,14 @@ def td_loss(
 
 def large_margin_loss(
     q: torch.Tensor,  # [B, A] Q(s, ·; θ)
-    actions: torch.Tensor,  # [B] a_E, the demonstrator's action
-    is_demo: torch.Tensor,  # [B] bool
+    actions: torch.Tensor,  # [B] a_E, the demonstrator's action (or a DAgger label)
+    is_demo: torch.Tensor,  # [B] bool: the samples that have an a_E
     margin: float = 0.8,
 ) -> torch.Tensor:
     """J_E = max_a [Q(s, a) + l(a_E, a)] − Q(s, a_E), l = margin for a ≠ a_E and 0 for a_E
-    (DQfD, Hester et al. 2018, sec. 3), averaged over the demonstration samples (0 if none)."""
+    (DQfD, Hester et al. 2018, sec. 3), averaged over the labelled samples (0 if none).
+    A DAgger label is the teacher's action in a state the student visited (Ross et al.
+    2011), which may differ from the action the student took there."""
     taken = actions.unsqueeze(1)  # [B, 1]
     loss_margin = torch.full_like(q, margin).scatter_(1, taken, 0.0)  # [B, A] l(a_E, a)
     j = (q + loss_margin).max(dim=1).values - q.gather(1, taken).squeeze(1)  # [B]
@@ -232,7 +234,12 @@ def batch_to_tensors(batch: Batch, device: torch.device | str = "cpu") -> dict[s
         "next_vec": torch.from_numpy(batch.next_vec),
         "terminated": torch.from_numpy(batch.terminated),
     }
-    for name in ("discount", "weights", "is_demo"):  # the recipe's, when the batch has them
+    for name in (
+        "discount",
+        "weights",
+        "is_demo",
+        "expert",
+    ):  # the recipe's, when the batch has them
         if getattr(batch, name) is not None:
             tensors[name] = torch.from_numpy(getattr(batch, name))
     if str(device) == "cpu":
@@ -298,8 +305,10 @@ class DQNAgent:
                 q_next_o,
             )
         loss = td_loss(q_taken, y, cfg.loss, t.get("weights") if cfg.prioritized else None)
-        if cfg.demo_capacity > 0 and "is_demo" in t:
-            j_e = large_margin_loss(q, t["actions"], t["is_demo"], cfg.demo_margin)
+        labelled = t["expert"] >= 0 if "expert" in t else None  # demonstrations, DAgger
+        if cfg.demo_weight > 0 and labelled is not None and bool(labelled.any()):
+            a_e = t["expert"].clamp(min=0)
+            j_e = large_margin_loss(q, a_e, labelled, cfg.demo_margin)
             loss = loss + cfg.demo_weight * j_e
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()

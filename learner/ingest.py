@@ -92,6 +92,9 @@ def decode_chunk(
     acts = chunk.actions[~chunk.first]
     if len(acts) and (acts.min() < 0 or acts.max() >= n_actions):
         raise wire.WireError("bad_value", f"action outside 0..{n_actions - 1}")
+    labels = chunk.expert
+    if labels is not None and len(labels) and (labels.min() < -1 or labels.max() >= n_actions):
+        raise wire.WireError("bad_value", f"expert label outside -1..{n_actions - 1}")
     return chunk
 
 

@@ -24,6 +24,11 @@ The recipe switches (docs/LEARNER.md "Recipe"), all off by default:
 - `prioritized`: proportional prioritized replay (Schaul et al. 2016) over a sum tree.
 - `demo_capacity` > 0: chunks with `demo` go to a separate ring of that size (never
   evicted by online data); `demo_fraction` of every batch comes from it (`is_demo`).
+
+Every record also keeps an `expert` label, the action a teacher chose (or would have
+chosen) in the transition's state, for DQfD's margin loss: a demonstration's own action
+in the demonstration partition, a DAgger label (`ExpChunk.expert`) on a student's record,
+−1 where there is none. The batch carries it as `expert`.
 """
 
 from __future__ import annotations
@@ -49,6 +54,7 @@ ARRAY_NAMES = (
     "prev",
 )
 DERIVED_NAMES = ("next",)  # rebuilt from `prev` on load, never saved
+LABELS = "expert"  # saved; checkpoints from before the labels load with their defaults
 PRIORITIES = "priorities"  # saved array of the sum tree's leaves, when prioritized
 DEMO_PREFIX = "demo."  # array names of the demonstration partition in a checkpoint
 BATCH_ARRAYS = (
@@ -61,6 +67,7 @@ BATCH_ARRAYS = (
     "terminated",
     "truncated",
     "discount",
+    "expert",
 )
 RECIPE_KEYS = (
     "n_step",
@@ -89,6 +96,7 @@ class Batch:
     terminated: np.ndarray  # [B] bool: no bootstrap
     truncated: np.ndarray  # [B] bool: bootstraps (time limit only)
     discount: np.ndarray | None = None  # [B] float32 γ^m; None: γ of the agent
+    expert: np.ndarray | None = None  # [B] int64 a teacher's action at s, −1: no label
     weights: np.ndarray | None = None  # [B] float32 importance weights; None: all 1
     is_demo: np.ndarray | None = None  # [B] bool: from the demonstration partition
     indices: np.ndarray | None = None  # [B] int64 keys for update_priorities
@@ -176,6 +184,7 @@ class ReplayBuffer:
         self.frames = np.zeros((cap, *self.frame_shape), dtype=self.frame_dtype)
         self.vecs = np.zeros((cap, self.vec_dim), dtype=np.float32)
         self.actions = np.zeros(cap, dtype=np.int64)
+        self.expert = np.full(cap, -1, dtype=np.int16)
         self.rewards = np.zeros(cap, dtype=np.float32)
         self.terminated = np.zeros(cap, dtype=bool)
         self.truncated = np.zeros(cap, dtype=bool)
@@ -230,7 +239,7 @@ class ReplayBuffer:
         """Bytes of storage per stored record (= per transition in steady state)."""
         return sum(
             getattr(self, n).itemsize * int(np.prod(getattr(self, n).shape[1:]))
-            for n in ARRAY_NAMES + DERIVED_NAMES
+            for n in (*ARRAY_NAMES, LABELS, *DERIVED_NAMES)
         )
 
     def check_fits(self, frames: np.ndarray, vecs: np.ndarray) -> None:
@@ -271,13 +280,17 @@ class ReplayBuffer:
             start = int(firsts[0]) if len(firsts) else len(first)
         if start == len(first):
             return ChunkResult(0, 0, start, lost)
-        n, added = ring._store(chunk, start, stream.last_id, self.max_priority)
+        labels = chunk.actions if demo else chunk.expert  # a demonstration labels itself
+        n, added = ring._store(chunk, start, stream.last_id, self.max_priority, labels)
         stream.last_id = ring.total - 1
         return ChunkResult(n, added, start, lost)
 
-    def _store(self, chunk: ExpChunk, start: int, last_id: int, priority: float) -> tuple[int, int]:
-        """Write records start.. of `chunk` into this ring, chained onto `last_id`; return
-        (records, transitions) stored."""
+    def _store(
+        self, chunk: ExpChunk, start: int, last_id: int, priority: float,
+        labels: np.ndarray | None = None,
+    ) -> tuple[int, int]:  # fmt: skip
+        """Write records start.. of `chunk` into this ring, chained onto `last_id`, with
+        the `expert` labels (None: none); return (records, transitions) stored."""
         keep = slice(start, len(chunk))
         f = np.asarray(chunk.first, dtype=bool)[keep]
         n = len(f)
@@ -290,6 +303,7 @@ class ReplayBuffer:
         self.frames[slots] = chunk.frames[keep]
         self.vecs[slots] = chunk.vecs[keep]
         self.actions[slots] = chunk.actions[keep]
+        self.expert[slots] = -1 if labels is None else np.where(f, -1, labels[keep])
         self.rewards[slots] = chunk.rewards[keep]
         self.terminated[slots] = chunk.terminated[keep]
         self.truncated[slots] = chunk.truncated[keep]
@@ -428,6 +442,7 @@ class ReplayBuffer:
             obs=frames[:, :-1],  # c_stack .. c1
             obs_vec=self.vecs[s],
             actions=self.actions[s_next],
+            expert=self.expert[s_next].astype(np.int64),
             rewards=self.rewards[s_next],
             next_obs=frames[:, 1:],  # c_{stack-1} .. c0
             next_vec=self.vecs[s_next],
@@ -467,6 +482,7 @@ class ReplayBuffer:
             obs=self.frames[s_slots],
             obs_vec=self.vecs[s],
             actions=self.actions[chain[:, 0] % self.capacity],
+            expert=self.expert[chain[:, 0] % self.capacity].astype(np.int64),
             rewards=ret,
             next_obs=self.frames[n_slots],
             next_vec=self.vecs[e],
@@ -492,7 +508,7 @@ class ReplayBuffer:
     def state_arrays(self) -> dict[str, np.ndarray]:
         """Live views (no copy) of the filled part of every array, for saving."""
         n = self.size
-        arrays = {name: getattr(self, name)[:n] for name in ARRAY_NAMES}
+        arrays = {name: getattr(self, name)[:n] for name in (*ARRAY_NAMES, LABELS)}
         if self.tree is not None:
             arrays[PRIORITIES] = self.tree.nodes[self.tree.leaves : self.tree.leaves + n]
         if self.demos is not None:
@@ -548,10 +564,16 @@ class ReplayBuffer:
         buf._restore(meta, arrays)
         return buf
 
-    def _restore(self, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
+    def _restore(
+        self, meta: dict[str, Any], arrays: dict[str, np.ndarray], demo: bool = False
+    ) -> None:
         n = len(arrays["ids"])
         for name in ARRAY_NAMES:
             getattr(self, name)[:n] = arrays[name]
+        if LABELS in arrays:
+            self.expert[:n] = arrays[LABELS]
+        else:  # saved before the labels: a demonstration's label is its action
+            self.expert[:n] = np.where(self.is_transition[:n], self.actions[:n], -1) if demo else -1
         self.total, self.floor = int(meta["total"]), int(meta["floor"])
         self.transitions_added = int(meta["transitions_added"])
         # [last_seq, last_id, incarnation, demo]; older checkpoints: 2 or 3 items
@@ -573,7 +595,7 @@ class ReplayBuffer:
             self.tree.update(np.arange(n), np.where(linked, prio, 0.0))
         if self.demos is not None and meta.get("demo") is not None:
             sub = {k[len(DEMO_PREFIX) :]: v for k, v in arrays.items() if k.startswith(DEMO_PREFIX)}
-            self.demos._restore(meta["demo"], sub)
+            self.demos._restore(meta["demo"], sub, demo=True)
 
 
 def _stream(v: list) -> ActorStream:

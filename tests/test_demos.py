@@ -100,7 +100,7 @@ def test_agent_adds_weighted_margin_loss_on_demo_samples_only():
     z = np.zeros(2, bool)
     batch = Batch(obs, np.zeros((2, 0), np.float32), np.array([0, 1]), np.ones(2, np.float32),
                   obs.copy(), np.zeros((2, 0), np.float32), z | True, z,
-                  is_demo=np.array([True, False]))  # fmt: skip
+                  is_demo=np.array([True, False]), expert=np.array([0, -1]))  # fmt: skip
     with torch.no_grad():
         q = agent.online(torch.from_numpy(obs))  # [2, A]
         q_taken = q.gather(1, torch.tensor([[0], [1]])).squeeze(1)

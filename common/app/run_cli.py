@@ -181,6 +181,16 @@ def up_command(
             "Default: the recipe's.",
         ),
     ] = None,
+    dagger_every: Annotated[
+        int | None,
+        typer.Option(
+            "--dagger-every",
+            min=0,
+            help="DAgger for the students (`oda actor --dagger-every`): every K-th step of "
+            "their episodes is labelled with the privileged planner's action, and the "
+            "learner puts DQfD's margin loss on it (0: off). Default: the recipe's.",
+        ),
+    ] = None,
     max_restarts: MaxRestartsOpt = MAX_CRASHES,
     restart_window: RestartWindowOpt = WINDOW_S / 60,
     restart_learner: Annotated[
@@ -217,6 +227,9 @@ def up_command(
     teacher = preset.teacher if teacher is None else teacher
     train_shield = preset.train_shield if train_shield is None else train_shield
     memory = preset.memory if memory is None else memory
+    dagger_every = preset.dagger_every if dagger_every is None else dagger_every
+    if dagger_every and not env.startswith("oda/"):
+        raise typer.BadParameter(f"DAgger's planner needs oda/UavNav-v0, not {env!r}", param_hint="--dagger-every")  # fmt: skip
     if memory and not env.startswith("oda/"):
         raise typer.BadParameter(f"the map memory needs oda/UavNav-v0, not {env!r}", param_hint="--memory")  # fmt: skip
     if teacher not in ("guide", "planner"):
@@ -252,7 +265,7 @@ def up_command(
         learner_args=(*preset.learner_args, *(learner_arg or ())),  # the user's last: they win
         actor_args=tuple(actor_arg or ()),
         teachers=teachers, teacher=teacher, train_shield=train_shield, envs=envs,
-        memory=memory,
+        memory=memory, dagger_every=dagger_every,
         services=(("depthsvc", _depthsvc_command(depth_backend)),) if depth == "svc" else (),
         restart=RestartPolicy(max_crashes=max_restarts, window_s=60 * restart_window),
         restart_learner=restart_learner,

@@ -56,6 +56,7 @@ class Recipe:
     teacher: str = "guide"
     train_shield: bool = False
     memory: int = 0
+    dagger_every: int = 0
 
 
 RECIPES: dict[str, Recipe] = {
@@ -116,6 +117,8 @@ class UpConfig:
     """Envs per student actor process (`oda actor --envs`): batched depth and forward."""
     memory: int = 0
     """Map-memory sectors for the learner and every actor (`--memory`; 0: none)."""
+    dagger_every: int = 0
+    """DAgger: the students' every K-th step labelled by the planner (0: off)."""
     services: tuple[tuple[str, ServiceCommand], ...] = field(default=(), repr=False)
     """Extra processes (name, command builder), e.g. the depth service for --depth svc."""
     restart: RestartPolicy = field(default_factory=RestartPolicy)
@@ -146,7 +149,10 @@ def learner_command(cfg: UpConfig, endpoint: str, resume: bool | None = None) ->
 
 def actors_command(cfg: UpConfig, endpoint: str) -> list[str]:
     """The student actors: one `oda actor --count N`, indices 0..N-1."""
-    students = _actor_config(cfg, 0, cfg.actors, train_shield=cfg.train_shield, envs=cfg.envs)
+    students = _actor_config(
+        cfg, 0, cfg.actors, train_shield=cfg.train_shield, envs=cfg.envs,
+        dagger_every=cfg.dagger_every,
+    )  # fmt: skip
     head = actor_command(students, _actor_process(endpoint), cfg.actors)
     return [*head, *_restart_args(cfg), *cfg.actor_args]
 
