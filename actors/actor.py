@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
+from actors.audit import AuditLog
 from actors.depth_source import DepthSource, SourceStopped, make_depth_source
 from actors.env_slot import EnvSlot, senders_snapshot, stream_name
 from actors.experience import ADAPTIVE, ChunkBuilder, CreditSender
@@ -227,6 +228,7 @@ class Actor:
             delivery=cfg.delivery, pace_backlog=cfg.pace_backlog,
         )  # fmt: skip
         slot = EnvSlot.open(self.session, cfg.run, i, name, env, builder, sender)
+        builder.audit = AuditLog.from_env(name, builder.incarnation)  # ODA_AUDIT_DIR (benches)
         slot.memory = MapMemory(cfg.memory) if cfg.memory else None
         if cfg.dagger_every:
             from actors.teacher import PlannerTeacher

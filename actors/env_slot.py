@@ -85,6 +85,8 @@ class EnvSlot:
     def close(self) -> None:
         self.env.close()
         self.sender.close()
+        if self.builder.audit is not None:
+            self.builder.audit.close()
         self.episodes_pub.undeclare()
 
 

@@ -52,6 +52,7 @@ class ChunkBuilder:
         self.demo = demo  # a teacher's builder: every chunk is a demonstration (ExpChunk.demo)
         self.png = png  # uint8 image frames as PNG: a UavNav depth frame 19.2 KB → ~1–3 KB
         self.labels = labels  # a DAgger student's builder: chunks carry `expert` labels
+        self.audit = None  # an AuditLog (actors/audit.py) that sees every chunk built
         self._records: list[tuple] = []
         self._version = 0
 
@@ -106,6 +107,8 @@ class ChunkBuilder:
         )
         self.next_seq += 1
         self._records = []
+        if self.audit is not None:
+            self.audit.write(chunk)
         return chunk
 
 

@@ -47,6 +47,7 @@ import zenoh
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from actors.audit import AUDIT_ENV  # noqa: E402
 from common import keys, wire  # noqa: E402
 from common import metric_names as M  # noqa: E402
 from common.app.progress import flatten  # noqa: E402
@@ -67,7 +68,8 @@ class Cluster:
     def start(self, name: str, argv: list[str]) -> subprocess.Popen:
         log = open(self.tmp / f"{name}.log", "a")  # noqa: SIM115 (the process owns it)
         cmd = ["nice", "-n", "10", sys.executable, "-m", "common.app.cli", *argv]
-        self.procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
+        env = {**os.environ, AUDIT_ENV: str(self.tmp / "audit")}  # the actors log what they fly
+        self.procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT, env=env)  # fmt: skip
         return self.procs[name]
 
     def client_args(self) -> list[str]:
@@ -245,8 +247,9 @@ def phase(report: dict, name: str, session: zenoh.Session, action) -> None:
     print(f"[chaos] {name}: {json.dumps(report[name])[:400]}", flush=True)
 
 
-def verify_checkpoint(runs: Path) -> dict:
-    """Load the learner's latest checkpoint back, replay included, and sample from it."""
+def verify_checkpoint(runs: Path, audit: Path | None = None) -> dict:
+    """Load the learner's latest checkpoint back, replay included, and sample from it; with
+    the actors' audit logs, check every live transition against what its actor flew."""
     from learner.checkpoint import latest_checkpoint, load_checkpoint
 
     path = latest_checkpoint(runs / RUN / "checkpoints")
@@ -256,8 +259,14 @@ def verify_checkpoint(runs: Path) -> dict:
     replay = loaded.replay
     batch = replay.sample(16) if replay is not None and replay.size > 0 else None
     finite = all(np.isfinite(t.float()).all().item() for t in loaded.model.values())
+    stacks = None
+    if audit is not None and replay is not None:
+        from bench.stack_audit import check_stacks
+
+        stacks = check_stacks(replay, audit)
     return {
-        "ok": bool(batch is not None and finite),
+        "ok": bool(batch is not None and finite) and (stacks is None or stacks["ok"]),
+        "stacks_equal_what_actors_saw": stacks,
         "path": str(path.name),
         "replay_size": None if replay is None else int(replay.size),
         "model_tensors": len(loaded.model),
@@ -393,7 +402,7 @@ def main() -> None:
         finally:
             report["stop_seconds"] = cluster.stop_all()
     report["exit_codes"] = {n: p.returncode for n, p in cluster.procs.items()}
-    report["checkpoint"] = verify_checkpoint(tmp / "runs")
+    report["checkpoint"] = verify_checkpoint(tmp / "runs", tmp / "audit")
     report["total_s"] = round(time.monotonic() - t_start, 1)
     args.out.write_text(json.dumps(report, indent=2, default=str) + "\n")
     summary = {k: report[k] for k in ("alive_before_stop", "exit_codes", "checkpoint")}

@@ -41,7 +41,9 @@ import zenoh
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from actors.audit import AUDIT_ENV  # noqa: E402
 from bench.chaos import RUN, flood  # noqa: E402
+from bench.stack_audit import check_stacks  # noqa: E402
 from common import keys, signing, wire  # noqa: E402
 from common import metric_names as M  # noqa: E402
 from common.metrics import collect_metrics  # noqa: E402
@@ -179,8 +181,9 @@ def flood_loop(session: zenoh.Session, watch: Watch, stop: threading.Event, sent
             continue
 
 
-def check_buffer(runs: Path) -> dict:
-    """The final checkpoint: its manifest, then loaded, replay included, and sampled."""
+def check_buffer(runs: Path, audit: Path | None = None) -> dict:
+    """The final checkpoint: its manifest, then loaded, replay included, and sampled; with
+    the actors' audit logs, every live transition checked against what its actor flew."""
     from learner import manifest
     from learner.checkpoint import load_sound_checkpoint
 
@@ -199,8 +202,10 @@ def check_buffer(runs: Path) -> dict:
     prev, moves = replay.prev[slots], replay.is_transition[slots]
     # every transition's s record came before its s' record (a reset record is its own)
     chained = bool(((prev < live) | ~moves).all() and (prev[~moves] == live[~moves]).all())
+    stacks = check_stacks(replay, audit) if audit is not None else None
     return {
-        "ok": finite and chained and not skipped,
+        "ok": finite and chained and not skipped and (stacks is None or stacks["ok"]),
+        "stacks_equal_what_actors_saw": stacks,
         "checkpoint": loaded.path.name,
         "manifest": manifest.check(loaded.path) or "sound",
         "passed_over": [(p.name, why) for p, why in skipped],
@@ -217,8 +222,9 @@ def soak(args, faults_on: bool) -> dict:
     port = free_port()
     endpoint = loopback(port)
     cmd = up_command(tmp / "runs", port, args.soak_minutes, args.actors)
+    env = {**os.environ, AUDIT_ENV: str(tmp / "audit")}  # the actors log what they fly
     with (tmp / "up.log").open("w") as log:
-        up = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
+        up = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT, env=env)
     conf = build_config(ZenohOptions(connect=(endpoint,), connect_timeout_s=0))
     events: list[dict] = []
     sent: dict[str, int] = {}
@@ -289,7 +295,7 @@ def _report(args, tmp, code, watch: Watch, events, sent, faults_on) -> dict:
         "learner_lost_chunks": learner.get(M.LOST_CHUNKS),
         "updates_first_last": [first[1], last[1]],
         "net_updates_per_s": round(net_rate, 3),
-        "buffer": check_buffer(tmp / "runs"),
+        "buffer": check_buffer(tmp / "runs", tmp / "audit"),
     }
 
 
