@@ -340,3 +340,75 @@ def compare_command(
     except CompareError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
+
+
+def validate_command(
+    run_name: Annotated[
+        str, typer.Argument(help="The run whose checkpoints to fly (runs/<run>/checkpoints).")
+    ],
+    runs_dir: Annotated[
+        Path, typer.Option("--runs-dir", help="Where the run folders are.", file_okay=False)
+    ] = Path("runs"),
+    flights: Annotated[
+        int,
+        typer.Option(
+            "--flights",
+            min=1,
+            help="Bare flights per scene and checkpoint, on the validation seeds 10⁹ + i "
+            "(simulator depth).",
+        ),
+    ] = 10,
+    scenes: ScenesOpt = "random,crowded,horizontal",
+    watch: Annotated[
+        bool,
+        typer.Option(
+            "--watch/--once",
+            help="--watch: keep flying each new checkpoint until stopped (Ctrl-C); --once: "
+            "fly those there now and exit.",
+        ),
+    ] = True,
+    poll: Annotated[
+        float, typer.Option("--poll", min=0.5, help="Seconds between looks at the checkpoints.")
+    ] = 10.0,
+    torch_threads: ThreadsOpt = 1,
+) -> None:
+    """Fly every checkpoint of a run on unseen layouts; keep the best as
+    runs/<run>/best_validation.safetensors (log: runs/<run>/validation.jsonl)."""
+    import signal
+    import threading
+
+    import torch
+
+    from actors.eval.validate import BEST_NAME, LOG_NAME, ValidateConfig, Validator, mean_success
+
+    run_dir = runs_dir / run_name
+    if not (run_dir / "checkpoints").is_dir() and not watch:
+        raise typer.BadParameter(f"no checkpoints under {run_dir}", param_hint="RUN_NAME")
+    try:
+        cfg = ValidateConfig(flights=flights, scenes=_parse_scenes(scenes), poll_s=poll)
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--scenes") from None
+    torch.set_num_threads(torch_threads)
+    validator = Validator(run_dir, cfg)
+
+    def show(record: dict) -> None:
+        best = validator.best
+        cells = " · ".join(f"{s} {v:.0f}%" for s, v in record["success"].items())
+        typer.echo(
+            f"{record['checkpoint']} (updates {record['updates']}): {cells} · mean "
+            f"{mean_success(record):.1f}% · best {best['checkpoint']} {mean_success(best):.1f}%",
+        )
+
+    if not watch:
+        for record in validator.step():
+            show(record)
+    else:
+        stop = threading.Event()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: stop.set())
+        typer.echo(f"watching {run_dir / 'checkpoints'} · {flights} flights a scene · Ctrl-C stops")
+        validator.watch(stop, show)
+    if validator.best is not None:
+        typer.echo(
+            f"best: {validator.best['checkpoint']} → {run_dir / BEST_NAME} (log {run_dir / LOG_NAME})"
+        )

@@ -9,7 +9,7 @@ from __future__ import annotations
 import typer
 
 from actors.cli import actor_app
-from actors.eval.cli import compare_command, eval_command
+from actors.eval.cli import compare_command, eval_command, validate_command
 from actors.sim.cli import dataset_command, sim_app
 from common.app.deploy_cli import certs_command, router_command
 from common.app.run_cli import metrics_command, up_command
@@ -40,6 +40,9 @@ app.command("eval", help="Validation flights: the thesis's tables 4.4–4.6 for 
     eval_command
 )
 app.command("compare", help="One table and one figure across runs.")(compare_command)
+app.command("validate", help="Fly a run's checkpoints on unseen layouts; keep the best.")(
+    validate_command
+)
 app.command("up", help="Train on this machine: the learner and N actors, with live progress.")(
     up_command
 )

@@ -50,6 +50,25 @@ def _depthsvc_command(backend: str):
     return command
 
 
+def _services(depth: str, backend: str, runs_dir: Path, validate_flights: int) -> tuple:
+    """The processes beside the learner and the actors: the depth service, the validator."""
+    services = [("depthsvc", _depthsvc_command(backend))] if depth == "svc" else []
+    if validate_flights:
+        services.append(("validate", _validate_command(runs_dir, validate_flights)))
+    return tuple(services)
+
+
+def _validate_command(runs_dir: Path, flights: int):
+    """`oda validate RUN --watch` beside the run (`oda up --validate-flights N`)."""
+
+    def command(run: str, endpoint: str) -> list[str]:
+        from common.app.up import oda_command
+
+        return oda_command("validate", run, "--runs-dir", str(runs_dir), "--flights", str(flights), "--torch-threads", "1")  # fmt: skip
+
+    return command
+
+
 def up_command(
     ctx: typer.Context,
     actors: Annotated[int, typer.Option("--actors", min=1, help="Actor processes to start.")] = 2,
@@ -191,6 +210,16 @@ def up_command(
             "learner puts DQfD's margin loss on it (0: off). Default: the recipe's.",
         ),
     ] = None,
+    validate_flights: Annotated[
+        int,
+        typer.Option(
+            "--validate-flights",
+            min=0,
+            help="Beside the run, `oda validate` flies each new checkpoint this many times a "
+            "validation scene (bare, simulator depth, seeds 10⁹ + i) and keeps the best as "
+            "runs/<run>/best_validation.safetensors; it costs CPU the run would use (0: off).",
+        ),
+    ] = 0,
     max_restarts: MaxRestartsOpt = MAX_CRASHES,
     restart_window: RestartWindowOpt = WINDOW_S / 60,
     restart_learner: Annotated[
@@ -266,7 +295,7 @@ def up_command(
         actor_args=tuple(actor_arg or ()),
         teachers=teachers, teacher=teacher, train_shield=train_shield, envs=envs,
         memory=memory, dagger_every=dagger_every,
-        services=(("depthsvc", _depthsvc_command(depth_backend)),) if depth == "svc" else (),
+        services=_services(depth, depth_backend, runs_dir, validate_flights),
         restart=RestartPolicy(max_crashes=max_restarts, window_s=60 * restart_window),
         restart_learner=restart_learner,
     )  # fmt: skip
