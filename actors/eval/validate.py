@@ -40,7 +40,7 @@ class ValidateConfig:
     """`oda validate` / `oda up --validate-flights`."""
 
     flights: int = 10
-    """Bare flights per scene and checkpoint (30 a scene costs ≈ 1.5 CPU-minutes here)."""
+    """Bare flights per scene and checkpoint (each is a bare flight of up to 200 steps)."""
     scenes: tuple[str, ...] = VALIDATION_SCENES
     seed_base: int = EVAL_SEED_BASE
     """Flight i of every scene flies seed seed_base + i: the validation seeds."""
