@@ -16,7 +16,8 @@ CPU-hours spent up to that checkpoint is plotted:
 - `memory`: `recipe` with the map memory (`--memory 16`, actors/map_memory.py): 16 bearing
   sectors of remembered surfaces beside the goal;
 - `recipe-dagger`: `recipe` with DAgger (`--dagger-every 2`: the planner labels every
-  second state a student visits; DQfD's margin loss on the label);
+  second state a student visits; DQfD's margin loss on the label); `dagger-dueling`,
+  `dagger-double`: the same with Dueling / Double DQN;
 - `recipe-dueling`, `recipe-double`, `memory-dueling`, `memory-double`: `recipe` and
   `memory` with Dueling / Double DQN;
 - `recipe-no-demos`, `-no-shield`, `-no-per`, `-no-nstep`, `-no-drq` (and the same after
@@ -55,6 +56,8 @@ CONFIGS: dict[str, list[str]] = {
     "recipe-double": ["--recipe", "fast", "--algo", "double"],
     # + DAgger: every 2nd student step labelled by the planner (margin loss on the label)
     "recipe-dagger": ["--recipe", "fast", "--dagger-every", "2"],
+    "dagger-dueling": ["--recipe", "fast", "--dagger-every", "2", "--algo", "dueling"],
+    "dagger-double": ["--recipe", "fast", "--dagger-every", "2", "--algo", "double"],
     "memory": ["--recipe", "fast", "--memory", "16"],  # + the map memory (memory for traps)
     "memory-dueling": ["--recipe", "fast", "--memory", "16", "--algo", "dueling"],
     "memory-double": ["--recipe", "fast", "--memory", "16", "--algo", "double"],
