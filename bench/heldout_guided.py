@@ -1,6 +1,15 @@
-"""The 4.0e9 held-out round's guided + shielded flights of dqn-memory (docs/RESULTS.md; the bare
-ones flew with oda eval). Needs `oda depthsvc --run evalh4 --listen tcp/127.0.0.1:7493`."""
+"""A held-out round's guided + shielded flights of one policy (docs/RESULTS.md; its bare flights
+fly with `oda eval`, which would fly them again beside the guided ones). Needs a depth
+service: `oda depthsvc --run RUN --listen ENDPOINT`.
 
+    .venv/bin/python bench/heldout_guided.py --policy docs/policies/dueling-recipe.safetensors \\
+        --seed-base 2700000000 --run evalh45 --connect tcp/127.0.0.1:7511 \\
+        --out runs/eval-heldout-2e7-dueling/guided.json
+
+(The 4.0·10⁹ round flew dqn-memory with --run evalh4 --connect tcp/127.0.0.1:7493.)
+"""
+
+import argparse
 import json
 from pathlib import Path
 
@@ -14,18 +23,26 @@ from actors.policies import load_qnet_policy
 from actors.svc_depth import ServiceDepth
 from common.zenoh_setup import ZenohOptions, open_session
 
+ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+ap.add_argument("--policy", type=Path, required=True, help="a .safetensors Q-network")
+ap.add_argument("--seed-base", type=int, required=True, help="the round's held-out base")
+ap.add_argument("--flights", type=int, default=100, help="per scene")
+ap.add_argument("--run", required=True, help="the depth service's run")
+ap.add_argument("--connect", required=True, help="the depth service's endpoint")
+ap.add_argument("--out", type=Path, required=True, help="where the JSON goes")
+args = ap.parse_args()
 torch.set_num_threads(1)
-policy = ShieldedPolicy(GuidedPolicy(load_qnet_policy("docs/policies/dqn-memory.safetensors")))
+policy = ShieldedPolicy(GuidedPolicy(load_qnet_policy(args.policy)))
 cfg = EvalConfig(
     scenes=("random", "crowded", "horizontal"),
-    flights=100,
-    seed_base=4_000_000_000,
+    flights=args.flights,
+    seed_base=args.seed_base,
     depth="svc",
     keep_paths=0,
 )
 out = {}
-with open_session(ZenohOptions(connect=("tcp/127.0.0.1:7493",), connect_timeout_s=10)) as s:
-    source = ServiceDepth(s, "evalh4", "eval-guided")
+with open_session(ZenohOptions(connect=(args.connect,), connect_timeout_s=10)) as s:
+    source = ServiceDepth(s, args.run, "eval-guided")
     for scene in cfg.scenes:
         hooks = StackedDepth(source)
         cell = evaluate_cell(make_eval_env, policy, scene, cfg, (hooks.reset, hooks.step))
@@ -36,4 +53,5 @@ with open_session(ZenohOptions(connect=("tcp/127.0.0.1:7493",), connect_timeout_
         }
         print(scene, out[scene], flush=True)
     source.close()
-Path("runs/eval-heldout-4e9-memory/guided.json").write_text(json.dumps(out, indent=1))
+args.out.parent.mkdir(parents=True, exist_ok=True)
+args.out.write_text(json.dumps(out, indent=1))
