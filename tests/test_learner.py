@@ -76,6 +76,21 @@ def client(port):
         yield s
 
 
+def fly_into(learner, session, cfg, timeout_s: float = 180.0):
+    """A real actor made from `cfg` flies into the running learner until its budget is
+    spent; returns the actor (closed)."""
+    from actors.actor import Actor
+
+    wait_for(lambda: learner_metrics(session).get("charts/updates") is not None, 30, "learner")
+    actor = Actor(cfg, session)
+    wait_for(lambda: actor.sender._pub.matching_status.matching, 10)
+    t = threading.Thread(target=actor.run)
+    t.start()
+    t.join(timeout_s)
+    assert not t.is_alive()
+    return actor
+
+
 def learner_metrics(session):
     found = [c.values for c in collect_metrics(session, RUN, timeout_s=2.0) if c.role == "learner"]
     return found[0] if found else {}

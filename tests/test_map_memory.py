@@ -5,7 +5,6 @@ actor → real learner over Zenoh and into evaluation flights."""
 from __future__ import annotations
 
 import math
-import threading
 
 import numpy as np
 import pytest
@@ -113,9 +112,9 @@ def test_evaluation_flights_build_the_memory_each_layer_asks_for():
 
 
 def test_an_actor_with_memory_feeds_a_real_learner_twenty_wide_vectors(tmp_path):
-    from actors.actor import Actor, ActorConfig
+    from actors.actor import ActorConfig
     from common import zenoh_setup as zs
-    from tests.test_learner import client, learner_metrics, running_learner
+    from tests.test_learner import client, fly_into, running_learner
 
     port = zs.free_port()
     dqn = DQNConfig(batch_size=8, min_fill=30, replay_ratio=2.0, weights_every=2, memory=16)
@@ -124,13 +123,7 @@ def test_an_actor_with_memory_feeds_a_real_learner_twenty_wide_vectors(tmp_path)
         max_env_steps=72, drain_s=10.0, memory=16,
     )  # fmt: skip
     with running_learner(tmp_path, port, env_id=ENV_ID, dqn=dqn) as learner, client(port) as s:
-        wait_for(lambda: learner_metrics(s).get("charts/updates") is not None, 30, "learner")
-        actor = Actor(cfg, s)
-        wait_for(lambda: actor.sender._pub.matching_status.matching, 10)
-        t = threading.Thread(target=actor.run)
-        t.start()
-        t.join(180)
-        assert not t.is_alive()
+        fly_into(learner, s, cfg)
         wait_for(lambda: learner.replay.size >= 60, 30, "transitions inserted")
         assert learner.replay.vecs.shape[1] == GOAL_DIM + 16
         memory = learner.replay.vecs[: learner.replay.size, GOAL_DIM:]

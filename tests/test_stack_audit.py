@@ -7,8 +7,6 @@ moved to another stream is caught."""
 
 from __future__ import annotations
 
-import threading
-
 import numpy as np
 import pytest
 import torch
@@ -45,10 +43,11 @@ def test_windows_pad_with_the_reset_frame_and_skip_a_torn_line(tmp_path):
 
 @pytest.mark.slow
 def test_every_stored_transition_is_one_its_actor_flew(tmp_path, monkeypatch):
-    from actors.actor import Actor, ActorConfig
+    from waiting import wait_for
+
+    from actors.actor import ActorConfig
     from common import zenoh_setup as zs
-    from tests.test_learner import client, learner_metrics, running_learner
-    from tests.test_map_memory import wait_for
+    from tests.test_learner import client, fly_into, running_learner
 
     audit = tmp_path / "audit"
     monkeypatch.setenv(AUDIT_ENV, str(audit))
@@ -57,13 +56,7 @@ def test_every_stored_transition_is_one_its_actor_flew(tmp_path, monkeypatch):
     cfg = ActorConfig(run="t", name="s", env_id=ENV_ID, chunk_steps=8, seed=5, envs=2,
                       max_env_steps=120, drain_s=10.0)  # fmt: skip
     with running_learner(tmp_path, port, env_id=ENV_ID, dqn=dqn) as learner, client(port) as s:
-        wait_for(lambda: learner_metrics(s).get("charts/updates") is not None, 30, "learner")
-        actor = Actor(cfg, s)
-        wait_for(lambda: actor.sender._pub.matching_status.matching, 10)
-        t = threading.Thread(target=actor.run)
-        t.start()
-        t.join(180)
-        assert not t.is_alive()
+        fly_into(learner, s, cfg)
         wait_for(lambda: learner.replay.total >= 100, 30, "records inserted")
         replay = learner.replay
         assert replay.total > replay.capacity  # the ring has overwritten its oldest records
