@@ -222,6 +222,9 @@ def large_margin_loss(
     return (j * d).sum() / d.sum().clamp(min=1.0)
 
 
+OPTIONAL_BATCH = ("discount", "weights", "is_demo", "expert")  # Batch fields that may be None
+
+
 def batch_to_tensors(batch: Batch, device: torch.device | str = "cpu") -> dict[str, torch.Tensor]:
     """numpy Batch → tensors on `device` (frames stay uint8, 4× less to copy; the net
     scales them)."""
@@ -234,12 +237,7 @@ def batch_to_tensors(batch: Batch, device: torch.device | str = "cpu") -> dict[s
         "next_vec": torch.from_numpy(batch.next_vec),
         "terminated": torch.from_numpy(batch.terminated),
     }
-    for name in (
-        "discount",
-        "weights",
-        "is_demo",
-        "expert",
-    ):  # the recipe's, when the batch has them
+    for name in OPTIONAL_BATCH:  # the recipe's, when the batch has them
         if getattr(batch, name) is not None:
             tensors[name] = torch.from_numpy(getattr(batch, name))
     if str(device) == "cpu":
