@@ -16,8 +16,7 @@ CPU-hours spent up to that checkpoint is plotted:
 - `memory`: `recipe` with the map memory (`--memory 16`, actors/map_memory.py): 16 bearing
   sectors of remembered surfaces beside the goal;
 - `recipe-dagger`: `recipe` with DAgger (`--dagger-every 2`: the planner labels every
-  second state a student visits; DQfD's margin loss on the label); `dagger-dueling`,
-  `dagger-double`: the same with Dueling / Double DQN;
+  second state a student visits; DQfD's margin loss on the label);
 - `recipe-dueling`, `recipe-double`, `memory-dueling`, `memory-double`: `recipe` and
   `memory` with Dueling / Double DQN;
 - `recipe-no-demos`, `-no-shield`, `-no-per`, `-no-nstep`, `-no-drq` (and the same after
@@ -56,8 +55,6 @@ CONFIGS: dict[str, list[str]] = {
     "recipe-double": ["--recipe", "fast", "--algo", "double"],
     # + DAgger: every 2nd student step labelled by the planner (margin loss on the label)
     "recipe-dagger": ["--recipe", "fast", "--dagger-every", "2"],
-    "dagger-dueling": ["--recipe", "fast", "--dagger-every", "2", "--algo", "dueling"],
-    "dagger-double": ["--recipe", "fast", "--dagger-every", "2", "--algo", "double"],
     "memory": ["--recipe", "fast", "--memory", "16"],  # + the map memory (memory for traps)
     "memory-dueling": ["--recipe", "fast", "--memory", "16", "--algo", "dueling"],
     "memory-double": ["--recipe", "fast", "--memory", "16", "--algo", "double"],
@@ -137,14 +134,6 @@ def oda_checkpoints(run_dir: Path, samples: list[tuple[float, float]]):
     return [(float(np.interp(m.stat().st_mtime, times, cpus)), m) for m in models]
 
 
-def fly_policy(policy, flights: int, seed_base: int) -> dict[str, float]:
-    """Bare success % per validation scene, simulator depth."""
-    from actors.eval.flights import EvalConfig, evaluate_cell, make_eval_env
-
-    cfg = EvalConfig(scenes=SCENES, flights=flights, seed_base=seed_base, keep_paths=0)
-    return {s: evaluate_cell(make_eval_env, policy, s, cfg).summary.success_pct for s in SCENES}
-
-
 class Sb3Policy:
     """An SB3 model as an oda evaluation policy (greedy)."""
 
@@ -172,6 +161,7 @@ def train_sb3(budget_s: float, points: int, flights: int, seed_base: int) -> lis
 
     import actors.eval.flights  # imported now: the code may change on disk meanwhile
     import actors.sim  # noqa: F401  (registers oda/UavNav-v0)
+    from actors.eval.validate import bare_success
     from actors.sim.spec import ENV_ID
 
     torch.set_num_threads(1)
@@ -195,7 +185,7 @@ def train_sb3(budget_s: float, points: int, flights: int, seed_base: int) -> lis
             if marks and spent >= marks[0]:
                 marks.pop(0)
                 t = time.process_time()
-                success = fly_policy(Sb3Policy(self.model, "sb3"), flights, seed_base)
+                success = bare_success(Sb3Policy(self.model, "sb3"), SCENES, flights, seed_base)
                 self.charged += time.process_time() - t
                 rows.append({"cpu_h": spent / 3600, "success": success,
                              "env_steps": int(self.num_timesteps)})  # fmt: skip
@@ -265,6 +255,7 @@ def main() -> None:
         if name == "sb3":
             results[name] = train_sb3(budget_s, args.points, args.flights, args.seed_base)
         else:
+            from actors.eval.validate import bare_success
             from actors.policies import load_qnet_policy
 
             run = resumed.get(name) or f"bench-{name}-{int(time.time())}"
@@ -280,7 +271,9 @@ def main() -> None:
             results[name] = list(earlier.get(name, [])) if name in resumed else []
             for cpu_s, model in dict.fromkeys(picks):
                 cpu_s += spent_s
-                success = fly_policy(load_qnet_policy(model), args.flights, args.seed_base)
+                success = bare_success(
+                    load_qnet_policy(model), SCENES, args.flights, args.seed_base
+                )
                 results[name].append(
                     {"cpu_h": cpu_s / 3600, "success": success, "checkpoint": str(model)}
                 )

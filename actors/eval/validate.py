@@ -29,10 +29,11 @@ from actors.eval.flights import (
     evaluate_cell,
     make_eval_env,
 )
+from actors.sim.scenes import SCENES
 
 BEST_NAME = "best_validation.safetensors"
 LOG_NAME = "validation.jsonl"
-ALL_SCENES = ("random", "crowded", "horizontal", "dynamic")  # `oda eval --scenes` accepts these
+FLOWN_SCENES = tuple(s for s in SCENES if s != "train")  # what a validation flight may fly
 
 
 @dataclass(frozen=True)
@@ -50,13 +51,19 @@ class ValidateConfig:
     def __post_init__(self) -> None:
         if self.flights < 1:
             raise ValueError(f"flights must be ≥ 1, got {self.flights}")
-        unknown = [s for s in self.scenes if s not in ALL_SCENES]
+        unknown = [s for s in self.scenes if s not in FLOWN_SCENES]
         if unknown or not self.scenes:
-            raise ValueError(f"scenes must be among {', '.join(ALL_SCENES)}: got {', '.join(self.scenes) or 'none'}")  # fmt: skip
+            raise ValueError(f"scenes must be among {', '.join(FLOWN_SCENES)}: got {', '.join(self.scenes) or 'none'}")  # fmt: skip
 
 
 def mean_success(record: dict) -> float:
     return sum(record["success"].values()) / len(record["success"])
+
+
+def bare_success(policy, scenes: tuple[str, ...], flights: int, seed_base: int) -> dict[str, float]:
+    """Bare success % per scene on the simulator's depth, flight i on seed seed_base + i."""
+    cfg = EvalConfig(scenes=scenes, flights=flights, seed_base=seed_base, keep_paths=0)
+    return {s: evaluate_cell(make_eval_env, policy, s, cfg).summary.success_pct for s in scenes}
 
 
 class Validator:
@@ -76,11 +83,8 @@ class Validator:
 
     @property
     def best(self) -> dict | None:
-        best = None
-        for r in self.records:  # strictly better replaces: a tie keeps the earlier
-            if best is None or mean_success(r) > mean_success(best):
-                best = r
-        return best
+        """The record with the highest mean success (max keeps the earlier of a tie)."""
+        return max(self.records, key=mean_success, default=None)
 
     def pending(self) -> list[Path]:
         """Complete checkpoints (their state.json written last) not flown yet, oldest first."""
@@ -98,9 +102,8 @@ class Validator:
             return None  # rotated away meanwhile (the learner keeps two)
         from actors.policies import load_qnet_policy
 
-        policy = load_qnet_policy(model)
-        ecfg = EvalConfig(scenes=self.cfg.scenes, flights=self.cfg.flights, seed_base=self.cfg.seed_base, keep_paths=0)  # fmt: skip
-        success = {s: evaluate_cell(make_eval_env, policy, s, ecfg).summary.success_pct for s in self.cfg.scenes}  # fmt: skip
+        c = self.cfg
+        success = bare_success(load_qnet_policy(model), c.scenes, c.flights, c.seed_base)
         record = {
             "checkpoint": ckpt.name,
             "updates": (state.get("counters") or {}).get("updates"),
@@ -109,12 +112,11 @@ class Validator:
             "success": success,
             "time": time.time(),
         }
-        best_before = self.best
         self.records.append(record)
         self.done.add(ckpt.name)
         with self.log_path.open("a", encoding="utf-8") as f:
             f.write(json.dumps(record) + "\n")
-        if best_before is None or mean_success(record) > mean_success(best_before):
+        if self.best is record:  # strictly better than every earlier one
             shutil.copy2(model, self.run_dir / BEST_NAME)
         return record
 
