@@ -112,6 +112,9 @@ class ActorConfig:
     """DAgger (Ross et al. 2011): every K-th step of each student episode is labelled
     with the action the privileged planner teacher would take in that state (training
     seeds only; the student still flies its own action). 0: off. UavNav only."""
+    reward: str = "thesis"
+    """The reward: "thesis" (table 4.2) or "route", its progress on the true layout's route
+    length (actors/route_reward.py; privileged: training seeds only). UavNav only."""
     weights_key: str | None = None
     """The run's Ed25519 public key (PEM): only weights it signed are loaded (None: any)."""
 
@@ -124,8 +127,9 @@ class ActorSetupError(RuntimeError):
     """The actor cannot start (an unknown env or scene); the message names the value."""
 
 
-def make_env(env_id: str, scene: str, obs_mode: str | None) -> Any:
-    """The actor's env: oda/UavNav-v0 with its scene and obs mode, or any Gymnasium id."""
+def make_env(env_id: str, scene: str, obs_mode: str | None, reward: str = "thesis") -> Any:
+    """The actor's env: oda/UavNav-v0 with its scene, obs mode and reward, or any
+    Gymnasium id (its own reward)."""
     import gymnasium as gym
 
     try:
@@ -141,12 +145,24 @@ def make_env(env_id: str, scene: str, obs_mode: str | None) -> Any:
     if not hasattr(env.action_space, "n"):
         env.close()
         raise ActorSetupError(f"env {env_id!r} has no Discrete action space: {env.action_space}")
+    if reward == "route":
+        from actors.route_reward import RouteProgressReward
+
+        env = RouteProgressReward(env)
     return env
 
 
-def check_dagger(cfg: ActorConfig) -> None:
-    """--dagger-every: ≥ 0, students on oda/UavNav-v0, training seeds (the planner is
-    privileged); ActorSetupError naming what is wrong."""
+def check_privileged(cfg: ActorConfig) -> None:
+    """--dagger-every and --reward route: oda/UavNav-v0, training seeds (both read the true
+    layout), DAgger for students only; ActorSetupError naming what is wrong."""
+    from actors.route_reward import REWARDS
+
+    if cfg.reward not in REWARDS:
+        raise ActorSetupError(f"reward must be one of {', '.join(REWARDS)}, got {cfg.reward!r}")
+    if cfg.reward != "thesis":
+        if not cfg.env_id.startswith("oda/"):
+            raise ActorSetupError(f"--reward {cfg.reward} reads the layout's routes: it needs oda/UavNav-v0, not {cfg.env_id!r}")  # fmt: skip
+        _check_training_seed(cfg.seed)
     if cfg.dagger_every < 0:
         raise ActorSetupError(f"dagger_every must be ≥ 0 steps, got {cfg.dagger_every}")
     if not cfg.dagger_every:
@@ -155,10 +171,14 @@ def check_dagger(cfg: ActorConfig) -> None:
         raise ActorSetupError(f"--dagger-every labels with the layout's planner: it needs oda/UavNav-v0, not {cfg.env_id!r}")  # fmt: skip
     if cfg.teacher != "none":
         raise ActorSetupError("a teacher actor's chunks are demonstrations already: drop --dagger-every")  # fmt: skip
+    _check_training_seed(cfg.seed)
+
+
+def _check_training_seed(seed: int | None) -> None:
     from actors.teacher import PrivilegedError, check_training_seed
 
     try:
-        check_training_seed(cfg.seed)
+        check_training_seed(seed)
     except PrivilegedError as exc:
         raise ActorSetupError(str(exc)) from None
 
@@ -181,7 +201,7 @@ class Actor:
             raise ActorSetupError(f"--memory maps depth frames: it needs oda/UavNav-v0, not {cfg.env_id!r}")  # fmt: skip
         if cfg.envs > 1 and (cfg.teacher != "none" or cfg.train_shield or sender is not None):
             raise ActorSetupError("--envs > 1 is for students: drop --teacher / --train-shield")
-        check_dagger(cfg)
+        check_privileged(cfg)
         self.cfg, self.session = cfg, session
         self.name = cfg.actor_name()
         self.stop = stop or threading.Event()
@@ -218,7 +238,7 @@ class Actor:
     def _open_slot(self, i: int, sender: CreditSender | None) -> EnvSlot:
         cfg = self.cfg
         name = stream_name(self.name, i, cfg.envs)
-        env = make_env(cfg.env_id, cfg.scene, self.source.obs_mode)
+        env = make_env(cfg.env_id, cfg.scene, self.source.obs_mode, cfg.reward)
         builder = ChunkBuilder(
             name, cfg.chunk_steps, demo=cfg.teacher != "none", png=cfg.exp_png,
             labels=cfg.dagger_every > 0,

@@ -43,7 +43,7 @@ def actor_argv(cfg: ActorConfig, process: ActorProcess | None = None) -> list[st
         *("--eps-decay-steps", str(ex.decay_steps), "--chunk-steps", str(cfg.chunk_steps)),
         *("--window", str(cfg.window), "--backlog", str(cfg.backlog), "--envs", str(cfg.envs)),
         *("--memory", str(cfg.memory)),
-        *("--dagger-every", str(cfg.dagger_every)),
+        *("--dagger-every", str(cfg.dagger_every), "--reward", cfg.reward),
         *("--teacher", cfg.teacher, "--teacher-base", cfg.teacher_base),
         *("--teacher-epsilon", str(cfg.teacher_epsilon)),
         *("--shield-anneal-steps", str(sh.anneal_steps), "--veto-penalty", str(sh.veto_penalty)),

@@ -131,6 +131,16 @@ DaggerEveryOpt = Annotated[
         "still flies its own action. 0: off.",
     ),
 ]
+RewardOpt = Annotated[
+    str,
+    typer.Option(
+        "--reward",
+        help="The training reward: thesis (table 4.2: 10·(d_{t-1} - d_t) - 0.2 on the "
+        "straight-line goal distance d) or route (the same on the length of the shortest "
+        "collision-free route on the true layout: privileged shaping, training seeds only; "
+        "actors/route_reward.py). Collision, out of bounds and goal keep the thesis's.",
+    ),
+]
 IndexOpt = Annotated[
     int, typer.Option("--index", min=0, help="Index of the first actor started here (Ape-X ε).")
 ]
@@ -236,6 +246,7 @@ def actor(
     envs: EnvsOpt = 1,
     memory: MemoryOpt = 0,
     dagger_every: DaggerEveryOpt = 0,
+    reward: RewardOpt = "thesis",
     index: IndexOpt = 0,
     of: OfOpt = None,
     name: NameOpt = None,
@@ -293,15 +304,16 @@ def actor(
         max_env_steps=max_steps, max_episodes=max_episodes, teacher=teacher,
         teacher_base=teacher_base, teacher_epsilon=teacher_epsilon, train_shield=train_shield,
         shield=TrainingShieldConfig(anneal_steps=shield_anneal_steps, veto_penalty=veto_penalty),
-        envs=envs, memory=memory, dagger_every=dagger_every,
+        envs=envs, memory=memory, dagger_every=dagger_every, reward=reward,
         weights_key=None if weights_key is None else str(weights_key),
     )  # fmt: skip
-    from actors.actor import ActorSetupError, check_dagger
+    from actors.actor import ActorSetupError, check_privileged
 
     try:
-        check_dagger(cfg)
+        check_privileged(cfg)
     except ActorSetupError as exc:
-        raise typer.BadParameter(str(exc), param_hint="--dagger-every") from None
+        hint = "--reward" if "reward" in str(exc) else "--dagger-every"
+        raise typer.BadParameter(str(exc), param_hint=hint) from None
     from common.restarts import RestartPolicy
 
     policy = RestartPolicy(max_crashes=max_restarts, window_s=60 * restart_window)

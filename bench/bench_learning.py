@@ -19,6 +19,9 @@ CPU-hours spent up to that checkpoint is plotted:
   second state a student visits; DQfD's margin loss on the label);
 - `recipe-dueling`, `recipe-double`, `memory-dueling`, `memory-double`: `recipe` and
   `memory` with Dueling / Double DQN;
+- `recipe-route`, `recipe-dueling-route`: `recipe` (DQN, Dueling) with the route-progress
+  reward (`--reward route`, actors/route_reward.py: progress on the true layout's route,
+  training only);
 - `recipe-no-demos`, `-no-shield`, `-no-per`, `-no-nstep`, `-no-drq` (and the same after
   `memory-`): the ablation, one part of the recipe taken out;
 - `sb3`: Stable-Baselines3's DQN on `oda/UavNav-v0`, one process (MultiInputPolicy,
@@ -55,6 +58,9 @@ CONFIGS: dict[str, list[str]] = {
     "recipe-double": ["--recipe", "fast", "--algo", "double"],
     # + DAgger: every 2nd student step labelled by the planner (margin loss on the label)
     "recipe-dagger": ["--recipe", "fast", "--dagger-every", "2"],
+    # + progress on the true layout's shortest route instead of the straight line
+    "recipe-route": ["--recipe", "fast", "--reward", "route"],
+    "recipe-dueling-route": ["--recipe", "fast", "--algo", "dueling", "--reward", "route"],
     "memory": ["--recipe", "fast", "--memory", "16"],  # + the map memory (memory for traps)
     "memory-dueling": ["--recipe", "fast", "--memory", "16", "--algo", "dueling"],
     "memory-double": ["--recipe", "fast", "--memory", "16", "--algo", "double"],

@@ -56,7 +56,14 @@ CONFIGS = {  # between them, every field with a flag off its default
         3, 7, name="s9", env_id="CartPole-v1", scene="random", envs=3, weights_key=PUBLIC_KEY
     ),
     "shielded": _config(
-        0, 2, scene="crowded", train_shield=True, depth_jpeg_quality=0, memory=16, dagger_every=3
+        0,
+        2,
+        scene="crowded",
+        train_shield=True,
+        depth_jpeg_quality=0,
+        memory=16,
+        dagger_every=3,
+        reward="route",
     ),
     "teacher": _config(5, 9, name="t-x", teacher="planner", exp_png=False),
 }

@@ -49,6 +49,11 @@ LOITER_RADIUS_M = SPEED_MPS / max(abs(w) for w in YAW_RATES)  # 0.64 m at the fu
 _SQRT2 = math.sqrt(2.0)
 SOFT_COST = 3.0  # per-metre factor of a cell within margin_m of the clearance (see cost_to_go)
 _MOVES = tuple((di, dj) for di in (-1, 0, 1) for dj in (-1, 0, 1) if (di, dj) != (0, 0))
+# with the knight's moves: routes at most 3.5 % longer than the straight line at any
+# heading (the worst near 14°), against up to 8 % (at 22.5°) with the 8 neighbours alone
+_MOVES16 = _MOVES + tuple(
+    (a, b) for a in (-2, -1, 1, 2) for b in (-2, -1, 1, 2) if abs(a) != abs(b)
+)
 
 
 @dataclass(frozen=True)
@@ -71,6 +76,8 @@ class PlannerConfig:
     """A way out straight on must be clear (CLEARANCE_M + 0.05) this far."""
     turn_cost_m: float = LOITER_RADIUS_M
     """Metres of cost per radian between a sequence's end heading and the route there."""
+    moves: int = 8
+    """The wavefront's moves: 8 neighbours, or 16 (with the knight's: truer lengths)."""
 
 
 @dataclass
@@ -104,7 +111,7 @@ def cost_to_go(
     passable[gi, gj] = True
     cost = np.full(gx.shape, np.inf)
     cost[gi, gj] = 0.0
-    steps = {m: c * (_SQRT2 if m[0] and m[1] else 1.0) for m in _MOVES}
+    steps = {m: c * math.hypot(*m) for m in (_MOVES16 if cfg.moves == 16 else _MOVES)}
     cost = _wavefront(cost, per_m, passable, steps)
     # Cells too near a surface to route through, yet not a collision, lead back out at
     # SOFT_COST× the price, so the cost to go is defined wherever the UAV can be.
@@ -122,12 +129,18 @@ def cost_to_go(
 
 def _wavefront(cost: np.ndarray, per_m: np.ndarray, free: np.ndarray, steps: dict) -> np.ndarray:
     """Bellman–Ford sweeps: each `free` cell takes its cheapest neighbour's cost plus the
-    move's length times its own `per_m`, until nothing changes (exact shortest routes)."""
+    move's length times its own `per_m`, until nothing changes (exact shortest routes).
+    The neighbours are views into one inf-padded copy per sweep (no array per move)."""
+    pad = max(max(abs(di), abs(dj)) for di, dj in steps)
+    h, w = cost.shape
+    price = {m: np.where(free, length * per_m, np.inf) for m, length in steps.items()}
+    padded = np.full((h + 2 * pad, w + 2 * pad), np.inf)
     while True:
+        padded[pad : pad + h, pad : pad + w] = cost
         best = cost.copy()
-        for m, length in steps.items():
-            via = _shifted(cost, m) + length * per_m  # entered from the neighbour at −m
-            np.minimum(best, np.where(free, via, np.inf), out=best)
+        for (di, dj), p in price.items():  # entered from the neighbour at −(di, dj)
+            via = padded[pad - di : pad - di + h, pad - dj : pad - dj + w] + p
+            np.minimum(best, via, out=best)
         if np.array_equal(best, cost):
             return cost
         cost = best

@@ -210,6 +210,16 @@ def up_command(
             "learner puts DQfD's margin loss on it (0: off). Default: the recipe's.",
         ),
     ] = None,
+    reward: Annotated[
+        str | None,
+        typer.Option(
+            "--reward",
+            help="Every actor's training reward (`oda actor --reward`): thesis (table 4.2, "
+            "straight-line progress) or route (progress along the shortest route on the "
+            "true layout: privileged shaping for training; evaluation never sees it). "
+            "Default: the recipe's.",
+        ),
+    ] = None,
     validate_flights: Annotated[
         int,
         typer.Option(
@@ -257,6 +267,13 @@ def up_command(
     train_shield = preset.train_shield if train_shield is None else train_shield
     memory = preset.memory if memory is None else memory
     dagger_every = preset.dagger_every if dagger_every is None else dagger_every
+    reward = preset.reward if reward is None else reward
+    from actors.route_reward import REWARDS
+
+    if reward not in REWARDS:
+        raise typer.BadParameter(f"{reward!r}: one of {', '.join(REWARDS)}", param_hint="--reward")
+    if reward != "thesis" and not env.startswith("oda/"):
+        raise typer.BadParameter(f"the route reward needs oda/UavNav-v0, not {env!r}", param_hint="--reward")  # fmt: skip
     if dagger_every and not env.startswith("oda/"):
         raise typer.BadParameter(f"DAgger's planner needs oda/UavNav-v0, not {env!r}", param_hint="--dagger-every")  # fmt: skip
     if memory and not env.startswith("oda/"):
@@ -294,7 +311,7 @@ def up_command(
         learner_args=(*preset.learner_args, *(learner_arg or ())),  # the user's last: they win
         actor_args=tuple(actor_arg or ()),
         teachers=teachers, teacher=teacher, train_shield=train_shield, envs=envs,
-        memory=memory, dagger_every=dagger_every,
+        memory=memory, dagger_every=dagger_every, reward=reward,
         services=_services(depth, depth_backend, runs_dir, validate_flights),
         restart=RestartPolicy(max_crashes=max_restarts, window_s=60 * restart_window),
         restart_learner=restart_learner,

@@ -57,6 +57,7 @@ class Recipe:
     train_shield: bool = False
     memory: int = 0
     dagger_every: int = 0
+    reward: str = "thesis"
 
 
 RECIPES: dict[str, Recipe] = {
@@ -119,6 +120,8 @@ class UpConfig:
     """Map-memory sectors for the learner and every actor (`--memory`; 0: none)."""
     dagger_every: int = 0
     """DAgger: the students' every K-th step labelled by the planner (0: off)."""
+    reward: str = "thesis"
+    """Every actor's training reward (`oda actor --reward`): thesis or route."""
     services: tuple[tuple[str, ServiceCommand], ...] = field(default=(), repr=False)
     """Extra processes (name, command builder), e.g. the depth service for --depth svc."""
     restart: RestartPolicy = field(default_factory=RestartPolicy)
@@ -182,7 +185,7 @@ def _actor_config(cfg: UpConfig, index: int, of: int, **layers) -> ActorConfig:
     return ActorConfig(
         run=cfg.run, index=index, count=of, env_id=cfg.env, scene=cfg.scene, depth=cfg.depth,
         depth_jpeg_quality=cfg.depth_jpeg_quality, exploration=explore, memory=cfg.memory,
-        weights_key=str(cfg.run_dir / signing.PUBLIC_NAME), **layers,
+        reward=cfg.reward, weights_key=str(cfg.run_dir / signing.PUBLIC_NAME), **layers,
     )  # fmt: skip
 
 
