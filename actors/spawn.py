@@ -213,7 +213,10 @@ def _serve_restarts(process: ActorProcess, cfg: ActorConfig, watch: Watch) -> It
 
 
 def _say(line: str) -> None:
-    print(line, file=sys.stderr, flush=True)
+    # one write of the whole line: siblings share the parent's stderr, and print()'s
+    # separate write of the newline let two children's lines run together
+    sys.stderr.write(line + "\n")
+    sys.stderr.flush()
 
 
 def _terminate(procs) -> None:

@@ -248,15 +248,15 @@ def phase(report: dict, name: str, session: zenoh.Session, action) -> None:
 
 
 def verify_checkpoint(runs: Path, audit: Path | None = None) -> dict:
-    """Load the learner's latest checkpoint back, replay included, and sample from it; with
-    the actors' audit logs, check every live transition against what its actor flew."""
-    from learner.checkpoint import latest_checkpoint, load_checkpoint
+    """Load the checkpoint `--resume` would (the newest that matches its manifest), replay
+    included, and sample from it; with the actors' audit logs, check every live transition
+    against what its actor flew."""
+    from learner.checkpoint import load_sound_checkpoint
 
-    path = latest_checkpoint(runs / RUN / "checkpoints")
-    if path is None:
-        return {"ok": False, "why": "no checkpoint"}
-    loaded = load_checkpoint(path, with_replay=True)
-    replay = loaded.replay
+    loaded, skipped = load_sound_checkpoint(runs / RUN / "checkpoints", with_replay=True)
+    if loaded is None:
+        return {"ok": False, "why": "no sound checkpoint", "passed_over": [f"{p.name}: {why}" for p, why in skipped]}  # fmt: skip
+    path, replay = loaded.path, loaded.replay
     batch = replay.sample(16) if replay is not None and replay.size > 0 else None
     finite = all(np.isfinite(t.float()).all().item() for t in loaded.model.values())
     stacks = None
@@ -268,6 +268,7 @@ def verify_checkpoint(runs: Path, audit: Path | None = None) -> dict:
         "ok": bool(batch is not None and finite) and (stacks is None or stacks["ok"]),
         "stacks_equal_what_actors_saw": stacks,
         "path": str(path.name),
+        "passed_over": [f"{p.name}: {why}" for p, why in skipped],
         "replay_size": None if replay is None else int(replay.size),
         "model_tensors": len(loaded.model),
         "model_finite": finite,

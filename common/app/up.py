@@ -176,7 +176,9 @@ def _restart_args(cfg: UpConfig) -> list[str]:
 
 def has_checkpoint(cfg: UpConfig) -> bool:
     """Whether the run has a checkpoint a restarted learner can resume from."""
-    return any((cfg.run_dir / "checkpoints").glob("ckpt-*/state.json"))
+    from learner.checkpoint import latest_checkpoint  # the learner's own layout of them
+
+    return latest_checkpoint(cfg.run_dir / "checkpoints") is not None
 
 
 def _actor_config(cfg: UpConfig, index: int, of: int, **layers) -> ActorConfig:
