@@ -19,7 +19,7 @@ CPU-hours spent up to that checkpoint is plotted:
   second state a student visits; DQfD's margin loss on the label);
 - `recipe-dueling`, `recipe-double`, `memory-dueling`, `memory-double`: `recipe` and
   `memory` with Dueling / Double DQN;
-- `recipe-route`, `recipe-dueling-route`: `recipe` (DQN, Dueling) with the route-progress
+- `recipe-route`, `recipe-dueling-route`, `recipe-double-route`: `recipe` (DQN, Dueling, Double) with the route-progress
   reward (`--reward route`, actors/route_reward.py: progress on the true layout's route,
   training only);
 - `recipe-no-demos`, `-no-shield`, `-no-per`, `-no-nstep`, `-no-drq` (and the same after
@@ -61,6 +61,7 @@ CONFIGS: dict[str, list[str]] = {
     # + progress on the true layout's shortest route instead of the straight line
     "recipe-route": ["--recipe", "fast", "--reward", "route"],
     "recipe-dueling-route": ["--recipe", "fast", "--algo", "dueling", "--reward", "route"],
+    "recipe-double-route": ["--recipe", "fast", "--algo", "double", "--reward", "route"],
     "memory": ["--recipe", "fast", "--memory", "16"],  # + the map memory (memory for traps)
     "memory-dueling": ["--recipe", "fast", "--memory", "16", "--algo", "dueling"],
     "memory-double": ["--recipe", "fast", "--memory", "16", "--algo", "double"],
@@ -208,13 +209,15 @@ def plot(results: dict[str, list[dict]], out: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 4, figsize=(16, 3.6), sharey=True)
-    for name, rows in results.items():
+    fig, axes = plt.subplots(1, 4, figsize=(16, 4.4), sharey=True)
+    colours = plt.get_cmap("tab20").colors  # more configurations than the default 10 colours
+    for k, (name, rows) in enumerate(results.items()):
         x = [r["cpu_h"] for r in rows]
         mean = [np.mean(list(r["success"].values())) for r in rows]
-        axes[0].plot(x, mean, "o-", label=name)
+        style = {"color": colours[k % len(colours)], "label": name}
+        axes[0].plot(x, mean, "o-", **style)
         for ax, s in zip(axes[1:], SCENES, strict=True):
-            ax.plot(x, [r["success"][s] for r in rows], "o-", label=name)
+            ax.plot(x, [r["success"][s] for r in rows], "o-", **style)
     for ax, title in zip(axes, ("mean of the three scenes", *SCENES), strict=True):
         ax.set_title(title)
         ax.set_xlabel("training CPU-hours")
@@ -222,8 +225,8 @@ def plot(results: dict[str, list[dict]], out: Path) -> None:
         ax.set_ylim(-2, 102)
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("bare success % (unseen layouts)")
-    axes[0].legend()
-    fig.tight_layout()
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="lower center", ncol=7, fontsize=8)
+    fig.tight_layout(rect=(0, 0.14, 1, 1))
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
 

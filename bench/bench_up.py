@@ -93,6 +93,7 @@ def run_mode(mode: str, args, tmp: Path) -> dict:
     run = f"bench-up-{mode}"
     cmd = [sys.executable, "-m", "common.app.cli", "up", "--run", run, "--runs-dir", str(tmp)]
     cmd += ["--minutes", str(args.minutes), "--actors", str(args.actors), "--env", args.env]
+    cmd += ["--envs", str(args.envs)]
     cmd += ["--depth", args.depth, "--learner-arg=--checkpoint-every=0"]
     # today's settings before issue 18 also meant the eager depth forward
     cmd += ["--depth-backend", "eager" if mode == "fixed" else "onnx"]
@@ -262,6 +263,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--minutes", type=float, default=3.0)
     ap.add_argument("--actors", type=int, default=2)
+    ap.add_argument("--envs", type=int, default=1, help="envs per actor process (oda up --envs)")
     ap.add_argument("--env", default="oda/UavNav-v0")
     ap.add_argument("--depth", default="gt")
     ap.add_argument("--modes", default=",".join(MODES), help="adaptive,fixed (side by side)")
@@ -287,7 +289,8 @@ def main() -> None:
             out["runs"][mode] = acc
             print(mode, json.dumps({k: acc[k] for k in ("useful_fraction", "resends_per_put",
                   "duplicates_per_chunk", "transitions_dropped_share")}), flush=True)  # fmt: skip
-    out |= {"env": args.env, "depth": args.depth, "actors": args.actors, "minutes": args.minutes}
+    out |= {"env": args.env, "depth": args.depth, "actors": args.actors, "envs": args.envs}
+    out["minutes"] = args.minutes
     out["load"] = args.load
     args.out.write_text(json.dumps(out, indent=1))
     print(f"wrote {args.out}")
