@@ -27,6 +27,7 @@ Moving columns (scene-dynamic) are checked where they are now; the training scen
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from dataclasses import dataclass
@@ -46,7 +47,6 @@ from actors.sim.spec import (
 )
 
 LOITER_RADIUS_M = SPEED_MPS / max(abs(w) for w in YAW_RATES)  # 0.64 m at the full turn
-_SQRT2 = math.sqrt(2.0)
 SOFT_COST = 3.0  # per-metre factor of a cell within margin_m of the clearance (see cost_to_go)
 _MOVES = tuple((di, dj) for di in (-1, 0, 1) for dj in (-1, 0, 1) if (di, dj) != (0, 0))
 # with the knight's moves: routes at most 3.5 % longer than the straight line at any
@@ -163,6 +163,7 @@ def _cell(xy, cell_m: float, shape: tuple[int, int]) -> tuple[int, int]:
     return i, j
 
 
+@functools.cache  # the same for every layout: flown once per process (5 ms for 3 steps)
 def sequences(steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Every `steps`-action sequence flown from the origin, heading 0: (first actions [S],
     samples [S, steps·SAMPLES_PER_STEP, 3] (x, y, yaw), samples taken up to each step's end
@@ -176,9 +177,10 @@ def sequences(steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             samples.append(arc[1:])
             pose = tuple(arc[-1])
         paths.append(np.concatenate(samples))
-    firsts = np.array([s[0] for s in seqs])
+    firsts, paths = np.array([s[0] for s in seqs]), np.stack(paths)
+    firsts.flags.writeable = paths.flags.writeable = False  # shared by every planner
     ends = np.arange(1, steps + 1) * SAMPLES_PER_STEP - 1
-    return firsts, np.stack(paths), np.broadcast_to(ends, (len(seqs), steps))
+    return firsts, paths, np.broadcast_to(ends, (len(seqs), steps))
 
 
 class LayoutPlanner:
