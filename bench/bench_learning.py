@@ -22,6 +22,9 @@ CPU-hours spent up to that checkpoint is plotted:
 - `recipe-route`, `recipe-dueling-route`, `recipe-double-route`: `recipe` (DQN, Dueling, Double) with the route-progress
   reward (`--reward route`, actors/route_reward.py: progress on the true layout's route,
   training only);
+- `recipe-log`, `recipe-dueling-log`, `recipe-double-log`: `recipe` with the log frame scale
+  (`--frame-scale log`: the net feeds ln(1 + q) / ln 256 of the inverse-depth codes to its
+  first conv, so that what lies beyond 5 m, all in codes 0–8, is told apart);
 - `recipe-no-demos`, `-no-shield`, `-no-per`, `-no-nstep`, `-no-drq` (and the same after
   `memory-`): the ablation, one part of the recipe taken out;
 - `sb3`: Stable-Baselines3's DQN on `oda/UavNav-v0`, one process (MultiInputPolicy,
@@ -62,6 +65,22 @@ CONFIGS: dict[str, list[str]] = {
     "recipe-route": ["--recipe", "fast", "--reward", "route"],
     "recipe-dueling-route": ["--recipe", "fast", "--algo", "dueling", "--reward", "route"],
     "recipe-double-route": ["--recipe", "fast", "--algo", "double", "--reward", "route"],
+    # + the log frame scale: ln(1 + q) / ln 256 into the first conv (the far range spread)
+    "recipe-log": ["--recipe", "fast", "--learner-arg=--frame-scale=log"],
+    "recipe-dueling-log": [
+        "--recipe",
+        "fast",
+        "--algo",
+        "dueling",
+        "--learner-arg=--frame-scale=log",
+    ],
+    "recipe-double-log": [
+        "--recipe",
+        "fast",
+        "--algo",
+        "double",
+        "--learner-arg=--frame-scale=log",
+    ],
     "memory": ["--recipe", "fast", "--memory", "16"],  # + the map memory (memory for traps)
     "memory-dueling": ["--recipe", "fast", "--memory", "16", "--algo", "dueling"],
     "memory-double": ["--recipe", "fast", "--memory", "16", "--algo", "double"],

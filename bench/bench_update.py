@@ -1,7 +1,8 @@
 """One DQN update of the thesis network on CPU (batch 64, one thread), side by side:
 the first conv as `FrameConv2d` (patch matmul when training) vs a plain `nn.Conv2d`; and
 (issue 17, part 7) the small-input network (frames averaged 2×2 to 60×80, SMALL_CONV), the
-small net in channels-last memory format, the small net under `torch.compile`, and the
+small net in channels-last memory format, the small net under `torch.compile`, the thesis
+net with the log frame scale (`--frame-scale log`: ln(1 + q) before the first conv), and the
 cost of DrQ's random shift of s and s′ (learner/augment.py) per update.
 
     .venv/bin/python bench/bench_update.py            # writes docs/bench_update.json
@@ -78,10 +79,12 @@ def small_agent(memory_format: torch.memory_format | None = None) -> DQNAgent:
 
 
 def cheaper_updates(buf: ReplayBuffer, n: int) -> dict:
-    """dqn at batch 64: the thesis net, the small-input net, + channels-last, + compile."""
+    """dqn at batch 64: the thesis net (and with the log frame scale), the small-input
+    net, + channels-last, + compile."""
     out: dict = {}
     for name, agent in (
         ("thesis", DQNAgent(DQNConfig(), uav_net_config())),
+        ("thesis_log_scale", DQNAgent(DQNConfig(frame_scale="log"), uav_net_config())),
         ("small_input", small_agent()),
         ("small_input_channels_last", small_agent(torch.channels_last)),
     ):

@@ -30,6 +30,12 @@ SMALL_CONV = [
     [64, [2, 3], [1, 1]],
 ]
 NET_INPUTS = ("thesis", "small")
+# How uint8 frames enter the first conv. "linear": q / 255 (the reference). "log":
+# ln(1 + q) / ln 256 — on the UAV's inverse-depth codes (common/depth_codec.py) all of a
+# layout beyond 5 m is q ≤ 8, i.e. ≤ 0.03 linearly: a barrier 12 m ahead (q = 3) and the
+# gap beside it (q ≤ 1) differ by 0.008; after the log by 0.12, 16× more, while near
+# range keeps its order (q = 50 at 1 m: 0.71).
+FRAME_SCALES = ("linear", "log")
 # Mnih et al. 2015 layers, for other image envs (any size ≥ 36×36).
 NATURE_CONV = [[32, [8, 8], [4, 4]], [64, [4, 4], [2, 2]], [64, [3, 3], [1, 1]]]
 
@@ -66,6 +72,8 @@ class NetConfig:
     """The last `memory` entries of the vector are the map memory's bearing sectors
     (actors/map_memory.py), appended to the goal; 0: none. Whoever feeds the net builds
     them: the actors and the evaluation flights."""
+    frame_scale: str = "linear"
+    """How uint8 frames are scaled for the first conv: linear (÷255) or log (FRAME_SCALES)."""
 
     def __post_init__(self) -> None:
         if self.trunk not in TRUNKS:
@@ -75,6 +83,8 @@ class NetConfig:
         sizes = (self.stack, self.n_actions, self.hidden, self.downsample, *self.frame_shape)
         if min(sizes) < 1 or self.vec_dim < 0 or (self.trunk == "conv" and not self.conv):
             raise ValueError(f"net config out of range: {self}")
+        if self.frame_scale not in FRAME_SCALES:
+            raise ValueError(f"frame_scale {self.frame_scale!r}: one of {', '.join(FRAME_SCALES)}")
         if not 0 <= self.memory <= self.vec_dim:
             raise ValueError(f"memory {self.memory} must be within the vector ({self.vec_dim})")
 
@@ -82,7 +92,7 @@ class NetConfig:
         d = asdict(self)
         d["frame_shape"] = list(self.frame_shape)
         d["conv"] = [[o, list(k), list(s)] for o, k, s in self.conv]
-        for key, default in (("downsample", 1), ("memory", 0)):
+        for key, default in (("downsample", 1), ("memory", 0), ("frame_scale", "linear")):
             if d[key] == default:
                 del d[key]  # the thesis config's JSON is what it always was
         return d
@@ -108,6 +118,7 @@ class NetConfig:
                 ),
                 downsample=int(d.get("downsample", 1)),
                 memory=int(d.get("memory", 0)),
+                frame_scale=str(d.get("frame_scale", "linear")),
             )
         except (KeyError, TypeError, IndexError) as exc:
             raise ValueError(f"bad net config ({type(exc).__name__}: {exc})") from None

@@ -82,13 +82,16 @@ class FrameConv2d(nn.Conv2d):
 
 
 class ConvTrunk(nn.Module):
-    """Stacked frames [B, stack, H, W(, C)] → features [B, F]. uint8 input is scaled ÷255."""
+    """Stacked frames [B, stack, H, W(, C)] → features [B, F]. uint8 input is scaled ÷255,
+    or with `frame_scale="log"` to ln(1 + q) / ln 256 (common/net_config.py FRAME_SCALES)."""
 
     def __init__(
-        self, frame_shape: list[int], stack: int, layers: list, downsample: int = 1
-    ) -> None:
+        self, frame_shape: list[int], stack: int, layers: list, downsample: int = 1,
+        frame_scale: str = "linear",
+    ) -> None:  # fmt: skip
         super().__init__()
         self.downsample = downsample  # average-pool factor applied to the frames first
+        self.log_scale = frame_scale == "log"
         channels = stack * (frame_shape[2] if len(frame_shape) == 3 else 1)
         convs: list[nn.Module] = []
         for i, (out_ch, kernel, stride) in enumerate(layers):
@@ -113,9 +116,13 @@ class ConvTrunk(nn.Module):
         return block_mean(x, self.downsample)  # [B, C, H/f, W/f], still 0..255
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
-        scale = 1.0 / 255.0 if frames.dtype == torch.uint8 else 1.0
-        x = self.body[0](self._resize(self._to_chw(frames)), scale)  # [B, C1, H1, W1]
-        return self.body[1:](x)  # [B, F]
+        uint8 = frames.dtype == torch.uint8
+        x = self._resize(self._to_chw(frames))  # 0..255 for uint8 frames
+        if uint8 and self.log_scale:  # after the resize: the log of the block's mean code
+            x, scale = x.float().log1p_(), 1.0 / math.log(256.0)  # in place: one copy
+        else:
+            scale = 1.0 / 255.0 if uint8 else 1.0
+        return self.body[1:](self.body[0](x, scale))  # [B, C1, H1, W1] → [B, F]
 
 
 class MlpTrunk(nn.Module):
@@ -147,7 +154,7 @@ class QNetwork(nn.Module):
         cfg = self.net_config = net_config
         if cfg.trunk == "conv":
             self.trunk: nn.Module = ConvTrunk(
-                list(cfg.frame_shape), cfg.stack, list(cfg.conv), cfg.downsample
+                list(cfg.frame_shape), cfg.stack, list(cfg.conv), cfg.downsample, cfg.frame_scale
             )
         else:
             self.trunk = MlpTrunk(list(cfg.frame_shape), cfg.stack, cfg.hidden)

@@ -29,6 +29,7 @@ learner_app = typer.Typer()
 ALGOS = ("dqn", "double", "dueling", "double-dueling")
 LOSSES = ("huber", "mse")
 NET_INPUTS = ("thesis", "small")  # common/qnet.py NET_INPUTS (not imported: no torch here)
+FRAME_SCALES = ("linear", "log")  # common/net_config.py FRAME_SCALES
 
 # The run and the process
 AlgoOpt = Annotated[
@@ -126,6 +127,15 @@ SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of init, sampling and
 NetInputOpt = Annotated[
     str, typer.Option("--net-input", help="thesis (120×160, default) or small (60×80).")
 ]
+FrameScaleOpt = Annotated[
+    str,
+    typer.Option(
+        "--frame-scale",
+        help="How the net scales uint8 frames: linear (q/255, the thesis) or log (ln(1+q)/ln 256: "
+        "the inverse-depth codes of everything beyond 5 m, q ≤ 8, spread out; "
+        "common/net_config.py). Travels with the weights: the actors need nothing.",
+    ),
+]
 MemoryOpt = Annotated[
     int,
     typer.Option(
@@ -202,6 +212,7 @@ def learner(
     demo_margin: DemoMarginOpt = 0.8,
     demo_weight: DemoWeightOpt = 1.0,
     net_input: NetInputOpt = "thesis",
+    frame_scale: FrameScaleOpt = "linear",
     memory: MemoryOpt = 0,
     checkpoint_every: CheckpointEveryOpt = 300.0,
     signing_key: SigningKeyOpt = None,
@@ -221,6 +232,7 @@ def learner(
     _choice(algo, ALGOS, "--algo")
     _choice(loss, LOSSES, "--loss")
     _choice(net_input, NET_INPUTS, "--net-input")
+    _choice(frame_scale, FRAME_SCALES, "--frame-scale")
     if memory and not env.startswith("oda/"):
         raise typer.BadParameter(f"the map memory needs oda/UavNav-v0, not {env!r}", param_hint="--memory")  # fmt: skip
     run = _resumed_run(run, resume)
@@ -237,7 +249,7 @@ def learner(
         n_step=n_step, prioritized=prioritized, per_alpha=per_alpha, per_beta0=per_beta0,
         per_beta_updates=per_beta_updates, augment=augment, augment_pad=augment_pad,
         demo_capacity=demo_capacity, demo_fraction=demo_fraction, demo_margin=demo_margin,
-        demo_weight=demo_weight, net_input=net_input, memory=memory,
+        demo_weight=demo_weight, net_input=net_input, memory=memory, frame_scale=frame_scale,
     )  # fmt: skip
     cfg = LearnerConfig(
         run=run, env_id=env, runs_dir=runs_dir, dqn=dqn, frame_stack=frame_stack, device=device,

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from common.net_config import NET_INPUTS, NetConfig, small_input, with_map_memory
+from common.net_config import FRAME_SCALES, NET_INPUTS, NetConfig, small_input, with_map_memory
 from common.qnet import QNetwork, build_qnet
 from common.task import REPLAY_CAPACITY
 from learner.augment import random_shift
@@ -112,6 +112,9 @@ class DQNConfig:
     memory: int = 0
     """Map-memory sectors appended to the goal in the net's vector (actors/map_memory.py:
     memory for traps); the actors must fly with the same `--memory`. 0: none."""
+    frame_scale: str = "linear"
+    """How the net scales uint8 frames: "linear" (÷255, the reference) or "log" (ln(1 + q)
+    / ln 256: the far range of the inverse-depth codes spread out; common/net_config.py)."""
 
     def __post_init__(self) -> None:
         if self.algo not in VARIANTS:
@@ -136,6 +139,10 @@ class DQNConfig:
             raise ValueError(f"unknown net_input {self.net_input!r}: {' or '.join(NET_INPUTS)}")
         if self.memory < 0:
             raise ValueError("memory (map-memory sectors) must be ≥ 0")
+        if self.frame_scale not in FRAME_SCALES:
+            raise ValueError(
+                f"unknown frame_scale {self.frame_scale!r}: {' or '.join(FRAME_SCALES)}"
+            )
 
     @property
     def variant(self) -> Variant:
@@ -273,6 +280,8 @@ class DQNAgent:
         self.net_config = replace(net_config, dueling=config.variant.dueling)
         if config.net_input == "small":
             self.net_config = small_input(self.net_config)
+        if config.frame_scale != "linear":
+            self.net_config = replace(self.net_config, frame_scale=config.frame_scale)
         if config.memory and not self.net_config.memory:  # a resumed config has it already
             self.net_config = with_map_memory(self.net_config, config.memory)
         self.online: QNetwork = build_qnet(self.net_config).to(self.device)

@@ -154,7 +154,8 @@ def test_agent_uses_the_batch_discount_and_importance_weights():
 
 def test_recipe_config_is_validated_and_passed_to_the_replay():
     for bad in (dict(n_step=0), dict(per_alpha=1.5), dict(demo_fraction=1.0),
-                dict(augment_pad=-1), dict(net_input="tiny"), dict(per_beta_updates=0)):  # fmt: skip
+                dict(augment_pad=-1), dict(net_input="tiny"), dict(per_beta_updates=0),
+                dict(frame_scale="sqrt")):  # fmt: skip
         with pytest.raises(ValueError):
             DQNConfig(**bad)
     opts = DQNConfig(n_step=3, prioritized=True, demo_capacity=100).replay_options()
@@ -164,3 +165,14 @@ def test_recipe_config_is_validated_and_passed_to_the_replay():
         0.4,
         100,
     )
+
+
+def test_the_log_frame_scale_reaches_the_agents_net_and_survives_a_resume():
+    from common.net_config import uav_net_config
+
+    cfg = DQNConfig(frame_scale="log", net_input="small")
+    agent = DQNAgent(cfg, uav_net_config())
+    assert agent.net_config.frame_scale == "log" and agent.net_config.downsample == 2
+    assert DQNConfig.from_saved(cfg.to_json()) == cfg
+    old = {k: v for k, v in cfg.to_json().items() if k != "frame_scale"}  # saved before it
+    assert DQNConfig.from_saved(old).frame_scale == "linear"

@@ -15,6 +15,7 @@ def test_bad_algo_is_named():
 
 def test_bad_loss_and_device_are_named():
     assert "huberish" in runner.invoke(app, ["learner", "--loss", "huberish"]).output
+    assert "sqrt" in runner.invoke(app, ["learner", "--frame-scale", "sqrt"]).output
     res = runner.invoke(app, ["learner", "--device", "tpu"])
     assert res.exit_code == 2 and "tpu" in res.output
 
@@ -56,14 +57,14 @@ def test_the_options_build_one_config_and_call_run_learner(monkeypatch, tmp_path
     args = ["learner", "--resume", "r7", "--algo", "double-dueling", "--env", "CartPole-v1"]
     args += ["--runs-dir", str(tmp_path), "--gamma", "0.9", "--lr", "0.001", "--per"]
     args += ["--target-sync", "33", "--grad-clip", "0", "--frame-stack", "2", "--id", "l2"]
-    args += ["--checkpoint-every", "0", "--max-updates", "5"]
+    args += ["--checkpoint-every", "0", "--max-updates", "5", "--frame-scale", "log"]
     args += ["--listen", "tcp/127.0.0.1:7005", "--torch-threads", "2"]
     res = runner.invoke(app, args)
     assert res.exit_code == 0 and len(seen) == 1, res.output
     cfg, zopts, threads = seen[0]
     dqn = DQNConfig(
         algo="double-dueling", gamma=0.9, lr=0.001, prioritized=True, target_sync_every=33,
-        grad_clip_norm=0.0,
+        grad_clip_norm=0.0, frame_scale="log",
     )  # fmt: skip
     assert cfg == LearnerConfig(
         run="r7", env_id="CartPole-v1", runs_dir=tmp_path, dqn=dqn, frame_stack=2,

@@ -158,3 +158,44 @@ def test_small_input_net_resizes_inside_and_rebuilds_from_its_config():
     actor_net.load_state_dict(bytes_to_state_dict(net_to_bytes(net)))
     with torch.no_grad():
         assert torch.equal(actor_net(frames, vecs), net(frames, vecs))
+
+
+def test_log_frame_scale_feeds_the_first_conv_ln_1_plus_q_over_ln_256():
+    cfg = replace(uav_net_config(), frame_scale="log")
+    net = build_qnet(cfg)
+    conv1 = net.trunk.body[0]
+    with torch.no_grad():
+        conv1.weight.fill_(1.0)
+        conv1.bias.zero_()
+    seen = []
+    conv1.register_forward_hook(lambda m, i, out: seen.append(out))
+    goal = torch.zeros(1, 4)
+    for q, f in ((0, 0.0), (3, 0.25), (15, 0.5), (255, 1.0)):  # ln(1+q)/ln 256: 0, 2/8, 4/8, 1
+        with torch.no_grad():
+            net(torch.full((1, 4, 120, 160), q, dtype=torch.uint8), goal)
+        # every output of the 6×8 kernel over 4 frames sums 192 equal inputs
+        assert torch.allclose(seen[-1], torch.full_like(seen[-1], 192 * f), atol=1e-4)
+    # the learner's patch path (gradients on) computes the same as the actors' conv
+    frames = torch.randint(0, 256, (2, 4, 120, 160), dtype=torch.uint8)
+    with torch.no_grad():
+        acting = net(frames, torch.zeros(2, 4))
+    assert torch.allclose(net(frames, torch.zeros(2, 4)), acting, atol=1e-4)
+    # the same weights in the thesis's linear net (same state_dict keys): float frames
+    # are fed as they are by both, uint8 frames differ
+    ref = build_qnet(uav_net_config())
+    ref.load_state_dict(net.state_dict())
+    x = torch.rand(1, 4, 120, 160)
+    with torch.no_grad():
+        assert torch.equal(net.trunk(x), ref.trunk(x))
+        assert not torch.allclose(net.trunk(frames), ref.trunk(frames))
+
+
+def test_the_frame_scale_travels_with_the_weights_and_the_thesis_json_is_unchanged():
+    assert "frame_scale" not in uav_net_config().to_json()
+    cfg = replace(uav_net_config(), frame_scale="log")
+    assert NetConfig.from_json(json.loads(json.dumps(cfg.to_json()))) == cfg
+    net = build_qnet(cfg)
+    blob = net_to_bytes(net, {"net_config": json.dumps(cfg.to_json())})
+    assert NetConfig.from_json(json.loads(read_metadata(blob)["net_config"])) == cfg
+    with pytest.raises(ValueError, match="frame_scale"):
+        replace(uav_net_config(), frame_scale="sqrt")
