@@ -130,12 +130,15 @@ class RtoEstimator:
 
     with α = 1/8, β = 1/4 (RTTVAR first, from the old SRTT), and RTO = SRTT + max(G, K·RTTVAR),
     K = 4, clamped to [min_s, max_s]. Each timeout doubles RTO (§5.5, "back off the timer");
-    the next sample recomputes it from SRTT and RTTVAR. RFC 6298's floor of 1 s is for the
-    Internet; oda's acks come from one learner loop, so the floor is lower (0.2 s).
+    the next sample recomputes it from SRTT and RTTVAR. The floor is RFC 6298's 1 s (§2.4):
+    on a loaded 2-vCPU machine an ack's round trip swings by hundreds of milliseconds (the
+    learner's 140 ms updates, the scheduler), and with a 0.2 s floor the timer fired on
+    acks merely late — 1.2 % of puts were resent, all spurious. A lost chunk waits ≤ 1 s
+    longer; experience that late costs nothing.
     """
 
     initial_s: float = 1.0
-    min_s: float = 0.2
+    min_s: float = 1.0
     max_s: float = 30.0
     granularity_s: float = 0.001
     srtt: float | None = None
@@ -229,7 +232,9 @@ class CreditSender:
         self.max_resends = (
             max_resends if max_resends is not None else (10 if delivery == ADAPTIVE else 3)
         )
-        self.rto = RtoEstimator(initial_s=ack_timeout_s / 2)
+        # the floor is RFC 6298's 1 s, or the first RTO where a test asks for less
+        first = ack_timeout_s / 2
+        self.rto = RtoEstimator(initial_s=first, min_s=min(RtoEstimator.min_s, first))
         self._pub = session.declare_publisher(
             keys.exp(run, actor), congestion_control=zenoh.CongestionControl.BLOCK
         )
