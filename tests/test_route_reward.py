@@ -128,3 +128,14 @@ def test_a_teachers_chunks_carry_the_route_reward_over_zenoh(pair):
     assert [float(r) for _, _, r in records[1:]] == pytest.approx(replay, abs=1e-4)
     assert got.episodes[0].event == "goal" and replay[-1] == 1000.0
     env.close()
+
+
+def test_oda_up_names_a_bad_reward_and_a_route_reward_on_another_env():
+    from typer.testing import CliRunner
+
+    from common.app.cli import app
+
+    bad = CliRunner().invoke(app, ["up", "--reward", "geodesic"])
+    assert bad.exit_code == 2 and "geodesic" in bad.output
+    other = CliRunner().invoke(app, ["up", "--env", "CartPole-v1", "--reward", "route"])
+    assert other.exit_code == 2 and "CartPole-v1" in other.output

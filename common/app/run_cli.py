@@ -27,6 +27,8 @@ from common.options import (
 )
 from common.restarts import MAX_CRASHES, WINDOW_S  # stdlib only: --help stays fast
 
+REWARDS = ("thesis", "route")  # actors/route_reward.py REWARDS (not imported: it loads torch)
+
 STATUS_EVERY_S = 5.0  # `oda up` into a log: one status line this often
 
 PassThroughOpt = Annotated[
@@ -268,8 +270,6 @@ def up_command(
     memory = preset.memory if memory is None else memory
     dagger_every = preset.dagger_every if dagger_every is None else dagger_every
     reward = preset.reward if reward is None else reward
-    from actors.route_reward import REWARDS
-
     if reward not in REWARDS:
         raise typer.BadParameter(f"{reward!r}: one of {', '.join(REWARDS)}", param_hint="--reward")
     if reward != "thesis" and not env.startswith("oda/"):
