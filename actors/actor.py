@@ -152,17 +152,23 @@ def make_env(env_id: str, scene: str, obs_mode: str | None, reward: str = "thesi
     return env
 
 
-def check_privileged(cfg: ActorConfig) -> None:
-    """--dagger-every and --reward route: oda/UavNav-v0, training seeds (both read the true
-    layout), DAgger for students only; ActorSetupError naming what is wrong."""
+def check_reward(cfg: ActorConfig) -> None:
+    """--reward: one of REWARDS; route reads the true layout, so oda/UavNav-v0 and training
+    seeds only. ActorSetupError naming what is wrong."""
     from actors.route_reward import REWARDS
 
     if cfg.reward not in REWARDS:
         raise ActorSetupError(f"reward must be one of {', '.join(REWARDS)}, got {cfg.reward!r}")
-    if cfg.reward != "thesis":
-        if not cfg.env_id.startswith("oda/"):
-            raise ActorSetupError(f"--reward {cfg.reward} reads the layout's routes: it needs oda/UavNav-v0, not {cfg.env_id!r}")  # fmt: skip
-        _check_training_seed(cfg.seed)
+    if cfg.reward == "thesis":
+        return
+    if not cfg.env_id.startswith("oda/"):
+        raise ActorSetupError(f"--reward {cfg.reward} reads the layout's routes: it needs oda/UavNav-v0, not {cfg.env_id!r}")  # fmt: skip
+    _check_training_seed(cfg.seed)
+
+
+def check_dagger(cfg: ActorConfig) -> None:
+    """--dagger-every: ≥ 0, students on oda/UavNav-v0, training seeds (the planner is
+    privileged); ActorSetupError naming what is wrong."""
     if cfg.dagger_every < 0:
         raise ActorSetupError(f"dagger_every must be ≥ 0 steps, got {cfg.dagger_every}")
     if not cfg.dagger_every:
@@ -201,7 +207,8 @@ class Actor:
             raise ActorSetupError(f"--memory maps depth frames: it needs oda/UavNav-v0, not {cfg.env_id!r}")  # fmt: skip
         if cfg.envs > 1 and (cfg.teacher != "none" or cfg.train_shield or sender is not None):
             raise ActorSetupError("--envs > 1 is for students: drop --teacher / --train-shield")
-        check_privileged(cfg)
+        check_reward(cfg)
+        check_dagger(cfg)
         self.cfg, self.session = cfg, session
         self.name = cfg.actor_name()
         self.stop = stop or threading.Event()

@@ -307,13 +307,13 @@ def actor(
         envs=envs, memory=memory, dagger_every=dagger_every, reward=reward,
         weights_key=None if weights_key is None else str(weights_key),
     )  # fmt: skip
-    from actors.actor import ActorSetupError, check_privileged
+    from actors.actor import ActorSetupError, check_dagger, check_reward
 
-    try:
-        check_privileged(cfg)
-    except ActorSetupError as exc:
-        hint = "--reward" if "reward" in str(exc) else "--dagger-every"
-        raise typer.BadParameter(str(exc), param_hint=hint) from None
+    for check, hint in ((check_reward, "--reward"), (check_dagger, "--dagger-every")):
+        try:
+            check(cfg)
+        except ActorSetupError as exc:
+            raise typer.BadParameter(str(exc), param_hint=hint) from None
     from common.restarts import RestartPolicy
 
     policy = RestartPolicy(max_crashes=max_restarts, window_s=60 * restart_window)

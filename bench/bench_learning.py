@@ -53,6 +53,7 @@ sys.path.insert(0, str(ROOT))
 
 BENCH_SEED_BASE = 3_000_000_000  # the bench's layouts: never tuned on (docs/RESULTS.md)
 SCENES = ("random", "crowded", "horizontal")
+LOG_SCALE = "--learner-arg=--frame-scale=log"
 # the recipes are `oda up --recipe` presets (common/app/up.py RECIPES): one home for them
 CONFIGS: dict[str, list[str]] = {
     "thesis": ["--recipe", "thesis"],  # learner defaults (thesis table 4.3), one actor
@@ -66,21 +67,9 @@ CONFIGS: dict[str, list[str]] = {
     "recipe-dueling-route": ["--recipe", "fast", "--algo", "dueling", "--reward", "route"],
     "recipe-double-route": ["--recipe", "fast", "--algo", "double", "--reward", "route"],
     # + the log frame scale: ln(1 + q) / ln 256 into the first conv (the far range spread)
-    "recipe-log": ["--recipe", "fast", "--learner-arg=--frame-scale=log"],
-    "recipe-dueling-log": [
-        "--recipe",
-        "fast",
-        "--algo",
-        "dueling",
-        "--learner-arg=--frame-scale=log",
-    ],
-    "recipe-double-log": [
-        "--recipe",
-        "fast",
-        "--algo",
-        "double",
-        "--learner-arg=--frame-scale=log",
-    ],
+    "recipe-log": ["--recipe", "fast", LOG_SCALE],
+    "recipe-dueling-log": ["--recipe", "fast", "--algo", "dueling", LOG_SCALE],
+    "recipe-double-log": ["--recipe", "fast", "--algo", "double", LOG_SCALE],
     "memory": ["--recipe", "fast", "--memory", "16"],  # + the map memory (memory for traps)
     "memory-dueling": ["--recipe", "fast", "--memory", "16", "--algo", "dueling"],
     "memory-double": ["--recipe", "fast", "--memory", "16", "--algo", "double"],

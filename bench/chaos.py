@@ -254,8 +254,9 @@ def verify_checkpoint(runs: Path, audit: Path | None = None) -> dict:
     from learner.checkpoint import load_sound_checkpoint
 
     loaded, skipped = load_sound_checkpoint(runs / RUN / "checkpoints", with_replay=True)
+    passed_over = [f"{p.name}: {why}" for p, why in skipped]
     if loaded is None:
-        return {"ok": False, "why": "no sound checkpoint", "passed_over": [f"{p.name}: {why}" for p, why in skipped]}  # fmt: skip
+        return {"ok": False, "why": "no sound checkpoint", "passed_over": passed_over}
     path, replay = loaded.path, loaded.replay
     batch = replay.sample(16) if replay is not None and replay.size > 0 else None
     finite = all(np.isfinite(t.float()).all().item() for t in loaded.model.values())
@@ -268,7 +269,7 @@ def verify_checkpoint(runs: Path, audit: Path | None = None) -> dict:
         "ok": bool(batch is not None and finite) and (stacks is None or stacks["ok"]),
         "stacks_equal_what_actors_saw": stacks,
         "path": str(path.name),
-        "passed_over": [f"{p.name}: {why}" for p, why in skipped],
+        "passed_over": passed_over,
         "replay_size": None if replay is None else int(replay.size),
         "model_tensors": len(loaded.model),
         "model_finite": finite,

@@ -277,11 +277,11 @@ class DQNAgent:
         torch.manual_seed(config.seed)
         self.config = config
         self.device = resolve_device(device)
-        self.net_config = replace(net_config, dueling=config.variant.dueling)
+        self.net_config = replace(
+            net_config, dueling=config.variant.dueling, frame_scale=config.frame_scale
+        )
         if config.net_input == "small":
             self.net_config = small_input(self.net_config)
-        if config.frame_scale != "linear":
-            self.net_config = replace(self.net_config, frame_scale=config.frame_scale)
         if config.memory and not self.net_config.memory:  # a resumed config has it already
             self.net_config = with_map_memory(self.net_config, config.memory)
         self.online: QNetwork = build_qnet(self.net_config).to(self.device)
