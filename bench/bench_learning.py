@@ -54,6 +54,16 @@ sys.path.insert(0, str(ROOT))
 BENCH_SEED_BASE = 3_000_000_000  # the bench's layouts: never tuned on (docs/RESULTS.md)
 SCENES = ("random", "crowded", "horizontal")
 LOG_SCALE = "--learner-arg=--frame-scale=log"
+# recorded planner flights (`oda demos record`, training seeds 0–999); made if missing,
+# their recording's CPU charged to every point of the configs that use them
+DEMO_FILES = {"runs/demos/planner-a.safetensors": 0, "runs/demos/planner-b.safetensors": 500}
+DEMO_FLIGHTS = 500  # per file, from the seed base above
+PRETRAIN = [
+    *(f"--learner-arg=--demos={f}" for f in DEMO_FILES),
+    "--learner-arg=--demo-capacity=60000",
+    "--learner-arg=--pretrain-updates=6000",
+    "--actor-arg=--eps-start=0.2",
+]
 # the recipes are `oda up --recipe` presets (common/app/up.py RECIPES): one home for them
 CONFIGS: dict[str, list[str]] = {
     "thesis": ["--recipe", "thesis"],  # learner defaults (thesis table 4.3), one actor
@@ -70,6 +80,11 @@ CONFIGS: dict[str, list[str]] = {
     "recipe-log": ["--recipe", "fast", LOG_SCALE],
     "recipe-dueling-log": ["--recipe", "fast", "--algo", "dueling", LOG_SCALE],
     "recipe-double-log": ["--recipe", "fast", "--algo", "double", LOG_SCALE],
+    # + DQfD's pre-training: 6,000 updates on 1,000 recorded planner flights (DEMO_FILES)
+    # before online learning, whose students then start at ε 0.2 (DQfD flies ε 0.01)
+    "recipe-pretrain": ["--recipe", "fast", *PRETRAIN],
+    "recipe-dueling-pretrain": ["--recipe", "fast", "--algo", "dueling", *PRETRAIN],
+    "recipe-double-pretrain": ["--recipe", "fast", "--algo", "double", *PRETRAIN],
     "memory": ["--recipe", "fast", "--memory", "16"],  # + the map memory (memory for traps)
     "memory-dueling": ["--recipe", "fast", "--memory", "16", "--algo", "dueling"],
     "memory-double": ["--recipe", "fast", "--memory", "16", "--algo", "double"],
@@ -127,6 +142,23 @@ def train_oda(name: str, flags: list[str], budget_s: float, runs: Path, ckpt_eve
     if proc.returncode not in (0, -signal.SIGINT, 130) and peak < budget_s:
         raise RuntimeError(f"{name}: oda up exited {proc.returncode} early; see {log.name}")
     return samples
+
+
+def demo_cost_s(flags: list[str]) -> float:
+    """CPU-seconds that recording the demonstration files `flags` load cost (recorded
+    now, one after another, where missing)."""
+    from common.demos import read_demos
+
+    total = 0.0
+    for path, seed_base in DEMO_FILES.items():
+        if not any(f"--demos={path}" in f for f in flags):
+            continue
+        if not (ROOT / path).is_file():
+            cmd = [str(ROOT / ".venv/bin/oda"), "demos", "record", path,
+                   "--flights", str(DEMO_FLIGHTS), "--seed-base", str(seed_base)]  # fmt: skip
+            subprocess.run(cmd, cwd=ROOT, check=True)
+        total += float(read_demos(ROOT / path).meta["cpu_s"])
+    return total
 
 
 def keep_models(run_dir: Path) -> None:
@@ -278,7 +310,7 @@ def main() -> None:
             run = resumed.get(name) or f"bench-{name}-{int(time.time())}"
             flags = [*CONFIGS[name], *(["--resume"] if name in resumed else [])]
             spent_s = 3600 * max((p["cpu_h"] for p in earlier.get(name, [])), default=0.0)
-            spent_s = spent_s if name in resumed else 0.0  # the CPU its checkpoint cost
+            spent_s = spent_s if name in resumed else demo_cost_s(flags)  # CPU before it
             every = max(30, int(budget_s / 2 / args.points))  # wall ≈ CPU / 2 cores
             start = time.time()
             samples = train_oda(run, flags, budget_s, args.runs_dir, every)

@@ -127,6 +127,9 @@ SHIELD_EPISODES = "shield/episodes"
 TEACHER = "teacher/name"
 TEACHER_BASE = "teacher/base"
 TEACHER_EPISODES = "teacher/episodes"  # the learner: demonstration flights, kept out of charts/
+PRETRAIN_UPDATES = "teacher/pretrain_updates"  # the learner: DQfD pre-training updates done
+PRETRAIN_TARGET = "teacher/pretrain_target"  # … of how many (--pretrain-updates)
+DEMO_FILE_RECORDS = "teacher/demo_file_records"  # records loaded from --demos files
 DAGGER_LABELS = "teacher/dagger_labels"  # a DAgger student: states the planner labelled
 DAGGER_AGREEMENT = "teacher/dagger_agreement"  # … of which the flown action was the label's
 

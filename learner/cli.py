@@ -180,6 +180,23 @@ DemoMarginOpt = Annotated[
 DemoWeightOpt = Annotated[
     float, typer.Option("--demo-weight", min=0.0, help="λ_E of the large-margin loss.")
 ]
+DemosOpt = Annotated[
+    list[Path] | None,
+    typer.Option(
+        "--demos",
+        help="A demonstration file (oda demos record) loaded into the demonstration "
+        "partition at the start of a fresh run; repeatable. Needs --demo-capacity.",
+    ),
+]
+PretrainUpdatesOpt = Annotated[
+    int,
+    typer.Option(
+        "--pretrain-updates",
+        min=0,
+        help="DQfD pre-training: updates on demonstration batches alone before online "
+        "learning (not counted against the replay ratio). Needs --demos.",
+    ),
+]
 
 
 @learner_app.callback(invoke_without_command=True)
@@ -211,6 +228,8 @@ def learner(
     demo_fraction: DemoFractionOpt = 0.25,
     demo_margin: DemoMarginOpt = 0.8,
     demo_weight: DemoWeightOpt = 1.0,
+    demos: DemosOpt = None,
+    pretrain_updates: PretrainUpdatesOpt = 0,
     net_input: NetInputOpt = "thesis",
     frame_scale: FrameScaleOpt = "linear",
     memory: MemoryOpt = 0,
@@ -236,6 +255,7 @@ def learner(
     if memory and not env.startswith("oda/"):
         raise typer.BadParameter(f"the map memory needs oda/UavNav-v0, not {env!r}", param_hint="--memory")  # fmt: skip
     run = _resumed_run(run, resume)
+    _check_demos(demos or [], demo_capacity, pretrain_updates, resume is not None)
     zopts = _zenoh_options(zenoh_config, connect, listen, mode, connect_timeout)
     _check_device(device)
     from learner.config import LearnerConfig
@@ -250,11 +270,13 @@ def learner(
         per_beta_updates=per_beta_updates, augment=augment, augment_pad=augment_pad,
         demo_capacity=demo_capacity, demo_fraction=demo_fraction, demo_margin=demo_margin,
         demo_weight=demo_weight, net_input=net_input, memory=memory, frame_scale=frame_scale,
+        pretrain_updates=pretrain_updates,
     )  # fmt: skip
     cfg = LearnerConfig(
         run=run, env_id=env, runs_dir=runs_dir, dqn=dqn, frame_stack=frame_stack, device=device,
         resume=resume is not None, checkpoint_every_s=checkpoint_every, ident=ident,
         max_updates=max_updates, tensorboard=tensorboard, signing_key=signing_key,
+        demo_files=tuple(demos or ()),
     )  # fmt: skip
     raise typer.Exit(run_learner(cfg, zopts, torch_threads))
 
@@ -263,6 +285,24 @@ def _choice(value: str, choices: tuple[str, ...], option: str) -> str:
     if value not in choices:
         raise typer.BadParameter(f"{value!r} is not one of {', '.join(choices)}", param_hint=option)
     return value
+
+
+def _check_demos(demos: list[Path], capacity: int, pretrain: int, resuming: bool) -> None:
+    """--demos and --pretrain-updates: files that exist, a partition to hold them, and
+    demonstrations to pre-train on (a resumed run has its own in its checkpoint)."""
+    for path in demos:
+        if not path.is_file():
+            raise typer.BadParameter(f"{str(path)!r} does not exist", param_hint="--demos")
+    if demos and capacity == 0:
+        raise typer.BadParameter(
+            "--demos needs a demonstration partition: give --demo-capacity ≥ the files' records",
+            param_hint="--demo-capacity",
+        )
+    if pretrain and not demos and not resuming:
+        raise typer.BadParameter(
+            "--pretrain-updates pre-trains on recorded demonstrations: give --demos FILE",
+            param_hint="--pretrain-updates",
+        )
 
 
 def _resumed_run(run: str, resume: str | None) -> str:

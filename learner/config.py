@@ -76,7 +76,11 @@ class LearnerConfig:
     """Touch the replay memory at start (see ReplayBuffer.prefault) so a first burst of
     experience is not slowed by page faults."""
     max_updates: int | None = None
-    """Stop after this many updates (tests, benches); None: run until stopped."""
+    """Stop after this many updates (tests, benches; pre-training's included); None: run
+    until stopped."""
+    demo_files: tuple[Path, ...] = ()
+    """Demonstration files (common/demos.py) loaded into the demonstration partition when
+    the run starts fresh (a resumed run has them in its checkpoint)."""
     best_by: str | None = None
     """What picks best.safetensors' window: success (rate) or return (mean); None: success
     on oda/ envs (the only ones with a success flag), return on any other env."""

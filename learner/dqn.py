@@ -106,6 +106,10 @@ class DQNConfig:
     """Margin l(a_E, a) for a ≠ a_E of DQfD's large-margin loss (Hester et al. 2018: 0.8)."""
     demo_weight: float = 1.0
     """λ_E: weight of the large-margin loss, on demonstration samples only (DQfD: 1)."""
+    pretrain_updates: int = 0
+    """DQfD's pre-training: updates on demonstration batches alone (the TD and margin
+    losses) before any online data is learned from; needs recorded demonstrations
+    (`--demos`). They do not count against the replay ratio of the online phase."""
     net_input: str = "thesis"
     """"thesis": the 120×160 network of fig. 4.10 (reference); "small": frames averaged
     2×2 to 60×80 inside the net, with a matching conv stack (common/qnet.py SMALL_CONV)."""
@@ -135,6 +139,8 @@ class DQNConfig:
             raise ValueError("demo_capacity must be ≥ 0 and demo_fraction in [0, 1)")
         if self.demo_margin < 0 or self.demo_weight < 0:
             raise ValueError("demo_margin and demo_weight must be ≥ 0")
+        if self.pretrain_updates < 0:
+            raise ValueError("pretrain_updates must be ≥ 0")
         if self.net_input not in NET_INPUTS:
             raise ValueError(f"unknown net_input {self.net_input!r}: {' or '.join(NET_INPUTS)}")
         if self.memory < 0:
@@ -338,7 +344,8 @@ class DQNAgent:
 
 def updates_due(inserted: int, updates_done: int, config: DQNConfig) -> int:
     """How many updates the replay ratio allows now: ⌊(inserted − min_fill) · ratio / batch⌋
-    − done. Counting from min_fill avoids a burst of catch-up updates when learning starts."""
+    − done (online updates: pre-training's are not counted). Counting from min_fill avoids
+    a burst of catch-up updates when learning starts."""
     if inserted < config.min_fill:
         return 0
     allowed = int((inserted - config.min_fill) * config.replay_ratio // config.batch_size)

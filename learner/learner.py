@@ -26,6 +26,7 @@ import zenoh
 
 from common import keys, wire
 from common import metric_names as M
+from common.demos import DemoFileError, read_demos
 from common.metrics import serve_metrics
 from common.net_config import NetConfig
 from common.signing import SigningError, WeightsSigner, run_key, signer_from
@@ -89,6 +90,9 @@ class Learner:
             updates=self.agent.updates, inserted=int(counters.get("inserted", 0))
         )
         self.stats.episodes = int(counters.get("episodes", 0))
+        self.pretrained = int(counters.get("pretrained", 0))  # DQfD pre-training updates done
+        self.demo_file_records = 0 if loaded else self._load_demo_files()
+        self._check_pretraining()
         self.version = int(counters.get("version", -1))
         self.resumed_from = str(loaded.path) if loaded else None
         self.inbox = Inbox(cfg.inbox_items, cfg.inbox_bytes)
@@ -123,6 +127,43 @@ class Learner:
         if skipped:
             self.resume_note = f"passed over {passed}; resuming from {loaded.path.name}"
         return loaded
+
+    def _load_demo_files(self) -> int:
+        """--demos: every file's records into the demonstration partition; their count."""
+        files = self.cfg.demo_files
+        if not files:
+            return 0
+        ring, net = self.replay.demos, self.agent.net_config
+        if ring is None:
+            raise LearnerError("--demos needs a demonstration partition (--demo-capacity)")
+        demos = []
+        for path in files:
+            try:
+                d = read_demos(path)
+                d.check_for(net.frame_shape, net.frame_dtype, net.vec_dim, net.n_actions)
+            except DemoFileError as exc:
+                raise LearnerError(f"--demos: {exc}") from None
+            demos.append(d)
+        total = sum(len(d) for d in demos)
+        if total > ring.capacity:  # the ring would overwrite the files' first flights
+            raise LearnerError(
+                f"--demos: {total:,} records do not fit --demo-capacity {ring.capacity:,}; "
+                f"give --demo-capacity {total} or more"
+            )
+        for i, d in enumerate(demos):  # a stream per file, as if a teacher actor sent it
+            for chunk in d.chunks(actor=f"demos:{i}:{d.name}"):
+                self.replay.add_chunk(chunk)
+        return total
+
+    def _check_pretraining(self) -> None:
+        ring = self.replay.demos
+        if self._pretrain_left() and (ring is None or not ring.transitions_added):
+            raise LearnerError(
+                "--pretrain-updates: the run holds no demonstrations to pre-train on (--demos)"
+            )
+
+    def _pretrain_left(self) -> int:
+        return max(0, self.dqn_cfg.pretrain_updates - self.pretrained)
 
     def _new_replay(self, net: NetConfig) -> ReplayBuffer:
         return ReplayBuffer(
@@ -212,7 +253,12 @@ class Learner:
         return self.cfg.max_updates is not None and self.agent.updates >= self.cfg.max_updates
 
     def _due(self) -> int:
-        return updates_due(self.stats.inserted, self.agent.updates, self.dqn_cfg)
+        """Updates to run now: pre-training's first (online data waits in staging, the
+        actors' credit shrinks), then the replay ratio's on online updates alone."""
+        if left := self._pretrain_left():
+            return left
+        online = self.agent.updates - self.pretrained
+        return updates_due(self.stats.inserted, online, self.dqn_cfg)
 
     def _behind(self) -> bool:
         """More than `max_update_lag` updates behind the replay ratio: insert nothing now."""
@@ -337,12 +383,17 @@ class Learner:
             if done and start + self.stats.update_s_mean > deadline:
                 self.stats.deferred += 1
                 break
+            pretraining = self._pretrain_left() > 0
             try:
-                batch = self.replay.sample(self.dqn_cfg.batch_size)
+                batch = self.replay.sample(self.dqn_cfg.batch_size, demos_only=pretraining)
             except ValueError:  # too few valid transitions yet (e.g. all chains broken)
                 self._can_sample = False  # until the next chunk stores something
                 return
             st = self.agent.update(batch)
+            if pretraining:
+                self.pretrained += 1
+                if not self._pretrain_left():  # the actors fly the pre-trained net at once
+                    self.broadcast()
             self.replay.update_priorities(batch.indices, st.td_abs)  # no-op unless PER
             self.stats.updates = self.agent.updates
             self.stats.losses.append(st.loss)
@@ -375,6 +426,7 @@ class Learner:
             "step": s.inserted,
             "version": self.version,
             "episodes": s.episodes,
+            "pretrained": self.pretrained,
         }
 
     def checkpoint(self, block: bool) -> bool:
@@ -396,12 +448,17 @@ class Learner:
                 M.ALGO: d.algo,
                 M.ENV: self.cfg.env_id,
                 M.POLICY_VERSION: self.version,
-                M.SAMPLES_PER_INSERT: self.agent.updates * d.batch_size / learning_inserts,
+                M.SAMPLES_PER_INSERT: (self.agent.updates - self.pretrained)
+                * d.batch_size
+                / learning_inserts,
                 M.REPLAY_RATIO: d.replay_ratio,
                 M.REPLAY_SIZE: r.size,
                 M.REPLAY_CAPACITY: r.capacity,
                 M.REPLAY_FILL: r.size / r.capacity,
                 M.ACTORS_SEEN: len(r.streams),
+                M.PRETRAIN_UPDATES: self.pretrained,
+                M.PRETRAIN_TARGET: d.pretrain_updates,
+                M.DEMO_FILE_RECORDS: self.demo_file_records,
                 M.LOST_CHUNKS: sum(r.lost_by_actor.values()),
                 **M.by(M.LOST_CHUNKS, r.lost_by_actor),
                 M.REJECTED: sum(rejected.values()),

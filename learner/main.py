@@ -22,7 +22,9 @@ def status_line(m: dict) -> str:
         v = m.get(key)
         return "–" if v is None else fmt.format(v)
 
-    return (
+    done, target = m.get(M.PRETRAIN_UPDATES) or 0, m.get(M.PRETRAIN_TARGET) or 0
+    pretraining = f"pre-training {done}/{target} on demonstrations  " if done < target else ""
+    return pretraining + (
         f"updates {f(M.UPDATES, '{}')} ({f(M.UPDATES_PER_S, '{:.1f}')}/s)  "
         f"inserts {f(M.INSERTS, '{}')} ({f(M.INSERTS_PER_S, '{:.0f}')}/s)  "
         f"replay {f(M.REPLAY_FILL, '{:.1%}')}  loss {f(M.TD_LOSS)}  Q {f(M.Q_VALUES)}  "

@@ -367,12 +367,16 @@ class ReplayBuffer:
         """The importance-weight exponent now (annealed with the priority updates)."""
         return annealed_beta(self.beta0, self.priority_updates, self.beta_updates)
 
-    def sample(self, batch_size: int, max_tries: int = 64) -> Batch:
+    def sample(self, batch_size: int, max_tries: int = 64, demos_only: bool = False) -> Batch:
         """Sample valid transitions (vectorised rejection of stale/`first` slots): uniformly,
-        or ∝ p^α when prioritized; `demo_fraction` of them from the demonstration partition."""
+        or ∝ p^α when prioritized; `demo_fraction` of them from the demonstration partition
+        (all of them with `demos_only`: DQfD's pre-training)."""
         n_demo = 0
         if self.demos is not None and self.demos.transitions_added:
-            n_demo = batch_size if self.total == 0 else round(self.demo_fraction * batch_size)
+            whole = demos_only or self.total == 0
+            n_demo = batch_size if whole else round(self.demo_fraction * batch_size)
+        elif demos_only:
+            raise ValueError("no demonstrations to sample")
         if self.total == 0 and n_demo == 0:
             raise ValueError("cannot sample from an empty replay buffer")
         parts = []
@@ -382,7 +386,7 @@ class ReplayBuffer:
             try:
                 parts.append(self.demos._pick(n_demo, max_tries))
             except ValueError:  # demonstrations all stale: the batch is online data only
-                if self.total == 0:
+                if self.total == 0 or demos_only:
                     raise
                 parts.append(self._pick(n_demo, max_tries))
         return self._assemble(parts)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import typer
 
 from actors.cli import actor_app
+from actors.demos_cli import demos_app
 from actors.eval.cli import compare_command, eval_command, validate_command
 from actors.sim.cli import dataset_command, sim_app
 from common.app.deploy_cli import certs_command, router_command
@@ -32,6 +33,9 @@ app.add_typer(
 app.add_typer(depthsvc_app, name="depthsvc", help="The batched depth-inference service.")
 app.add_typer(learner_app, name="learner", help="The replay-buffer learner (DQN family).")
 app.add_typer(actor_app, name="actor", help="Simulation actors that publish experience.")
+app.add_typer(
+    demos_app, name="demos", help="Planner demonstrations on file, for DQfD's pre-training."
+)
 app.command("router", help="A Zenoh router in this process (TLS, auth, access control).")(
     router_command
 )

@@ -1,0 +1,106 @@
+"""`oda demos`: record the planner teacher's flights to a file, and read one back.
+
+Imports only typer at module level (`oda --help` stays fast); the work is in
+actors/demos.py and common/demos.py.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+demos_app = typer.Typer(no_args_is_help=True)
+
+REWARDS = ("thesis", "route")  # actors.route_reward.REWARDS
+
+
+@demos_app.command("record")
+def record_command(
+    out: Annotated[Path, typer.Argument(help="The demonstration file to write (.safetensors).")],
+    flights: Annotated[
+        int, typer.Option("--flights", min=1, help="Planner flights to record, one seed each.")
+    ] = 500,
+    seed_base: Annotated[
+        int,
+        typer.Option(
+            "--seed-base",
+            min=0,
+            help="Flight i flies seed seed_base + i; training seeds only (below 10⁹): "
+            "the planner reads the true layout.",
+        ),
+    ] = 0,
+    scene: Annotated[
+        str, typer.Option("--scene", help="UavNav scene to fly (train: the training mix).")
+    ] = "train",
+    reward: Annotated[
+        str,
+        typer.Option(
+            "--reward",
+            help="The rewards stored: thesis (table 4.2) or route (the route-progress "
+            "reward); record with the reward of the run that will load the file.",
+        ),
+    ] = "thesis",
+    torch_threads: Annotated[
+        int, typer.Option("--torch-threads", min=1, help="torch threads (the env renders on one).")
+    ] = 1,
+) -> None:
+    """Fly the privileged planner teacher and write its flights as demonstrations for
+    `oda learner --demos FILE --pretrain-updates K` (DQfD's pre-training)."""
+    if reward not in REWARDS:
+        raise typer.BadParameter(f"{reward!r} is not one of {', '.join(REWARDS)}", param_hint="--reward")  # fmt: skip
+    if out.suffix != ".safetensors":
+        raise typer.BadParameter(f"{str(out)!r}: name the file *.safetensors", param_hint="OUT")
+    import torch
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
+
+    from actors.demos import check_seed_range, record_demos
+    from actors.sim.scenes import SCENES
+    from actors.teacher import PrivilegedError
+
+    torch.set_num_threads(torch_threads)
+    if scene not in SCENES:
+        raise typer.BadParameter(f"{scene!r} is not one of {', '.join(SCENES)}", param_hint="--scene")  # fmt: skip
+    try:
+        check_seed_range(seed_base, flights)
+    except PrivilegedError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--seed-base") from None
+    columns = ("{task.description}", BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
+    goals = 0
+    with Progress(*columns) as progress:
+        task = progress.add_task("planner flights", total=flights)
+
+        def on_flight(event: str, records: int) -> None:
+            nonlocal goals
+            goals += event == "goal"
+            progress.update(task, advance=1, description=f"planner flights ({goals} goal, {records:,} records)")  # fmt: skip
+
+        meta = record_demos(out, flights, seed_base, scene, reward, on_flight)
+    typer.echo(
+        f"{out}: {meta['records']} records of {meta['flights']} flights "
+        f"({meta['events']}), {meta['cpu_s']} CPU-s"
+    )
+
+
+@demos_app.command("info")
+def info_command(
+    path: Annotated[Path, typer.Argument(help="A demonstration file (oda demos record).")],
+) -> None:
+    """What a demonstration file holds: its metadata, records and actions."""
+    import numpy as np
+
+    from common.demos import DemoFileError, read_demos
+
+    try:
+        demos = read_demos(path)
+    except DemoFileError as exc:
+        raise typer.BadParameter(str(exc), param_hint="PATH") from None
+    for key, value in sorted(demos.meta.items()):
+        typer.echo(f"{key:<10} {value}")
+    a = demos.arrays
+    taken = a["actions"][~a["first"]]
+    counts = np.bincount(taken, minlength=int(taken.max(initial=0)) + 1)
+    typer.echo(f"{'frames':<10} {a['frames'].dtype}{list(a['frames'].shape)}")
+    typer.echo(f"{'episodes':<10} {int(a['first'].sum())}, transitions {demos.transitions}")
+    typer.echo(f"{'actions':<10} " + " ".join(f"{i}:{n}" for i, n in enumerate(counts.tolist())))

@@ -1,0 +1,243 @@
+"""Recorded demonstrations and DQfD's pre-training (issue 17, part 4): the file format and
+its checks, the planner's flights recorded on real PyBullet and replayed to the same
+rewards, and a learner on real Zenoh that pre-trains on a file before online data, with
+the replay ratio counted on online updates alone."""
+
+from __future__ import annotations
+
+import threading
+from contextlib import contextmanager
+
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+from waiting import wait_for
+
+from common import keys, wire
+from common import zenoh_setup as zs
+from common.app.cli import app
+from common.demos import DemoFileError, Demos, read_demos, write_demos
+from learner.dqn import DQNConfig, updates_due
+from learner.learner import Learner, LearnerConfig, LearnerError
+from learner.replay import ReplayBuffer
+
+torch.set_num_threads(1)
+runner = CliRunner()
+RUN = "pt"
+
+
+def cartpole_records(episodes: int = 3, length: int = 6) -> dict[str, np.ndarray]:
+    """`episodes` episodes of `length` records (a reset, then transitions); frame = index."""
+    n = episodes * length
+    first = np.arange(n) % length == 0
+    end = np.arange(n) % length == length - 1
+    return {
+        "frames": np.repeat(np.arange(n, dtype=np.float32)[:, None], 4, axis=1),
+        "vecs": np.zeros((n, 0), np.float32),
+        "first": first,
+        "actions": np.where(first, 0, 1).astype(np.int64),
+        "rewards": np.where(first, 0.0, 1.0).astype(np.float32),
+        "terminated": end,
+        "truncated": np.zeros(n, bool),
+    }
+
+
+def test_a_file_round_trips_and_its_chunks_fill_the_partition(tmp_path):
+    path = write_demos(tmp_path / "d.safetensors", cartpole_records(), {"teacher": "test"})
+    demos = read_demos(path)
+    assert len(demos) == 18 and demos.transitions == 15 and demos.meta["teacher"] == "test"
+    assert demos.meta["format"] == "oda-demos/1" and demos.name == "d"
+    chunks = list(demos.chunks(actor="demos:0:d", chunk_steps=4))
+    assert [len(c) for c in chunks] == [4, 4, 4, 4, 2] and [c.seq for c in chunks] == [0, 1, 2, 3, 4]  # fmt: skip
+    assert all(c.demo and c.actor == "demos:0:d" for c in chunks)
+    assert len({c.incarnation for c in chunks}) == 1  # one stream: chains cross the chunks
+    buf = ReplayBuffer(capacity=10, frame_shape=(4,), frame_dtype="float32", vec_dim=0,
+                       stack=1, demo_capacity=32)  # fmt: skip
+    for c in chunks:
+        buf.add_chunk(c)
+    assert buf.demos.transitions_added == 15 and buf.total == 0
+    b = buf.sample(64, demos_only=True)
+    assert b.is_demo.all()
+    # s′ is the record after s, across chunk boundaries too; never a reset record
+    assert np.array_equal(b.next_obs[:, 0, 0], b.obs[:, 0, 0] + 1)
+    assert not np.isin(b.next_obs[:, 0, 0], [0, 6, 12]).any()
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (lambda a: a.pop("rewards"), "missing arrays \\['rewards'\\]"),
+        (lambda a: a.update(extra=np.zeros(18)), "unknown arrays \\['extra'\\]"),
+        (lambda a: a.update(actions=a["actions"].astype(np.int32)), "'actions' is int32"),
+        (lambda a: a.update(first=np.zeros(18, bool)), "first record must be a reset"),
+        (lambda a: a.update(rewards=np.full(18, np.nan, np.float32)), "non-finite"),
+        (lambda a: a.update(truncated=np.zeros(5, bool)), "'truncated' has \\(5,\\) records"),
+        (lambda a: a.update(frames=np.zeros((18, 4), np.int16)), "uint8 or float32"),
+    ],
+)
+def test_a_bad_file_is_refused_naming_what_is_wrong(tmp_path, change, message):
+    arrays = cartpole_records()
+    change(arrays)
+    with pytest.raises(DemoFileError, match=message):
+        write_demos(tmp_path / "bad.safetensors", arrays, {})
+    assert not (tmp_path / "bad.safetensors").exists()  # nothing half-written
+
+
+def test_read_refuses_foreign_and_missing_files(tmp_path):
+    with pytest.raises(DemoFileError, match="does not exist"):
+        read_demos(tmp_path / "none.safetensors")
+    junk = tmp_path / "junk.safetensors"
+    junk.write_bytes(b"\x00" * 40)
+    with pytest.raises(DemoFileError, match="not a safetensors file"):
+        read_demos(junk)
+    from safetensors.numpy import save_file
+
+    save_file({"w": np.zeros(3, np.float32)}, str(tmp_path / "weights.safetensors"))
+    with pytest.raises(DemoFileError, match="format None"):
+        read_demos(tmp_path / "weights.safetensors")
+
+
+def test_check_for_names_a_mismatch_with_the_run():
+    demos = Demos(cartpole_records(), name="d")
+    demos.check_for((4,), "float32", 0, 2)
+    with pytest.raises(DemoFileError, match="frames float32\\[4\\], the run expects uint8"):
+        demos.check_for((120, 160), "uint8", 4, 5)
+    with pytest.raises(DemoFileError, match=r"action outside 0\.\.0"):
+        demos.check_for((4,), "float32", 0, 1)
+
+
+# ---- recording: the planner on real PyBullet ---------------------------------------------
+
+
+def test_recorded_flights_replay_to_the_same_rewards(tmp_path):
+    """The file holds exactly what flying its actions again from the same seeds pays."""
+    import gymnasium as gym
+
+    import actors.sim  # noqa: F401
+    from actors.demos import record_demos
+
+    meta = record_demos(tmp_path / "p.safetensors", flights=2, seed_base=7)
+    demos = read_demos(tmp_path / "p.safetensors")
+    a = demos.arrays
+    assert meta["seeds"] == "7..8" and int(meta["records"]) == len(demos)
+    assert a["frames"].dtype == np.uint8 and a["frames"].shape[1:] == (120, 160)
+    assert a["vecs"].shape[1] == 4 and int(a["first"].sum()) == 2
+    starts = [*np.flatnonzero(a["first"]).tolist(), len(demos)]
+    env = gym.make("oda/UavNav-v0", scene="train")
+    try:
+        for k, seed in enumerate((7, 8)):
+            lo, hi = starts[k], starts[k + 1]
+            obs, _ = env.reset(seed=seed)
+            assert np.array_equal(obs["depth"][-1], a["frames"][lo])
+            for i in range(lo + 1, hi):
+                obs, r, term, trunc, _ = env.step(int(a["actions"][i]))
+                assert r == pytest.approx(float(a["rewards"][i]), abs=1e-4)
+                assert (term, trunc) == (bool(a["terminated"][i]), bool(a["truncated"][i]))
+                assert np.array_equal(obs["depth"][-1], a["frames"][i])
+            assert term or trunc  # each flight ends where the file says it does
+    finally:
+        env.close()
+    assert int(meta["successes"]) == int((a["rewards"] > 500).sum())  # the goal pays 1000
+
+
+def test_recording_refuses_validation_seeds(tmp_path):
+    res = runner.invoke(app, ["demos", "record", str(tmp_path / "x.safetensors"),
+                              "--flights", "2", "--seed-base", "999999999"])  # fmt: skip
+    assert res.exit_code == 2 and "training seeds only" in res.output
+    assert not (tmp_path / "x.safetensors").exists()
+    res = runner.invoke(app, ["demos", "record", str(tmp_path / "x.npz")])
+    assert res.exit_code == 2 and "*.safetensors" in res.output
+
+
+def test_demos_info_tells_what_a_file_holds(tmp_path):
+    write_demos(tmp_path / "d.safetensors", cartpole_records(), {"teacher": "test"})
+    res = runner.invoke(app, ["demos", "info", str(tmp_path / "d.safetensors")])
+    assert res.exit_code == 0, res.output
+    assert "episodes   3, transitions 15" in res.output and "1:15" in res.output
+    res = runner.invoke(app, ["demos", "info", str(tmp_path / "none.safetensors")])
+    assert res.exit_code == 2 and "does not exist" in res.output
+
+
+# ---- the learner: pre-training, then the replay ratio on online updates -----------------
+
+DQN = DQNConfig(batch_size=8, min_fill=20, replay_ratio=4.0, weights_every=5, capacity=500,
+                demo_capacity=64, pretrain_updates=12, n_step=2)  # fmt: skip
+
+
+@contextmanager
+def running_learner(tmp_path, port, **overrides):
+    settings = {"run": RUN, "env_id": "CartPole-v1", "dqn": DQN, "metrics_every_s": 0.1,
+                "tensorboard": False}  # fmt: skip
+    cfg = LearnerConfig(runs_dir=tmp_path, **{**settings, **overrides})
+    stop = threading.Event()
+    with (
+        zs.open_session(zs.ZenohOptions(listen=(zs.loopback(port),))) as session,
+        Learner(cfg, session) as learner,
+    ):
+        thread = threading.Thread(target=learner.run, args=(stop,), daemon=True)
+        thread.start()
+        try:
+            yield learner, session
+        finally:
+            stop.set()
+            thread.join(30)
+
+
+def online_chunk(seq: int, n: int = 10) -> wire.ExpChunk:
+    first = np.arange(n) == 0
+    return wire.ExpChunk(
+        actor="a0", seq=seq, policy_version=0,
+        frames=np.full((n, 4), 1000.0 + seq, np.float32), vecs=np.zeros((n, 0), np.float32),
+        first=first & (seq == 0), actions=np.ones(n, np.int64), rewards=np.ones(n, np.float32),
+        terminated=np.zeros(n, bool), truncated=np.zeros(n, bool),
+    )  # fmt: skip
+
+
+def test_learner_pretrains_on_a_file_then_counts_only_online_updates(tmp_path):
+    path = write_demos(tmp_path / "d.safetensors", cartpole_records(), {})
+    port = zs.free_port()
+    with running_learner(tmp_path, port, demo_files=(path,)) as (learner, session):
+        assert learner.demo_file_records == 18 and learner.replay.demos.transitions_added == 15
+        wait_for(lambda: learner.pretrained == 12, 60, "12 pre-training updates")
+        assert learner.agent.updates == 12 and learner.stats.inserted == 0
+        assert learner._due() == 0  # no online data yet: the replay ratio owes nothing
+        pub = session.declare_publisher(keys.exp(RUN, "a0"))
+        for seq in range(4):  # 40 online transitions (the first record is a reset)
+            pub.put(wire.encode(online_chunk(seq)))
+        wait_for(lambda: learner.stats.inserted == 39, 30, "online chunks inserted")
+        # ⌊(39 − 20) · 4 / 8⌋ = 9 online updates, on top of the 12 of pre-training
+        wait_for(lambda: learner.agent.updates == 21, 60, "9 online updates")
+        assert updates_due(39, learner.agent.updates - learner.pretrained, DQN) == 0
+        pub.undeclare()
+        m = learner.stats.frozen
+        assert m["teacher/pretrain_updates"] == 12 and m["teacher/demo_file_records"] == 18
+    # the resumed run neither reloads the file nor pre-trains again
+    with running_learner(tmp_path, port, demo_files=(path,), resume=True) as (again, _):
+        assert again.pretrained == 12 and again.demo_file_records == 0
+        assert again.replay.demos.transitions_added == 15 and again._due() == 0
+
+
+def test_learner_refuses_demonstrations_it_cannot_hold(tmp_path):
+    path = write_demos(tmp_path / "d.safetensors", cartpole_records(episodes=20), {})  # 120
+    port = zs.free_port()
+    uav = write_demos(tmp_path / "u.safetensors", {**cartpole_records(),
+                      "frames": np.zeros((18, 3, 3), np.uint8)}, {})  # fmt: skip
+    no_demos = DQNConfig(**{**DQN.to_json(), "demo_capacity": 0})
+    for overrides, message in (
+        ({"demo_files": (path,)}, "120 records do not fit --demo-capacity 64"),
+        ({"demo_files": (uav,)}, r"the run expects float32\[4\]"),
+        ({"dqn": no_demos}, "no demonstrations to pre-train on"),
+    ):
+        with pytest.raises(LearnerError, match=message), running_learner(tmp_path, port, **overrides):  # fmt: skip
+            pass
+
+
+def test_learner_cli_checks_demos_before_starting(tmp_path):
+    res = runner.invoke(app, ["learner", "--pretrain-updates", "10"])
+    assert res.exit_code == 2 and "give --demos FILE" in res.output
+    res = runner.invoke(app, ["learner", "--demos", str(tmp_path / "none.safetensors")])
+    assert res.exit_code == 2 and "does not exist" in res.output
+    path = write_demos(tmp_path / "d.safetensors", cartpole_records(), {})
+    res = runner.invoke(app, ["learner", "--demos", str(path)])
+    assert res.exit_code == 2 and "--demo-capacity" in res.output
