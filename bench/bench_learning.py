@@ -64,6 +64,11 @@ PRETRAIN = [
     "--learner-arg=--pretrain-updates=6000",
     "--actor-arg=--eps-start=0.2",
 ]
+BC_PRETRAIN = [
+    *(a for a in PRETRAIN if "--pretrain-updates" not in a),
+    "--learner-arg=--pretrain-updates=8000",
+    "--learner-arg=--pretrain-loss=bc",
+]
 # the recipes are `oda up --recipe` presets (common/app/up.py RECIPES): one home for them
 CONFIGS: dict[str, list[str]] = {
     "thesis": ["--recipe", "thesis"],  # learner defaults (thesis table 4.3), one actor
@@ -85,6 +90,10 @@ CONFIGS: dict[str, list[str]] = {
     "recipe-pretrain": ["--recipe", "fast", *PRETRAIN],
     "recipe-dueling-pretrain": ["--recipe", "fast", "--algo", "dueling", *PRETRAIN],
     "recipe-double-pretrain": ["--recipe", "fast", "--algo", "double", *PRETRAIN],
+    # the same files, pre-trained by behaviour cloning (cross-entropy; bench/imitation_probe.py
+    # measures what it alone flies) for 8,000 updates, then the recipe online
+    "recipe-bc": ["--recipe", "fast", *BC_PRETRAIN],
+    "recipe-dueling-bc": ["--recipe", "fast", "--algo", "dueling", *BC_PRETRAIN],
     "memory": ["--recipe", "fast", "--memory", "16"],  # + the map memory (memory for traps)
     "memory-dueling": ["--recipe", "fast", "--memory", "16", "--algo", "dueling"],
     "memory-double": ["--recipe", "fast", "--memory", "16", "--algo", "double"],

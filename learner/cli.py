@@ -30,6 +30,7 @@ ALGOS = ("dqn", "double", "dueling", "double-dueling")
 LOSSES = ("huber", "mse")
 NET_INPUTS = ("thesis", "small")  # common/qnet.py NET_INPUTS (not imported: no torch here)
 FRAME_SCALES = ("linear", "log")  # common/net_config.py FRAME_SCALES
+PRETRAIN_LOSSES = ("dqfd", "bc")  # learner/dqn.py PRETRAIN_LOSSES
 
 # The run and the process
 AlgoOpt = Annotated[
@@ -198,6 +199,15 @@ PretrainUpdatesOpt = Annotated[
     ),
 ]
 
+PretrainLossOpt = Annotated[
+    str,
+    typer.Option(
+        "--pretrain-loss",
+        help="dqfd: the TD and margin losses (DQfD's pre-training); bc: behaviour cloning, "
+        "cross-entropy of softmax Q against the demonstrator's action.",
+    ),
+]
+
 
 @learner_app.callback(invoke_without_command=True)
 def learner(
@@ -230,6 +240,7 @@ def learner(
     demo_weight: DemoWeightOpt = 1.0,
     demos: DemosOpt = None,
     pretrain_updates: PretrainUpdatesOpt = 0,
+    pretrain_loss: PretrainLossOpt = "dqfd",
     net_input: NetInputOpt = "thesis",
     frame_scale: FrameScaleOpt = "linear",
     memory: MemoryOpt = 0,
@@ -252,6 +263,7 @@ def learner(
     _choice(loss, LOSSES, "--loss")
     _choice(net_input, NET_INPUTS, "--net-input")
     _choice(frame_scale, FRAME_SCALES, "--frame-scale")
+    _choice(pretrain_loss, PRETRAIN_LOSSES, "--pretrain-loss")
     if memory and not env.startswith("oda/"):
         raise typer.BadParameter(f"the map memory needs oda/UavNav-v0, not {env!r}", param_hint="--memory")  # fmt: skip
     run = _resumed_run(run, resume)
@@ -270,7 +282,7 @@ def learner(
         per_beta_updates=per_beta_updates, augment=augment, augment_pad=augment_pad,
         demo_capacity=demo_capacity, demo_fraction=demo_fraction, demo_margin=demo_margin,
         demo_weight=demo_weight, net_input=net_input, memory=memory, frame_scale=frame_scale,
-        pretrain_updates=pretrain_updates,
+        pretrain_updates=pretrain_updates, pretrain_loss=pretrain_loss,
     )  # fmt: skip
     cfg = LearnerConfig(
         run=run, env_id=env, runs_dir=runs_dir, dqn=dqn, frame_stack=frame_stack, device=device,

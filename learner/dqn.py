@@ -48,6 +48,9 @@ VARIANTS: dict[str, Variant] = {
 RETIRED_FIELDS = ("eps_start", "eps_end", "eps_decay_steps")  # ε: the actors' (Exploration)
 
 
+PRETRAIN_LOSSES = ("dqfd", "bc")
+
+
 @dataclass(frozen=True)
 class DQNConfig:
     """The learner's hyper-parameters; defaults are thesis table 4.3 where it has them."""
@@ -107,9 +110,13 @@ class DQNConfig:
     demo_weight: float = 1.0
     """λ_E: weight of the large-margin loss, on demonstration samples only (DQfD: 1)."""
     pretrain_updates: int = 0
-    """DQfD's pre-training: updates on demonstration batches alone (the TD and margin
-    losses) before any online data is learned from; needs recorded demonstrations
-    (`--demos`). They do not count against the replay ratio of the online phase."""
+    """Pre-training: updates on demonstration batches alone before any online data is
+    learned from; needs recorded demonstrations (`--demos`). They do not count against
+    the replay ratio of the online phase."""
+    pretrain_loss: str = "dqfd"
+    """What pre-training minimises: "dqfd" — the n-step TD loss plus the margin loss J_E,
+    DQfD's pre-training phase (Hester et al. 2018); "bc" — behaviour cloning, the
+    cross-entropy of softmax Q(s, ·) against the demonstrator's action (no TD)."""
     net_input: str = "thesis"
     """"thesis": the 120×160 network of fig. 4.10 (reference); "small": frames averaged
     2×2 to 60×80 inside the net, with a matching conv stack (common/qnet.py SMALL_CONV)."""
@@ -141,6 +148,10 @@ class DQNConfig:
             raise ValueError("demo_margin and demo_weight must be ≥ 0")
         if self.pretrain_updates < 0:
             raise ValueError("pretrain_updates must be ≥ 0")
+        if self.pretrain_loss not in PRETRAIN_LOSSES:
+            raise ValueError(
+                f"unknown pretrain_loss {self.pretrain_loss!r}: {' or '.join(PRETRAIN_LOSSES)}"
+            )
         if self.net_input not in NET_INPUTS:
             raise ValueError(f"unknown net_input {self.net_input!r}: {' or '.join(NET_INPUTS)}")
         if self.memory < 0:
@@ -233,6 +244,18 @@ def large_margin_loss(
     j = (q + loss_margin).max(dim=1).values - q.gather(1, taken).squeeze(1)  # [B]
     d = is_demo.float()  # [B]
     return (j * d).sum() / d.sum().clamp(min=1.0)
+
+
+def imitation_loss(
+    q: torch.Tensor,  # [B, A] Q(s, ·; θ), read as logits
+    actions: torch.Tensor,  # [B] a_E
+    labelled: torch.Tensor,  # [B] bool: the samples that have an a_E
+) -> torch.Tensor:
+    """Behaviour cloning: −log softmax(Q(s, ·))[a_E], averaged over the labelled samples
+    (0 if none). The target net plays no part: nothing is bootstrapped."""
+    nll = torch.nn.functional.cross_entropy(q, actions, reduction="none")  # [B]
+    d = labelled.float()
+    return (nll * d).sum() / d.sum().clamp(min=1.0)
 
 
 OPTIONAL_BATCH = ("discount", "weights", "is_demo", "expert")  # Batch fields that may be None
@@ -336,6 +359,26 @@ class DQNAgent:
             mean_q=float(q_taken.detach().mean()),
             td_abs=(y - q_taken.detach()).abs().cpu().numpy(),
         )
+
+    def imitate(self, batch: Batch) -> UpdateStats:
+        """One behaviour-cloning step on the labelled samples of `batch` (`imitation_loss`);
+        priorities are left as they were (`td_abs` None)."""
+        cfg, t = self.config, batch_to_tensors(batch, self.device)
+        if "expert" not in t:
+            raise ValueError("imitation needs labelled samples (demonstrations)")
+        if cfg.augment:
+            t["obs"] = random_shift(t["obs"], cfg.augment_pad)
+        q = self.online(t["obs"], t["obs_vec"])
+        labelled = t["expert"] >= 0
+        loss = imitation_loss(q, t["expert"].clamp(min=0), labelled)
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if cfg.grad_clip_norm > 0:
+            torch.nn.utils.clip_grad_norm_(self.online.parameters(), cfg.grad_clip_norm)
+        self.optimizer.step()
+        self.updates += 1
+        taken = q.detach().gather(1, t["actions"].unsqueeze(1))
+        return UpdateStats(loss=float(loss.detach()), mean_q=float(taken.mean()))
 
     def sync_target(self) -> None:
         """θ⁻ ← θ (algs. 4–6 line 16)."""

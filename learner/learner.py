@@ -389,12 +389,15 @@ class Learner:
             except ValueError:  # too few valid transitions yet (e.g. all chains broken)
                 self._can_sample = False  # until the next chunk stores something
                 return
-            st = self.agent.update(batch)
+            cloning = pretraining and self.dqn_cfg.pretrain_loss == "bc"
+            st = self.agent.imitate(batch) if cloning else self.agent.update(batch)
             if pretraining:
                 self.pretrained += 1
-                if not self._pretrain_left():  # the actors fly the pre-trained net at once
+                if not self._pretrain_left():  # online TD starts from the pre-trained net,
+                    self.agent.sync_target()  # and the actors fly it at once
                     self.broadcast()
-            self.replay.update_priorities(batch.indices, st.td_abs)  # no-op unless PER
+            if st.td_abs is not None:  # no-op unless PER; cloning leaves priorities be
+                self.replay.update_priorities(batch.indices, st.td_abs)
             self.stats.updates = self.agent.updates
             self.stats.losses.append(st.loss)
             self.stats.mean_qs.append(st.mean_q)

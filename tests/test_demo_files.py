@@ -18,7 +18,8 @@ from common import keys, wire
 from common import zenoh_setup as zs
 from common.app.cli import app
 from common.demos import DemoFileError, Demos, read_demos, write_demos
-from learner.dqn import DQNConfig, updates_due
+from common.net_config import generic_net_config
+from learner.dqn import DQNAgent, DQNConfig, imitation_loss, updates_due
 from learner.learner import Learner, LearnerConfig, LearnerError
 from learner.replay import ReplayBuffer
 
@@ -159,6 +160,36 @@ def test_demos_info_tells_what_a_file_holds(tmp_path):
     assert res.exit_code == 2 and "does not exist" in res.output
 
 
+# ---- behaviour cloning: the "bc" pre-training loss ------------------------------------------
+
+
+def test_imitation_loss_hand_computed():
+    q = torch.tensor([[1.0, 2.0, 0.0], [5.0, 0.0, 0.0]])
+    # −log(e² / (e + e² + 1)) = log(1 + e⁻¹ + e⁻²) = 0.40761; the unlabelled row is ignored
+    loss = imitation_loss(q, torch.tensor([1, 2]), torch.tensor([True, False]))
+    assert float(loss) == pytest.approx(0.40761, abs=1e-5)
+    assert float(imitation_loss(q, torch.tensor([1, 2]), torch.tensor([False, False]))) == 0.0
+
+
+def test_imitate_makes_the_demonstrators_action_the_greedy_one():
+    arrays = cartpole_records(episodes=4)
+    arrays["actions"] = np.where(arrays["first"], 0, 2).astype(np.int64)  # a_E = 2 always
+    buf = ReplayBuffer(capacity=10, frame_shape=(4,), frame_dtype="float32", vec_dim=0,
+                       stack=1, demo_capacity=32, prioritized=True)  # fmt: skip
+    for c in Demos(arrays, name="d").chunks(actor="demos:0:d"):
+        buf.add_chunk(c)
+    agent = DQNAgent(DQNConfig(batch_size=16, lr=1e-2), generic_net_config((4,), "float32", 3, 1))
+    priorities = buf.demos.tree.get(np.arange(24)).copy()
+    for _ in range(60):
+        st = agent.imitate(buf.sample(16, demos_only=True))
+        assert st.td_abs is None  # nothing bootstrapped: no new priorities
+    b = buf.sample(16, demos_only=True)
+    with torch.no_grad():
+        q = agent.online(torch.from_numpy(b.obs), torch.from_numpy(b.obs_vec))
+    assert (q.argmax(1) == 2).all() and agent.updates == 60
+    assert np.array_equal(buf.demos.tree.get(np.arange(24)), priorities)
+
+
 # ---- the learner: pre-training, then the replay ratio on online updates -----------------
 
 DQN = DQNConfig(batch_size=8, min_fill=20, replay_ratio=4.0, weights_every=5, capacity=500,
@@ -194,10 +225,12 @@ def online_chunk(seq: int, n: int = 10) -> wire.ExpChunk:
     )  # fmt: skip
 
 
-def test_learner_pretrains_on_a_file_then_counts_only_online_updates(tmp_path):
+@pytest.mark.parametrize("loss", ["dqfd", "bc"])
+def test_learner_pretrains_on_a_file_then_counts_only_online_updates(tmp_path, loss):
     path = write_demos(tmp_path / "d.safetensors", cartpole_records(), {})
     port = zs.free_port()
-    with running_learner(tmp_path, port, demo_files=(path,)) as (learner, session):
+    dqn = DQNConfig(**{**DQN.to_json(), "pretrain_loss": loss})
+    with running_learner(tmp_path, port, demo_files=(path,), dqn=dqn) as (learner, session):
         assert learner.demo_file_records == 18 and learner.replay.demos.transitions_added == 15
         wait_for(lambda: learner.pretrained == 12, 60, "12 pre-training updates")
         assert learner.agent.updates == 12 and learner.stats.inserted == 0
@@ -208,7 +241,7 @@ def test_learner_pretrains_on_a_file_then_counts_only_online_updates(tmp_path):
         wait_for(lambda: learner.stats.inserted == 39, 30, "online chunks inserted")
         # ⌊(39 − 20) · 4 / 8⌋ = 9 online updates, on top of the 12 of pre-training
         wait_for(lambda: learner.agent.updates == 21, 60, "9 online updates")
-        assert updates_due(39, learner.agent.updates - learner.pretrained, DQN) == 0
+        assert updates_due(39, learner.agent.updates - learner.pretrained, dqn) == 0
         pub.undeclare()
         m = learner.stats.frozen
         assert m["teacher/pretrain_updates"] == 12 and m["teacher/demo_file_records"] == 18
