@@ -5,7 +5,10 @@ chunk after chunk, but written to one demonstration file (common/demos.py) that 
 loads whole at its start (`oda learner --demos FILE --pretrain-updates K`; DQfD's
 pre-training, Hester et al. 2018). The planner reads the simulator's true layout, so the
 seeds must be training seeds (< 10⁹): `PlannerTeacher.reset` refuses any other. The
-depth is the simulator's, as `--depth gt` actors see it.
+frames are the simulator's depth (`gt`, what `--depth gt` actors see), or with a depth
+source from the service (`actors/svc_depth.py`) the learned depth that `--depth svc`
+actors and `oda eval --depth svc` see: the planner flies the true pose either way, so
+only what the student will learn from changes.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from actors.depth_source import GroundTruthDepth
+from actors.depth_source import DepthSource, GroundTruthDepth
 from actors.eval.flights import EVAL_SEED_BASE
 from actors.experience import ChunkBuilder
 from actors.teacher import PlannerTeacher, PrivilegedError
@@ -40,14 +43,17 @@ def record_demos(
     scene: str = "train",
     reward: str = "thesis",
     on_flight: Callable[[str, int], None] | None = None,
+    source: DepthSource | None = None,
 ) -> dict:
     """Fly `flights` planner episodes on seeds seed_base + i, write them to `out`, and
-    return the file's metadata (`on_flight(event, records so far)` after each flight)."""
+    return the file's metadata (`on_flight(event, records so far)` after each flight).
+    `source`: where the frames come from (default: the simulator's depth)."""
     from actors.actor import make_env
 
     check_seed_range(seed_base, flights)
-    env = make_env(ENV_ID, scene, "depth", reward)
-    teacher, source = PlannerTeacher(env), GroundTruthDepth()
+    source = source or GroundTruthDepth()
+    env = make_env(ENV_ID, scene, source.obs_mode, reward)
+    teacher = PlannerTeacher(env)
     # one builder for the whole file: its records are exactly a teacher actor's chunks
     builder = ChunkBuilder("recorder", chunk_steps=1 << 62, demo=True, png=False)
     events: dict[str, int] = {}

@@ -42,6 +42,23 @@ def record_command(
             "reward); record with the reward of the run that will load the file.",
         ),
     ] = "thesis",
+    depth: Annotated[
+        str,
+        typer.Option(
+            "--depth",
+            help="Frames recorded: gt (the simulator's depth) or svc (the depth service's, "
+            "what --depth svc runs learn from; give --run and --connect).",
+        ),
+    ] = "gt",
+    run: Annotated[
+        str, typer.Option("--run", help="svc: the run whose depth service answers.")
+    ] = "default",
+    connect: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--connect", help="svc: the depth service's endpoint, e.g. tcp/127.0.0.1:7447."
+        ),
+    ] = None,
     torch_threads: Annotated[
         int, typer.Option("--torch-threads", min=1, help="torch threads (the env renders on one).")
     ] = 1,
@@ -50,6 +67,8 @@ def record_command(
     `oda learner --demos FILE --pretrain-updates K` (DQfD's pre-training)."""
     if reward not in REWARDS:
         raise typer.BadParameter(f"{reward!r} is not one of {', '.join(REWARDS)}", param_hint="--reward")  # fmt: skip
+    if depth not in ("gt", "svc"):
+        raise typer.BadParameter(f"{depth!r} is not gt or svc", param_hint="--depth")
     if out.suffix != ".safetensors":
         raise typer.BadParameter(f"{str(out)!r}: name the file *.safetensors", param_hint="OUT")
     import torch
@@ -76,11 +95,32 @@ def record_command(
             goals += event == "goal"
             progress.update(task, advance=1, description=f"planner flights ({goals} goal, {records:,} records)")  # fmt: skip
 
-        meta = record_demos(out, flights, seed_base, scene, reward, on_flight)
+        if depth == "gt":
+            meta = record_demos(out, flights, seed_base, scene, reward, on_flight)
+        else:
+            meta = _record_with_service(out, flights, seed_base, scene, reward, on_flight, run, connect)  # fmt: skip
     typer.echo(
         f"{out}: {meta['records']} records of {meta['flights']} flights "
         f"({meta['events']}), {meta['cpu_s']} CPU-s"
     )
+
+
+def _record_with_service(out, flights, seed_base, scene, reward, on_flight, run, connect):
+    """record_demos with the depth service's frames, over one Zenoh session."""
+    from actors.demos import record_demos
+    from actors.svc_depth import ServiceDepth
+    from common.zenoh_setup import ZenohOptions, ZenohSetupError, open_session
+
+    try:
+        opts = ZenohOptions.from_cli(None, list(connect or ()), None, None)
+        with open_session(opts) as session:
+            source = ServiceDepth(session, run, "recorder")
+            try:
+                return record_demos(out, flights, seed_base, scene, reward, on_flight, source)
+            finally:
+                source.close()
+    except ZenohSetupError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--connect") from None
 
 
 @demos_app.command("info")
