@@ -142,6 +142,44 @@ def test_recorded_flights_replay_to_the_same_rewards(tmp_path):
     assert int(meta["successes"]) == int((a["rewards"] > 500).sum())  # the goal pays 1000
 
 
+class ConstantDepth:
+    """A stand-in depth model: every pixel 3 m away."""
+
+    version = "constant-3m"
+
+    def predict(self, frames: np.ndarray) -> np.ndarray:  # [B,120,160,3] → [B,120,160]
+        return np.full(frames.shape[:3], 3.0, dtype=np.float32)
+
+
+def test_recording_with_the_depth_service_stores_its_frames(tmp_path):
+    """`--depth svc`: the frames are the service's answers, the flights the planner's."""
+    from depthsvc_support import loopback_sessions
+
+    from common.depth_codec import quantize
+    from depthsvc.service import DepthService, ServiceConfig
+
+    out = tmp_path / "svc.safetensors"
+    with (
+        loopback_sessions(1) as (endpoint, (svc_session,)),
+        DepthService(svc_session, ConstantDepth(), ServiceConfig(run="rec")),
+    ):
+        res = runner.invoke(app, ["demos", "record", str(out), "--flights", "1", "--seed-base", "7",
+                                  "--depth", "svc", "--run", "rec", "--connect", endpoint])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    demos = read_demos(out)
+    assert demos.meta["depth"] == "svc" and demos.meta["successes"] == "1"
+    assert np.all(demos.arrays["frames"] == quantize(np.array([3.0]))[0])  # every record
+    gt = read_demos(record_gt(tmp_path, seed=7))  # the same flight on the simulator's depth
+    assert np.array_equal(demos.arrays["actions"], gt.arrays["actions"])
+
+
+def record_gt(tmp_path, seed: int):
+    from actors.demos import record_demos
+
+    record_demos(tmp_path / "gt.safetensors", flights=1, seed_base=seed)
+    return tmp_path / "gt.safetensors"
+
+
 def test_recording_refuses_validation_seeds(tmp_path):
     res = runner.invoke(app, ["demos", "record", str(tmp_path / "x.safetensors"),
                               "--flights", "2", "--seed-base", "999999999"])  # fmt: skip
