@@ -346,14 +346,7 @@ class DQNAgent:
             a_e = t["expert"].clamp(min=0)
             j_e = large_margin_loss(q, a_e, labelled, cfg.demo_margin)
             loss = loss + cfg.demo_weight * j_e
-        self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        if cfg.grad_clip_norm > 0:
-            torch.nn.utils.clip_grad_norm_(self.online.parameters(), cfg.grad_clip_norm)
-        self.optimizer.step()
-        self.updates += 1
-        if self.updates % cfg.target_sync_every == 0:
-            self.sync_target()
+        self._step(loss)
         return UpdateStats(
             loss=float(loss.detach()),
             mean_q=float(q_taken.detach().mean()),
@@ -371,14 +364,20 @@ class DQNAgent:
         q = self.online(t["obs"], t["obs_vec"])
         labelled = t["expert"] >= 0
         loss = imitation_loss(q, t["expert"].clamp(min=0), labelled)
-        self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        if cfg.grad_clip_norm > 0:
-            torch.nn.utils.clip_grad_norm_(self.online.parameters(), cfg.grad_clip_norm)
-        self.optimizer.step()
-        self.updates += 1
+        self._step(loss)
         taken = q.detach().gather(1, t["actions"].unsqueeze(1))
         return UpdateStats(loss=float(loss.detach()), mean_q=float(taken.mean()))
+
+    def _step(self, loss: torch.Tensor) -> None:
+        """Backward, clip, Adam step; θ⁻ ← θ every target_sync_every updates."""
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if self.config.grad_clip_norm > 0:
+            torch.nn.utils.clip_grad_norm_(self.online.parameters(), self.config.grad_clip_norm)
+        self.optimizer.step()
+        self.updates += 1
+        if self.updates % self.config.target_sync_every == 0:
+            self.sync_target()
 
     def sync_target(self) -> None:
         """θ⁻ ← θ (algs. 4–6 line 16)."""

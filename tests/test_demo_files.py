@@ -5,9 +5,6 @@ the replay ratio counted on online updates alone."""
 
 from __future__ import annotations
 
-import threading
-from contextlib import contextmanager
-
 import numpy as np
 import pytest
 import torch
@@ -20,12 +17,12 @@ from common.app.cli import app
 from common.demos import DemoFileError, Demos, read_demos, write_demos
 from common.net_config import generic_net_config
 from learner.dqn import DQNAgent, DQNConfig, imitation_loss, updates_due
-from learner.learner import Learner, LearnerConfig, LearnerError
+from learner.learner import LearnerError
 from learner.replay import ReplayBuffer
+from tests.test_learner import RUN, client, running_learner
 
 torch.set_num_threads(1)
 runner = CliRunner()
-RUN = "pt"
 
 
 def cartpole_records(episodes: int = 3, length: int = 6) -> dict[str, np.ndarray]:
@@ -230,27 +227,9 @@ def test_imitate_makes_the_demonstrators_action_the_greedy_one():
 
 # ---- the learner: pre-training, then the replay ratio on online updates -----------------
 
+QUIET = {"tensorboard": False}
 DQN = DQNConfig(batch_size=8, min_fill=20, replay_ratio=4.0, weights_every=5, capacity=500,
                 demo_capacity=64, pretrain_updates=12, n_step=2)  # fmt: skip
-
-
-@contextmanager
-def running_learner(tmp_path, port, **overrides):
-    settings = {"run": RUN, "env_id": "CartPole-v1", "dqn": DQN, "metrics_every_s": 0.1,
-                "tensorboard": False}  # fmt: skip
-    cfg = LearnerConfig(runs_dir=tmp_path, **{**settings, **overrides})
-    stop = threading.Event()
-    with (
-        zs.open_session(zs.ZenohOptions(listen=(zs.loopback(port),))) as session,
-        Learner(cfg, session) as learner,
-    ):
-        thread = threading.Thread(target=learner.run, args=(stop,), daemon=True)
-        thread.start()
-        try:
-            yield learner, session
-        finally:
-            stop.set()
-            thread.join(30)
 
 
 def online_chunk(seq: int, n: int = 10) -> wire.ExpChunk:
@@ -268,7 +247,10 @@ def test_learner_pretrains_on_a_file_then_counts_only_online_updates(tmp_path, l
     path = write_demos(tmp_path / "d.safetensors", cartpole_records(), {})
     port = zs.free_port()
     dqn = DQNConfig(**{**DQN.to_json(), "pretrain_loss": loss})
-    with running_learner(tmp_path, port, demo_files=(path,), dqn=dqn) as (learner, session):
+    with (
+        running_learner(tmp_path, port, demo_files=(path,), dqn=dqn, **QUIET) as learner,
+        client(port) as session,
+    ):
         assert learner.demo_file_records == 18 and learner.replay.demos.transitions_added == 15
         wait_for(lambda: learner.pretrained == 12, 60, "12 pre-training updates")
         assert learner.agent.updates == 12 and learner.stats.inserted == 0
@@ -284,7 +266,7 @@ def test_learner_pretrains_on_a_file_then_counts_only_online_updates(tmp_path, l
         m = learner.stats.frozen
         assert m["teacher/pretrain_updates"] == 12 and m["teacher/demo_file_records"] == 18
     # the resumed run neither reloads the file nor pre-trains again
-    with running_learner(tmp_path, port, demo_files=(path,), resume=True) as (again, _):
+    with running_learner(tmp_path, port, demo_files=(path,), dqn=dqn, resume=True) as again:
         assert again.pretrained == 12 and again.demo_file_records == 0
         assert again.replay.demos.transitions_added == 15 and again._due() == 0
 
@@ -300,7 +282,7 @@ def test_learner_refuses_demonstrations_it_cannot_hold(tmp_path):
         ({"demo_files": (uav,)}, r"the run expects float32\[4\]"),
         ({"dqn": no_demos}, "no demonstrations to pre-train on"),
     ):
-        with pytest.raises(LearnerError, match=message), running_learner(tmp_path, port, **overrides):  # fmt: skip
+        with pytest.raises(LearnerError, match=message), running_learner(tmp_path, port, **{"dqn": DQN, **overrides}):  # fmt: skip
             pass
 
 
