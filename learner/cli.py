@@ -194,11 +194,10 @@ PretrainUpdatesOpt = Annotated[
     typer.Option(
         "--pretrain-updates",
         min=0,
-        help="DQfD pre-training: updates on demonstration batches alone before online "
-        "learning (not counted against the replay ratio). Needs --demos.",
+        help="Pre-training: updates on demonstration batches alone before online learning "
+        "(not counted against the replay ratio; the loss: --pretrain-loss). Needs --demos.",
     ),
 ]
-
 PretrainLossOpt = Annotated[
     str,
     typer.Option(

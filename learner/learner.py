@@ -90,7 +90,7 @@ class Learner:
             updates=self.agent.updates, inserted=int(counters.get("inserted", 0))
         )
         self.stats.episodes = int(counters.get("episodes", 0))
-        self.pretrained = int(counters.get("pretrained", 0))  # DQfD pre-training updates done
+        self.pretrained = int(counters.get("pretrained", 0))  # pre-training updates done
         self.demo_file_records = 0 if loaded else self._load_demo_files()
         self._check_pretraining()
         self.version = int(counters.get("version", -1))
@@ -443,6 +443,7 @@ class Learner:
     def _publish_metrics(self) -> None:
         r, d, w, b = self.replay, self.dqn_cfg, self.writer, self.best
         learning_inserts = max(self.stats.inserted - d.min_fill, 1)
+        online_updates = self.agent.updates - self.pretrained  # pre-training's are not paid for
         rejected = dict(self.stats.rejected)
         for reason, n in self.inbox.dropped.items():  # dropped before decoding, same counter
             rejected[reason] = rejected.get(reason, 0) + n
@@ -451,9 +452,7 @@ class Learner:
                 M.ALGO: d.algo,
                 M.ENV: self.cfg.env_id,
                 M.POLICY_VERSION: self.version,
-                M.SAMPLES_PER_INSERT: (self.agent.updates - self.pretrained)
-                * d.batch_size
-                / learning_inserts,
+                M.SAMPLES_PER_INSERT: online_updates * d.batch_size / learning_inserts,
                 M.REPLAY_RATIO: d.replay_ratio,
                 M.REPLAY_SIZE: r.size,
                 M.REPLAY_CAPACITY: r.capacity,
