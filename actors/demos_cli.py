@@ -64,7 +64,7 @@ def record_command(
     ] = 1,
 ) -> None:
     """Fly the privileged planner teacher and write its flights as demonstrations for
-    `oda learner --demos FILE --pretrain-updates K` (DQfD's pre-training)."""
+    `oda learner --demos FILE --pretrain-updates K` (DQfD's pre-training, or cloning)."""
     if reward not in REWARDS:
         raise typer.BadParameter(f"{reward!r} is not one of {', '.join(REWARDS)}", param_hint="--reward")  # fmt: skip
     if depth not in ("gt", "svc"):

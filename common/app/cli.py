@@ -34,7 +34,9 @@ app.add_typer(depthsvc_app, name="depthsvc", help="The batched depth-inference s
 app.add_typer(learner_app, name="learner", help="The replay-buffer learner (DQN family).")
 app.add_typer(actor_app, name="actor", help="Simulation actors that publish experience.")
 app.add_typer(
-    demos_app, name="demos", help="Planner demonstrations on file, for DQfD's pre-training."
+    demos_app,
+    name="demos",
+    help="Planner demonstrations on file, for pre-training a learner (DQfD or cloning).",
 )
 app.command("router", help="A Zenoh router in this process (TLS, auth, access control).")(
     router_command
