@@ -17,13 +17,11 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
-
 from actors.depth_source import DepthSource, GroundTruthDepth
 from actors.eval.flights import EVAL_SEED_BASE
 from actors.experience import ChunkBuilder
 from actors.teacher import PlannerTeacher, PrivilegedError
-from common.demos import write_demos
+from common.demos import DTYPES, write_demos
 from common.task import ENV_ID
 
 
@@ -90,9 +88,5 @@ def record_demos(
         "records": str(len(chunk)),
         "cpu_s": f"{time.process_time() - t0:.1f}",
     }
-    arrays = {
-        name: np.asarray(getattr(chunk, name))
-        for name in ("frames", "vecs", "first", "actions", "rewards", "terminated", "truncated")
-    }
-    write_demos(out, arrays, meta)
+    write_demos(out, {name: getattr(chunk, name) for name in DTYPES}, meta)
     return meta

@@ -13,8 +13,6 @@ import typer
 
 demos_app = typer.Typer(no_args_is_help=True)
 
-REWARDS = ("thesis", "route")  # actors.route_reward.REWARDS
-
 
 @demos_app.command("record")
 def record_command(
@@ -59,26 +57,22 @@ def record_command(
             "--connect", help="svc: the depth service's endpoint, e.g. tcp/127.0.0.1:7447."
         ),
     ] = None,
-    torch_threads: Annotated[
-        int, typer.Option("--torch-threads", min=1, help="torch threads (the env renders on one).")
-    ] = 1,
 ) -> None:
     """Fly the privileged planner teacher and write its flights as demonstrations for
     `oda learner --demos FILE --pretrain-updates K` (DQfD's pre-training, or cloning)."""
-    if reward not in REWARDS:
-        raise typer.BadParameter(f"{reward!r} is not one of {', '.join(REWARDS)}", param_hint="--reward")  # fmt: skip
     if depth not in ("gt", "svc"):
         raise typer.BadParameter(f"{depth!r} is not gt or svc", param_hint="--depth")
     if out.suffix != ".safetensors":
         raise typer.BadParameter(f"{str(out)!r}: name the file *.safetensors", param_hint="OUT")
-    import torch
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
 
     from actors.demos import check_seed_range, record_demos
+    from actors.route_reward import REWARDS
     from actors.sim.scenes import SCENES
     from actors.teacher import PrivilegedError
 
-    torch.set_num_threads(torch_threads)
+    if reward not in REWARDS:
+        raise typer.BadParameter(f"{reward!r} is not one of {', '.join(REWARDS)}", param_hint="--reward")  # fmt: skip
     if scene not in SCENES:
         raise typer.BadParameter(f"{scene!r} is not one of {', '.join(SCENES)}", param_hint="--scene")  # fmt: skip
     try:

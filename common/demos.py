@@ -58,20 +58,13 @@ class Demos:
         return int((~self.arrays["first"]).sum())
 
     def check_for(self, frame_shape, frame_dtype: str, vec_dim: int, n_actions: int) -> None:
-        """DemoFileError unless these records fit a run with this observation and actions."""
-        frames, vecs, acts = self.arrays["frames"], self.arrays["vecs"], self.arrays["actions"]
-        if frames.shape[1:] != tuple(frame_shape) or frames.dtype.name != frame_dtype:
-            raise DemoFileError(
-                f"{self.name}: frames {frames.dtype.name}{list(frames.shape[1:])}, the run "
-                f"expects {frame_dtype}{list(frame_shape)} (recorded on another env?)"
-            )
-        if vecs.shape[1] != vec_dim:
-            raise DemoFileError(
-                f"{self.name}: vecs width {vecs.shape[1]}, the run expects {vec_dim}"
-            )
-        taken = acts[~self.arrays["first"]]
-        if len(taken) and (taken.min() < 0 or taken.max() >= n_actions):
-            raise DemoFileError(f"{self.name}: an action outside 0..{n_actions - 1}")
+        """DemoFileError unless these records fit a run with this observation and actions:
+        the learner's own check of a chunk (`ExpChunk.check_fits`), on the whole file."""
+        (whole,) = self.chunks(actor=self.name, chunk_steps=len(self))
+        try:
+            whole.check_fits(frame_shape, frame_dtype, vec_dim, n_actions)
+        except wire.WireError as exc:
+            raise DemoFileError(f"{self.name}: {exc.detail}") from None
 
     def chunks(self, actor: str, chunk_steps: int = 1024) -> Iterator[wire.ExpChunk]:
         """The records as consecutive demonstration chunks of one stream named `actor`
@@ -101,11 +94,12 @@ def write_demos(path: str | Path, arrays: dict[str, np.ndarray], meta: dict[str,
     from safetensors.numpy import save_file
 
     path = Path(path)
-    _check_arrays({k: np.ascontiguousarray(v) for k, v in arrays.items()}, str(path))
+    arrays = {k: np.ascontiguousarray(v) for k, v in arrays.items()}
+    _check_arrays(arrays, str(path))
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     save_file(
-        {k: np.ascontiguousarray(v) for k, v in arrays.items()},
+        arrays,
         str(tmp),
         metadata={"format": FORMAT, **{k: str(v) for k, v in meta.items()}},
     )

@@ -113,6 +113,28 @@ class ExpChunk:
             **{a: pack_array(getattr(self, a)) for a in arrays},
         }
 
+    def check_fits(
+        self, frame_shape: tuple[int, ...], frame_dtype: str, vec_dim: int, n_actions: int
+    ) -> None:
+        """WireError unless these records fit a run with this observation and action count
+        (a well-formed chunk may still belong to another env)."""
+        if self.frames.shape[1:] != tuple(frame_shape) or self.frames.dtype.name != frame_dtype:
+            raise WireError(
+                "bad_shape",
+                f"frames {self.frames.dtype.name}{list(self.frames.shape[1:])}, "
+                f"the run expects {frame_dtype}{list(frame_shape)}",
+            )
+        if self.vecs.shape[1] != vec_dim:
+            raise WireError(
+                "bad_shape", f"vecs width {self.vecs.shape[1]}, the run expects {vec_dim}"
+            )
+        acts = self.actions[~self.first]
+        if len(acts) and (acts.min() < 0 or acts.max() >= n_actions):
+            raise WireError("bad_value", f"action outside 0..{n_actions - 1}")
+        labels = self.expert
+        if labels is not None and len(labels) and (labels.min() < -1 or labels.max() >= n_actions):
+            raise WireError("bad_value", f"expert label outside -1..{n_actions - 1}")
+
     @classmethod
     def from_wire(cls, d: dict) -> ExpChunk:
         first = unpack_array(field_of(d, "first"), "first", ("bool",), ndim=1)

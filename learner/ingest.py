@@ -81,20 +81,7 @@ def decode_chunk(
 ) -> wire.ExpChunk:
     """Validated chunk for this run, or WireError (reasons as in common/wire.py)."""
     chunk = wire.decode(payload, wire.ExpChunk)
-    if chunk.frames.shape[1:] != tuple(frame_shape) or chunk.frames.dtype.name != frame_dtype:
-        raise wire.WireError(
-            "bad_shape",
-            f"frames {chunk.frames.dtype.name}{list(chunk.frames.shape[1:])}, "
-            f"run expects {frame_dtype}{list(frame_shape)}",
-        )
-    if chunk.vecs.shape[1] != vec_dim:
-        raise wire.WireError("bad_shape", f"vecs width {chunk.vecs.shape[1]} != {vec_dim}")
-    acts = chunk.actions[~chunk.first]
-    if len(acts) and (acts.min() < 0 or acts.max() >= n_actions):
-        raise wire.WireError("bad_value", f"action outside 0..{n_actions - 1}")
-    labels = chunk.expert
-    if labels is not None and len(labels) and (labels.min() < -1 or labels.max() >= n_actions):
-        raise wire.WireError("bad_value", f"expert label outside -1..{n_actions - 1}")
+    chunk.check_fits(frame_shape, frame_dtype, vec_dim, n_actions)
     return chunk
 
 
