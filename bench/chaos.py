@@ -1,7 +1,7 @@
 """Chaos on one machine: kill, restart and flood a real oda run, and count what survives.
 
     .venv/bin/python bench/chaos.py [--actors 2] [--out docs/chaos.json]
-    .venv/bin/python bench/chaos.py --soak-minutes 60 --baseline --netns   # the soak
+    .venv/bin/python bench/chaos.py --soak-minutes 60 --side-by-side --netns   # the soak
 
 With `--soak-minutes` it is the soak instead (bench/soak.py): `oda up` and its supervisor
 under scheduled SIGKILLs, link cuts and a flood, beside an undisturbed run (`--baseline`).
@@ -372,8 +372,19 @@ def main() -> None:
     soak.add_argument(
         "--netns", action="store_true", help="Run in a new network namespace (root): link cuts."
     )
+    soak.add_argument(
+        "--side-by-side",
+        action="store_true",
+        help="The undisturbed twin at the same time as the soak, each in its own namespace.",
+    )
     soak.add_argument("--in-netns", action="store_true", help=argparse.SUPPRESS)
+    soak.add_argument("--only", choices=("baseline", "soak"), help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.soak_minutes and args.side_by_side and not args.only:
+        from bench import soak as soak_bench
+
+        args.out = args.out or ROOT / "docs" / "soak.json"
+        return soak_bench.side_by_side(args)
     if args.soak_minutes:
         if args.netns and not args.in_netns:  # re-run inside a namespace of its own
             argv = ["unshare", "-n", sys.executable, __file__, *sys.argv[1:], "--in-netns"]

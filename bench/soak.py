@@ -18,7 +18,8 @@ Reported (JSON): restarts per role, transitions lost per kill (a killed actor: w
 had submitted but not had acked, from its last metrics; the learner: inserts at the kill
 less the resumed learner's), chunks resent, the final checkpoint checked against its
 manifest, loaded and sampled, and the learner's net updates/s beside an undisturbed run
-of the same length (`--baseline`: the same command without faults).
+of the same length (`--baseline`: the same command without faults, first;
+`--side-by-side`: that twin at the same time, in a namespace of its own).
 """
 
 from __future__ import annotations
@@ -91,12 +92,20 @@ class Watch:
         return {c.split("/", 1)[1]: v for c, v in self.latest.items() if c.startswith("actor/")}
 
 
+def _netns(pid: int | str) -> str | None:
+    try:
+        return os.readlink(f"/proc/{pid}/ns/net")
+    except OSError:  # gone, or not ours to read
+        return None
+
+
 def _procs(endpoint: str, *words: str) -> list[psutil.Process]:
-    """This run's processes whose command line holds every word (the endpoint among them)."""
-    found = []
+    """This run's processes: in this driver's network namespace (a twin beside it, in its
+    own, may have drawn the same port), with every word (the endpoint among them)."""
+    found, ours = [], _netns("self")
     for p in psutil.process_iter(["cmdline"]):
         cmd = p.info["cmdline"] or []
-        if endpoint in " ".join(cmd) and all(w in cmd for w in words):
+        if endpoint in " ".join(cmd) and all(w in cmd for w in words) and _netns(p.pid) == ours:
             found.append(p)
     return found
 
@@ -318,11 +327,45 @@ def main(args) -> None:
         _netns_links()
     random.seed(args.seed)
     doc: dict = {"command": "python bench/chaos.py " + " ".join(sys.argv[1:])}
+    if args.only:  # one half of --side-by-side: its parent merges the two
+        doc[args.only] = soak(args, faults_on=args.only == "soak")
+        args.out.write_text(json.dumps(doc, indent=2, default=str) + "\n")
+        return
     doc["note"] = "one 2-vCPU machine shared with other jobs: rates are noisy; compare side by side"
     if args.baseline:
         doc["baseline"] = soak(args, faults_on=False)
     doc["soak"] = soak(args, faults_on=True)
-    if args.baseline and doc["baseline"]["net_updates_per_s"]:
+    _finish(args, doc)
+
+
+def side_by_side(args) -> None:
+    """The soak and its undisturbed twin at the same time, each a child in a network
+    namespace of its own (a link cut in one leaves the other alone): both share the
+    machine's load, so their ratio does not depend on what else ran before or after."""
+    tmp = Path(tempfile.mkdtemp(prefix="oda-soak-pair-"))
+    argv = [a for a in sys.argv[1:] if a not in ("--side-by-side", "--baseline")]
+    halves = {}
+    for role in ("baseline", "soak"):  # argparse keeps the last --out
+        cmd = [sys.executable, str(ROOT / "bench" / "chaos.py"), *argv, "--only", role]
+        with (tmp / f"{role}.log").open("w") as log:
+            halves[role] = subprocess.Popen(
+                [*cmd, "--out", str(tmp / f"{role}.json")], stdout=log, stderr=subprocess.STDOUT
+            )
+    print(f"[soak] side by side: logs in {tmp}", flush=True)
+    doc: dict = {"command": "python bench/chaos.py " + " ".join(sys.argv[1:])}
+    doc["note"] = (
+        "the undisturbed twin ran at the same time as the soak, each in its own network"
+        " namespace, sharing the machine's 2 vCPUs"
+    )
+    for role, proc in halves.items():
+        if proc.wait() != 0:
+            raise SystemExit(f"the {role} half failed (exit {proc.returncode}): {tmp}/{role}.log")
+        doc[role] = json.loads((tmp / f"{role}.json").read_text())[role]
+    _finish(args, doc)
+
+
+def _finish(args, doc: dict) -> None:
+    if doc.get("baseline", {}).get("net_updates_per_s"):
         ratio = doc["soak"]["net_updates_per_s"] / doc["baseline"]["net_updates_per_s"]
         doc["updates_per_s_ratio"] = round(ratio, 3)
     args.out.write_text(json.dumps(doc, indent=2, default=str) + "\n")
