@@ -18,7 +18,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, safe_open, save_file
 
 from common.depth_codec import DEPTH_MAX_M, DEPTH_MIN_M
-from depthsvc.networks import DepthNet, DepthNetConfig
+from depthsvc.networks import DepthNet, DepthNetConfig, PoseNet
 
 FORMAT = "oda-depth"
 FORMAT_VERSION = 1
@@ -108,6 +108,28 @@ def load_model(
     net = DepthNet(meta.net)
     _load_into(net, _read_tensors(path), path, prefix="")
     return net.eval(), meta
+
+
+POSE_KEY = "oda_pose"
+
+
+def save_pose(path: Path, net: PoseNet, width: float, meta: DepthMeta) -> None:
+    """Write a pose network (fig. 3.7) with its width and the depth model it trained beside."""
+    header = {"width": width, "trained_with": meta.version, "train": meta.extra.get("train")}
+    _atomic_save(net.state_dict(), Path(path), {POSE_KEY: json.dumps(header)})
+
+
+def load_pose(path: Path) -> tuple[PoseNet, dict]:
+    """The pose network `save_pose` wrote, in eval mode, and its header."""
+    path = Path(path)
+    try:
+        with safe_open(path, framework="pt") as f:
+            header = json.loads((f.metadata() or {})[POSE_KEY])
+    except (SafetensorError, OSError, KeyError, ValueError) as exc:
+        raise CheckpointError(f"{path}: not a pose-network file of `oda depth train --pose net` ({exc})") from exc  # fmt: skip
+    net = PoseNet(float(header["width"]))
+    _load_into(net, _read_tensors(path), path, prefix="")
+    return net.eval(), header
 
 
 def _read_tensors(path: Path) -> dict[str, torch.Tensor]:

@@ -130,3 +130,42 @@ def eval_command(
     json_path, md_path = write_report(results, out)
     typer.echo(markdown_report(results))
     typer.echo(f"wrote {json_path}, {md_path} and {out}/samples_*.png")
+
+
+@depth_app.command("pose-eval")
+def pose_eval_command(
+    poses: Annotated[
+        list[str],
+        typer.Argument(
+            help="NAME=PATH of each pose network (OUT/pose.safetensors of `oda depth train "
+            "--pose net`; PATH alone: named by its folder)."
+        ),
+    ],
+    data: DataOpt = Path("data/depth"),
+    split: Annotated[str, typer.Option("--split", help="Split to score: test or val.")] = "test",
+    out: Annotated[
+        Path, typer.Option("--out", help="Folder for pose_eval.json and pose_eval.md.")
+    ] = Path("docs/depth/pose"),
+    torch_threads: ThreadsOpt = 1,
+) -> None:
+    """Score learnt pose networks (fig. 3.7) on a split's consecutive frames: rotation and
+    translation-direction error in degrees, beside the straight-flight prior."""
+    import json
+
+    import torch
+
+    from depthsvc.checkpoint import CheckpointError
+    from depthsvc.data import DatasetError
+    from depthsvc.evaluate import evaluate_pose, pose_markdown
+
+    torch.set_num_threads(torch_threads)
+    named = [p.split("=", 1) if "=" in p else (Path(p).parent.name or p, p) for p in poses]
+    try:
+        results = {name: evaluate_pose(Path(path), data, split) for name, path in named}
+    except (DatasetError, CheckpointError) as exc:
+        _fail(str(exc))
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "pose_eval.json").write_text(json.dumps(results, indent=2) + "\n")
+    (out / "pose_eval.md").write_text(pose_markdown(results))
+    typer.echo(pose_markdown(results))
+    typer.echo(f"wrote {out}/pose_eval.json and pose_eval.md")

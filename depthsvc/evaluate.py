@@ -178,3 +178,82 @@ def write_report(results: dict[str, dict], out: Path) -> tuple[Path, Path]:
     json_path.write_text(json.dumps(results, indent=1))
     md_path.write_text(markdown_report(results))
     return json_path, md_path
+
+
+def rotation_angle_deg(r: np.ndarray) -> np.ndarray:
+    """The angle of rotation matrices [N,3,3], degrees: arccos((tr R − 1)/2)."""
+    cos = (np.trace(r, axis1=1, axis2=2) - 1.0) / 2.0
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+def direction_angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The angle between vectors a [N,3] and b [N,3], degrees."""
+    cos = (a * b).sum(1) / (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1) + 1e-12)
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+def pose_errors(predicted: np.ndarray, true: np.ndarray) -> dict[str, float]:
+    """Errors of relative poses [N,4,4] against the true ones: the rotation error (the
+    angle of R_predᵀ·R_true) and the translation direction error, degrees, mean and median."""
+    rot = rotation_angle_deg(np.transpose(predicted[:, :3, :3], (0, 2, 1)) @ true[:, :3, :3])
+    direction = direction_angle_deg(predicted[:, :3, 3], true[:, :3, 3])
+    return {
+        "rotation_err_deg_mean": float(rot.mean()),
+        "rotation_err_deg_median": float(np.median(rot)),
+        "translation_dir_err_deg_mean": float(direction.mean()),
+        "translation_dir_err_deg_median": float(np.median(direction)),
+    }
+
+
+def evaluate_pose(pose_path: Path, data: Path, split: str = "test", batch: int = 16) -> dict:
+    """The pose network's T_t→t−1 on every consecutive pair of a split's flights, against
+    the flights' own relative poses; beside it the straight-flight prior (no rotation,
+    straight ahead), which is what a pose net that learnt nothing would score."""
+    import torch
+
+    from depthsvc import checkpoint
+    from depthsvc.data import relative_pose
+    from depthsvc.layers import pose_to_matrix
+
+    net, header = checkpoint.load_pose(pose_path)
+    predicted, true = [], []
+    for sc in load_split(data, split):
+        frames = torch.from_numpy(sc.rgb).permute(0, 3, 1, 2).float() / 255.0
+        rel = np.stack([relative_pose(sc.poses, t, t - 1) for t in range(1, len(sc.rgb))])
+        norms = torch.from_numpy(np.linalg.norm(rel[:, :3, 3], axis=1))
+        with torch.no_grad():
+            for i in range(0, len(rel), batch):
+                j = min(i + batch, len(rel))  # pairs i … j−1: frames i+1 … j against i … j−1
+                six = net(frames[i + 1 : j + 1], frames[i:j])
+                predicted.append(pose_to_matrix(six, norms[i:j]).numpy())
+        true.append(rel)
+    pred, gt = np.concatenate(predicted), np.concatenate(true)
+    straight = np.repeat(np.eye(4, dtype=np.float32)[None], len(gt), 0)
+    straight[:, 2, 3] = 1.0
+    return {
+        "pose": str(pose_path),
+        "trained_with": header.get("trained_with"),
+        "pairs": len(gt),
+        "true_rotation_deg_mean": float(rotation_angle_deg(gt[:, :3, :3]).mean()),
+        "net": pose_errors(pred, gt),
+        "straight_flight_prior": pose_errors(straight, gt),
+    }
+
+
+def pose_markdown(results: dict[str, dict]) -> str:
+    lines = [
+        "| pose | pairs | true rotation (° mean) | rotation error (° mean / median) "
+        "| translation direction error (° mean / median) |",
+        "|---|---|---|---|---|",
+    ]
+    for name, r in results.items():
+        for who in ("net", "straight_flight_prior"):
+            e = r[who]
+            label = name if who == "net" else f"{name}: straight-flight prior"
+            lines.append(
+                f"| {label} | {r['pairs']} | {r['true_rotation_deg_mean']:.1f} | "
+                f"{e['rotation_err_deg_mean']:.2f} / {e['rotation_err_deg_median']:.2f} | "
+                f"{e['translation_dir_err_deg_mean']:.2f} / "
+                f"{e['translation_dir_err_deg_median']:.2f} |"
+            )
+    return "\n".join(lines) + "\n"

@@ -45,6 +45,15 @@ def pose_to_matrix(pose6: torch.Tensor, known_norm: torch.Tensor | None = None) 
     return out
 
 
+def invert_pose(t: torch.Tensor) -> torch.Tensor:
+    """The inverse of rigid transforms [B,4,4]: [R t]⁻¹ = [Rᵀ −Rᵀt] (|t| is kept)."""
+    rot_t = t[:, :3, :3].transpose(1, 2)
+    out = torch.eye(4, dtype=t.dtype, device=t.device).repeat(len(t), 1, 1)
+    out[:, :3, :3] = rot_t
+    out[:, :3, 3] = -(rot_t @ t[:, :3, 3:4])[..., 0]
+    return out
+
+
 def pixel_grid(h: int, w: int, like: torch.Tensor) -> torch.Tensor:
     """Homogeneous pixel centres [3, H·W]: (u, v, 1) with u ∈ 0..W-1 (pixel i's centre at i)."""
     v, u = torch.meshgrid(

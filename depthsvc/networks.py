@@ -152,9 +152,16 @@ class PoseNet(nn.Module):
             conv_bn_relu(ch[4], ch[4]),
             nn.Conv2d(ch[4], 6, 1),
         )
+        # training feeds each pair in time order (later frame as target: depthsvc/train.py
+        # `net_poses`), so the camera always moved forward (+z): start there, not at a
+        # random direction, and rotation at the identity
+        nn.init.constant_(self.decoder[-1].bias, 0.0)
+        with torch.no_grad():
+            self.decoder[-1].bias[5] = 1.0
 
     def forward(self, target: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
-        """target, reference [B,3,H,W] in [0,1] → [B,6] (axis-angle [:3], translation [3:])."""
+        """target, reference [B,3,H,W] in [0,1] → [B,6] (axis-angle [:3], translation [3:]):
+        T_target→reference."""
         x = torch.cat([target, reference], dim=1) - 0.45
         x = self.decoder(self.stages(self.stem(x)))  # [B, 6, h, w]
         # small outputs at initialisation (training starts near the identity motion), but

@@ -73,6 +73,15 @@ def scale_loss(
     return (mask * reproj).mean(), losses.smoothness(disp, target), mask.mean()
 
 
+def net_poses(pose_net: PoseNet, frames: torch.Tensor, t_norm: torch.Tensor) -> list[torch.Tensor]:
+    """[T_t→t−1, T_t→t+1] from the pose network (fig. 3.7) with the known |t| (t_norm [B,2]).
+    Each pair is fed in time order, the later frame as target (as Monodepth2 feeds its pose
+    net), so the net always explains forward motion; T_t→t+1 is then T_t+1→t inverted."""
+    back = layers.pose_to_matrix(pose_net(frames[:, 1], frames[:, 0]), t_norm[:, 0])
+    ahead = layers.pose_to_matrix(pose_net(frames[:, 2], frames[:, 1]), t_norm[:, 1])
+    return [back, layers.invert_pose(ahead)]
+
+
 def batch_loss(
     depth_net: DepthNet,
     pose_net: PoseNet,
@@ -87,10 +96,7 @@ def batch_loss(
     inputs = color_augment(frames, rng)  # the networks see augmented frames
     disps = depth_net(inputs[:, 1])  # 4 × [B,1,h,w], coarsest first
     if pose_source == "net":  # fig. 3.7: direction and rotation learnt, |t| known
-        poses = [
-            layers.pose_to_matrix(pose_net(inputs[:, 1], inputs[:, r]), batch["t_norm"][:, j])
-            for j, r in enumerate((0, 2))
-        ]
+        poses = net_poses(pose_net, inputs, batch["t_norm"])
     else:  # the UAV's odometry gives the whole relative motion (no depth ground truth)
         poses = [batch["T_known"][:, 0], batch["T_known"][:, 1]]
     per_scale = [scale_loss(d, frames, batch["K"], poses, depth_range) for d in disps]
@@ -160,6 +166,8 @@ def train(
             meta = model_meta(config, depth_net, step, index)
             checkpoint.save_training_state(state_path, modules, opt, meta, {"step": step})
             checkpoint.save_model(model_path, depth_net, meta)
+            if config.pose == "net":  # the learnt pose beside the depth, for `oda depth pose-eval`
+                checkpoint.save_pose(out / "pose.safetensors", pose_net, config.width, meta)
         if on_step is not None:
             on_step(step, stats)
     return model_path

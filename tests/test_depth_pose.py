@@ -1,0 +1,81 @@
+"""The learnt pose of fig. 3.7: pairs fed in time order, the forward-motion start, the
+rigid inverse, the pose network's file and its evaluation against the flights' poses."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from actors.sim.dataset import DatasetConfig, build_dataset
+from depthsvc import checkpoint, layers
+from depthsvc.evaluate import evaluate_pose, pose_errors, pose_markdown
+from depthsvc.networks import PoseNet
+from depthsvc.train import TrainConfig, net_poses, train
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    root = tmp_path_factory.mktemp("pose") / "data"
+    build_dataset(DatasetConfig(str(root), train_scenes=1, val_scenes=1, test_scenes=1, frames=6))
+    return root
+
+
+def test_invert_pose_on_hand_computed_numbers():
+    t = torch.eye(4)[None].clone()
+    t[0, :3, :3] = torch.tensor([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # 90° about z
+    t[0, :3, 3] = torch.tensor([1.0, 2.0, 3.0])
+    inv = layers.invert_pose(t)
+    assert inv[0, :3, 3].tolist() == pytest.approx([-2.0, 1.0, -3.0])  # −Rᵀt
+    assert torch.allclose(inv @ t, torch.eye(4)[None], atol=1e-6)
+
+
+def test_pose_net_starts_at_straight_flight_and_the_pairs_are_fed_in_time_order():
+    net = PoseNet(0.125).eval()
+    frames = torch.rand(2, 3, 3, 120, 160)  # t−1, t, t+1
+    back, ahead = net_poses(net, frames, torch.tensor([[0.3, 0.4], [0.5, 0.6]]))
+    # no rotation; T_t→t−1: the camera moved forward (+z) by |t|; T_t→t+1: back by |t|
+    eye = torch.eye(3).expand(2, 3, 3)
+    assert torch.allclose(back[:, :3, :3], eye, atol=1e-4)
+    assert torch.allclose(ahead[:, :3, :3], eye, atol=1e-4)
+    assert torch.allclose(back[:, :3, 3], torch.tensor([[0, 0, 0.3], [0, 0, 0.5]]), atol=1e-4)
+    assert torch.allclose(ahead[:, :3, 3], torch.tensor([[0, 0, -0.4], [0, 0, -0.6]]), atol=1e-4)
+
+
+def test_pose_errors_on_hand_computed_numbers():
+    a = math.radians(30)
+    true = np.eye(4, dtype=np.float64)[None].repeat(2, 0)
+    true[0, :3, :3] = [[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]]
+    true[:, :3, 3] = [[1.0, 0.0, 1.0], [0.0, 0.0, 2.0]]
+    straight = np.eye(4)[None].repeat(2, 0)
+    straight[:, 2, 3] = 1.0
+    e = pose_errors(straight, true)
+    assert e["rotation_err_deg_mean"] == pytest.approx(15.0, abs=1e-3)  # (30 + 0) / 2
+    assert e["translation_dir_err_deg_mean"] == pytest.approx(22.5, abs=1e-3)  # (45 + 0) / 2
+    assert e["translation_dir_err_deg_median"] == pytest.approx(22.5, abs=1e-3)
+
+
+def test_training_with_the_pose_net_writes_it_and_it_is_scored_beside_the_prior(tiny, tmp_path):
+    cfg = TrainConfig(data=str(tiny), out=str(tmp_path), width=0.125, pose="net", steps=2)
+    train(cfg)
+    path = tmp_path / "pose.safetensors"
+    net, header = checkpoint.load_pose(path)
+    assert not net.training  # loaded for scoring
+    assert header["width"] == 0.125 and header["trained_with"] == "w0.125-weighted-s2"
+    result = evaluate_pose(path, tiny, "test")
+    assert result["pairs"] == 5  # 6 frames: 5 consecutive pairs
+    net_err, prior = result["net"], result["straight_flight_prior"]
+    # two steps from the straight-flight start: the net is still close to that prior
+    assert abs(net_err["rotation_err_deg_mean"] - prior["rotation_err_deg_mean"]) < 2.0
+    assert "straight-flight prior" in pose_markdown({"two-steps": result})
+
+
+def test_a_depth_model_is_not_a_pose_file(tiny, tmp_path):
+    train(TrainConfig(data=str(tiny), out=str(tmp_path), width=0.125, steps=1))
+    with pytest.raises(checkpoint.CheckpointError, match="not a pose-network file"):
+        checkpoint.load_pose(tmp_path / "depth.safetensors")
+    assert not (tmp_path / "pose.safetensors").exists()  # odometry pose: no pose net to keep
