@@ -8,7 +8,9 @@ seeds must be training seeds (< 10⁹): `PlannerTeacher.reset` refuses any other
 frames are the simulator's depth (`gt`, what `--depth gt` actors see), or with a depth
 source from the service (`actors/svc_depth.py`) the learned depth that `--depth svc`
 actors and `oda eval --depth svc` see: the planner flies the true pose either way, so
-only what the student will learn from changes.
+only what the student will learn from changes. With `memory` sectors, each record's vector
+carries the map memory after the goal (actors/map_memory.py), built from the recorded
+frames as a `--memory` actor builds it, for a student with the same `--memory`.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from pathlib import Path
 from actors.depth_source import DepthSource, GroundTruthDepth
 from actors.eval.flights import EVAL_SEED_BASE
 from actors.experience import ChunkBuilder
+from actors.map_memory import MapMemory, with_memory
 from actors.teacher import PlannerTeacher, PrivilegedError
 from common.demos import DTYPES, write_demos
 from common.task import ENV_ID
@@ -42,16 +45,19 @@ def record_demos(
     reward: str = "thesis",
     on_flight: Callable[[str, int], None] | None = None,
     source: DepthSource | None = None,
+    memory: int = 0,
 ) -> dict:
     """Fly `flights` planner episodes on seeds seed_base + i, write them to `out`, and
     return the file's metadata (`on_flight(event, records so far)` after each flight).
-    `source`: where the frames come from (default: the simulator's depth)."""
+    `source`: where the frames come from (default: the simulator's depth); `memory`: map
+    memory sectors appended to each vector (0: none)."""
     from actors.actor import make_env
 
     check_seed_range(seed_base, flights)
     source = source or GroundTruthDepth()
     env = make_env(ENV_ID, scene, source.obs_mode, reward)
     teacher = PlannerTeacher(env)
+    remembered = MapMemory(memory) if memory else None
     # one builder for the whole file: its records are exactly a teacher actor's chunks
     builder = ChunkBuilder("recorder", chunk_steps=1 << 62, demo=True, png=False)
     events: dict[str, int] = {}
@@ -60,11 +66,15 @@ def record_demos(
         for seed in range(seed_base, seed_base + flights):
             teacher.reset(seed)
             obs, info = env.reset(seed=seed)
-            builder.add(*source.frame(obs, info), first=True, policy_version=0)
+            if remembered is not None:
+                remembered.reset()
+            frame, vec = source.frame(obs, info)
+            builder.add(frame, with_memory(vec, remembered, frame), first=True, policy_version=0)
             while True:
                 action = teacher.act(obs)
                 obs, reward_, terminated, truncated, info = env.step(action)
                 frame, vec = source.frame(obs, info)
+                vec = with_memory(vec, remembered, frame)
                 builder.add(frame, vec, False, 0, action, float(reward_), terminated, truncated)
                 if terminated or truncated:
                     event = str(info.get("event") or ("timeout" if truncated else "terminated"))
@@ -81,6 +91,7 @@ def record_demos(
         "depth": source.name,
         "scene": scene,
         "reward": reward,
+        "memory": str(memory),
         "seeds": f"{seed_base}..{seed_base + flights - 1}",
         "flights": str(flights),
         "successes": str(events.get("goal", 0)),

@@ -48,6 +48,15 @@ def record_command(
             "what --depth svc runs learn from; give --run and --connect).",
         ),
     ] = "gt",
+    memory: Annotated[
+        int,
+        typer.Option(
+            "--memory",
+            min=0,
+            help="Map-memory sectors appended to each goal vector (actors/map_memory.py), "
+            "for a student trained with the same --memory; 0: none.",
+        ),
+    ] = 0,
     run: Annotated[
         str, typer.Option("--run", help="svc: the run whose depth service answers.")
     ] = "default",
@@ -90,16 +99,16 @@ def record_command(
             progress.update(task, advance=1, description=f"planner flights ({goals} goal, {records:,} records)")  # fmt: skip
 
         if depth == "gt":
-            meta = record_demos(out, flights, seed_base, scene, reward, on_flight)
+            meta = record_demos(out, flights, seed_base, scene, reward, on_flight, memory=memory)
         else:
-            meta = _record_with_service(out, flights, seed_base, scene, reward, on_flight, run, connect)  # fmt: skip
+            meta = _record_with_service(out, flights, seed_base, scene, reward, on_flight, memory, run, connect)  # fmt: skip
     typer.echo(
         f"{out}: {meta['records']} records of {meta['flights']} flights "
         f"({meta['events']}), {meta['cpu_s']} CPU-s"
     )
 
 
-def _record_with_service(out, flights, seed_base, scene, reward, on_flight, run, connect):
+def _record_with_service(out, flights, seed_base, scene, reward, on_flight, memory, run, connect):
     """record_demos with the depth service's frames, over one Zenoh session."""
     from actors.demos import record_demos
     from actors.svc_depth import ServiceDepth
@@ -110,7 +119,9 @@ def _record_with_service(out, flights, seed_base, scene, reward, on_flight, run,
         with open_session(opts) as session:
             source = ServiceDepth(session, run, "recorder")
             try:
-                return record_demos(out, flights, seed_base, scene, reward, on_flight, source)
+                return record_demos(
+                    out, flights, seed_base, scene, reward, on_flight, source, memory
+                )
             finally:
                 source.close()
     except ZenohSetupError as exc:

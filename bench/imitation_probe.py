@@ -5,6 +5,7 @@ Trains the Q-network's outputs as logits of the planner's action (cross-entropy)
 records of `--demos` files (`oda demos record`), holding out the flights of one file's
 last `--val-flights` for the action accuracy, then flies the result bare, simulator
 depth, on the validation seeds 10⁹ + i (tuning seeds: docs/RESULTS.md). One thread.
+Files recorded with `--memory K` train a net with K map-memory sectors (all files alike).
 
     .venv/bin/python bench/imitation_probe.py --demos runs/demos/planner-a.safetensors \\
         runs/demos/planner-b.safetensors --epochs 10 --flights 30 --out runs/probe/bc.json
@@ -42,12 +43,15 @@ def main() -> None:
     from actors.eval.validate import bare_success
     from actors.policies import load_qnet_policy
     from common.demos import read_demos
-    from common.net_config import uav_net_config
+    from common.net_config import uav_net_config, with_map_memory
     from common.qnet import build_qnet
     from common.weights import net_to_bytes
 
     torch.set_num_threads(1)
     files = [read_demos(p) for p in args.demos]
+    memories = {int(d.meta.get("memory", 0)) for d in files}
+    if len(memories) != 1:
+        raise SystemExit(f"the files were recorded with different --memory: {sorted(memories)}")
     frames = np.concatenate([d.arrays["frames"] for d in files])  # [N, H, W] uint8
     vecs = np.concatenate([d.arrays["vecs"] for d in files])
     first = np.concatenate([d.arrays["first"] for d in files])
@@ -59,7 +63,7 @@ def main() -> None:
     stacks = np.stack([np.maximum(idx - k, starts[idx]) for k in (4, 3, 2, 1)], axis=1)
     val = episode[idx] >= episode.max() + 1 - args.val_flights
     train_i, val_i = np.flatnonzero(~val), np.flatnonzero(val)
-    cfg = uav_net_config(dueling=args.algo == "dueling")
+    cfg = with_map_memory(uav_net_config(dueling=args.algo == "dueling"), memories.pop())
     net = build_qnet(cfg)
     opt = torch.optim.Adam(net.parameters(), lr=args.lr)
     rng = np.random.default_rng(0)

@@ -177,6 +177,31 @@ def record_gt(tmp_path, seed: int):
     return tmp_path / "gt.safetensors"
 
 
+def test_recording_with_map_memory_stores_what_a_memory_actor_would_feed_its_net(tmp_path):
+    """`--memory 16`: each vector is the goal and then the map memory, rebuilt here from
+    the file's own frames and goals exactly as a `--memory` actor builds it; the same
+    flight's frames and actions as without memory; a run without memory refuses it."""
+    from actors.map_memory import MapMemory
+
+    out = tmp_path / "mem.safetensors"
+    res = runner.invoke(app, ["demos", "record", str(out), "--flights", "1", "--seed-base", "7",
+                              "--memory", "16"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    demos = read_demos(out)
+    a = demos.arrays
+    assert demos.meta["memory"] == "16" and a["vecs"].shape[1] == 4 + 16
+    memory = MapMemory(16)
+    memory.reset()
+    rebuilt = np.stack(
+        [memory.observe(f, v[:4]) for f, v in zip(a["frames"], a["vecs"], strict=True)]
+    )
+    assert np.array_equal(a["vecs"][:, 4:], rebuilt) and (rebuilt < 1).any()  # walls seen
+    plain = read_demos(record_gt(tmp_path, seed=7)).arrays
+    assert np.array_equal(a["frames"], plain["frames"]) and np.array_equal(a["vecs"][:, :4], plain["vecs"])  # fmt: skip
+    with pytest.raises(DemoFileError, match="vecs width 20, the run expects 4"):
+        demos.check_for((120, 160), "uint8", 4, 5)
+
+
 def test_recording_refuses_validation_seeds(tmp_path):
     res = runner.invoke(app, ["demos", "record", str(tmp_path / "x.safetensors"),
                               "--flights", "2", "--seed-base", "999999999"])  # fmt: skip
