@@ -40,6 +40,8 @@ class Scene:
     poses: np.ndarray  # float32 [N,4,4] camera→world
     k: np.ndarray  # float32 [3,3]
     depth: np.ndarray | None  # float32 [N,H,W] metres, or None (train split)
+    width: np.ndarray | None = None  # float32 [N,H,W] obstacle width, m (0: none); eval only
+    kind: str = ""  # the scene type it was drawn from (meta.json "scene")
 
 
 def read_index(root: Path) -> dict:
@@ -83,7 +85,13 @@ def load_scene(scene_dir: Path, shape: tuple[int, int], need_depth: bool) -> Sce
     k = np.asarray(meta.get("K"), dtype=np.float32)
     if k.shape != (3, 3):
         raise DatasetError(f"{meta_path}: K must be 3×3, got {list(k.shape)}")
-    return Scene(scene_dir.name, arrays["rgb"], arrays["poses"], k, arrays.get("depth"))
+    width = arrays.get("width")  # data sets rendered before obstacle widths have none
+    if width is not None and (width.shape != (n, h, w) or width.dtype != np.float32):
+        raise DatasetError(f"{npz_path}: width is {width.dtype} {list(width.shape)}, expected float32 {[n, h, w]}")  # fmt: skip
+    kind = str(meta.get("scene", ""))
+    return Scene(
+        scene_dir.name, arrays["rgb"], arrays["poses"], k, arrays.get("depth"), width, kind
+    )
 
 
 def load_split(root: Path, split: str, need_depth: bool = False) -> list[Scene]:

@@ -20,6 +20,9 @@ from depthsvc.data import Scene, load_split
 
 METRICS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
 DISTANCE_BANDS_M = (0.2, 1.0, 2.0, 4.0, 8.0, 16.0, 40.0)
+WIDTH_BANDS_M = (1e-6, 0.2, 0.45, 1.2, 4.0, 1e9)  # obstacle widths (0: floor and sky)
+THIN_WIDTH_M = 0.4  # a pole: scene-thin's poles are 0.1–0.4 m across, its boxes ≥ 0.5 m
+RECALL_TOLERANCE = 0.25  # a pole pixel is seen when within 25 % of its true depth
 
 
 def depth_metrics(pred: np.ndarray, gt: np.ndarray) -> dict[str, float]:
@@ -54,14 +57,27 @@ def evaluate_predictions(
     lo, hi = depth_range
     per_image = {"unscaled": [], "median_scaled": []}
     band_sums = np.zeros((len(DISTANCE_BANDS_M) - 1, 4))  # gt, pred, |err|, count
+    width_sums = np.zeros((len(WIDTH_BANDS_M) - 1, 2))  # Σ |err|/gt, pixels
+    thin = np.zeros(2)  # pole pixels within RECALL_TOLERANCE, pole pixels
+    by_kind: dict[str, list[float]] = {}
     scales = []
     for pred_scene, sc in zip(preds, scenes, strict=True):
-        for pred, gt in zip(pred_scene, sc.depth, strict=True):
+        for i, (pred, gt) in enumerate(zip(pred_scene, sc.depth, strict=True)):
             valid = (gt > lo) & (gt < hi)
             if valid.sum() < 10:
                 continue
             p, g = np.clip(pred[valid], lo, hi), gt[valid]
             per_image["unscaled"].append(depth_metrics(p, g))
+            by_kind.setdefault(sc.kind or "unknown", []).append(
+                per_image["unscaled"][-1]["abs_rel"]
+            )
+            if sc.width is not None:
+                width, rel = sc.width[i][valid], np.abs(p - g) / g
+                wb = np.digitize(width, WIDTH_BANDS_M) - 1  # −1: no obstacle
+                for b in range(len(width_sums)):
+                    width_sums[b] += (rel[wb == b].sum(), (wb == b).sum())
+                pole = (width > 0) & (width <= THIN_WIDTH_M)
+                thin += ((rel[pole] < RECALL_TOLERANCE).sum(), pole.sum())
             scale = float(np.median(g) / np.median(p))
             scales.append(scale)
             per_image["median_scaled"].append(depth_metrics(np.clip(p * scale, lo, hi), g))
@@ -88,6 +104,21 @@ def evaluate_predictions(
         for b, s in enumerate(band_sums)
         if s[3] > 0
     ]
+    result["abs_rel_by_scene"] = {k: float(np.mean(v)) for k, v in sorted(by_kind.items())}
+    others = [a for k, v in by_kind.items() if k != "thin" for a in v]
+    result["abs_rel_without_thin"] = float(np.mean(others)) if others else None
+    result["by_width"] = [
+        {
+            "width_m": [round(WIDTH_BANDS_M[b], 2), WIDTH_BANDS_M[b + 1]],
+            "abs_rel": float(s[0] / s[1]),
+            "pixels": int(s[1]),
+        }
+        for b, s in enumerate(width_sums)
+        if s[1] > 0
+    ]
+    result["thin_pole_recall"] = (
+        {"recall": float(thin[0] / thin[1]), "pixels": int(thin[1])} if thin[1] else None
+    )
     return result
 
 
@@ -169,7 +200,26 @@ def markdown_report(results: dict[str, dict]) -> str:
                 f"| {lo:g}–{hi:g} | {b['actual_m']:.2f} | {b['estimated_m']:.2f} | "
                 f"{b['abs_err_m']:.2f} | {b['rel_err_pct']:.1f} | {b['pixels']} |"
             )
+        lines += _thin_lines(name, r)
     return "\n".join(lines) + "\n"
+
+
+def _thin_lines(name: str, r: dict) -> list[str]:
+    """Abs Rel by scene type and by obstacle width, and the thin-pole recall (issue 22)."""
+    if not r.get("by_width"):
+        return []
+    kinds = ", ".join(f"{k} {v:.3f}" for k, v in r["abs_rel_by_scene"].items())
+    lines = ["", f"Abs Rel by scene type, {name} (unscaled): {kinds}", ""]
+    lines += ["| obstacle width (m) | Abs Rel | pixels |", "|---|---|---|"]
+    for b in r["by_width"]:
+        lo, hi = b["width_m"]
+        span = f"≥ {lo:g}" if hi > 100 else f"{lo:g}–{hi:g}"
+        lines.append(f"| {span} | {b['abs_rel']:.3f} | {b['pixels']} |")
+    if r.get("thin_pole_recall"):
+        t = r["thin_pole_recall"]
+        lines += ["", f"Thin-pole recall (≤ {THIN_WIDTH_M:g} m across, within "
+                  f"{RECALL_TOLERANCE:.0%} of the true depth): **{t['recall']:.3f}** of {t['pixels']} pixels"]  # fmt: skip
+    return lines
 
 
 def write_report(results: dict[str, dict], out: Path) -> tuple[Path, Path]:

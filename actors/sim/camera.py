@@ -106,6 +106,31 @@ class Camera:
             zbuf, np.float32
         ).reshape(cfg.height, cfg.width)
 
+    def render_widths(self, x: float, y: float, yaw: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+        """render() and, per pixel, the width in metres of the obstacle it shows (a
+        column's diameter, a box's shorter side, a wall's length; 0: floor or sky), from
+        the renderer's segmentation mask: the depth data set's labels for thin things."""
+        cfg, z = self.config, self.config.altitude_m
+        view = p.computeViewMatrix(
+            [x, y, z], [x + math.cos(yaw), y + math.sin(yaw), z], [0, 0, 1],
+            physicsClientId=self.world.client,
+        )  # fmt: skip
+        _, _, rgba, zbuf, seg = p.getCameraImage(
+            cfg.width, cfg.height, view, self._proj, renderer=p.ER_TINY_RENDERER,
+            physicsClientId=self.world.client, **self.world.lighting.kwargs(),
+        )  # fmt: skip
+        seg = np.asarray(seg, np.int64).reshape(cfg.height, cfg.width)
+        widths = self.world.widths
+        ids = np.array([-1, *widths], np.int64)
+        values = np.array([0.0, *widths.values()], np.float32)
+        order = np.argsort(ids)
+        at = np.clip(np.searchsorted(ids[order], seg), 0, len(ids) - 1)
+        found = ids[order][at] == seg
+        width = np.where(found, values[order][at], 0.0).astype(np.float32)
+        rgba = np.asarray(rgba, np.uint8).reshape(cfg.height, cfg.width, 4)
+        zbuf = np.asarray(zbuf, np.float32).reshape(cfg.height, cfg.width)
+        return rgb_of(rgba), self.depth_from_buffer(zbuf), width
+
     def depth_from_buffer(self, zbuf: np.ndarray) -> np.ndarray:
         """OpenGL depth buffer → metric z-depth, float32 [H, W]."""
         return (self._fn / (self.config.far_m - self._f_minus_n * zbuf)).astype(np.float32)

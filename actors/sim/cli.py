@@ -158,8 +158,24 @@ def dataset_command(
             "collision distance is 0.5).",
         ),
     ] = 0.6,
+    thin_train: Annotated[
+        int,
+        typer.Option(
+            "--thin-train",
+            min=0,
+            help="scene-thin layouts added to the training split (poles of 0.05–0.2 m "
+            "radius, oblique walls, boxes); the other scenes render as without them.",
+        ),
+    ] = 0,
+    thin_val: Annotated[
+        int, typer.Option("--thin-val", min=0, help="scene-thin layouts added to validation.")
+    ] = 0,
+    thin_test: Annotated[
+        int, typer.Option("--thin-test", min=0, help="scene-thin layouts added to the test split.")
+    ] = 0,
 ) -> None:
-    """Render depth training flights: frames, K, poses; GT depth for val/test only.
+    """Render depth training flights: frames, K, poses; GT depth and obstacle widths for
+    val/test only.
 
     The defaults keep flights ≥ 0.6 m from surfaces and turn at ~2 m; `--look-ahead 0.6
     --turn-within 0.3 --min-clearance 0.4` renders close approaches (docs/DEPTH.md)."""
@@ -176,6 +192,9 @@ def dataset_command(
         look_ahead_m=look_ahead,
         turn_within_m=turn_within,
         min_clearance_m=min_clearance,
+        thin_train_scenes=thin_train,
+        thin_val_scenes=thin_val,
+        thin_test_scenes=thin_test,
     )
     with Progress() as bar:
         task = bar.add_task("rendering scenes", total=len(scene_plan(cfg)))

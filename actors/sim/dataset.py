@@ -8,6 +8,12 @@ defaults; `--look-ahead`, `--turn-within` and `--min-clearance` render closer ap
 Frames are written every `dt` seconds with the camera pose and K; the val/test splits
 also keep ground-truth depth.
 
+With `thin_*_scenes`, each split also holds scene-thin layouts (poles of 0.05–0.2 m
+radius, oblique walls, boxes: what the validation scenes do not hold), seeds 50000… above
+the split's base, after the others, so the other scenes render as they do without them;
+the val/test splits then keep, per pixel, the width of the obstacle it shows (`width`, m:
+a column's diameter, a box's shorter side, a wall's length; 0 for floor and sky).
+
 Splits are by scene seed (train 0…, val 100000…, test 200000…); the test split also uses
 a texture bank (seed 999) that no training scene wears, so the numbers measure
 generalisation to unseen surfaces. The file format is depthsvc/data.py's docstring.
@@ -33,6 +39,7 @@ SPLIT_SEED_BASE = {"train": 0, "val": 100_000, "test": 200_000}
 TRAIN_TEXTURE_SEEDS = (11, 12, 13, 14)  # banks the training (and val) scenes wear
 TEST_TEXTURE_SEED = 999  # held out: only the test split wears it
 SCENE_TYPES = ("train", "random", "crowded", "horizontal")
+THIN_SEED_OFFSET = 50_000  # scene-thin's seeds within each split
 YAW_RATES = (-math.pi / 4, -math.pi / 8, 0.0, math.pi / 8, math.pi / 4)  # table 4.1
 
 
@@ -50,6 +57,9 @@ class DatasetConfig:
     look_ahead_m: float = 1.5  # the point ahead whose clearance decides a turn away
     turn_within_m: float = 0.8  # turn away when that point is this close to a surface
     min_clearance_m: float = 0.6  # no pose closer than this to a surface
+    thin_train_scenes: int = 0  # scene-thin layouts added to each split (issue 22)
+    thin_val_scenes: int = 0
+    thin_test_scenes: int = 0
 
     def __post_init__(self) -> None:
         if self.min_clearance_m <= 0.0:
@@ -125,6 +135,15 @@ def scene_plan(cfg: DatasetConfig) -> list[tuple[str, int, int, str]]:
             seed = SPLIT_SEED_BASE[split] + i
             tex = TEST_TEXTURE_SEED if split == "test" else TRAIN_TEXTURE_SEEDS[i % 4]
             plan.append((split, seed, tex, SCENE_TYPES[i % len(SCENE_TYPES)]))
+    for split, count in (
+        ("train", cfg.thin_train_scenes),
+        ("val", cfg.thin_val_scenes),
+        ("test", cfg.thin_test_scenes),
+    ):
+        for i in range(count):
+            seed = SPLIT_SEED_BASE[split] + THIN_SEED_OFFSET + i
+            tex = TEST_TEXTURE_SEED if split == "test" else TRAIN_TEXTURE_SEEDS[i % 4]
+            plan.append((split, seed, tex, "thin"))
     return plan
 
 
@@ -133,11 +152,12 @@ def render_scene(split: str, seed: int, tex: int, kind: str, cfg: DatasetConfig,
     cam = Camera(scene=kind, seed=seed, texture_seed=tex)
     try:
         path = fly(cam.layout, np.random.default_rng(seed + 1), cfg)
-        rgb, depth, poses = [], [], []
+        rgb, depth, widths, poses = [], [], [], []
         for x, y, yaw in path:
-            frame, d = cam.render(x, y, yaw)
+            frame, d, width = cam.render_widths(x, y, yaw)
             rgb.append(frame)
             depth.append(d)
+            widths.append(width)
             poses.append(camera_pose(x, y, yaw, cam.config.altitude_m))
         k = cam.intrinsics.tolist()
     finally:
@@ -145,6 +165,7 @@ def render_scene(split: str, seed: int, tex: int, kind: str, cfg: DatasetConfig,
     arrays = {"rgb": np.stack(rgb), "poses": np.stack(poses)}
     if split != "train":  # ground truth only where it is used: evaluation
         arrays["depth"] = np.stack(depth).astype(np.float32)
+        arrays["width"] = np.stack(widths).astype(np.float32)
     tmp = dest.with_name(dest.name + ".partial")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)

@@ -24,7 +24,7 @@ START_X_M = 2.0
 GOAL_X_M = 28.0
 CLEAR_RADIUS_M = 2.0  # no column surface closer than this to the start or the goal
 DEFAULT_DENSITY = 4.0  # columns per 100 m²: 18 columns in the 450 m² arena
-SCENES = ("train", "random", "crowded", "horizontal", "dynamic")
+SCENES = ("train", "random", "crowded", "horizontal", "dynamic", "thin")
 
 
 @dataclass(frozen=True)
@@ -63,6 +63,8 @@ SIDE_WALLS = (
     Wall(0.0, HALF_WIDTH_M, ARENA_LENGTH_M, HALF_WIDTH_M),
 )
 COLUMN_RADII_M = (0.25, 0.3, 0.4, 0.5)  # a few sizes, so pooled bodies get reused
+POLE_RADII_M = (0.05, 0.075, 0.1, 0.15, 0.2)  # scene-thin's poles (few sizes: pooled too)
+BOX_SIDES_M = (0.5, 0.8, 1.0)  # scene-thin's boxes (≥ 0.5 m: wider than any pole)
 
 
 class SceneError(ValueError):
@@ -77,6 +79,8 @@ def make_layout(scene: str, rng: np.random.Generator, density: float | None = No
     start, goal = _start_goal(rng)
     if scene == "train":
         return _train_layout(rng, dens, start, goal)
+    if scene == "thin":
+        return _thin_layout(rng, dens, start, goal)
     if scene == "crowded":
         columns = _grid_columns(rng, dens)
     elif scene == "horizontal":
@@ -145,6 +149,43 @@ def _train_barrier_columns(rng, dens) -> list[Column]:
     scattered = _random_columns(rng, dens * 0.5, (START_X_M, 0.0, 0.0), (GOAL_X_M, 0.0), False)
     far = bx + (pocket[2] if pocket else 0.0) + 2.0
     return columns + [c for c in scattered if not (bx - 2.5 < c.x < far)]
+
+
+def _thin_layout(rng, dens, start, goal) -> Layout:
+    """What the validation scenes do not hold (issue 22): poles of 0.05–0.2 m radius where
+    the columns would stand, 2–4 walls 1.5–3.5 m long at 20–70° to the flight direction,
+    and 3–6 boxes (square or oblong, 0.5–1.6 m a side), none within 2 m of start or goal."""
+    poles = [
+        Column(c.x, c.y, float(rng.choice(POLE_RADII_M)))
+        for c in _random_columns(rng, dens, start, goal, moving=False)
+    ]
+    pieces: list[Wall] = []
+    for _ in range(int(rng.integers(2, 5))):  # oblique walls
+        half = float(rng.uniform(0.75, 1.75))
+        angle = float(rng.uniform(math.radians(20), math.radians(70)) * rng.choice((-1, 1)))
+        pieces.append(_wall_at(rng, half, angle, WALL_THICKNESS_M))
+    for _ in range(int(rng.integers(3, 7))):  # boxes: a wall as thick as it is long, or nearly
+        side = float(rng.choice(BOX_SIDES_M))
+        extra = float(rng.choice((0.02, 0.3, 0.6)))  # the footprint is (side + extra) × side
+        pieces.append(_wall_at(rng, extra / 2, float(rng.uniform(0, math.pi)), side))
+    walls = [w for w in pieces if _clear_wall(w, start, goal)]
+    columns = tuple(
+        c for c in poles if _clear_of(c, start, goal) and not any(_column_hits_wall(c, w) for w in walls)
+    )  # fmt: skip
+    return Layout("thin", columns, SIDE_WALLS + tuple(walls), start, goal)
+
+
+def _wall_at(rng, half: float, angle: float, thickness: float) -> Wall:
+    cx, cy = float(rng.uniform(6.0, 24.0)), float(rng.uniform(-5.5, 5.5))
+    dx, dy = half * math.cos(angle), half * math.sin(angle)
+    return Wall(cx - dx, cy - dy, cx + dx, cy + dy, thickness)
+
+
+def _clear_wall(w: Wall, start, goal) -> bool:
+    return all(
+        point_segment_distance(px, py, w) - w.thickness / 2 >= CLEAR_RADIUS_M
+        for px, py in (start[:2], goal)
+    )
 
 
 def check_density(density: float | None) -> float:

@@ -105,6 +105,13 @@ def _cylinder_mesh(r: float, h: float) -> dict:
     return {"vertices": verts, "uvs": uvs, "normals": normals, "indices": idx}
 
 
+def obstacle_width(w: Wall) -> float:
+    """How wide a wall body looks across: its footprint's shorter side for a box
+    (scene-thin's boxes are walls as thick as they are long, or nearly), else its length."""
+    length = math.hypot(w.x1 - w.x0, w.y1 - w.y0) + w.thickness
+    return min(length, w.thickness) if w.thickness >= 0.3 else length
+
+
 class World:
     """The rendered scene. `place(layout, rng)` moves pooled bodies; nothing is rebuilt."""
 
@@ -120,6 +127,7 @@ class World:
         self._pool: dict[tuple, list[int]] = {}
         self._in_use: list[tuple[tuple, int]] = []
         self.column_bodies: list[int] = []  # layout.columns[i] → body, for moving columns
+        self.widths: dict[int, float] = {}  # body → obstacle width, m (depth labels)
         self.lighting = Lighting()
         self.floor = self._body(
             _box_mesh(ARENA_LENGTH_M / 2 + 5, ARENA_WIDTH_M / 2 + 5, 0.005), "floor"
@@ -159,6 +167,10 @@ class World:
         self._in_use = []
         self.column_bodies = [self._place_column(c) for c in layout.columns]
         wall_bodies = [self._place_wall(w) for w in layout.walls]
+        self.widths = {b: 2 * c.r for b, c in zip(self.column_bodies, layout.columns, strict=True)}
+        self.widths |= {
+            b: obstacle_width(w) for b, w in zip(wall_bodies, layout.walls, strict=True)
+        }
         for body in before - {b for _, b in self._in_use}:  # shown last time, not now
             self._move(body, _PARK, 0.0)
         if rng is not None:
