@@ -48,6 +48,16 @@ def train_command(
     resume: Annotated[
         bool, typer.Option("--resume/--restart", help="Continue from OUT/state.safetensors.")
     ] = True,
+    init: Annotated[
+        Path | None,
+        typer.Option(
+            "--init",
+            help="Fine-tune: a fresh run (no OUT/state.safetensors yet) starts its depth "
+            "network from this model, e.g. depthsvc/weights/depth.safetensors.",
+            dir_okay=False,
+            exists=True,
+        ),
+    ] = None,
     torch_threads: ThreadsOpt = 1,
 ) -> None:
     """Train the depth and pose networks without ground truth (thesis sec. 3.2 B)."""
@@ -68,7 +78,7 @@ def train_command(
     if pose not in POSE_SOURCES:
         raise typer.BadParameter(f"{pose!r}: choose one of {', '.join(POSE_SOURCES)}")
     cfg = TrainConfig(str(data), str(out), weights, pose, width, steps, batch, seed=seed,
-                      torch_threads=torch_threads)  # fmt: skip
+                      torch_threads=torch_threads, init=str(init) if init else None)  # fmt: skip
     columns = (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                TextColumn("loss {task.fields[loss]:.4f}"), TimeElapsedColumn(), TimeRemainingColumn())  # fmt: skip
     try:

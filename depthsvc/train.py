@@ -44,6 +44,7 @@ class TrainConfig:
     max_depth: float = DEPTH_MAX_M
     save_every: int = 250  # steps between resumable checkpoints
     torch_threads: int = 1
+    init: str | None = None  # a fresh run starts its depth net from this model's weights
 
 
 def lr_at(config: TrainConfig, step: int) -> float:
@@ -144,6 +145,11 @@ def train(
     step = 0
     if resume and state_path.is_file():
         step = int(checkpoint.load_training_state(state_path, modules, opt)["step"])
+    elif config.init:  # fine-tuning: the depth net from a model, the pose net and Adam fresh
+        start, meta = checkpoint.load_model(Path(config.init))
+        if meta.net != depth_net.config:
+            raise checkpoint.CheckpointError(f"{config.init}: its network {meta.net} is not this run's {depth_net.config} (give the same --width)")  # fmt: skip
+        depth_net.load_state_dict(start.state_dict())
     sampler = TripletSampler(load_split(Path(config.data), "train"), config.seed + step)
     rng = np.random.default_rng(config.seed + 7919 + step)
     weights = LOSS_WEIGHTS[config.weights]

@@ -79,3 +79,18 @@ def test_a_depth_model_is_not_a_pose_file(tiny, tmp_path):
     with pytest.raises(checkpoint.CheckpointError, match="not a pose-network file"):
         checkpoint.load_pose(tmp_path / "depth.safetensors")
     assert not (tmp_path / "pose.safetensors").exists()  # odometry pose: no pose net to keep
+
+
+def test_init_starts_a_fresh_run_from_a_model_and_refuses_another_width(tiny, tmp_path):
+    first = train(TrainConfig(data=str(tiny), out=str(tmp_path / "a"), width=0.125, steps=1))
+    cfg = TrainConfig(data=str(tiny), out=str(tmp_path / "b"), width=0.125, steps=1, lr=0.0, lr_late=0.0, init=str(first))  # fmt: skip
+    tuned = train(cfg)  # lr 0: the step leaves the weights as they started (not BN's stats)
+    a, _ = checkpoint.load_model(first)
+    b, _ = checkpoint.load_model(tuned)
+    pairs = zip(a.parameters(), b.parameters(), strict=True)
+    assert all(torch.equal(x, y) for x, y in pairs)
+    fresh = train(TrainConfig(data=str(tiny), out=str(tmp_path / "f"), width=0.125, steps=1, seed=1))  # fmt: skip
+    assert not torch.equal(next(checkpoint.load_model(fresh)[0].parameters()), next(a.parameters()))
+    wide = TrainConfig(data=str(tiny), out=str(tmp_path / "c"), width=0.25, steps=1, init=str(first))  # fmt: skip
+    with pytest.raises(checkpoint.CheckpointError, match="give the same --width"):
+        train(wide)
