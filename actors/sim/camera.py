@@ -85,6 +85,24 @@ class Camera:
 
     def render_raw(self, x: float, y: float, yaw: float) -> tuple[np.ndarray, np.ndarray]:
         """The renderer's own arrays: RGBA uint8 [H, W, 4] and depth buffer float32 [H, W]."""
+        rgba, zbuf, _ = self._camera_image(x, y, yaw, segmentation=False)
+        return rgba, zbuf
+
+    def render_widths(self, x: float, y: float, yaw: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+        """render() and, per pixel, the width in metres of the obstacle it shows (a
+        column's diameter, a box's shorter side, a wall's length; 0: floor or sky), from
+        the renderer's segmentation mask: the depth data set's labels for thin things."""
+        rgba, zbuf, seg = self._camera_image(x, y, yaw, segmentation=True)
+        bodies = self.world.widths
+        table = np.zeros(max(bodies, default=0) + 2, np.float32)  # body id + 1 → width
+        table[np.fromiter(bodies, np.int64) + 1] = np.fromiter(bodies.values(), np.float32)
+        width = table[np.clip(seg + 1, 0, len(table) - 1)]  # −1 (sky) → 0, the floor → 0
+        width[seg + 1 >= len(table)] = 0.0  # a body placed after the widths were taken
+        return rgb_of(rgba), self.depth_from_buffer(zbuf), width
+
+    def _camera_image(self, x: float, y: float, yaw: float, segmentation: bool):
+        """(RGBA uint8 [H, W, 4], depth buffer float32 [H, W], body id per pixel int64
+        [H, W] with −1 for none, or None without `segmentation`)."""
         cfg, z = self.config, self.config.altitude_m
         view = p.computeViewMatrix(
             [x, y, z],
@@ -92,44 +110,20 @@ class Camera:
             [0, 0, 1],
             physicsClientId=self.world.client,
         )
-        _, _, rgba, zbuf, _ = p.getCameraImage(
+        _, _, rgba, zbuf, seg = p.getCameraImage(
             cfg.width,
             cfg.height,
             view,
             self._proj,
             renderer=p.ER_TINY_RENDERER,
-            flags=p.ER_NO_SEGMENTATION_MASK,
+            flags=0 if segmentation else p.ER_NO_SEGMENTATION_MASK,
             physicsClientId=self.world.client,
             **self.world.lighting.kwargs(),
         )
-        return np.asarray(rgba, np.uint8).reshape(cfg.height, cfg.width, 4), np.asarray(
-            zbuf, np.float32
-        ).reshape(cfg.height, cfg.width)
-
-    def render_widths(self, x: float, y: float, yaw: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
-        """render() and, per pixel, the width in metres of the obstacle it shows (a
-        column's diameter, a box's shorter side, a wall's length; 0: floor or sky), from
-        the renderer's segmentation mask: the depth data set's labels for thin things."""
-        cfg, z = self.config, self.config.altitude_m
-        view = p.computeViewMatrix(
-            [x, y, z], [x + math.cos(yaw), y + math.sin(yaw), z], [0, 0, 1],
-            physicsClientId=self.world.client,
-        )  # fmt: skip
-        _, _, rgba, zbuf, seg = p.getCameraImage(
-            cfg.width, cfg.height, view, self._proj, renderer=p.ER_TINY_RENDERER,
-            physicsClientId=self.world.client, **self.world.lighting.kwargs(),
-        )  # fmt: skip
-        seg = np.asarray(seg, np.int64).reshape(cfg.height, cfg.width)
-        widths = self.world.widths
-        ids = np.array([-1, *widths], np.int64)
-        values = np.array([0.0, *widths.values()], np.float32)
-        order = np.argsort(ids)
-        at = np.clip(np.searchsorted(ids[order], seg), 0, len(ids) - 1)
-        found = ids[order][at] == seg
-        width = np.where(found, values[order][at], 0.0).astype(np.float32)
-        rgba = np.asarray(rgba, np.uint8).reshape(cfg.height, cfg.width, 4)
-        zbuf = np.asarray(zbuf, np.float32).reshape(cfg.height, cfg.width)
-        return rgb_of(rgba), self.depth_from_buffer(zbuf), width
+        shape = (cfg.height, cfg.width)
+        rgba = np.asarray(rgba, np.uint8).reshape(*shape, 4)
+        zbuf = np.asarray(zbuf, np.float32).reshape(shape)
+        return rgba, zbuf, np.asarray(seg, np.int64).reshape(shape) if segmentation else None
 
     def depth_from_buffer(self, zbuf: np.ndarray) -> np.ndarray:
         """OpenGL depth buffer → metric z-depth, float32 [H, W]."""
