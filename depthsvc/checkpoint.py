@@ -115,7 +115,8 @@ POSE_KEY = "oda_pose"
 
 def save_pose(path: Path, net: PoseNet, width: float, meta: DepthMeta) -> None:
     """Write a pose network (fig. 3.7) with its width and the depth model it trained beside."""
-    header = {"width": width, "trained_with": meta.version, "train": meta.extra.get("train")}
+    header = {"width": width, "planar": net.planar, "trained_with": meta.version,
+              "train": meta.extra.get("train")}  # fmt: skip
     _atomic_save(net.state_dict(), Path(path), {POSE_KEY: json.dumps(header)})
 
 
@@ -127,7 +128,7 @@ def load_pose(path: Path) -> tuple[PoseNet, dict]:
             header = json.loads((f.metadata() or {})[POSE_KEY])
     except (SafetensorError, OSError, KeyError, ValueError) as exc:
         raise CheckpointError(f"{path}: not a pose-network file of `oda depth train --pose net` ({exc})") from exc  # fmt: skip
-    net = PoseNet(float(header["width"]))
+    net = PoseNet(float(header["width"]), planar=bool(header.get("planar", False)))
     _load_into(net, _read_tensors(path), path, prefix="")
     return net.eval(), header
 

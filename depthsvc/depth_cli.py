@@ -37,7 +37,12 @@ def train_command(
     ] = "weighted",
     pose: Annotated[
         str,
-        typer.Option("--pose", help="T_t→r from: odometry (the flight's poses) or net (fig. 3.7)."),
+        typer.Option(
+            "--pose",
+            help="T_t→r from: odometry (the flight's poses), net (fig. 3.7: the pose network, "
+            "|t| from the known speed) or net-planar (the same, restricted to level flight: "
+            "yaw and the horizontal direction).",
+        ),
     ] = "odometry",
     steps: Annotated[int, typer.Option("--steps", min=1, help="Optimiser steps.")] = 2000,
     batch: Annotated[int, typer.Option("--batch", min=1, help="Triplets per step.")] = 8,

@@ -140,8 +140,13 @@ class PoseNet(nn.Module):
     a decoder of conv blocks and global average pooling to 6 numbers: axis-angle rotation
     and translation of the target→reference camera motion."""
 
-    def __init__(self, width: float = 0.25) -> None:
+    def __init__(self, width: float = 0.25, planar: bool = False) -> None:
         super().__init__()
+        # planar: level flight at a fixed altitude — rotation about the camera's vertical
+        # axis (y, down) and translation in its horizontal plane (x, z) only
+        self.planar = planar
+        dof = [0.0, 1, 0, 1, 0, 1] if planar else [1.0] * 6
+        self.register_buffer("dof", torch.tensor(dof), persistent=False)
         ch = tuple(scaled(c, width) for c in POSE_CHANNELS)
         self.stem = conv_bn_relu(6, ch[0], 7, 2)
         self.stages = nn.Sequential(*[Bottleneck(ch[i], ch[i + 1], 2) for i in range(5)])
@@ -166,4 +171,4 @@ class PoseNet(nn.Module):
         x = self.decoder(self.stages(self.stem(x)))  # [B, 6, h, w]
         # small outputs at initialisation (training starts near the identity motion), but
         # not Monodepth2's 0.01: at 0.1 a 0.2 rad turn is learnt in far fewer CPU steps
-        return 0.1 * x.mean(dim=(2, 3))
+        return 0.1 * x.mean(dim=(2, 3)) * self.dof

@@ -23,7 +23,7 @@ from depthsvc.data import TripletSampler, color_augment, flip_batch, load_split,
 from depthsvc.networks import DepthNet, DepthNetConfig, PoseNet
 
 LOSS_WEIGHTS = {"weighted": losses.WEIGHTED_SCALES, "equal": losses.EQUAL_SCALES}
-POSE_SOURCES = ("odometry", "net")
+POSE_SOURCES = ("odometry", "net", "net-planar")
 
 
 @dataclass(frozen=True)
@@ -34,6 +34,7 @@ class TrainConfig:
     out: str  # run folder: depth.safetensors (model) and state.safetensors (resume)
     weights: str = "weighted"  # eq. 3.20 scale weights: "weighted" or "equal" (ablation)
     pose: str = "odometry"  # T_t→r from the UAV's odometry, or "net": fig. 3.7 with known |t|
+    # ("net-planar": the same net restricted to level flight: yaw and horizontal direction)
     width: float = 0.25  # network width multiplier (1.0 = the thesis)
     steps: int = 2000  # optimiser steps of `batch` triplets
     batch: int = 8  # sec. 3.2 B
@@ -96,7 +97,7 @@ def batch_loss(
     frames = batch["frames"]  # [B,3,3,H,W], t−1, t, t+1
     inputs = color_augment(frames, rng)  # the networks see augmented frames
     disps = depth_net(inputs[:, 1])  # 4 × [B,1,h,w], coarsest first
-    if pose_source == "net":  # fig. 3.7: direction and rotation learnt, |t| known
+    if pose_source.startswith("net"):  # fig. 3.7: direction and rotation learnt, |t| known
         poses = net_poses(pose_net, inputs, batch["t_norm"])
     else:  # the UAV's odometry gives the whole relative motion (no depth ground truth)
         poses = [batch["T_known"][:, 0], batch["T_known"][:, 1]]
@@ -111,7 +112,7 @@ def build(config: TrainConfig) -> tuple[DepthNet, PoseNet, torch.optim.Optimizer
     depth_net = DepthNet(DepthNetConfig(width=config.width))
     for head in depth_net.disp_heads:  # start at ≈5 m, not the 0.4 m a 0.5 sigmoid gives
         torch.nn.init.constant_(head.bias, -3.3)
-    pose_net = PoseNet(config.width)
+    pose_net = PoseNet(config.width, planar=config.pose == "net-planar")
     params = list(depth_net.parameters()) + list(pose_net.parameters())
     return depth_net, pose_net, torch.optim.Adam(params, lr=config.lr)
 
@@ -172,7 +173,7 @@ def train(
             meta = model_meta(config, depth_net, step, index)
             checkpoint.save_training_state(state_path, modules, opt, meta, {"step": step})
             checkpoint.save_model(model_path, depth_net, meta)
-            if config.pose == "net":  # the learnt pose beside the depth, for `oda depth pose-eval`
+            if config.pose != "odometry":  # the learnt pose beside the depth, for pose-eval
                 checkpoint.save_pose(out / "pose.safetensors", pose_net, config.width, meta)
         if on_step is not None:
             on_step(step, stats)

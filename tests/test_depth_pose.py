@@ -94,3 +94,13 @@ def test_init_starts_a_fresh_run_from_a_model_and_refuses_another_width(tiny, tm
     wide = TrainConfig(data=str(tiny), out=str(tmp_path / "c"), width=0.25, steps=1, init=str(first))  # fmt: skip
     with pytest.raises(checkpoint.CheckpointError, match="give the same --width"):
         train(wide)
+
+
+def test_the_planar_pose_net_moves_only_in_level_flight_and_its_file_says_so(tiny, tmp_path):
+    net = PoseNet(0.125, planar=True).train()
+    out = net(torch.rand(2, 3, 120, 160), torch.rand(2, 3, 120, 160))
+    assert (out[:, [0, 2, 4]] == 0).all() and (out[:, [1, 3, 5]] != 0).all()  # yaw, x, z only
+    cfg = TrainConfig(data=str(tiny), out=str(tmp_path), width=0.125, pose="net-planar", steps=1)
+    train(cfg)
+    loaded, header = checkpoint.load_pose(tmp_path / "pose.safetensors")
+    assert header["planar"] is True and loaded.planar
