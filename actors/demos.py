@@ -11,6 +11,11 @@ actors and `oda eval --depth svc` see: the planner flies the true pose either wa
 only what the student will learn from changes. With `memory` sectors, each record's vector
 carries the map memory after the goal (actors/map_memory.py), built from the recorded
 frames as a `--memory` actor builds it, for a student with the same `--memory`.
+
+With a `student` (DAgger, Ross et al. 2011: `oda demos record --flown-by WEIGHTS`) the
+student flies instead — a clone, say, on its own mistakes — and the planner labels every
+state it visits: the records keep the actions the student flew (so TD on them is sound)
+and the planner's label of each in `expert`, which cloning learns from instead.
 """
 
 from __future__ import annotations
@@ -19,13 +24,16 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
+
 from actors.depth_source import DepthSource, GroundTruthDepth
 from actors.eval.flights import EVAL_SEED_BASE
 from actors.experience import ChunkBuilder
+from actors.frame_stack import FrameStack
 from actors.map_memory import MapMemory, with_memory
 from actors.teacher import PlannerTeacher, PrivilegedError
 from common.demos import DTYPES, write_demos
-from common.task import ENV_ID
+from common.task import ENV_ID, GOAL_DIM, STACK
 
 
 def check_seed_range(seed_base: int, flights: int) -> None:
@@ -46,11 +54,15 @@ def record_demos(
     on_flight: Callable[[str, int], None] | None = None,
     source: DepthSource | None = None,
     memory: int = 0,
+    student=None,
+    beta: float = 0.0,
 ) -> dict:
     """Fly `flights` planner episodes on seeds seed_base + i, write them to `out`, and
     return the file's metadata (`on_flight(event, records so far)` after each flight).
     `source`: where the frames come from (default: the simulator's depth); `memory`: map
-    memory sectors appended to each vector (0: none)."""
+    memory sectors appended to each vector (0: none); `student` (an actors.policies
+    Policy): it flies, the planner labels (DAgger), and with probability `beta` a step
+    flies the planner's action instead."""
     from actors.actor import make_env
 
     check_seed_range(seed_base, flights)
@@ -59,8 +71,11 @@ def record_demos(
     teacher = PlannerTeacher(env)
     remembered = MapMemory(memory) if memory else None
     # one builder for the whole file: its records are exactly a teacher actor's chunks
-    builder = ChunkBuilder("recorder", chunk_steps=1 << 62, demo=True, png=False)
+    labels = student is not None
+    builder = ChunkBuilder("recorder", chunk_steps=1 << 62, demo=True, png=False, labels=labels)
+    stack, rng = FrameStack(STACK), np.random.default_rng(seed_base)
     events: dict[str, int] = {}
+    agree = steps = 0
     t0 = time.process_time()
     try:
         for seed in range(seed_base, seed_base + flights):
@@ -68,14 +83,25 @@ def record_demos(
             obs, info = env.reset(seed=seed)
             if remembered is not None:
                 remembered.reset()
+            if student is not None:
+                student.reset(seed)
             frame, vec = source.frame(obs, info)
-            builder.add(frame, with_memory(vec, remembered, frame), first=True, policy_version=0)
+            vec = with_memory(vec, remembered, frame)
+            stack.reset(frame)
+            builder.add(frame, vec, first=True, policy_version=0)
             while True:
-                action = teacher.act(obs)
+                label = teacher.act(obs)  # the planner's action here (reads the true layout)
+                action = label
+                if student is not None:
+                    flown = student.act(_student_obs(stack.stack(), vec))
+                    agree, steps = agree + (flown == label), steps + 1
+                    action = label if rng.random() < beta else flown
                 obs, reward_, terminated, truncated, info = env.step(action)
                 frame, vec = source.frame(obs, info)
                 vec = with_memory(vec, remembered, frame)
-                builder.add(frame, vec, False, 0, action, float(reward_), terminated, truncated)
+                stack.push(frame)
+                builder.add(frame, vec, False, 0, action, float(reward_), terminated, truncated,
+                            expert=label)  # fmt: skip
                 if terminated or truncated:
                     event = str(info.get("event") or ("timeout" if truncated else "terminated"))
                     events[event] = events.get(event, 0) + 1
@@ -99,5 +125,15 @@ def record_demos(
         "records": str(len(chunk)),
         "cpu_s": f"{time.process_time() - t0:.1f}",
     }
-    write_demos(out, {name: getattr(chunk, name) for name in DTYPES}, meta)
+    arrays = {name: getattr(chunk, name) for name in DTYPES}
+    if labels:  # DAgger: who flew, and how often it did what the planner would have
+        arrays["expert"] = chunk.expert
+        meta |= {"flown_by": student.name, "beta": str(beta), "agreement": f"{agree / max(steps, 1):.3f}"}  # fmt: skip
+    write_demos(out, arrays, meta)
     return meta
+
+
+def _student_obs(stack: np.ndarray, vec: np.ndarray) -> dict:
+    """What a policy acts on (actors/policies.py): the frame stack, the goal, the memory."""
+    obs = {"depth": stack, "goal": vec[:GOAL_DIM]}
+    return obs | ({"memory": vec[GOAL_DIM:]} if len(vec) > GOAL_DIM else {})

@@ -11,6 +11,8 @@ from typing import Annotated
 
 import typer
 
+from common.options import ThreadsOpt
+
 demos_app = typer.Typer(no_args_is_help=True)
 
 
@@ -57,6 +59,23 @@ def record_command(
             "for a student trained with the same --memory; 0: none.",
         ),
     ] = 0,
+    flown_by: Annotated[
+        Path | None,
+        typer.Option(
+            "--flown-by",
+            help="DAgger: this policy's weights fly (e.g. a clone's) and the planner labels "
+            "every state they visit; the records keep the flown actions and the planner's "
+            "labels (expert). Default: the planner flies.",
+            dir_okay=False,
+            exists=True,
+        ),
+    ] = None,
+    beta: Annotated[
+        float,
+        typer.Option(
+            "--beta", min=0.0, max=1.0, help="--flown-by: the share of steps the planner flies."
+        ),
+    ] = 0.0,
     run: Annotated[
         str, typer.Option("--run", help="svc: the run whose depth service answers.")
     ] = "default",
@@ -66,9 +85,11 @@ def record_command(
             "--connect", help="svc: the depth service's endpoint, e.g. tcp/127.0.0.1:7447."
         ),
     ] = None,
+    torch_threads: ThreadsOpt = 1,
 ) -> None:
     """Fly the privileged planner teacher and write its flights as demonstrations for
-    `oda learner --demos FILE --pretrain-updates K` (DQfD's pre-training, or cloning)."""
+    `oda learner --demos FILE --pretrain-updates K` (DQfD's pre-training, or cloning);
+    with --flown-by, a policy flies and the planner labels its states (DAgger)."""
     if depth not in ("gt", "svc"):
         raise typer.BadParameter(f"{depth!r} is not gt or svc", param_hint="--depth")
     if out.suffix != ".safetensors":
@@ -88,27 +109,48 @@ def record_command(
         check_seed_range(seed_base, flights)
     except PrivilegedError as exc:
         raise typer.BadParameter(str(exc), param_hint="--seed-base") from None
+    student = _student(flown_by, memory, torch_threads) if flown_by is not None else None
+    who = "student flights" if student is not None else "planner flights"
     columns = ("{task.description}", BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
     goals = 0
     with Progress(*columns) as progress:
-        task = progress.add_task("planner flights", total=flights)
+        task = progress.add_task(who, total=flights)
 
         def on_flight(event: str, records: int) -> None:
             nonlocal goals
             goals += event == "goal"
-            progress.update(task, advance=1, description=f"planner flights ({goals} goal, {records:,} records)")  # fmt: skip
+            progress.update(task, advance=1, description=f"{who} ({goals} goal, {records:,} records)")  # fmt: skip
 
         if depth == "gt":
-            meta = record_demos(out, flights, seed_base, scene, reward, on_flight, memory=memory)
+            meta = record_demos(out, flights, seed_base, scene, reward, on_flight, None, memory, student, beta)  # fmt: skip
         else:
-            meta = _record_with_service(out, flights, seed_base, scene, reward, on_flight, memory, run, connect)  # fmt: skip
+            meta = _record_with_service(out, flights, seed_base, scene, reward, on_flight, memory, student, beta, run, connect)  # fmt: skip
     typer.echo(
         f"{out}: {meta['records']} records of {meta['flights']} flights "
         f"({meta['events']}), {meta['cpu_s']} CPU-s"
     )
 
 
-def _record_with_service(out, flights, seed_base, scene, reward, on_flight, memory, run, connect):
+def _student(weights: Path, memory: int, torch_threads: int):
+    """The DAgger student: a Q-network policy whose map memory matches --memory."""
+    import torch
+
+    from actors.policies import PolicyError, load_qnet_policy
+
+    torch.set_num_threads(torch_threads)
+    try:
+        student = load_qnet_policy(weights)
+    except PolicyError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--flown-by") from None
+    if student.memory_sectors != memory:
+        raise typer.BadParameter(
+            f"{weights} has {student.memory_sectors} map-memory sectors: give --memory {student.memory_sectors}",
+            param_hint="--memory",
+        )  # fmt: skip
+    return student
+
+
+def _record_with_service(out, flights, seed_base, scene, reward, on_flight, memory, student, beta, run, connect):  # fmt: skip
     """record_demos with the depth service's frames, over one Zenoh session."""
     from actors.demos import record_demos
     from actors.svc_depth import ServiceDepth

@@ -6,6 +6,7 @@ records of `--demos` files (`oda demos record`), holding out the flights of one 
 last `--val-flights` for the action accuracy, then flies the result bare, simulator
 depth, on the validation seeds 10⁹ + i (tuning seeds: docs/RESULTS.md). One thread.
 Files recorded with `--memory K` train a net with K map-memory sectors (all files alike).
+DAgger files (`oda demos record --flown-by`) teach the planner's labels, not the flown actions.
 
     .venv/bin/python bench/imitation_probe.py --demos runs/demos/planner-a.safetensors \\
         runs/demos/planner-b.safetensors --epochs 10 --flights 30 --out runs/probe/bc.json
@@ -55,7 +56,8 @@ def main() -> None:
     frames = np.concatenate([d.arrays["frames"] for d in files])  # [N, H, W] uint8
     vecs = np.concatenate([d.arrays["vecs"] for d in files])
     first = np.concatenate([d.arrays["first"] for d in files])
-    actions = np.concatenate([d.arrays["actions"] for d in files])
+    # the label of each transition: the demonstrator's action, or a DAgger file's planner label
+    actions = np.concatenate([d.arrays.get("expert", d.arrays["actions"]) for d in files])
     episode = np.cumsum(first) - 1  # the flight each record belongs to
     # state of transition i: the 4 records before it, within its flight (reset repeated)
     idx = np.flatnonzero(~first)

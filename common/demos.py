@@ -10,7 +10,9 @@ of observation records exactly as an actor's chunks carry them (common/wire.py
 `ExpChunk`): record i is a reset observation (`first`) or s' of the transition
 (previous record, actions[i], rewards[i], terminated[i], truncated[i]). Metadata
 (str → str) says what flew it: format, env, teacher, scene, reward, seeds, flights and
-their successes. `read_demos` checks every array before anything reaches a replay
+their successes. A DAgger file (`oda demos record --flown-by`) also holds `expert`: the
+flights are a student's, its actions the ones it flew, and `expert[i]` the planner's
+action in record i's state (what the student should have done there). `read_demos` checks every array before anything reaches a replay
 buffer; a bad file is a DemoFileError naming the file and what is wrong.
 """
 
@@ -36,6 +38,7 @@ DTYPES = {  # array → dtype; frames may be uint8 (images) or float32 (vector o
     "truncated": np.bool_,
 }
 FRAME_DTYPES = (np.uint8, np.float32)
+OPTIONAL = {"expert": np.int64}  # DAgger files: the planner's label of each record, −1: none
 
 
 class DemoFileError(ValueError):
@@ -86,6 +89,7 @@ class Demos:
                 truncated=a["truncated"][lo:hi],
                 incarnation=incarnation,
                 demo=True,
+                expert=a["expert"][lo:hi] if "expert" in a else None,
             )
 
 
@@ -132,13 +136,13 @@ def read_demos(path: str | Path) -> Demos:
 
 def _check_arrays(arrays: dict[str, np.ndarray], label: str) -> None:
     missing = sorted(set(DTYPES) - set(arrays))
-    extra = sorted(set(arrays) - set(DTYPES))
+    extra = sorted(set(arrays) - set(DTYPES) - set(OPTIONAL))
     if missing or extra:
         raise DemoFileError(f"{label!r}: missing arrays {missing}, unknown arrays {extra}")
     n = arrays["first"].shape[0] if arrays["first"].ndim == 1 else -1
     if n < 1:
         raise DemoFileError(f"{label!r}: 'first' must be a non-empty 1-D array")
-    for name, dtype in DTYPES.items():
+    for name, dtype in (DTYPES | {k: v for k, v in OPTIONAL.items() if k in arrays}).items():
         a = arrays[name]
         if a.shape[:1] != (n,):
             raise DemoFileError(f"{label!r}: {name!r} has {a.shape[:1]} records, 'first' {n}")

@@ -280,7 +280,8 @@ class ReplayBuffer:
             start = int(firsts[0]) if len(firsts) else len(first)
         if start == len(first):
             return ChunkResult(0, 0, start, lost)
-        labels = chunk.actions if demo else chunk.expert  # a demonstration labels itself
+        # a demonstration labels itself, unless it carries labels (a DAgger file's planner)
+        labels = chunk.expert if chunk.expert is not None else chunk.actions if demo else None
         n, added = ring._store(chunk, start, stream.last_id, self.max_priority, labels)
         stream.last_id = ring.total - 1
         return ChunkResult(n, added, start, lost)

@@ -62,6 +62,65 @@ def test_a_file_round_trips_and_its_chunks_fill_the_partition(tmp_path):
     assert not np.isin(b.next_obs[:, 0, 0], [0, 6, 12]).any()
 
 
+def test_a_dagger_file_labels_its_records_with_the_planner_not_the_flown_actions(tmp_path):
+    """`expert` travels with the chunks into the demonstration partition, where batches
+    carry it as the label (a plain file labels each record with its own action)."""
+    records = cartpole_records()
+    records["expert"] = np.where(records["first"], -1, 0).astype(np.int64)  # flown 1, told 0
+    chunks = list(read_demos(write_demos(tmp_path / "d.safetensors", records, {})).chunks("x", 4))
+    assert np.array_equal(np.concatenate([c.expert for c in chunks]), records["expert"])
+    buf = ReplayBuffer(capacity=10, frame_shape=(4,), frame_dtype="float32", vec_dim=0,
+                       stack=1, demo_capacity=32)  # fmt: skip
+    for c in chunks:
+        buf.add_chunk(c)
+    b = buf.sample(64, demos_only=True)
+    assert (b.actions == 1).all() and (b.expert == 0).all()  # TD flies 1, cloning learns 0
+    plain = ReplayBuffer(capacity=10, frame_shape=(4,), frame_dtype="float32", vec_dim=0,
+                         stack=1, demo_capacity=32)  # fmt: skip
+    for c in read_demos(write_demos(tmp_path / "p.safetensors", cartpole_records(), {})).chunks(
+        "y"
+    ):
+        plain.add_chunk(c)
+    assert (plain.sample(64, demos_only=True).expert == 1).all()
+    records["expert"] = records["expert"].astype(np.int32)
+    with pytest.raises(DemoFileError, match="'expert' is int32"):
+        write_demos(tmp_path / "bad.safetensors", records, {})
+
+
+def test_dagger_recording_flies_the_student_and_keeps_the_planner_labels(tmp_path):
+    """`--flown-by`: the records are the student's flights (replayed from their seeds they
+    give the same frames) and `expert` is what the planner does in each visited state."""
+    import gymnasium as gym
+
+    import actors.sim  # noqa: F401
+    from actors.teacher import PlannerTeacher
+
+    out = tmp_path / "dag.safetensors"
+    res = runner.invoke(app, ["demos", "record", str(out), "--flights", "2", "--seed-base", "7",
+                              "--flown-by", "docs/policies/bc-planner.safetensors"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    demos = read_demos(out)
+    a = demos.arrays
+    assert demos.meta["flown_by"] and 0 < float(demos.meta["agreement"]) <= 1
+    assert (a["expert"][a["first"]] == -1).all() and (a["expert"][~a["first"]] >= 0).all()
+    starts = [*np.flatnonzero(a["first"]).tolist(), len(demos)]
+    env = gym.make("oda/UavNav-v0", scene="train")
+    planner = PlannerTeacher(env)
+    try:
+        for k, seed in enumerate((7, 8)):
+            obs, _ = env.reset(seed=seed)
+            planner.reset(seed)
+            for i in range(starts[k] + 1, starts[k + 1]):
+                assert planner.act(obs) == a["expert"][i]  # the label of the state flown from
+                obs, *_ = env.step(int(a["actions"][i]))  # the student's action
+                assert np.array_equal(obs["depth"][-1], a["frames"][i])
+    finally:
+        env.close()
+    res = runner.invoke(app, ["demos", "record", str(out), "--flights", "1", "--memory", "16",
+                              "--flown-by", "docs/policies/bc-planner.safetensors"])  # fmt: skip
+    assert res.exit_code == 2 and "give --memory 0" in res.output
+
+
 @pytest.mark.parametrize(
     ("change", "message"),
     [
