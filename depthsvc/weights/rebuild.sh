@@ -7,6 +7,7 @@
 # 2. Fine-tunes the weighted model on close-approach flights (docs/DEPTH.md, "Near range"),
 #    in the four stages it was trained in (each stage's --steps sets its learning-rate switch),
 #    evaluates it beside the 2400-step model into docs/depth/finetune/, and ships it.
+# 3. Fine-tunes that model on thin poles, oblique walls and boxes; ships it beside (below).
 # Every step is resumable: rerun after a stop.
 set -e
 cd "$(dirname "$0")/../.."
@@ -37,4 +38,19 @@ done
 $ODA depth eval s2400=runs/depth/weighted/depth.safetensors close=runs/depth/close/depth.safetensors \
     --data data/depth --out docs/depth/finetune
 cp runs/depth/close/depth.safetensors depthsvc/weights/depth.safetensors
-echo "shipped: depthsvc/weights/depth.safetensors (tables: docs/depth/depth_eval.md, docs/depth/finetune/)"
+
+# 3. Thin and near things (issue 22): the shipped model fine-tuned 6000 steps on close-approach
+#    flights with 20 scene-thin layouts added, scored beside it on the test split with 5 thin
+#    layouts added (error by obstacle width, thin-pole recall) into docs/depth/thin/; shipped
+#    beside the default as depth-thin.safetensors (`oda depthsvc --checkpoint ...`).
+$ODA depth dataset --out data/depth-thin --thin-train 20 --thin-val 1 --thin-test 5
+$ODA depth dataset --out data/depth-thin-close --look-ahead 0.6 --turn-within 0.3 --min-clearance 0.4 \
+    --thin-train 20 --thin-val 1 --thin-test 5
+for steps in 1500 3000 6000; do
+    $ODA depth train --data data/depth-thin-close --out runs/depth/thin --init depthsvc/weights/depth.safetensors --steps "$steps"
+    cp runs/depth/thin/depth.safetensors "runs/depth/thin/depth-s$steps.safetensors"
+done
+$ODA depth eval shipped=depthsvc/weights/depth.safetensors thin3000=runs/depth/thin/depth-s3000.safetensors \
+    thin6000=runs/depth/thin/depth-s6000.safetensors --data data/depth-thin --out docs/depth/thin
+cp runs/depth/thin/depth-s6000.safetensors depthsvc/weights/depth-thin.safetensors
+echo "shipped: depthsvc/weights/depth.safetensors and depth-thin.safetensors (tables: docs/depth/depth_eval.md, docs/depth/finetune/, docs/depth/thin/)"
