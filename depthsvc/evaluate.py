@@ -230,6 +230,9 @@ def write_report(results: dict[str, dict], out: Path) -> tuple[Path, Path]:
     return json_path, md_path
 
 
+TURNING_DEG = 1.0  # a pair whose camera turned at least this much between its frames
+
+
 def rotation_angle_deg(r: np.ndarray) -> np.ndarray:
     """The angle of rotation matrices [N,3,3], degrees: arccos((tr R − 1)/2)."""
     cos = (np.trace(r, axis1=1, axis2=2) - 1.0) / 2.0
@@ -248,6 +251,8 @@ def pose_errors(predicted: np.ndarray, true: np.ndarray) -> dict[str, float]:
     rot = rotation_angle_deg(np.transpose(predicted[:, :3, :3], (0, 2, 1)) @ true[:, :3, :3])
     direction = direction_angle_deg(predicted[:, :3, 3], true[:, :3, 3])
     return {
+        "pairs": len(true),
+        "true_rotation_deg_mean": float(rotation_angle_deg(true[:, :3, :3]).mean()),
         "rotation_err_deg_mean": float(rot.mean()),
         "rotation_err_deg_median": float(np.median(rot)),
         "translation_dir_err_deg_mean": float(direction.mean()),
@@ -280,13 +285,17 @@ def evaluate_pose(pose_path: Path, data: Path, split: str = "test", batch: int =
     pred, gt = np.concatenate(predicted), np.concatenate(true)
     straight = np.repeat(np.eye(4, dtype=np.float32)[None], len(gt), 0)
     straight[:, 2, 3] = 1.0
+    # the turning pairs alone: a net that never turns is right on every straight pair
+    turning = rotation_angle_deg(gt[:, :3, :3]) >= TURNING_DEG
     return {
         "pose": str(pose_path),
         "trained_with": header.get("trained_with"),
         "pairs": len(gt),
+        "turning_pairs": int(turning.sum()),
         "true_rotation_deg_mean": float(rotation_angle_deg(gt[:, :3, :3]).mean()),
         "net": pose_errors(pred, gt),
         "straight_flight_prior": pose_errors(straight, gt),
+        "net_turning": pose_errors(pred[turning], gt[turning]) if turning.any() else None,
     }
 
 
@@ -297,11 +306,14 @@ def pose_markdown(results: dict[str, dict]) -> str:
         "|---|---|---|---|---|",
     ]
     for name, r in results.items():
-        for who in ("net", "straight_flight_prior"):
-            e = r[who]
-            label = name if who == "net" else f"{name}: straight-flight prior"
+        for who in ("net", "net_turning", "straight_flight_prior"):
+            e = r.get(who)
+            if e is None:
+                continue
+            label = {"net": name, "net_turning": f"{name}: turning pairs only",
+                     "straight_flight_prior": f"{name}: straight-flight prior"}[who]  # fmt: skip
             lines.append(
-                f"| {label} | {r['pairs']} | {r['true_rotation_deg_mean']:.1f} | "
+                f"| {label} | {e['pairs']} | {e['true_rotation_deg_mean']:.1f} | "
                 f"{e['rotation_err_deg_mean']:.2f} / {e['rotation_err_deg_median']:.2f} | "
                 f"{e['translation_dir_err_deg_mean']:.2f} / "
                 f"{e['translation_dir_err_deg_median']:.2f} |"

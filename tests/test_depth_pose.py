@@ -54,6 +54,7 @@ def test_pose_errors_on_hand_computed_numbers():
     straight = np.eye(4)[None].repeat(2, 0)
     straight[:, 2, 3] = 1.0
     e = pose_errors(straight, true)
+    assert e["pairs"] == 2 and e["true_rotation_deg_mean"] == pytest.approx(15.0, abs=1e-3)
     assert e["rotation_err_deg_mean"] == pytest.approx(15.0, abs=1e-3)  # (30 + 0) / 2
     assert e["translation_dir_err_deg_mean"] == pytest.approx(22.5, abs=1e-3)  # (45 + 0) / 2
     assert e["translation_dir_err_deg_median"] == pytest.approx(22.5, abs=1e-3)
@@ -68,6 +69,9 @@ def test_training_with_the_pose_net_writes_it_and_it_is_scored_beside_the_prior(
     assert header["width"] == 0.125 and header["trained_with"] == "w0.125-weighted-s2"
     result = evaluate_pose(path, tiny, "test")
     assert result["pairs"] == 5  # 6 frames: 5 consecutive pairs
+    turning = result["net_turning"]
+    assert (turning is None) == (result["turning_pairs"] == 0)
+    assert turning is None or turning["pairs"] == result["turning_pairs"] <= 5
     net_err, prior = result["net"], result["straight_flight_prior"]
     # two steps from the straight-flight start: the net is still close to that prior
     assert abs(net_err["rotation_err_deg_mean"] - prior["rotation_err_deg_mean"]) < 2.0
