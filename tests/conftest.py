@@ -16,3 +16,13 @@ def pair():
         ) as actor,
     ):
         yield learner, actor
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """A depth data set of one train, one val and one test scene, 5 frames each."""
+    from actors.sim.dataset import DatasetConfig, build_dataset
+
+    root = tmp_path_factory.mktemp("depth") / "data"
+    build_dataset(DatasetConfig(str(root), train_scenes=1, val_scenes=1, test_scenes=1, frames=5))
+    return root

@@ -96,10 +96,7 @@ def test_dagger_recording_flies_the_student_and_keeps_the_planner_labels(tmp_pat
     from actors.teacher import PlannerTeacher
 
     out = tmp_path / "dag.safetensors"
-    res = runner.invoke(app, ["demos", "record", str(out), "--flights", "2", "--seed-base", "7",
-                              "--flown-by", "docs/policies/bc-planner.safetensors"])  # fmt: skip
-    assert res.exit_code == 0, res.output
-    demos = read_demos(out)
+    demos = record_cli(out, "--flights", "2", "--flown-by", "docs/policies/bc-planner.safetensors")
     a = demos.arrays
     assert demos.meta["flown_by"] and 0 < float(demos.meta["agreement"]) <= 1
     assert (a["expert"][a["first"]] == -1).all() and (a["expert"][~a["first"]] >= 0).all()
@@ -229,6 +226,13 @@ def test_recording_with_the_depth_service_stores_its_frames(tmp_path):
     assert np.array_equal(demos.arrays["actions"], gt.arrays["actions"])
 
 
+def record_cli(out, *args: str):
+    """`oda demos record OUT --seed-base 7 ARGS…`, which must succeed; the file it wrote."""
+    res = runner.invoke(app, ["demos", "record", str(out), "--seed-base", "7", *args])
+    assert res.exit_code == 0, res.output
+    return read_demos(out)
+
+
 def record_gt(tmp_path, seed: int):
     from actors.demos import record_demos
 
@@ -242,11 +246,7 @@ def test_recording_with_map_memory_stores_what_a_memory_actor_would_feed_its_net
     flight's frames and actions as without memory; a run without memory refuses it."""
     from actors.map_memory import MapMemory
 
-    out = tmp_path / "mem.safetensors"
-    res = runner.invoke(app, ["demos", "record", str(out), "--flights", "1", "--seed-base", "7",
-                              "--memory", "16"])  # fmt: skip
-    assert res.exit_code == 0, res.output
-    demos = read_demos(out)
+    demos = record_cli(tmp_path / "mem.safetensors", "--flights", "1", "--memory", "16")
     a = demos.arrays
     assert demos.meta["memory"] == "16" and a["vecs"].shape[1] == 4 + 16
     memory = MapMemory(16)
@@ -347,8 +347,9 @@ def test_learner_pretrains_on_a_file_then_counts_only_online_updates(tmp_path, l
         wait_for(lambda: learner.agent.updates == 21, 60, "9 online updates")
         assert updates_due(39, learner.agent.updates - learner.pretrained, dqn) == 0
         pub.undeclare()
-        m = learner.stats.frozen
-        assert m["teacher/pretrain_updates"] == 12 and m["teacher/demo_file_records"] == 18
+        # the metrics snapshot is refreshed by the learner's loop: wait for one taken after
+        wait_for(lambda: learner.stats.frozen.get("teacher/pretrain_updates") == 12, 30, "metrics")
+        assert learner.stats.frozen["teacher/demo_file_records"] == 18
     # the resumed run neither reloads the file nor pre-trains again
     with running_learner(tmp_path, port, demo_files=(path,), dqn=dqn, resume=True) as again:
         assert again.pretrained == 12 and again.demo_file_records == 0

@@ -13,7 +13,6 @@ import torch
 from actors.sim.dataset import (
     TEST_TEXTURE_SEED,
     DatasetConfig,
-    build_dataset,
     camera_pose,
     clearance,
     fly,
@@ -33,13 +32,6 @@ from depthsvc.evaluate import depth_metrics, evaluate_checkpoint, markdown_repor
 from depthsvc.train import TrainConfig, lr_at, train
 
 torch.set_num_threads(1)
-
-
-@pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    root = tmp_path_factory.mktemp("depth") / "data"
-    build_dataset(DatasetConfig(str(root), train_scenes=1, val_scenes=1, test_scenes=1, frames=5))
-    return root
 
 
 def test_camera_pose_axes():

@@ -9,20 +9,12 @@ import numpy as np
 import pytest
 import torch
 
-from actors.sim.dataset import DatasetConfig, build_dataset
 from depthsvc import checkpoint, layers
 from depthsvc.evaluate import evaluate_pose, pose_errors, pose_markdown
 from depthsvc.networks import PoseNet
 from depthsvc.train import TrainConfig, net_poses, train
 
 torch.set_num_threads(1)
-
-
-@pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    root = tmp_path_factory.mktemp("pose") / "data"
-    build_dataset(DatasetConfig(str(root), train_scenes=1, val_scenes=1, test_scenes=1, frames=6))
-    return root
 
 
 def test_invert_pose_on_hand_computed_numbers():
@@ -68,10 +60,10 @@ def test_training_with_the_pose_net_writes_it_and_it_is_scored_beside_the_prior(
     assert not net.training  # loaded for scoring
     assert header["width"] == 0.125 and header["trained_with"] == "w0.125-weighted-s2"
     result = evaluate_pose(path, tiny, "test")
-    assert result["pairs"] == 5  # 6 frames: 5 consecutive pairs
+    assert result["pairs"] == 4  # 5 frames: 4 consecutive pairs
     turning = result["net_turning"]
     assert (turning is None) == (result["turning_pairs"] == 0)
-    assert turning is None or turning["pairs"] == result["turning_pairs"] <= 5
+    assert turning is None or turning["pairs"] == result["turning_pairs"] <= 4
     net_err, prior = result["net"], result["straight_flight_prior"]
     # two steps from the straight-flight start: the net is still close to that prior
     assert abs(net_err["rotation_err_deg_mean"] - prior["rotation_err_deg_mean"]) < 2.0
