@@ -122,7 +122,8 @@ def record_command(
             progress.update(task, advance=1, description=f"{who} ({goals} goal, {records:,} records)")  # fmt: skip
 
         if depth == "gt":
-            meta = record_demos(out, flights, seed_base, scene, reward, on_flight, None, memory, student, beta)  # fmt: skip
+            meta = record_demos(out, flights, seed_base, scene, reward, on_flight,
+                                memory=memory, student=student, beta=beta)  # fmt: skip
         else:
             meta = _record_with_service(out, flights, seed_base, scene, reward, on_flight, memory, student, beta, run, connect)  # fmt: skip
     typer.echo(
@@ -161,9 +162,8 @@ def _record_with_service(out, flights, seed_base, scene, reward, on_flight, memo
         with open_session(opts) as session:
             source = ServiceDepth(session, run, "recorder")
             try:
-                return record_demos(
-                    out, flights, seed_base, scene, reward, on_flight, source, memory
-                )
+                return record_demos(out, flights, seed_base, scene, reward, on_flight,
+                                    source=source, memory=memory, student=student, beta=beta)  # fmt: skip
             finally:
                 source.close()
     except ZenohSetupError as exc:

@@ -218,7 +218,15 @@ def test_recording_with_the_depth_service_stores_its_frames(tmp_path):
     ):
         res = runner.invoke(app, ["demos", "record", str(out), "--flights", "1", "--seed-base", "7",
                                   "--depth", "svc", "--run", "rec", "--connect", endpoint])  # fmt: skip
-    assert res.exit_code == 0, res.output
+        assert res.exit_code == 0, res.output
+        dagger = tmp_path / "svc-dagger.safetensors"  # DAgger through the service too
+        res = runner.invoke(app, ["demos", "record", str(dagger), "--flights", "1", "--depth", "svc",
+                                  "--run", "rec", "--connect", endpoint,
+                                  "--flown-by", "docs/policies/bc-planner-svc.safetensors"])  # fmt: skip
+        assert res.exit_code == 0, res.output
+    flown = read_demos(dagger)
+    assert flown.meta["flown_by"] and "expert" in flown.arrays
+    assert np.all(flown.arrays["frames"] == quantize(np.array([3.0]))[0])
     demos = read_demos(out)
     assert demos.meta["depth"] == "svc" and demos.meta["successes"] == "1"
     assert np.all(demos.arrays["frames"] == quantize(np.array([3.0]))[0])  # every record
