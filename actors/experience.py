@@ -220,6 +220,7 @@ class CreditSender:
         max_resends: int | None = None,
         delivery: str = ADAPTIVE,
         pace_backlog: int = 16,
+        credit_ttl_s: float = 5.0,
     ) -> None:
         if window < 1 or backlog < 1:
             raise ValueError(f"window and backlog must be ≥ 1, got {window}, {backlog}")
@@ -248,6 +249,12 @@ class CreditSender:
         self._timer_start = time.monotonic()
         self._probe: tuple[int, float] | None = None  # (seq, resent at) after a timeout
         self.credit: int | None = None  # None: no credit heard (a learner before issue 18)
+        # A live learner repeats its ack every second (ack_refresh_s); a credit not heard
+        # again for credit_ttl_s belongs to a learner that is gone (a restarted one knows
+        # no actor and would never speak first), so it lapses to "none heard": TCP's
+        # zero-window deadlock and its persist timer (RFC 9293 §3.8.6.1).
+        self.credit_ttl_s = credit_ttl_s
+        self._credit_at = 0.0
         self.stats = SenderStats()
 
     # ------------------------------------------------------------ the env loop's side
@@ -278,6 +285,9 @@ class CreditSender:
 
     def _limit(self) -> int:
         if self.delivery == FIXED or self.credit is None:
+            return self.window
+        if time.monotonic() - self._credit_at > self.credit_ttl_s:
+            self.credit = None  # lapsed: see __init__
             return self.window
         return min(self.window, self.credit)
 
@@ -380,7 +390,7 @@ class CreditSender:
                 r[err.reason] = r.get(err.reason, 0) + 1
                 continue
             if ack.credit is not None:
-                self.credit = ack.credit
+                self.credit, self._credit_at = ack.credit, time.monotonic()
             self._release(ack.seq)
 
     def _release(self, seq: int) -> None:

@@ -156,9 +156,11 @@ class Staging:
         quota = max(1, min(self.per_actor, self.max_chunks // max(1, active)))
         return max(0, quota - self._streams[actor].staged)
 
-    def actors(self, now: float) -> list[str]:
-        """Actors heard from within `active_s` (they get periodic credit refreshes)."""
-        return [a for a, s in self._streams.items() if now - s.seen_at <= self.active_s]
+    def actors(self) -> list[str]:
+        """Every actor with books here (until `forget_idle`): each gets the periodic ack
+        refresh, so a paced actor's credit of 0 stays fresh and does not lapse at the actor
+        (actors/experience.py `credit_ttl_s`) while this learner lives."""
+        return list(self._streams)
 
     def forget_idle(self, now: float, idle_s: float = 600.0) -> None:
         """Drop the books of actors silent for `idle_s` with nothing staged (bounded memory)."""

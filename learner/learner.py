@@ -298,7 +298,7 @@ class Learner:
         if self.cfg.delivery == FIXED or now < self._next_ack_refresh:
             return
         self._next_ack_refresh = now + self.cfg.ack_refresh_s
-        for actor in self.staging.actors(now):
+        for actor in self.staging.actors():
             self._note_ack(actor, force=True)
         self.staging.forget_idle(now)
 

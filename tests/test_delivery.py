@@ -67,7 +67,9 @@ def test_staging_detects_duplicates_bounds_the_queue_and_grants_credit():
     assert st.offer("b", _chunk(6), False, 0.0) == FULL and st.refused == 1  # 4 of 4
     assert [st.pop()[1].seq for _ in range(4)] == [0, 1, 0, 5] and st.pop() is None
     assert st.credit("a", 0.0) == 2 and st.credit("a", 100.0) == 3  # b idle: a's quota back
-    assert st.actors(100.0) == []
+    assert sorted(st.actors()) == ["a", "b"]  # both keep their ack refresh
+    st.forget_idle(700.0)  # silent 600 s with nothing staged: their books go
+    assert st.actors() == []
 
 
 class Receiver:
@@ -162,6 +164,36 @@ def test_credit_caps_the_chunks_in_flight_and_the_env_loop_waits_for_it(pair):
         assert 0.15 <= waited < 2.0 and not sender.needs_pacing()
         assert wait_until(lambda: len(recv.seqs) == 7) and sender.stats.resent == 0
         assert sender.stats.dropped == 0
+    finally:
+        sender.close()
+        recv.close()
+
+
+def test_a_credit_of_zero_lapses_when_its_learner_goes_quiet(pair):
+    """A learner said "no room" (credit 0) and was restarted: the new one knows no actor
+    and never speaks first. While the credit is fresh nothing more goes; once no ack has
+    repeated it for credit_ttl_s, the sender falls back to its window, the new learner
+    hears a chunk, and its ack (credit 4) reopens the stream."""
+    learner, actor = pair
+    recv = Receiver(learner, "z")
+    sender = CreditSender(actor, RUN, "z", window=8, backlog=20, credit_ttl_s=0.6)
+    b = ChunkBuilder("z", 1)
+    try:
+        assert wait_until(lambda: sender._pub.matching_status.matching)
+        sender.submit(_small(b))
+        sender.pump()
+        assert wait_until(lambda: len(recv.seqs) == 1)
+        recv.ack(0, credit=0)
+        assert _pump_until(sender, lambda: sender.credit == 0 and sender.pending == 0)
+        for _ in range(3):
+            sender.submit(_small(b))
+        sender.pump()  # fresh credit 0: all three wait
+        assert sender.snapshot()["delivery/backlog"] == 3 and len(recv.seqs) == 1
+        assert _pump_until(sender, lambda: len(recv.seqs) == 4, 5.0)  # lapsed: the window
+        assert recv.seqs == [0, 1, 2, 3] and sender.credit is None
+        recv.ack(3, credit=4)
+        assert _pump_until(sender, lambda: sender.credit == 4 and sender.pending == 0)
+        assert sender.stats.resent == 0 and sender.stats.dropped == 0
     finally:
         sender.close()
         recv.close()

@@ -194,11 +194,6 @@ def test_actor_killed_mid_chunk_leaves_the_learner_running(net):
     assert_none_lost_silently(net, "a1")
 
 
-@pytest.mark.xfail(
-    reason="seen twice in full-suite runs on 2026-12-18 (passes alone): the resumed learner "
-    "never heard actor a1 again (inserts flat, acks 405/2382); open, see issue 21's note",
-    strict=False,
-)
 def test_learner_restarted_with_resume_keeps_its_buffer_and_actors_carry_on(net):
     before = net.metrics("learner")
     net.learner.send_signal(signal.SIGTERM)
