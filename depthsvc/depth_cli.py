@@ -63,6 +63,20 @@ def train_command(
             exists=True,
         ),
     ] = None,
+    gyro_weight: Annotated[
+        float,
+        typer.Option(
+            "--gyro-weight",
+            min=0.0,
+            help="--pose net*: weight of a warm-up loss pulling the pose net's rotation "
+            "towards the gyro's (the flight's own rotation), annealed to 0 over "
+            "--gyro-steps; 0: none.",
+        ),
+    ] = 0.0,
+    gyro_steps: Annotated[
+        int,
+        typer.Option("--gyro-steps", min=0, help="Steps over which --gyro-weight anneals to 0."),
+    ] = 0,
     torch_threads: ThreadsOpt = 1,
 ) -> None:
     """Train the depth and pose networks without ground truth (thesis sec. 3.2 B)."""
@@ -82,8 +96,13 @@ def train_command(
         raise typer.BadParameter(f"{weights!r}: choose one of {', '.join(LOSS_WEIGHTS)}")
     if pose not in POSE_SOURCES:
         raise typer.BadParameter(f"{pose!r}: choose one of {', '.join(POSE_SOURCES)}")
+    if gyro_weight > 0 and (pose == "odometry" or gyro_steps == 0):
+        raise typer.BadParameter(
+            "--gyro-weight needs --pose net or net-planar and --gyro-steps N > 0"
+        )
     cfg = TrainConfig(str(data), str(out), weights, pose, width, steps, batch, seed=seed,
-                      torch_threads=torch_threads, init=str(init) if init else None)  # fmt: skip
+                      torch_threads=torch_threads, init=str(init) if init else None,
+                      gyro_weight=gyro_weight, gyro_steps=gyro_steps)  # fmt: skip
     columns = (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                TextColumn("loss {task.fields[loss]:.4f}"), TimeElapsedColumn(), TimeRemainingColumn())  # fmt: skip
     try:

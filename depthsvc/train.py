@@ -46,11 +46,32 @@ class TrainConfig:
     save_every: int = 250  # steps between resumable checkpoints
     torch_threads: int = 1
     init: str | None = None  # a fresh run starts its depth net from this model's weights
+    # --pose net*: the pose net's rotation pulled towards the gyro's (the odometry's
+    # rotation) with weight gyro_weight, annealed linearly to 0 over gyro_steps; after that
+    # the pose is the images' alone
+    gyro_weight: float = 0.0
+    gyro_steps: int = 0
 
 
 def lr_at(config: TrainConfig, step: int) -> float:
     """25 of 30 epochs at 2e-4, the rest at 1e-4 (sec. 3.2 B), as a fraction of the steps."""
     return config.lr if step < config.steps * 25 // 30 else config.lr_late
+
+
+def gyro_weight_at(config: TrainConfig, step: int) -> float:
+    """The rotation target's weight at `step`: gyro_weight·(1 − step/gyro_steps), then 0."""
+    if config.gyro_steps <= 0 or step >= config.gyro_steps:
+        return 0.0
+    return config.gyro_weight * (1 - step / config.gyro_steps)
+
+
+def rotation_loss(poses: list[torch.Tensor], known: torch.Tensor) -> torch.Tensor:
+    """Mean |R_net − R_gyro| over the rotation matrices' entries of both neighbours:
+    poses [T_t→t−1, T_t→t+1] from the pose net, known [B,2,4,4] from the odometry. Only
+    the rotation is taken: a gyro measures it, nothing on board measures the direction."""
+    return torch.stack(
+        [(p[:, :3, :3] - known[:, i, :3, :3]).abs().mean() for i, p in enumerate(poses)]
+    ).mean()
 
 
 def scale_loss(
@@ -92,6 +113,7 @@ def batch_loss(
     depth_range: tuple[float, float],
     rng: np.random.Generator,
     pose_source: str = "odometry",
+    gyro: float = 0.0,
 ) -> tuple[torch.Tensor, dict[str, float]]:
     batch = flip_batch(batch, rng)
     frames = batch["frames"]  # [B,3,3,H,W], t−1, t, t+1
@@ -104,6 +126,10 @@ def batch_loss(
     per_scale = [scale_loss(d, frames, batch["K"], poses, depth_range) for d in disps]
     total = losses.multiscale_total([p[0] for p in per_scale], [p[1] for p in per_scale], weights)
     stats = {"loss": float(total.detach()), "mask": float(per_scale[-1][2])}
+    if gyro > 0 and pose_source.startswith("net"):  # the warm-up (TrainConfig.gyro_weight)
+        rot = rotation_loss(poses, batch["T_known"])
+        total = total + gyro * rot
+        stats["rotation"] = float(rot.detach())
     return total, stats
 
 
@@ -137,6 +163,8 @@ def train(
         raise ValueError(f"weights {config.weights!r}: choose one of {', '.join(LOSS_WEIGHTS)}")
     if config.pose not in POSE_SOURCES:
         raise ValueError(f"pose {config.pose!r}: choose one of {', '.join(POSE_SOURCES)}")
+    if config.gyro_weight < 0 or config.gyro_steps < 0:
+        raise ValueError("gyro_weight and gyro_steps must be ≥ 0")
     torch.set_num_threads(config.torch_threads)
     out = Path(config.out)
     index = read_index(Path(config.data))
@@ -162,8 +190,9 @@ def train(
             group["lr"] = lr_at(config, step)
         t0 = time.perf_counter()
         loss, stats = batch_loss(
-            depth_net, pose_net, sampler.batch(config.batch), weights, depth_range, rng, config.pose
-        )
+            depth_net, pose_net, sampler.batch(config.batch), weights, depth_range, rng,
+            config.pose, gyro_weight_at(config, step),
+        )  # fmt: skip
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()

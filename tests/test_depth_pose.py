@@ -12,7 +12,14 @@ import torch
 from depthsvc import checkpoint, layers
 from depthsvc.evaluate import evaluate_pose, pose_errors, pose_markdown
 from depthsvc.networks import PoseNet
-from depthsvc.train import TrainConfig, net_poses, train
+from depthsvc.train import (
+    TrainConfig,
+    batch_loss,
+    gyro_weight_at,
+    net_poses,
+    rotation_loss,
+    train,
+)
 
 torch.set_num_threads(1)
 
@@ -100,3 +107,44 @@ def test_the_planar_pose_net_moves_only_in_level_flight_and_its_file_says_so(tin
     train(cfg)
     loaded, header = checkpoint.load_pose(tmp_path / "pose.safetensors")
     assert header["planar"] is True and loaded.planar
+
+
+def test_the_gyro_warm_up_anneals_and_scores_rotation_on_hand_computed_numbers():
+    cfg = TrainConfig(data="d", out="o", pose="net", gyro_weight=2.0, gyro_steps=100)
+    assert [gyro_weight_at(cfg, s) for s in (0, 50, 99, 100, 500)] == pytest.approx(
+        [2.0, 1.0, 0.02, 0.0, 0.0]
+    )
+    assert gyro_weight_at(TrainConfig(data="d", out="o"), 0) == 0.0  # off by default
+    a = math.radians(10)
+    known = torch.eye(4).repeat(1, 2, 1, 1)  # [1, 2, 4, 4]
+    known[0, 0, :3, :3] = torch.tensor(
+        [[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]]
+    )
+    ident = torch.eye(4)[None]
+    # back: identity against a 10° yaw — entries off by 1 − cos a (twice) and sin a (twice),
+    # over 9; ahead: exact. The mean of the two.
+    want = (2 * (1 - math.cos(a)) + 2 * math.sin(a)) / 9 / 2
+    assert float(rotation_loss([ident, ident], known)) == pytest.approx(want, rel=1e-5)
+
+
+def test_the_gyro_warm_up_adds_its_weighted_rotation_error_to_the_loss(tiny):
+    from depthsvc.data import TripletSampler, load_split
+    from depthsvc.losses import WEIGHTED_SCALES
+    from depthsvc.networks import DepthNet, DepthNetConfig
+
+    batch = TripletSampler(load_split(tiny, "train"), 0).batch(2)
+    depth, pose = DepthNet(DepthNetConfig(width=0.125)), PoseNet(0.125)
+
+    def loss(**kw):
+        torch.manual_seed(0)  # the same augmentation and tie-breaking noise both times
+        args = (depth, pose, batch, WEIGHTED_SCALES, (0.2, 40.0), np.random.default_rng(0))
+        return batch_loss(*args, "net", **kw)
+
+    plain, stats = loss()
+    assert "rotation" not in stats
+    warm, stats = loss(gyro=5.0)
+    assert stats["rotation"] > 0  # the fresh pose net starts at no rotation; flights turn
+    assert float((warm - plain).detach()) == pytest.approx(5.0 * stats["rotation"], rel=1e-4)
+    _, stats = batch_loss(depth, pose, batch, WEIGHTED_SCALES, (0.2, 40.0),
+                          np.random.default_rng(0), "odometry", gyro=5.0)  # fmt: skip
+    assert "rotation" not in stats  # no pose net, nothing to warm up
