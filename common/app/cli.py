@@ -16,6 +16,7 @@ from common.app.deploy_cli import certs_command, router_command
 from common.app.run_cli import metrics_command, up_command
 from depthsvc.cli import depth_app, depthsvc_app
 from learner.cli import learner_app
+from learner.clone_cli import clone_command
 
 app = typer.Typer(
     name="oda",
@@ -58,6 +59,8 @@ app.command("metrics", help="Every component's metrics (oda/<run>/metrics/**) as
 
 
 depth_app.command("dataset")(dataset_command)
+# the learner's side of the demonstrations: recorded by actors, cloned here
+demos_app.command("clone")(clone_command)
 
 
 def main() -> None:
