@@ -13,6 +13,7 @@ from actors.demos_cli import demos_app
 from actors.eval.cli import compare_command, eval_command, validate_command
 from actors.sim.cli import dataset_command, sim_app
 from common.app.deploy_cli import certs_command, router_command
+from common.app.imitate_cli import imitate_command
 from common.app.run_cli import metrics_command, up_command
 from depthsvc.cli import depth_app, depthsvc_app
 from learner.cli import learner_app
@@ -52,6 +53,9 @@ app.command("validate", help="Fly a run's checkpoints on unseen layouts; keep th
 )
 app.command("up", help="Train on this machine: the learner and N actors, with live progress.")(
     up_command
+)
+app.command("imitate", help="Planner flights, a clone, DAgger rounds: the best bare policy.")(
+    imitate_command
 )
 app.command("metrics", help="Every component's metrics (oda/<run>/metrics/**) as one table.")(
     metrics_command

@@ -1,0 +1,150 @@
+"""`oda imitate`: the recipe that flies best bare here (docs/RESULTS.md "Imitation first"),
+as one resumable pipeline — planner flights, a clone, then DAgger rounds.
+
+    planner.safetensors   the privileged planner flies `flights` training layouts
+    clone-0.safetensors   the thesis network cloned on them (learner/clone.py)
+    dagger-R.safetensors  clone-(R−1) flies `round_flights` new layouts, the planner labels
+    clone-R.safetensors   cloned again on every file so far (Ross et al. 2011's aggregation)
+
+Every step writes one file into the output folder and is skipped when that file is
+already there, so a stopped pipeline resumes where it stopped. Each step flies its own
+block of training seeds. With `depth="svc"` the frames are the depth service's (the one
+given, or one started for the pipeline), so the clones learn from what they will see.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from learner.clone import CloneConfig
+
+SUMMARY = "imitate.json"
+
+
+@dataclass(frozen=True)
+class ImitateConfig:
+    out: Path
+    flights: int = 500
+    rounds: int = 2
+    round_flights: int = 500
+    seed_base: int = 0
+    depth: str = "gt"
+    scene: str = "train"
+    reward: str = "thesis"
+    clone: CloneConfig = field(default_factory=CloneConfig)
+
+
+@dataclass(frozen=True)
+class Step:
+    kind: str  # "record" or "clone"
+    out: Path
+    seed_base: int = 0
+    flights: int = 0
+    flown_by: Path | None = None  # record: the student that flies (None: the planner)
+    inputs: tuple[Path, ...] = ()  # clone: the files it learns from
+
+    @property
+    def label(self) -> str:
+        if self.kind == "clone":
+            return f"clone {self.out.name} on {len(self.inputs)} file(s)"
+        who = "the planner" if self.flown_by is None else self.flown_by.name
+        return f"{self.out.name}: {self.flights} flights by {who}, seeds {self.seed_base}+"
+
+
+def plan(cfg: ImitateConfig) -> list[Step]:
+    """The pipeline's steps in order (what `run` does, and what it skips when done)."""
+    out, seed = cfg.out, cfg.seed_base
+    files = [out / "planner.safetensors"]
+    steps = [Step("record", files[0], seed, cfg.flights)]
+    steps.append(Step("clone", out / "clone-0.safetensors", inputs=tuple(files)))
+    seed += cfg.flights
+    for r in range(1, cfg.rounds + 1):
+        files.append(out / f"dagger-{r}.safetensors")
+        student = out / f"clone-{r - 1}.safetensors"
+        steps.append(Step("record", files[-1], seed, cfg.round_flights, flown_by=student))
+        steps.append(Step("clone", out / f"clone-{r}.safetensors", inputs=tuple(files)))
+        seed += cfg.round_flights
+    return steps
+
+
+def final_policy(cfg: ImitateConfig) -> Path:
+    return cfg.out / f"clone-{cfg.rounds}.safetensors"
+
+
+def run(
+    cfg: ImitateConfig,
+    depth_source: Callable[[], object] | None = None,
+    on_step: Callable[[Step, bool], None] | None = None,
+    on_flight: Callable[[str, int], None] | None = None,
+    on_epoch: Callable[[dict], None] | None = None,
+) -> dict:
+    """Run the steps not done yet; return the summary written to OUT/imitate.json.
+    `depth_source()`: the frames' source for recording (None: the simulator's depth);
+    `on_step(step, skipped)` before each step."""
+    from actors.demos import record_demos
+    from actors.policies import load_qnet_policy
+    from common.demos import read_demos
+    from learner.clone import clone
+
+    cfg.out.mkdir(parents=True, exist_ok=True)
+    summary = {"config": _jsonable(asdict(cfg)), "steps": []}
+    for step in plan(cfg):
+        done = step.out.is_file()
+        if on_step is not None:
+            on_step(step, done)
+        if step.kind == "record":
+            if not done:
+                student = load_qnet_policy(step.flown_by) if step.flown_by else None
+                source = depth_source() if depth_source is not None else None
+                record_demos(step.out, step.flights, step.seed_base, cfg.scene, cfg.reward,
+                             on_flight, source=source, student=student)  # fmt: skip
+            summary["steps"].append({"file": str(step.out), **read_demos(step.out).meta})
+        else:
+            if not done:
+                result = clone(list(step.inputs), cfg.clone, on_epoch)
+                result.save(step.out, cfg.clone.algo, [str(p) for p in step.inputs])
+            side = json.loads(step.out.with_suffix(".json").read_text())
+            last = side["epochs"][-1] if side.get("epochs") else {}
+            summary["steps"].append({"file": str(step.out), "transitions": side.get("transitions"),
+                                     "train_cpu_s": side.get("train_cpu_s"),
+                                     "val_accuracy": last.get("val_accuracy")})  # fmt: skip
+    (cfg.out / SUMMARY).write_text(json.dumps(summary, indent=1))
+    return summary
+
+
+@contextmanager
+def service_depth(run_name: str, connect: list[str], log: Path) -> Iterator[Callable[[], object]]:
+    """Frames from a depth service for the pipeline's recordings: the one at `connect`, or
+    one started on loopback for as long as the block lasts."""
+    from actors.eval.own_depth import local_depth_service
+    from actors.svc_depth import ServiceDepth
+    from common.zenoh_setup import ZenohOptions, open_session
+
+    @contextmanager
+    def endpoint() -> Iterator[list[str]]:
+        if connect:
+            yield connect
+        else:
+            with local_depth_service(run_name, log, []) as ep:
+                yield [ep]
+
+    with endpoint() as eps, open_session(ZenohOptions(connect=tuple(eps))) as session:
+        sources: list = []
+
+        def fresh():
+            sources.append(ServiceDepth(session, run_name, "imitate"))
+            return sources[-1]
+
+        try:
+            yield fresh
+        finally:
+            for s in sources:
+                s.close()
+
+
+def _jsonable(d: dict) -> dict:
+    return {k: (str(v) if isinstance(v, Path) else v) for k, v in d.items()}

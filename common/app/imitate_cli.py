@@ -1,0 +1,114 @@
+"""`oda imitate`: planner flights, a clone, DAgger rounds (common/app/imitate.py).
+Only typer at module level, so `oda --help` stays fast."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from common.options import ConnectOpt, RunOpt, ThreadsOpt
+
+
+def imitate_command(
+    out: Annotated[
+        Path, typer.Argument(help="Folder for the pipeline's files; a second run resumes it.")
+    ],
+    flights: Annotated[
+        int, typer.Option("--flights", min=1, help="Planner flights the first clone learns from.")
+    ] = 500,
+    rounds: Annotated[
+        int, typer.Option("--rounds", min=0, help="DAgger rounds after the first clone.")
+    ] = 2,
+    round_flights: Annotated[
+        int,
+        typer.Option(
+            "--round-flights", min=1, help="Flights a round's student flies, planner-labelled."
+        ),
+    ] = 500,
+    seed_base: Annotated[
+        int,
+        typer.Option(
+            "--seed-base",
+            min=0,
+            help="The first training seed; each step flies the next block (below 10⁹).",
+        ),
+    ] = 0,
+    depth: Annotated[
+        str,
+        typer.Option(
+            "--depth",
+            help="Frames recorded and learnt from: gt (the simulator's depth) or svc (the "
+            "depth service's; one is started unless --connect names one). Fly the result "
+            "with the same --depth.",
+        ),
+    ] = "gt",
+    epochs: Annotated[int, typer.Option("--epochs", min=1, help="Cloning passes a round.")] = 12,
+    val_flights: Annotated[
+        int, typer.Option("--val-flights", min=0, help="Flights held out for the accuracy.")
+    ] = 50,
+    run: RunOpt = "imitate",
+    connect: ConnectOpt = None,
+    torch_threads: ThreadsOpt = 1,
+) -> None:
+    """The recipe that flies best bare (docs/RESULTS.md "Imitation first"): the privileged
+    planner flies training layouts, the thesis network is cloned on its flights, then each
+    DAgger round lets the latest clone fly new layouts while the planner labels every
+    state it visits, and clones again on everything. Steps already done are kept."""
+    if depth not in ("gt", "svc"):
+        raise typer.BadParameter(f"{depth!r}: gt or svc", param_hint="--depth")
+    import torch
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+
+    from actors.demos import check_seed_range
+    from actors.eval.own_depth import OwnDepthError
+    from actors.teacher import PrivilegedError
+    from common.app import imitate
+    from learner.clone import CloneConfig
+
+    cfg = imitate.ImitateConfig(
+        out, flights, rounds, round_flights, seed_base, depth,
+        clone=CloneConfig(epochs=epochs, val_flights=min(val_flights, flights - 1)),
+    )  # fmt: skip
+    try:
+        check_seed_range(seed_base, flights + rounds * round_flights)
+    except PrivilegedError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--seed-base") from None
+    torch.set_num_threads(torch_threads)
+    columns = ("{task.description}", BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    with Progress(*columns) as progress:
+        task = None
+
+        def on_step(step: imitate.Step, done: bool) -> None:
+            nonlocal task
+            if task is not None:
+                progress.update(task, visible=False)
+            if done:
+                progress.console.print(f"kept  {step.label}")
+                return
+            total = step.flights if step.kind == "record" else cfg.clone.epochs
+            task = progress.add_task(step.label, total=total)
+
+        def on_flight(event: str, records: int) -> None:
+            progress.update(task, advance=1)
+
+        def on_epoch(row: dict) -> None:
+            acc = row["val_accuracy"]
+            progress.update(task, advance=1)
+            progress.console.print(f"      epoch {row['epoch']}: loss {row['loss']:.3f}" + (f", held-out accuracy {acc:.3f}" if acc is not None else ""))  # fmt: skip
+
+        try:
+            if depth == "svc":
+                with imitate.service_depth(run, list(connect or ()), out / "depthsvc.log") as src:
+                    summary = imitate.run(cfg, src, on_step, on_flight, on_epoch)
+            else:
+                summary = imitate.run(cfg, None, on_step, on_flight, on_epoch)
+        except OwnDepthError as exc:
+            raise typer.BadParameter(str(exc), param_hint="--connect") from None
+    for row in summary["steps"]:
+        if "successes" in row:
+            extra = f", agreement {row['agreement']}" if "agreement" in row else ""
+            typer.echo(f"{Path(row['file']).name}: {row['successes']}/{row['flights']} goals{extra}")  # fmt: skip
+    final = imitate.final_policy(cfg)
+    typer.echo(f"policy: {final}  (fly it: oda eval {final} --depth {depth})")

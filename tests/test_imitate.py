@@ -1,0 +1,65 @@
+"""`oda imitate` end to end on real PyBullet and real cloning, at a tiny size: the
+planner's file, the first clone, a DAgger round flown by it and labelled by the planner,
+the clone of both; a second run keeps every step; seeds are checked before anything."""
+
+from __future__ import annotations
+
+import json
+
+from typer.testing import CliRunner
+
+from common.app.cli import app
+from common.app.imitate import ImitateConfig, plan
+from common.demos import read_demos
+
+runner = CliRunner()
+
+
+def test_the_plan_gives_each_step_its_own_block_of_seeds(tmp_path):
+    steps = plan(ImitateConfig(tmp_path, flights=10, rounds=2, round_flights=4, seed_base=100))
+    assert [(s.kind, s.out.name, s.seed_base, s.flights) for s in steps] == [
+        ("record", "planner.safetensors", 100, 10),
+        ("clone", "clone-0.safetensors", 0, 0),
+        ("record", "dagger-1.safetensors", 110, 4),
+        ("clone", "clone-1.safetensors", 0, 0),
+        ("record", "dagger-2.safetensors", 114, 4),
+        ("clone", "clone-2.safetensors", 0, 0),
+    ]
+    assert steps[2].flown_by.name == "clone-0.safetensors"
+    assert [p.name for p in steps[5].inputs] == [
+        "planner.safetensors", "dagger-1.safetensors", "dagger-2.safetensors"
+    ]  # fmt: skip
+
+
+def test_imitate_runs_a_dagger_round_and_resumes_by_keeping_what_is_done(tmp_path):
+    out = tmp_path / "im"
+    args = ["imitate", str(out), "--flights", "3", "--rounds", "1", "--round-flights", "2",
+            "--epochs", "1", "--val-flights", "1", "--seed-base", "40"]  # fmt: skip
+    res = runner.invoke(app, args)
+    assert res.exit_code == 0, res.output
+    planner, dagger = (
+        read_demos(out / "planner.safetensors"),
+        read_demos(out / "dagger-1.safetensors"),
+    )
+    assert planner.meta["seeds"] == "40..42" and "flown_by" not in planner.meta
+    assert dagger.meta["seeds"] == "43..44" and dagger.meta["flown_by"] == "dqn"
+    assert "expert" in dagger.arrays  # the planner's labels of the student's states
+    side = json.loads((out / "clone-1.json").read_text())
+    assert side["demos"] == [str(out / "planner.safetensors"), str(out / "dagger-1.safetensors")]
+    assert side["transitions"] == planner.transitions + dagger.transitions
+    assert f"policy: {out / 'clone-1.safetensors'}" in res.output
+    summary = json.loads((out / "imitate.json").read_text())
+    assert [s["file"] for s in summary["steps"]][-1] == str(out / "clone-1.safetensors")
+    stamp = (out / "clone-1.safetensors").stat().st_mtime_ns
+    again = runner.invoke(app, args)
+    assert again.exit_code == 0, again.output
+    assert again.output.count("kept") == 4  # nothing flown or cloned twice
+    assert (out / "clone-1.safetensors").stat().st_mtime_ns == stamp
+
+
+def test_imitate_refuses_evaluation_seeds_and_unknown_depth(tmp_path):
+    res = runner.invoke(app, ["imitate", str(tmp_path), "--seed-base", "999999000"])
+    assert res.exit_code != 0 and "training seeds only" in " ".join(res.output.split())
+    res = runner.invoke(app, ["imitate", str(tmp_path), "--depth", "lidar"])
+    assert res.exit_code != 0 and "gt or svc" in res.output
+    assert not any(tmp_path.iterdir())  # nothing written
