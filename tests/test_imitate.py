@@ -63,3 +63,31 @@ def test_imitate_refuses_evaluation_seeds_and_unknown_depth(tmp_path):
     res = runner.invoke(app, ["imitate", str(tmp_path), "--depth", "lidar"])
     assert res.exit_code != 0 and "gt or svc" in res.output
     assert not any(tmp_path.iterdir())  # nothing written
+    res = runner.invoke(app, ["imitate", str(tmp_path / "few"), "--flights", "1", "--rounds", "0",
+                              "--seed-base", "40"], env={"COLUMNS": "300"})  # fmt: skip
+    assert res.exit_code != 0 and "fewer than a batch of 64: give more --flights" in res.output
+
+
+def test_imitate_with_the_depth_service_records_and_clones_its_frames(tmp_path):
+    import numpy as np
+    from depthsvc_support import loopback_sessions
+    from test_demo_files import ConstantDepth
+
+    from common.depth_codec import quantize
+    from depthsvc.service import DepthService, ServiceConfig
+
+    out = tmp_path / "svc"
+    with (
+        loopback_sessions(1) as (endpoint, (svc_session,)),
+        DepthService(svc_session, ConstantDepth(), ServiceConfig(run="im")),
+    ):
+        res = runner.invoke(app, ["imitate", str(out), "--flights", "3", "--rounds", "1",
+                                  "--round-flights", "1", "--epochs", "1", "--val-flights", "1",
+                                  "--seed-base", "7", "--depth", "svc", "--run", "im",
+                                  "--connect", endpoint])  # fmt: skip
+        assert res.exit_code == 0, res.output
+    for name in ("planner", "dagger-1"):
+        demos = read_demos(out / f"{name}.safetensors")
+        assert demos.meta["depth"] == "svc"
+        assert np.all(demos.arrays["frames"] == quantize(np.array([3.0]))[0])  # the service's
+    assert "--depth svc" in res.output and (out / "clone-1.safetensors").is_file()

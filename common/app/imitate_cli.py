@@ -65,7 +65,7 @@ def imitate_command(
     from actors.eval.own_depth import OwnDepthError
     from actors.teacher import PrivilegedError
     from common.app import imitate
-    from learner.clone import CloneConfig
+    from learner.clone import CloneConfig, CloneError
 
     cfg = imitate.ImitateConfig(
         out, flights, rounds, round_flights, seed_base, depth,
@@ -106,6 +106,10 @@ def imitate_command(
                 summary = imitate.run(cfg, None, on_step, on_flight, on_epoch)
         except OwnDepthError as exc:
             raise typer.BadParameter(str(exc), param_hint="--connect") from None
+        except CloneError as exc:
+            raise typer.BadParameter(
+                f"{exc}: give more --flights", param_hint="--flights"
+            ) from None
     for row in summary["steps"]:
         if "successes" in row:
             extra = f", agreement {row['agreement']}" if "agreement" in row else ""
