@@ -51,10 +51,11 @@ def clone_command(
         with Progress(*columns) as progress:
             task = progress.add_task("cloning", total=epochs)
 
-            def on_epoch(row: dict) -> None:
+            def on_epoch(row: dict) -> None:  # a line each epoch: logs see it too
                 acc = row["val_accuracy"]
                 held = f", held-out accuracy {acc:.3f}" if acc is not None else ""
-                progress.update(task, advance=1, description=f"cloning (loss {row['loss']:.3f}{held})")  # fmt: skip
+                progress.update(task, advance=1)
+                progress.console.print(f"epoch {row['epoch']}: loss {row['loss']:.3f}{held}")
 
             result = clone(demos, cfg, on_epoch)
     except DemoFileError as exc:
