@@ -103,6 +103,7 @@ def test_demos_clone_cli_writes_a_policy_and_names_what_is_wrong(tmp_path):
                               "--val-flights", "5"])  # fmt: skip
     assert res.exit_code == 0, res.output
     assert "cloned 180 transitions" in res.output and f"oda eval {out}" in res.output
+    assert "epoch 0: loss" in res.output and "held-out accuracy" in res.output
     assert load_qnet_policy(out).net is not None
     res = runner.invoke(app, ["demos", "clone", str(path), "--out", str(tmp_path / "p.pt")])
     assert res.exit_code != 0 and "*.safetensors" in res.output
