@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 TORCH  ?= torch==2.13.0
 
-.PHONY: up test lint format bench clean
+.PHONY: up imitate test lint format bench clean
 
 $(BIN)/.installed: pyproject.toml Makefile
 	$(PYTHON) -m venv $(VENV)
@@ -18,6 +18,12 @@ $(BIN)/.installed: pyproject.toml Makefile
 # the recipe that won bench/bench_learning.py (docs/RESULTS.md "Learning"); `oda up` alone: the thesis's
 up: $(BIN)/.installed
 	$(BIN)/oda up --recipe fast
+
+# the recipe whose policy flies best bare (docs/RESULTS.md "Imitation first"): planner
+# flights, a clone, three DAgger rounds, all on the depth service's frames (~2 h here);
+# resumable: run it again after a stop. Then: oda eval runs/imitate/clone-3.safetensors --depth svc
+imitate: $(BIN)/.installed
+	$(BIN)/oda imitate runs/imitate --depth svc --flights 500 --rounds 3 --round-flights 500
 
 test: $(BIN)/.installed
 	$(BIN)/ruff check .
