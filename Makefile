@@ -20,7 +20,7 @@ up: $(BIN)/.installed
 	$(BIN)/oda up --recipe fast
 
 # the recipe whose policy flies best bare (docs/RESULTS.md "Imitation first"): planner
-# flights, a clone, three DAgger rounds, all on the depth service's frames (~2 h here);
+# flights, a clone, three DAgger rounds, all on the depth service's frames (about 1.5 h here, estimated from its steps);
 # resumable: run it again after a stop. Then: oda eval runs/imitate/clone-3.safetensors --depth svc
 imitate: $(BIN)/.installed
 	$(BIN)/oda imitate runs/imitate --depth svc --flights 500 --rounds 3 --round-flights 500
