@@ -111,6 +111,25 @@ def write_demos(path: str | Path, arrays: dict[str, np.ndarray], meta: dict[str,
     return path
 
 
+def read_meta(path: str | Path) -> dict[str, str]:
+    """A demonstration file's metadata alone, without loading its records (DemoFileError
+    if it is not one)."""
+    from safetensors import safe_open
+
+    label = str(path)
+    try:
+        with safe_open(label, framework="numpy") as f:
+            meta = dict(f.metadata() or {})
+    except Exception as exc:  # safetensors raises its own types for a malformed file
+        raise DemoFileError(f"{label!r} is not a safetensors file: {exc}") from None
+    if meta.get("format") != FORMAT:
+        raise DemoFileError(
+            f"{label!r}: format {meta.get('format')!r}, expected {FORMAT!r} "
+            "(write one with `oda demos record`)"
+        )
+    return meta
+
+
 def read_demos(path: str | Path) -> Demos:
     """The checked records of a demonstration file (DemoFileError on any problem)."""
     from safetensors import safe_open
@@ -119,17 +138,12 @@ def read_demos(path: str | Path) -> Demos:
     label = str(path)
     if not path.is_file():
         raise DemoFileError(f"demonstration file {label!r} does not exist")
+    meta = read_meta(path)
     try:
-        with safe_open(str(path), framework="numpy") as f:
-            meta = dict(f.metadata() or {})
+        with safe_open(label, framework="numpy") as f:
             arrays = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118 (not a dict)
     except Exception as exc:  # safetensors raises its own types for a malformed file
         raise DemoFileError(f"{label!r} is not a safetensors file: {exc}") from None
-    if meta.get("format") != FORMAT:
-        raise DemoFileError(
-            f"{label!r}: format {meta.get('format')!r}, expected {FORMAT!r} "
-            "(write one with `oda demos record`)"
-        )
     _check_arrays(arrays, label)
     return Demos(arrays, meta, name=path.stem)
 

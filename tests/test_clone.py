@@ -113,3 +113,16 @@ def test_demos_clone_cli_writes_a_policy_and_names_what_is_wrong(tmp_path):
         app, ["demos", "clone", str(junk), "--out", str(out)], env={"COLUMNS": "300"}
     )
     assert res.exit_code != 0 and "junk.safetensors' is not a safetensors file" in res.output
+
+
+def test_a_files_metadata_reads_alone_and_a_foreign_file_is_named(tmp_path):
+    from safetensors.numpy import save_file
+
+    from common.demos import DemoFileError, read_demos, read_meta
+
+    path = uav_file(tmp_path / "d.safetensors", flights=2)
+    assert read_meta(path) == read_demos(path).meta and read_meta(path)["flown_by"] == "test"
+    other = tmp_path / "weights.safetensors"
+    save_file({"w": np.zeros(2, np.float32)}, str(other), metadata={"algo": "dqn"})
+    with pytest.raises(DemoFileError, match=r"weights\.safetensors.*format None.*oda demos record"):
+        read_meta(other)

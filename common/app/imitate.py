@@ -87,7 +87,7 @@ def run(
     `on_step(step, skipped)` before each step."""
     from actors.demos import record_demos
     from actors.policies import load_qnet_policy
-    from common.demos import read_demos
+    from common.demos import read_meta
     from learner.clone import clone
 
     cfg.out.mkdir(parents=True, exist_ok=True)
@@ -102,7 +102,7 @@ def run(
                 source = depth_source() if depth_source is not None else None
                 record_demos(step.out, step.flights, step.seed_base, cfg.scene, cfg.reward,
                              on_flight, source=source, student=student)  # fmt: skip
-            summary["steps"].append({"file": str(step.out), **read_demos(step.out).meta})
+            summary["steps"].append({"file": str(step.out), **read_meta(step.out)})
         else:
             if not done:
                 result = clone(list(step.inputs), cfg.clone, on_epoch)
