@@ -29,7 +29,7 @@ SUMMARY = "imitate.json"
 class ImitateConfig:
     out: Path
     flights: int = 500
-    rounds: int = 2
+    rounds: int = 3
     round_flights: int = 500
     seed_base: int = 0
     depth: str = "gt"

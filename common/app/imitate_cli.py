@@ -19,8 +19,11 @@ def imitate_command(
         int, typer.Option("--flights", min=1, help="Planner flights the first clone learns from.")
     ] = 500,
     rounds: Annotated[
-        int, typer.Option("--rounds", min=0, help="DAgger rounds after the first clone.")
-    ] = 2,
+        int,
+        typer.Option(
+            "--rounds", min=0, help="DAgger rounds after the first clone (3: the shipped best)."
+        ),
+    ] = 3,
     round_flights: Annotated[
         int,
         typer.Option(
