@@ -270,6 +270,8 @@ class CreditSender:
     def pump(self) -> None:
         """Take acks, resend on timeout, send while there is credit. Call once per env step."""
         self._take_acks()
+        if self.credit is not None and time.monotonic() - self._credit_at > self.credit_ttl_s:
+            self.credit = None  # lapsed: its learner is gone (see __init__)
         if not self._backlog and not self._in_flight:  # the common step: nothing to do
             return
         matching = self._pub.matching_status.matching
@@ -285,9 +287,6 @@ class CreditSender:
 
     def _limit(self) -> int:
         if self.delivery == FIXED or self.credit is None:
-            return self.window
-        if time.monotonic() - self._credit_at > self.credit_ttl_s:
-            self.credit = None  # lapsed: see __init__
             return self.window
         return min(self.window, self.credit)
 

@@ -24,9 +24,9 @@ import torch
 from common.demos import read_demos
 from common.net_config import NetConfig, uav_net_config, with_map_memory
 from common.qnet import build_qnet
+from common.task import STACK
 from common.weights import net_to_bytes
 
-STACK = 4  # the thesis's frame stack (table 4.3)
 ALGOS = ("dqn", "dueling")  # the two network heads; the TD target plays no part here
 
 

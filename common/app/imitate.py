@@ -77,14 +77,14 @@ def final_policy(cfg: ImitateConfig) -> Path:
 
 def run(
     cfg: ImitateConfig,
-    depth_source: Callable[[], object] | None = None,
+    source=None,
     on_step: Callable[[Step, bool], None] | None = None,
     on_flight: Callable[[str, int], None] | None = None,
     on_epoch: Callable[[dict], None] | None = None,
 ) -> dict:
     """Run the steps not done yet; return the summary written to OUT/imitate.json.
-    `depth_source()`: the frames' source for recording (None: the simulator's depth);
-    `on_step(step, skipped)` before each step."""
+    `source`: where the recordings' frames come from (an actors.depth_source source; None:
+    the simulator's depth); `on_step(step, skipped)` before each step."""
     from actors.demos import record_demos
     from actors.policies import load_qnet_policy
     from common.demos import read_meta
@@ -99,7 +99,6 @@ def run(
         if step.kind == "record":
             if not done:
                 student = load_qnet_policy(step.flown_by) if step.flown_by else None
-                source = depth_source() if depth_source is not None else None
                 record_demos(step.out, step.flights, step.seed_base, cfg.scene, cfg.reward,
                              on_flight, source=source, student=student)  # fmt: skip
             summary["steps"].append({"file": str(step.out), **read_meta(step.out)})
@@ -117,7 +116,7 @@ def run(
 
 
 @contextmanager
-def service_depth(run_name: str, connect: list[str], log: Path) -> Iterator[Callable[[], object]]:
+def service_depth(run_name: str, connect: list[str], log: Path) -> Iterator[object]:
     """Frames from a depth service for the pipeline's recordings: the one at `connect`, or
     one started on loopback for as long as the block lasts."""
     from actors.eval.own_depth import local_depth_service
@@ -133,17 +132,11 @@ def service_depth(run_name: str, connect: list[str], log: Path) -> Iterator[Call
                 yield [ep]
 
     with endpoint() as eps, open_session(ZenohOptions(connect=tuple(eps))) as session:
-        sources: list = []
-
-        def fresh():
-            sources.append(ServiceDepth(session, run_name, "imitate"))
-            return sources[-1]
-
+        source = ServiceDepth(session, run_name, "imitate")  # one for every recording step
         try:
-            yield fresh
+            yield source
         finally:
-            for s in sources:
-                s.close()
+            source.close()
 
 
 def _jsonable(d: dict) -> dict:

@@ -3,6 +3,7 @@ Only typer at module level, so `oda --help` stays fast."""
 
 from __future__ import annotations
 
+from contextlib import nullcontext
 from pathlib import Path
 from typing import Annotated
 
@@ -102,11 +103,10 @@ def imitate_command(
             progress.console.print(f"      epoch {row['epoch']}: loss {row['loss']:.3f}" + (f", held-out accuracy {acc:.3f}" if acc is not None else ""))  # fmt: skip
 
         try:
-            if depth == "svc":
-                with imitate.service_depth(run, list(connect or ()), out / "depthsvc.log") as src:
-                    summary = imitate.run(cfg, src, on_step, on_flight, on_epoch)
-            else:
-                summary = imitate.run(cfg, None, on_step, on_flight, on_epoch)
+            frames = (imitate.service_depth(run, list(connect or ()), out / "depthsvc.log")
+                      if depth == "svc" else nullcontext(None))  # fmt: skip
+            with frames as source:
+                summary = imitate.run(cfg, source, on_step, on_flight, on_epoch)
         except OwnDepthError as exc:
             raise typer.BadParameter(str(exc), param_hint="--connect") from None
         except CloneError as exc:
