@@ -16,6 +16,11 @@ With a `student` (DAgger, Ross et al. 2011: `oda demos record --flown-by WEIGHTS
 student flies instead — a clone, say, on its own mistakes — and the planner labels every
 state it visits: the records keep the actions the student flew (so TD on them is sound)
 and the planner's label of each in `expert`, which cloning learns from instead.
+
+The map memory is a function of the recorded frames and goal vectors alone, so
+`remember_demos` adds it to a file recorded without it (`oda demos remember`): the same
+vectors a `--memory` recording of the same flights would have stored, without flying
+them again.
 """
 
 from __future__ import annotations
@@ -32,7 +37,7 @@ from actors.experience import ChunkBuilder
 from actors.frame_stack import FrameStack
 from actors.map_memory import MapMemory, with_memory
 from actors.teacher import PlannerTeacher, PrivilegedError
-from common.demos import DTYPES, write_demos
+from common.demos import DTYPES, Demos, write_demos
 from common.task import ENV_ID, GOAL_DIM, STACK
 
 
@@ -131,6 +136,23 @@ def record_demos(
         meta |= {"flown_by": student.name, "beta": str(beta), "agreement": f"{agree / max(steps, 1):.3f}"}  # fmt: skip
     write_demos(out, arrays, meta)
     return meta
+
+
+def remember_demos(demos: Demos, sectors: int) -> tuple[dict[str, np.ndarray], dict[str, str]]:
+    """`demos`' arrays and metadata with `sectors` of map memory appended to every vector,
+    rebuilt record by record as a `--memory` actor builds it (reset at each `first`).
+    ValueError if the file already carries memory."""
+    if int(demos.meta.get("memory", 0)) or demos.arrays["vecs"].shape[1] != GOAL_DIM:
+        raise ValueError(f"{demos.name}: already recorded with --memory {demos.meta.get('memory')}")
+    a = demos.arrays
+    remembered = MapMemory(sectors)
+    vecs = np.empty((len(demos), GOAL_DIM + sectors), np.float32)
+    for i, (frame, goal, first) in enumerate(zip(a["frames"], a["vecs"], a["first"], strict=True)):
+        if first:
+            remembered.reset()
+        vecs[i] = with_memory(goal, remembered, frame)
+    meta = demos.meta | {"memory": str(sectors), "memory_added": "oda demos remember"}
+    return a | {"vecs": vecs}, meta
 
 
 def _student_obs(stack: np.ndarray, vec: np.ndarray) -> dict:

@@ -1,4 +1,5 @@
-"""`oda demos`: record the planner teacher's flights to a file, and read one back.
+"""`oda demos`: record the planner teacher's flights to a file, add the map memory to
+one, and read one back.
 
 Imports only typer at module level (`oda --help` stays fast); the work is in
 actors/demos.py and common/demos.py.
@@ -168,6 +169,36 @@ def _record_with_service(out, flights, seed_base, scene, reward, on_flight, memo
                 source.close()
     except ZenohSetupError as exc:
         raise typer.BadParameter(str(exc), param_hint="--connect") from None
+
+
+@demos_app.command("remember")
+def remember_command(
+    source: Annotated[
+        Path, typer.Argument(help="A demonstration file recorded without --memory.", dir_okay=False)
+    ],
+    out: Annotated[Path, typer.Option("--out", help="The file to write (.safetensors).")],
+    memory: Annotated[
+        int,
+        typer.Option("--memory", min=1, help="Map-memory sectors to append to each goal vector."),
+    ] = 16,
+) -> None:
+    """Add the map memory to a file recorded without it: every vector gets the memory a
+    `--memory` recording of the same flights would have stored (built from the file's own
+    frames and goals), so a memory student learns from flights already flown."""
+    if out.suffix != ".safetensors":
+        raise typer.BadParameter(f"{str(out)!r}: name the file *.safetensors", param_hint="--out")
+    if out.resolve() == source.resolve():
+        raise typer.BadParameter("write to another file: the source is kept", param_hint="--out")
+    from actors.demos import remember_demos
+    from common.demos import DemoFileError, read_demos, write_demos
+
+    try:
+        demos = read_demos(source)
+        arrays, meta = remember_demos(demos, memory)
+    except (DemoFileError, ValueError) as exc:
+        raise typer.BadParameter(str(exc), param_hint="SOURCE") from None
+    write_demos(out, arrays, meta)
+    typer.echo(f"{out}: {len(demos):,} records of {meta.get('flights', '?')} flights, memory {memory}")
 
 
 @demos_app.command("info")

@@ -269,6 +269,28 @@ def test_recording_with_map_memory_stores_what_a_memory_actor_would_feed_its_net
         demos.check_for((120, 160), "uint8", 4, 5)
 
 
+def test_remember_adds_the_memory_a_memory_recording_of_the_same_flights_stores(tmp_path):
+    """`oda demos remember`: two flights recorded without memory, given 16 sectors after
+    the fact, hold exactly the vectors a `--memory 16` recording of them stores (the
+    memory forgets at the second flight's reset); the rest of the file is unchanged, and
+    a file that has memory already, or the source itself as --out, is refused."""
+    plain = record_cli(tmp_path / "plain.safetensors", "--flights", "2")
+    remembered = tmp_path / "remembered.safetensors"
+    res = runner.invoke(app, ["demos", "remember", str(tmp_path / "plain.safetensors"),
+                              "--out", str(remembered), "--memory", "16"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    got = read_demos(remembered)
+    want = record_cli(tmp_path / "mem.safetensors", "--flights", "2", "--memory", "16")
+    assert plain.arrays["first"].sum() == 2 and got.meta["memory"] == "16"
+    assert np.array_equal(got.arrays["vecs"], want.arrays["vecs"])
+    for name in ("frames", "first", "actions", "rewards", "terminated", "truncated"):
+        assert np.array_equal(got.arrays[name], plain.arrays[name]), name
+    res = runner.invoke(app, ["demos", "remember", str(remembered), "--out", str(tmp_path / "again.safetensors")])  # fmt: skip
+    assert res.exit_code == 2 and "already recorded with --memory 16" in res.output
+    res = runner.invoke(app, ["demos", "remember", str(remembered), "--out", str(remembered)])
+    assert res.exit_code == 2 and "the source is kept" in res.output
+
+
 def test_recording_refuses_validation_seeds(tmp_path):
     res = runner.invoke(app, ["demos", "record", str(tmp_path / "x.safetensors"),
                               "--flights", "2", "--seed-base", "999999999"])  # fmt: skip
