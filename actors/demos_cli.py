@@ -198,7 +198,9 @@ def remember_command(
     except (DemoFileError, ValueError) as exc:
         raise typer.BadParameter(str(exc), param_hint="SOURCE") from None
     write_demos(out, arrays, meta)
-    typer.echo(f"{out}: {len(demos):,} records of {meta.get('flights', '?')} flights, memory {memory}")
+    typer.echo(
+        f"{out}: {len(demos):,} records of {meta.get('flights', '?')} flights, memory {memory}"
+    )
 
 
 @demos_app.command("info")
