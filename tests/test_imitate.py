@@ -57,6 +57,22 @@ def test_imitate_runs_a_dagger_round_and_resumes_by_keeping_what_is_done(tmp_pat
     assert (out / "clone-1.safetensors").stat().st_mtime_ns == stamp
 
 
+def test_imitate_with_memory_records_it_and_its_clones_and_students_have_it(tmp_path):
+    """--memory 16: every file's vectors carry the 16 sectors, the round's student (a
+    clone with memory) flies with it, and the final clone's net config has it."""
+    from actors.policies import load_qnet_policy
+
+    out = tmp_path / "im"
+    res = runner.invoke(app, ["imitate", str(out), "--flights", "3", "--rounds", "1",
+                              "--round-flights", "1", "--epochs", "1", "--val-flights", "1",
+                              "--seed-base", "60", "--memory", "16"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    for name in ("planner", "dagger-1"):
+        demos = read_demos(out / f"{name}.safetensors")
+        assert demos.meta["memory"] == "16" and demos.arrays["vecs"].shape[1] == 4 + 16
+    assert load_qnet_policy(out / "clone-1.safetensors").memory_sectors == 16
+
+
 def test_imitate_refuses_evaluation_seeds_and_unknown_depth(tmp_path):
     res = runner.invoke(app, ["imitate", str(tmp_path), "--seed-base", "999999000"])
     assert res.exit_code != 0 and "training seeds only" in " ".join(res.output.split())

@@ -10,6 +10,8 @@ Every step writes one file into the output folder and is skipped when that file 
 already there, so a stopped pipeline resumes where it stopped. Each step flies its own
 block of training seeds. With `depth="svc"` the frames are the depth service's (the one
 given, or one started for the pipeline), so the clones learn from what they will see.
+With `memory` sectors every recording carries the map memory, so every clone (and every
+student flying a round) has it.
 """
 
 from __future__ import annotations
@@ -35,6 +37,8 @@ class ImitateConfig:
     depth: str = "gt"
     scene: str = "train"
     reward: str = "thesis"
+    memory: int = 0
+    """Map-memory sectors in every recording (actors/map_memory.py): the clones get it."""
     clone: CloneConfig = field(default_factory=CloneConfig)
 
 
@@ -100,7 +104,7 @@ def run(
             if not done:
                 student = load_qnet_policy(step.flown_by) if step.flown_by else None
                 record_demos(step.out, step.flights, step.seed_base, cfg.scene, cfg.reward,
-                             on_flight, source=source, student=student)  # fmt: skip
+                             on_flight, source=source, memory=cfg.memory, student=student)  # fmt: skip
             summary["steps"].append({"file": str(step.out), **read_meta(step.out)})
         else:
             if not done:

@@ -48,6 +48,15 @@ def imitate_command(
             "with the same --depth.",
         ),
     ] = "gt",
+    memory: Annotated[
+        int,
+        typer.Option(
+            "--memory",
+            min=0,
+            help="Map-memory sectors in every recording, so the clones have the memory "
+            "(actors/map_memory.py; 16: 22.5° sectors); 0: none.",
+        ),
+    ] = 0,
     epochs: Annotated[int, typer.Option("--epochs", min=1, help="Cloning passes a round.")] = 12,
     val_flights: Annotated[
         int, typer.Option("--val-flights", min=0, help="Flights held out for the accuracy.")
@@ -72,7 +81,7 @@ def imitate_command(
     from learner.clone import CloneConfig, CloneError
 
     cfg = imitate.ImitateConfig(
-        out, flights, rounds, round_flights, seed_base, depth,
+        out, flights, rounds, round_flights, seed_base, depth, memory=memory,
         clone=CloneConfig(epochs=epochs, val_flights=min(val_flights, flights - 1)),
     )  # fmt: skip
     try:
