@@ -31,6 +31,7 @@ LOSSES = ("huber", "mse")
 NET_INPUTS = ("thesis", "small")  # common/qnet.py NET_INPUTS (not imported: no torch here)
 FRAME_SCALES = ("linear", "log")  # common/net_config.py FRAME_SCALES
 PRETRAIN_LOSSES = ("dqfd", "bc")  # learner/dqn.py PRETRAIN_LOSSES
+DEMO_LOSSES = ("margin", "ce")  # learner/dqn.py DEMO_LOSSES
 
 # The run and the process
 AlgoOpt = Annotated[
@@ -179,7 +180,15 @@ DemoMarginOpt = Annotated[
     float, typer.Option("--demo-margin", min=0.0, help="DQfD margin l(a_E, a), a ≠ a_E.")
 ]
 DemoWeightOpt = Annotated[
-    float, typer.Option("--demo-weight", min=0.0, help="λ_E of the large-margin loss.")
+    float, typer.Option("--demo-weight", min=0.0, help="λ_E of the demonstration loss J_E.")
+]
+DemoLossOpt = Annotated[
+    str,
+    typer.Option(
+        "--demo-loss",
+        help="J_E beside the TD loss on labelled samples: margin (DQfD's large-margin "
+        "loss, --demo-margin) or ce (the cloning cross-entropy of softmax Q).",
+    ),
 ]
 DemosOpt = Annotated[
     list[Path] | None,
@@ -237,6 +246,7 @@ def learner(
     demo_fraction: DemoFractionOpt = 0.25,
     demo_margin: DemoMarginOpt = 0.8,
     demo_weight: DemoWeightOpt = 1.0,
+    demo_loss: DemoLossOpt = "margin",
     demos: DemosOpt = None,
     pretrain_updates: PretrainUpdatesOpt = 0,
     pretrain_loss: PretrainLossOpt = "dqfd",
@@ -263,6 +273,7 @@ def learner(
     _choice(net_input, NET_INPUTS, "--net-input")
     _choice(frame_scale, FRAME_SCALES, "--frame-scale")
     _choice(pretrain_loss, PRETRAIN_LOSSES, "--pretrain-loss")
+    _choice(demo_loss, DEMO_LOSSES, "--demo-loss")
     if memory and not env.startswith("oda/"):
         raise typer.BadParameter(f"the map memory needs oda/UavNav-v0, not {env!r}", param_hint="--memory")  # fmt: skip
     run = _resumed_run(run, resume)
@@ -280,7 +291,7 @@ def learner(
         n_step=n_step, prioritized=prioritized, per_alpha=per_alpha, per_beta0=per_beta0,
         per_beta_updates=per_beta_updates, augment=augment, augment_pad=augment_pad,
         demo_capacity=demo_capacity, demo_fraction=demo_fraction, demo_margin=demo_margin,
-        demo_weight=demo_weight, net_input=net_input, memory=memory, frame_scale=frame_scale,
+        demo_weight=demo_weight, demo_loss=demo_loss, net_input=net_input, memory=memory, frame_scale=frame_scale,
         pretrain_updates=pretrain_updates, pretrain_loss=pretrain_loss,
     )  # fmt: skip
     cfg = LearnerConfig(

@@ -49,6 +49,7 @@ RETIRED_FIELDS = ("eps_start", "eps_end", "eps_decay_steps")  # ε: the actors' 
 
 
 PRETRAIN_LOSSES = ("dqfd", "bc")
+DEMO_LOSSES = ("margin", "ce")
 
 
 @dataclass(frozen=True)
@@ -108,7 +109,11 @@ class DQNConfig:
     demo_margin: float = 0.8
     """Margin l(a_E, a) for a ≠ a_E of DQfD's large-margin loss (Hester et al. 2018: 0.8)."""
     demo_weight: float = 1.0
-    """λ_E: weight of the large-margin loss, on demonstration samples only (DQfD: 1)."""
+    """λ_E: weight of the demonstration loss J_E, on labelled samples only (DQfD: 1)."""
+    demo_loss: str = "margin"
+    """The form of J_E added to the TD loss: "margin" — DQfD's large-margin loss (Hester
+    et al. 2018); "ce" — the cloning cross-entropy of softmax Q(s, ·) against a_E, the
+    loss that made the clones here fly (learner/clone.py), beside the TD loss."""
     pretrain_updates: int = 0
     """Pre-training: updates on demonstration batches alone before any online data is
     learned from; needs recorded demonstrations (`--demos`). They do not count against
@@ -148,6 +153,8 @@ class DQNConfig:
             raise ValueError("demo_margin and demo_weight must be ≥ 0")
         if self.pretrain_updates < 0:
             raise ValueError("pretrain_updates must be ≥ 0")
+        if self.demo_loss not in DEMO_LOSSES:
+            raise ValueError(f"unknown demo_loss {self.demo_loss!r}: {' or '.join(DEMO_LOSSES)}")
         if self.pretrain_loss not in PRETRAIN_LOSSES:
             raise ValueError(
                 f"unknown pretrain_loss {self.pretrain_loss!r}: {' or '.join(PRETRAIN_LOSSES)}"
@@ -344,7 +351,10 @@ class DQNAgent:
         labelled = t["expert"] >= 0 if "expert" in t else None  # demonstrations, DAgger
         if cfg.demo_weight > 0 and labelled is not None and bool(labelled.any()):
             a_e = t["expert"].clamp(min=0)
-            j_e = large_margin_loss(q, a_e, labelled, cfg.demo_margin)
+            if cfg.demo_loss == "ce":
+                j_e = imitation_loss(q, a_e, labelled)
+            else:
+                j_e = large_margin_loss(q, a_e, labelled, cfg.demo_margin)
             loss = loss + cfg.demo_weight * j_e
         self._step(loss)
         return UpdateStats(

@@ -109,6 +109,25 @@ def test_agent_adds_weighted_margin_loss_on_demo_samples_only():
     assert agent.update(batch).loss == pytest.approx(expect.item(), rel=1e-5)
 
 
+def test_agent_with_demo_loss_ce_adds_the_cross_entropy_beside_the_td_loss():
+    """--demo-loss ce: J_E is −log softmax(Q(s, ·))[a_E] on the labelled row alone."""
+    net = generic_net_config((2,), "float32", n_actions=2, stack=1, hidden=8)
+    agent = DQNAgent(DQNConfig(demo_capacity=10, demo_weight=2.0, demo_loss="ce", gamma=0.5), net)
+    obs = np.array([[[1.0, 0.0]], [[0.0, 1.0]]], np.float32)
+    z = np.zeros(2, bool)
+    batch = Batch(obs, np.zeros((2, 0), np.float32), np.array([0, 1]), np.ones(2, np.float32),
+                  obs.copy(), np.zeros((2, 0), np.float32), z | True, z,
+                  is_demo=np.array([True, False]), expert=np.array([1, -1]))  # fmt: skip
+    with torch.no_grad():
+        q = agent.online(torch.from_numpy(obs))  # [2, A]
+        q_taken = q.gather(1, torch.tensor([[0], [1]])).squeeze(1)
+        nll = torch.logsumexp(q[0], 0) - q[0, 1]  # row 0's label is action 1
+        expect = td_loss(q_taken, torch.ones(2), "huber") + 2.0 * nll
+    assert agent.update(batch).loss == pytest.approx(expect.item(), rel=1e-5)
+    with pytest.raises(ValueError, match="unknown demo_loss 'hinge'"):
+        DQNConfig(demo_loss="hinge")
+
+
 def test_checkpoint_keeps_the_demo_partition_and_priorities(tmp_path):
     buf = buffer(prioritized=True)
     buf.add_chunk(episode("teacher", 0, 1000, 5, demo=True))
