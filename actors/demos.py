@@ -141,9 +141,11 @@ def record_demos(
 def remember_demos(demos: Demos, sectors: int) -> tuple[dict[str, np.ndarray], dict[str, str]]:
     """`demos`' arrays and metadata with `sectors` of map memory appended to every vector,
     rebuilt record by record as a `--memory` actor builds it (reset at each `first`).
-    ValueError if the file already carries memory."""
-    if int(demos.meta.get("memory", 0)) or demos.arrays["vecs"].shape[1] != GOAL_DIM:
-        raise ValueError(f"{demos.name}: already recorded with --memory {demos.meta.get('memory')}")
+    ValueError if the file already carries memory, or is not a UavNav file."""
+    if int(demos.meta.get("memory", 0)):
+        raise ValueError(f"{demos.name}: already recorded with --memory {demos.meta['memory']}")
+    if demos.meta.get("env") != ENV_ID or demos.arrays["vecs"].shape[1] != GOAL_DIM:
+        raise ValueError(f"{demos.name}: the map memory needs {ENV_ID} records with a goal vector")
     a = demos.arrays
     remembered = MapMemory(sectors)
     vecs = np.empty((len(demos), GOAL_DIM + sectors), np.float32)

@@ -273,7 +273,7 @@ def test_remember_adds_the_memory_a_memory_recording_of_the_same_flights_stores(
     """`oda demos remember`: two flights recorded without memory, given 16 sectors after
     the fact, hold exactly the vectors a `--memory 16` recording of them stores (the
     memory forgets at the second flight's reset); the rest of the file is unchanged, and
-    a file that has memory already, or the source itself as --out, is refused."""
+    a file that has memory already, another env's file, or the source as --out is refused."""
     plain = record_cli(tmp_path / "plain.safetensors", "--flights", "2")
     remembered = tmp_path / "remembered.safetensors"
     res = runner.invoke(app, ["demos", "remember", str(tmp_path / "plain.safetensors"),
@@ -289,6 +289,10 @@ def test_remember_adds_the_memory_a_memory_recording_of_the_same_flights_stores(
     assert res.exit_code == 2 and "already recorded with --memory 16" in res.output
     res = runner.invoke(app, ["demos", "remember", str(remembered), "--out", str(remembered)])
     assert res.exit_code == 2 and "the source is kept" in res.output
+    write_demos(tmp_path / "cartpole.safetensors", cartpole_records(), {"env": "CartPole-v1"})
+    res = runner.invoke(app, ["demos", "remember", str(tmp_path / "cartpole.safetensors"),
+                              "--out", str(tmp_path / "c.safetensors")], env={"COLUMNS": "300"})  # fmt: skip
+    assert res.exit_code == 2 and "needs oda/UavNav-v0 records" in res.output
 
 
 def test_recording_refuses_validation_seeds(tmp_path):
