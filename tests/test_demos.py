@@ -93,37 +93,41 @@ def test_large_margin_loss_hand_computed():
     assert large_margin_loss(q, a_e, torch.zeros(3, dtype=torch.bool)).item() == 0.0
 
 
+def terminal_pair(expert: int):
+    """Two one-step terminal transitions (r = 1, so y = 1): row 0 a demonstration labelled
+    `expert`, row 1 online data."""
+    obs = np.array([[[1.0, 0.0]], [[0.0, 1.0]]], np.float32)
+    z = np.zeros(2, bool)
+    return Batch(obs, np.zeros((2, 0), np.float32), np.array([0, 1]), np.ones(2, np.float32),
+                 obs.copy(), np.zeros((2, 0), np.float32), z | True, z,
+                 is_demo=np.array([True, False]), expert=np.array([expert, -1]))  # fmt: skip
+
+
+def expected_td(agent: DQNAgent, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
+    """(Q(s, ·) [2, A], the batch's Huber TD loss against y = 1) before the update."""
+    with torch.no_grad():
+        q = agent.online(torch.from_numpy(batch.obs))
+        q_taken = q.gather(1, torch.tensor([[0], [1]])).squeeze(1)
+        return q, td_loss(q_taken, torch.ones(2), "huber")
+
+
 def test_agent_adds_weighted_margin_loss_on_demo_samples_only():
     net = generic_net_config((2,), "float32", n_actions=2, stack=1, hidden=8)
     agent = DQNAgent(DQNConfig(demo_capacity=10, demo_weight=0.5, gamma=0.5), net)
-    obs = np.array([[[1.0, 0.0]], [[0.0, 1.0]]], np.float32)
-    z = np.zeros(2, bool)
-    batch = Batch(obs, np.zeros((2, 0), np.float32), np.array([0, 1]), np.ones(2, np.float32),
-                  obs.copy(), np.zeros((2, 0), np.float32), z | True, z,
-                  is_demo=np.array([True, False]), expert=np.array([0, -1]))  # fmt: skip
-    with torch.no_grad():
-        q = agent.online(torch.from_numpy(obs))  # [2, A]
-        q_taken = q.gather(1, torch.tensor([[0], [1]])).squeeze(1)
-        j_e = (q[0] + torch.tensor([0.0, 0.8])).max() - q[0, 0]  # row 0 only
-        expect = td_loss(q_taken, torch.ones(2), "huber") + 0.5 * j_e
-    assert agent.update(batch).loss == pytest.approx(expect.item(), rel=1e-5)
+    batch = terminal_pair(expert=0)
+    q, td = expected_td(agent, batch)
+    j_e = (q[0] + torch.tensor([0.0, 0.8])).max() - q[0, 0]  # row 0 only
+    assert agent.update(batch).loss == pytest.approx((td + 0.5 * j_e).item(), rel=1e-5)
 
 
 def test_agent_with_demo_loss_ce_adds_the_cross_entropy_beside_the_td_loss():
     """--demo-loss ce: J_E is −log softmax(Q(s, ·))[a_E] on the labelled row alone."""
     net = generic_net_config((2,), "float32", n_actions=2, stack=1, hidden=8)
     agent = DQNAgent(DQNConfig(demo_capacity=10, demo_weight=2.0, demo_loss="ce", gamma=0.5), net)
-    obs = np.array([[[1.0, 0.0]], [[0.0, 1.0]]], np.float32)
-    z = np.zeros(2, bool)
-    batch = Batch(obs, np.zeros((2, 0), np.float32), np.array([0, 1]), np.ones(2, np.float32),
-                  obs.copy(), np.zeros((2, 0), np.float32), z | True, z,
-                  is_demo=np.array([True, False]), expert=np.array([1, -1]))  # fmt: skip
-    with torch.no_grad():
-        q = agent.online(torch.from_numpy(obs))  # [2, A]
-        q_taken = q.gather(1, torch.tensor([[0], [1]])).squeeze(1)
-        nll = torch.logsumexp(q[0], 0) - q[0, 1]  # row 0's label is action 1
-        expect = td_loss(q_taken, torch.ones(2), "huber") + 2.0 * nll
-    assert agent.update(batch).loss == pytest.approx(expect.item(), rel=1e-5)
+    batch = terminal_pair(expert=1)
+    q, td = expected_td(agent, batch)
+    nll = torch.logsumexp(q[0], 0) - q[0, 1]  # row 0's label is action 1
+    assert agent.update(batch).loss == pytest.approx((td + 2.0 * nll).item(), rel=1e-5)
     with pytest.raises(ValueError, match="unknown demo_loss 'hinge'"):
         DQNConfig(demo_loss="hinge")
 
