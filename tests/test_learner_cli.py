@@ -16,6 +16,8 @@ def test_bad_algo_is_named():
 def test_bad_loss_and_device_are_named():
     assert "huberish" in runner.invoke(app, ["learner", "--loss", "huberish"]).output
     assert "sqrt" in runner.invoke(app, ["learner", "--frame-scale", "sqrt"]).output
+    res = runner.invoke(app, ["learner", "--demo-loss", "hinge"], env={"COLUMNS": "200"})
+    assert res.exit_code == 2 and "'hinge' is not one of margin, ce" in res.output
     res = runner.invoke(app, ["learner", "--device", "tpu"])
     assert res.exit_code == 2 and "tpu" in res.output
 
