@@ -122,12 +122,7 @@ def read_meta(path: str | Path) -> dict[str, str]:
             meta = dict(f.metadata() or {})
     except Exception as exc:  # safetensors raises its own types for a malformed file
         raise DemoFileError(f"{label!r} is not a safetensors file: {exc}") from None
-    if meta.get("format") != FORMAT:
-        raise DemoFileError(
-            f"{label!r}: format {meta.get('format')!r}, expected {FORMAT!r} "
-            "(write one with `oda demos record`)"
-        )
-    return meta
+    return _checked_format(meta, label)
 
 
 def read_demos(path: str | Path) -> Demos:
@@ -138,14 +133,24 @@ def read_demos(path: str | Path) -> Demos:
     label = str(path)
     if not path.is_file():
         raise DemoFileError(f"demonstration file {label!r} does not exist")
-    meta = read_meta(path)
     try:
-        with safe_open(label, framework="numpy") as f:
+        with safe_open(label, framework="numpy") as f:  # opened once: header and records
+            meta = dict(f.metadata() or {})
             arrays = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118 (not a dict)
     except Exception as exc:  # safetensors raises its own types for a malformed file
         raise DemoFileError(f"{label!r} is not a safetensors file: {exc}") from None
+    _checked_format(meta, label)
     _check_arrays(arrays, label)
     return Demos(arrays, meta, name=path.stem)
+
+
+def _checked_format(meta: dict[str, str], label: str) -> dict[str, str]:
+    if meta.get("format") != FORMAT:
+        raise DemoFileError(
+            f"{label!r}: format {meta.get('format')!r}, expected {FORMAT!r} "
+            "(write one with `oda demos record`)"
+        )
+    return meta
 
 
 def _check_arrays(arrays: dict[str, np.ndarray], label: str) -> None:
