@@ -26,7 +26,7 @@ import zenoh
 
 from common import keys, wire
 from common import metric_names as M
-from common.demos import DemoFileError, read_demos
+from common.demos import DemoFileError
 from common.metrics import serve_metrics
 from common.net_config import NetConfig
 from common.signing import SigningError, WeightsSigner, run_key, signer_from
@@ -42,6 +42,7 @@ from learner.checkpoint import (
     weights_metadata,
 )
 from learner.config import FIXED, LearnerConfig
+from learner.demo_replay import load_demo_files, new_replay, read_demo_files
 from learner.dqn import DQNAgent, DQNConfig, updates_due
 from learner.envspec import net_config_for_env
 from learner.ingest import (
@@ -55,7 +56,6 @@ from learner.ingest import (
     Staging,
     decode_chunk,
 )
-from learner.replay import ReplayBuffer
 from learner.stats import LearnerStats
 from learner.tensorboard import TB_DIR, TensorBoardLog
 
@@ -81,7 +81,9 @@ class Learner:
             self.dqn_cfg = cfg.dqn
             net = net_config_for_env(cfg.env_id, cfg.dqn.variant.dueling, cfg.frame_stack)
         self.agent = DQNAgent(self.dqn_cfg, net, cfg.device)
-        self.replay = (loaded.replay if loaded else None) or self._new_replay(self.agent.net_config)
+        self.replay = (loaded.replay if loaded else None) or new_replay(
+            self.dqn_cfg, self.agent.net_config
+        )
         if cfg.prefault_replay and not loaded:  # a loaded buffer was written whole already
             self.replay.prefault()
         if loaded:
@@ -130,30 +132,15 @@ class Learner:
 
     def _load_demo_files(self) -> int:
         """--demos: every file's records into the demonstration partition; their count."""
-        files = self.cfg.demo_files
-        if not files:
+        if not self.cfg.demo_files:
             return 0
-        ring, net = self.replay.demos, self.agent.net_config
-        if ring is None:
+        if self.replay.demos is None:  # before reading what could not be kept
             raise LearnerError("--demos needs a demonstration partition (--demo-capacity)")
-        demos = []
-        for path in files:
-            try:
-                d = read_demos(path)
-                d.check_for(net.frame_shape, net.frame_dtype, net.vec_dim, net.n_actions)
-            except DemoFileError as exc:
-                raise LearnerError(f"--demos: {exc}") from None
-            demos.append(d)
-        total = sum(len(d) for d in demos)
-        if total > ring.capacity:  # the ring would overwrite the files' first flights
-            raise LearnerError(
-                f"--demos: {total:,} records do not fit --demo-capacity {ring.capacity:,}; "
-                f"give --demo-capacity {total} or more"
-            )
-        for i, d in enumerate(demos):  # a stream per file, as if a teacher actor sent it
-            for chunk in d.chunks(actor=f"demos:{i}:{d.name}"):
-                self.replay.add_chunk(chunk)
-        return total
+        try:
+            demos = read_demo_files(list(self.cfg.demo_files), self.agent.net_config)
+            return load_demo_files(self.replay, demos)
+        except DemoFileError as exc:
+            raise LearnerError(f"--demos: {exc}") from None
 
     def _check_pretraining(self) -> None:
         ring = self.replay.demos
@@ -164,17 +151,6 @@ class Learner:
 
     def _pretrain_left(self) -> int:
         return max(0, self.dqn_cfg.pretrain_updates - self.pretrained)
-
-    def _new_replay(self, net: NetConfig) -> ReplayBuffer:
-        return ReplayBuffer(
-            capacity=self.dqn_cfg.capacity,
-            frame_shape=net.frame_shape,
-            frame_dtype=net.frame_dtype,
-            vec_dim=net.vec_dim,
-            stack=net.stack,
-            seed=self.dqn_cfg.seed,
-            **self.dqn_cfg.replay_options(),  # n-step, prioritized, demonstrations
-        )
 
     def __enter__(self) -> Learner:
         run, s = self.cfg.run, self.session

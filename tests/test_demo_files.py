@@ -413,3 +413,23 @@ def test_learner_cli_checks_demos_before_starting(tmp_path):
     path = write_demos(tmp_path / "d.safetensors", cartpole_records(), {})
     res = runner.invoke(app, ["learner", "--demos", str(path)])
     assert res.exit_code == 2 and "--demo-capacity" in res.output
+
+
+def test_offline_training_is_the_learners_pre_training_update_for_update(tmp_path):
+    """learner/offline.py runs what the learner process runs before any online data: the
+    same buffer, the same batches, the same loss: the weights agree exactly."""
+    from learner.offline import train_offline
+
+    path = write_demos(tmp_path / "d.safetensors", cartpole_records(), {})
+    dqn = DQNConfig(**{**DQN.to_json(), "demo_loss": "ce", "demo_weight": 4.0})
+    with running_learner(tmp_path, zs.free_port(), demo_files=(path,), dqn=dqn, **QUIET) as learner:
+        wait_for(lambda: learner.pretrained == 12, 60, "12 pre-training updates")
+        expected = {k: v.clone() for k, v in learner.agent.online.state_dict().items()}
+    seen = []
+    result = train_offline([path], dqn, 12, "CartPole-v1", lambda i, st: seen.append(i))
+    assert result.records == 18 and result.agent.updates == 12 and seen == list(range(1, 13))
+    got = result.agent.online.state_dict()
+    assert all(torch.equal(got[k], v) for k, v in expected.items())
+    with pytest.raises(DemoFileError, match="the run expects float32"):
+        uav = {**cartpole_records(), "frames": np.zeros((18, 3, 3), np.uint8)}
+        train_offline([write_demos(tmp_path / "u.safetensors", uav, {})], dqn, 1, "CartPole-v1")

@@ -5,6 +5,9 @@ as one resumable pipeline — planner flights, a clone, then DAgger rounds.
     clone-0.safetensors   the thesis network cloned on them (learner/clone.py)
     dagger-R.safetensors  clone-(R−1) flies `round_flights` new layouts, the planner labels
     clone-R.safetensors   cloned again on every file so far (Ross et al. 2011's aggregation)
+    td-ALGO.safetensors   with `td` algorithms: each trained offline on every file by its
+                          own n-step TD loss plus the cloning cross-entropy as J_E
+                          (learner/offline.py; the DQfD-ce runs of docs/RESULTS.md)
 
 Every step writes one file into the output folder and is skipped when that file is
 already there, so a stopped pipeline resumes where it stopped. Each step flies its own
@@ -23,6 +26,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from learner.clone import CloneConfig
+from learner.dqn import DQNConfig
 
 SUMMARY = "imitate.json"
 
@@ -40,21 +44,36 @@ class ImitateConfig:
     memory: int = 0
     """Map-memory sectors in every recording (actors/map_memory.py): the clones get it."""
     clone: CloneConfig = field(default_factory=CloneConfig)
+    td: tuple[str, ...] = ()
+    """Algorithms (learner/dqn.py VARIANTS) trained offline on every file at the end."""
+    td_updates: int = 17_000
+    """Updates of each offline TD run (17,000: the clone's 12 epochs of the shipped files)."""
+    td_weight: float = 64.0
+    """λ_E of the cloning cross-entropy beside the TD loss (docs/RESULTS.md: 4, 16, 64)."""
+
+    def td_config(self, algo: str) -> DQNConfig:
+        """The offline run of docs/RESULTS.md: 3-step TD + λ_E · cross-entropy, lr 3·10⁻⁴;
+        the online ring is never filled, so it is kept small."""
+        return DQNConfig(algo=algo, lr=self.clone.lr, n_step=3, capacity=1_000,
+                         demo_loss="ce", demo_weight=self.td_weight, memory=self.memory)  # fmt: skip
 
 
 @dataclass(frozen=True)
 class Step:
-    kind: str  # "record" or "clone"
+    kind: str  # "record", "clone" or "td"
     out: Path
     seed_base: int = 0
     flights: int = 0
     flown_by: Path | None = None  # record: the student that flies (None: the planner)
-    inputs: tuple[Path, ...] = ()  # clone: the files it learns from
+    inputs: tuple[Path, ...] = ()  # clone, td: the files it learns from
+    algo: str = ""  # td: the algorithm
 
     @property
     def label(self) -> str:
         if self.kind == "clone":
             return f"clone {self.out.name} on {len(self.inputs)} file(s)"
+        if self.kind == "td":
+            return f"{self.out.name}: {self.algo} TD + cloning loss on {len(self.inputs)} file(s)"
         who = "the planner" if self.flown_by is None else self.flown_by.name
         return f"{self.out.name}: {self.flights} flights by {who}, seeds {self.seed_base}+"
 
@@ -72,6 +91,8 @@ def plan(cfg: ImitateConfig) -> list[Step]:
         steps.append(Step("record", files[-1], seed, cfg.round_flights, flown_by=student))
         steps.append(Step("clone", out / f"clone-{r}.safetensors", inputs=tuple(files)))
         seed += cfg.round_flights
+    for algo in cfg.td:
+        steps.append(Step("td", out / f"td-{algo}.safetensors", inputs=tuple(files), algo=algo))
     return steps
 
 
@@ -85,10 +106,12 @@ def run(
     on_step: Callable[[Step, bool], None] | None = None,
     on_flight: Callable[[str, int], None] | None = None,
     on_epoch: Callable[[dict], None] | None = None,
+    on_update: Callable[[int], None] | None = None,
 ) -> dict:
     """Run the steps not done yet; return the summary written to OUT/imitate.json.
     `source`: where the recordings' frames come from (an actors.depth_source source; None:
-    the simulator's depth); `on_step(step, skipped)` before each step."""
+    the simulator's depth); `on_step(step, skipped)` before each step; `on_update(i)`
+    after each offline TD update."""
     from actors.demos import record_demos
     from actors.policies import load_qnet_policy
     from common.demos import read_meta
@@ -106,6 +129,11 @@ def run(
                 record_demos(step.out, step.flights, step.seed_base, cfg.scene, cfg.reward,
                              on_flight, source=source, memory=cfg.memory, student=student)  # fmt: skip
             summary["steps"].append({"file": str(step.out), **read_meta(step.out)})
+        elif step.kind == "td":
+            if not done:
+                _train_td(step, cfg, on_update)
+            side = json.loads(step.out.with_suffix(".json").read_text())
+            summary["steps"].append({"file": str(step.out), **{k: side[k] for k in ("algo", "records", "updates", "train_cpu_s")}})  # fmt: skip
         else:
             if not done:
                 result = clone(list(step.inputs), cfg.clone, on_epoch)
@@ -117,6 +145,28 @@ def run(
                                      "val_accuracy": last.get("val_accuracy")})  # fmt: skip
     (cfg.out / SUMMARY).write_text(json.dumps(summary, indent=1))
     return summary
+
+
+def _train_td(step: Step, cfg: ImitateConfig, on_update: Callable[[int], None] | None) -> None:
+    """One offline TD run: `<out>.json` (files, records, CPU, the config, the mean loss of
+    the last 100 updates), then the weights."""
+    from learner.offline import train_offline
+
+    dqn = cfg.td_config(step.algo)
+    losses: list[float] = []
+
+    def note(i: int, st) -> None:
+        losses.append(st.loss)
+        del losses[:-100]
+        if on_update is not None:
+            on_update(i)
+
+    result = train_offline(list(step.inputs), dqn, cfg.td_updates, on_update=note)
+    side = {"algo": step.algo, "demos": [str(p) for p in step.inputs], "records": result.records,
+            "updates": result.agent.updates, "train_cpu_s": round(result.cpu_s, 1),
+            "loss_last_100": sum(losses) / max(len(losses), 1), "dqn": dqn.to_json()}  # fmt: skip
+    step.out.with_suffix(".json").write_text(json.dumps(side, indent=1))
+    step.out.write_bytes(result.weights())  # last: its presence marks the step done
 
 
 @contextmanager

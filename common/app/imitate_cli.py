@@ -58,6 +58,24 @@ def imitate_command(
         ),
     ] = 0,
     epochs: Annotated[int, typer.Option("--epochs", min=1, help="Cloning passes a round.")] = 12,
+    td: Annotated[
+        str,
+        typer.Option(
+            "--td",
+            help="Comma-separated algorithms (dqn, double, dueling, double-dueling) each "
+            "trained offline on every file at the end, by its own 3-step TD loss plus the "
+            "cloning cross-entropy (td-ALGO.safetensors; docs/RESULTS.md); empty: none.",
+        ),
+    ] = "",
+    td_updates: Annotated[
+        int, typer.Option("--td-updates", min=1, help="Updates of each --td run.")
+    ] = 17_000,
+    td_weight: Annotated[
+        float,
+        typer.Option(
+            "--td-weight", min=0.0, help="λ_E: weight of the cross-entropy beside the TD loss."
+        ),
+    ] = 64.0,
     val_flights: Annotated[
         int, typer.Option("--val-flights", min=0, help="Flights held out for the accuracy.")
     ] = 50,
@@ -68,9 +86,12 @@ def imitate_command(
     """The recipe that flies best bare (docs/RESULTS.md "Imitation first"): the privileged
     planner flies training layouts, the thesis network is cloned on its flights, then each
     DAgger round lets the latest clone fly new layouts while the planner labels every
-    state it visits, and clones again on everything. Steps already done are kept."""
+    state it visits, and clones again on everything. With --td, each algorithm named is
+    then trained offline on every file by its own TD loss beside the cloning loss. Steps
+    already done are kept."""
     if depth not in ("gt", "svc"):
         raise typer.BadParameter(f"{depth!r}: gt or svc", param_hint="--depth")
+    algos = _td_algos(td)
     import torch
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
@@ -83,6 +104,7 @@ def imitate_command(
     cfg = imitate.ImitateConfig(
         out, flights, rounds, round_flights, seed_base, depth, memory=memory,
         clone=CloneConfig(epochs=epochs, val_flights=min(val_flights, flights - 1)),
+        td=algos, td_updates=td_updates, td_weight=td_weight,
     )  # fmt: skip
     try:
         check_seed_range(seed_base, flights + rounds * round_flights)
@@ -100,11 +122,16 @@ def imitate_command(
             if done:
                 progress.console.print(f"kept  {step.label}")
                 return
-            total = step.flights if step.kind == "record" else cfg.clone.epochs
+            total = {"record": step.flights, "clone": cfg.clone.epochs, "td": cfg.td_updates}[
+                step.kind
+            ]
             task = progress.add_task(step.label, total=total)
 
         def on_flight(event: str, records: int) -> None:
             progress.update(task, advance=1)
+
+        def on_update(i: int) -> None:
+            progress.update(task, completed=i)
 
         def on_epoch(row: dict) -> None:
             acc = row["val_accuracy"]
@@ -115,7 +142,7 @@ def imitate_command(
             frames = (imitate.service_depth(run, list(connect or ()), out / "depthsvc.log")
                       if depth == "svc" else nullcontext(None))  # fmt: skip
             with frames as source:
-                summary = imitate.run(cfg, source, on_step, on_flight, on_epoch)
+                summary = imitate.run(cfg, source, on_step, on_flight, on_epoch, on_update)
         except OwnDepthError as exc:
             raise typer.BadParameter(str(exc), param_hint="--connect") from None
         except CloneError as exc:
@@ -128,3 +155,17 @@ def imitate_command(
             typer.echo(f"{Path(row['file']).name}: {row['successes']}/{row['flights']} goals{extra}")  # fmt: skip
     final = imitate.final_policy(cfg)
     typer.echo(f"policy: {final}  (fly it: oda eval {final} --depth {depth})")
+    for algo in algos:
+        typer.echo(f"{algo}: {cfg.out / f'td-{algo}.safetensors'}")
+
+
+def _td_algos(text: str) -> tuple[str, ...]:
+    """--td's algorithms, each known and named once."""
+    from learner.dqn import VARIANTS
+
+    algos = tuple(a.strip() for a in text.split(",") if a.strip())
+    unknown = [a for a in algos if a not in VARIANTS]
+    if unknown or len(set(algos)) != len(algos):
+        what = f"unknown {', '.join(unknown)}" if unknown else "an algorithm named twice"
+        raise typer.BadParameter(f"{text!r}: {what}; give some of {', '.join(VARIANTS)}", param_hint="--td")  # fmt: skip
+    return algos
