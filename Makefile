@@ -19,11 +19,14 @@ $(BIN)/.installed: pyproject.toml Makefile
 up: $(BIN)/.installed
 	$(BIN)/oda up --recipe fast
 
-# the recipe whose policy flies best bare (docs/RESULTS.md "Imitation first"): planner
-# flights, a clone, three DAgger rounds, all on the depth service's frames (about 1.5 h here, estimated from its steps);
-# resumable: run it again after a stop. Then: oda eval runs/imitate/clone-3.safetensors --depth svc
+# the recipe whose policies fly best bare (docs/RESULTS.md "Imitation first"): planner
+# flights, a clone, three DAgger rounds, all on the depth service's frames, then DQN, Double
+# and Dueling trained offline on those files by TD + the cloning loss (about 2.5 h here,
+# estimated from its steps); resumable: run it again after a stop.
+# Then: oda eval runs/imitate/td-dqn.safetensors --depth svc (or clone-3, td-dueling, td-double)
 imitate: $(BIN)/.installed
-	$(BIN)/oda imitate runs/imitate --depth svc --flights 500 --rounds 3 --round-flights 500
+	$(BIN)/oda imitate runs/imitate --depth svc --flights 500 --rounds 3 --round-flights 500 \
+	    --td dqn,double,dueling
 
 test: $(BIN)/.installed
 	$(BIN)/ruff check .
