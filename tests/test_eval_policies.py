@@ -74,6 +74,10 @@ def test_a_learner_checkpoint_folder_is_a_target(tmp_path):
     assert policy.name == "myrun (double-dueling, step 800)"
     assert policy.net.dueling  # the net config travelled in the metadata
     assert resolve_target(str(newest.parent)).name == "myrun (double-dueling, step 800)"
+    assert resolve_target(str(newest)).name == "myrun (double-dueling, step 800)"
+    shipped = tmp_path / "dd-ce64.safetensors"  # a weights file: its name, then its algo
+    shipped.write_bytes(newest.read_bytes())
+    assert resolve_target(str(shipped)).name == "dd-ce64 (double-dueling, step 800)"
     (run / "best.safetensors").write_bytes(newest.read_bytes())  # learner/best.py's file
     assert (
         resolve_target(str(run / "best.safetensors")).name

@@ -84,8 +84,10 @@ def resolve_target(target: str) -> Policy:
         return load_qnet_policy(weights, name=_folder_label(path, weights))
     if path.is_file() and path.name == BEST_WEIGHTS:  # the learner's best training window
         return load_qnet_policy(path, name=_labelled(f"{path.parent.name} best", path))
-    if path.is_file():
-        return load_qnet_policy(path)
+    if path.is_file():  # named by its file (or its checkpoint's run), not its algo alone
+        in_ckpt = path.parent.name.startswith("ckpt-")
+        name = _folder_label(path.parent, path) if in_ckpt else _labelled(path.stem, path)
+        return load_qnet_policy(path, name=name)
     raise PolicyError(
         f"{target!r} is neither a baseline ({', '.join(BASELINES)}), a weights file nor a run folder"
     )
