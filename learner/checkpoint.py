@@ -12,7 +12,8 @@ Layout of `runs/<run>/checkpoints/`:
                               replay meta (incl. numpy RNG), optimiser param groups
       replay/<array>.npy      the replay buffer's arrays (np.save, loaded without pickle);
                               with the recipe also priorities.npy (the sum tree's leaves)
-                              and demo.<array>.npy (the demonstration partition)
+                              and demo.<array>.npy (the demonstration partition: hard
+                              links to the last checkpoint's files while it is unchanged)
       manifest.json           size and SHA-256 of every file above, written last
     latest                    the name of the newest complete checkpoint
 
@@ -45,7 +46,7 @@ from safetensors.torch import save as st_save
 from common.weights import bytes_to_state_dict, net_to_bytes
 from learner import manifest
 from learner.dqn import DQNAgent
-from learner.replay import ARRAY_NAMES, ReplayBuffer
+from learner.replay import ARRAY_NAMES, DEMO_PREFIX, PRIORITIES, ReplayBuffer
 
 LATEST = "latest"
 
@@ -112,19 +113,60 @@ def write_checkpoint(
     ):
         (tmp / f"{fname}.safetensors").write_bytes(data)
     state = dict(snap.state)
+    known: dict[str, dict] = {}  # manifest entries of files linked from the last checkpoint
     if replay is not None and state["replay"] is not None:
         (tmp / "replay").mkdir()
+        same = _unchanged_demo_files(root, state["replay"])
         for name, arr in replay.state_arrays().items():
-            np.save(tmp / "replay" / f"{name}.npy", arr, allow_pickle=False)
+            rel = f"replay/{name}.npy"
+            if rel in same and _link(root / same[rel][0] / rel, tmp / rel):
+                known[rel] = same[rel][1]
+            else:
+                np.save(tmp / rel, arr, allow_pickle=False)
         demo_total = replay.demos.total if replay.demos is not None else None
         state["replay"] = ReplayBuffer.settle_meta(state["replay"], replay.total, demo_total)
     (tmp / "state.json").write_text(json.dumps(state, indent=1))
-    manifest.write_manifest(tmp)  # last: it vouches for everything above
+    manifest.write_manifest(tmp, known)  # last: it vouches for everything above
     shutil.rmtree(final, ignore_errors=True)
     os.rename(tmp, final)
     _replace_text(root / LATEST, snap.name)
     _prune(root, keep)
     return final
+
+
+def _unchanged_demo_files(root: Path, meta: dict[str, Any]) -> dict[str, tuple[str, dict]]:
+    """The demonstration partition's array files of the last checkpoint, when the partition
+    has not changed since it was written (same count, floor and stream of ids; e.g. a run
+    on `--demos` files alone): relative path → (its checkpoint, its manifest entry). Their
+    priorities change under training, so they are always written again. A 95,000-record
+    partition is 1.8 GB that need not be written and hashed at every checkpoint."""
+    demo = meta.get("demo")
+    prev = latest_checkpoint(root)
+    if demo is None or prev is None:
+        return {}
+    try:
+        prev_demo = json.loads((prev / "state.json").read_text())["replay"]["demo"]
+        listed = json.loads((prev / manifest.MANIFEST).read_text())["files"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return {}
+    keys = ("total", "floor", "transitions_added")
+    if not prev_demo or any(prev_demo.get(k) != demo.get(k) for k in keys):
+        return {}
+    return {
+        rel: (prev.name, entry)
+        for rel, entry in listed.items()
+        if rel.startswith(f"replay/{DEMO_PREFIX}")
+        and rel != f"replay/{DEMO_PREFIX}{PRIORITIES}.npy"
+    }
+
+
+def _link(src: Path, dst: Path) -> bool:
+    """A hard link (no bytes copied); False where the file system refuses one."""
+    try:
+        os.link(src, dst)
+        return True
+    except OSError:
+        return False
 
 
 def _replace_text(path: Path, text: str) -> None:

@@ -30,12 +30,19 @@ def _files(root: Path) -> list[Path]:
     return sorted(p for p in root.rglob("*") if p.is_file() and p.name != MANIFEST)
 
 
-def write_manifest(root: Path) -> Path:
-    """Hash every file under `root` into root/manifest.json (atomically, last)."""
-    files = {
-        p.relative_to(root).as_posix(): {"bytes": p.stat().st_size, "sha256": sha256_of(p)}
-        for p in _files(root)
-    }
+def write_manifest(root: Path, known: dict[str, dict] | None = None) -> Path:
+    """Hash every file under `root` into root/manifest.json (atomically, last). `known`:
+    entries already hashed (files hard-linked from a checkpoint that vouched for them),
+    taken as they are where the size still matches."""
+    known = known or {}
+
+    def entry(p: Path) -> dict:
+        rel, size = p.relative_to(root).as_posix(), p.stat().st_size
+        if rel in known and known[rel].get("bytes") == size:
+            return known[rel]
+        return {"bytes": size, "sha256": sha256_of(p)}
+
+    files = {p.relative_to(root).as_posix(): entry(p) for p in _files(root)}
     tmp = root / (MANIFEST + ".tmp")
     tmp.write_text(json.dumps({"files": files}, indent=1))
     os.replace(tmp, root / MANIFEST)

@@ -191,3 +191,51 @@ def test_a_flipped_byte_is_caught_and_the_learner_names_it_in_one_line(tmp_path,
         "passed over ckpt-000000002 model.safetensors does not match its sha256; "
         "resuming from ckpt-000000001"
     )
+
+
+def _demo_chunk(seq: int, n: int = 20) -> object:
+    rng = np.random.default_rng(seq)
+    first, z = np.arange(n) == 0, np.zeros(n, bool)
+    frames = rng.normal(size=(n, 3)).astype(np.float32)
+    return chunk("teacher", seq, frames, np.zeros((n, 0), np.float32), first & (seq == 0),
+                 rng.integers(0, 2, n), np.ones(n, np.float32), z, z, demo=True)  # fmt: skip
+
+
+def test_an_unchanged_demonstration_partition_is_linked_not_written_again(tmp_path):
+    """A run on demonstration files alone keeps the same partition all along: the next
+    checkpoint hard-links its arrays (their priorities excepted, which training moves),
+    the manifest vouches for them, and the partition loads whole; once a demonstration
+    chunk arrives, the arrays are written afresh."""
+    buf = ReplayBuffer(capacity=150, frame_shape=(3,), frame_dtype="float32", vec_dim=0,
+                       stack=2, demo_capacity=64, prioritized=True)  # fmt: skip
+    buf.add_chunk(_demo_chunk(0))
+    agent = _trained_agent(_filled_replay())
+
+    def save(updates: int):
+        agent.updates = updates
+        snap = take_snapshot(agent, {"updates": updates}, buf)
+        return write_checkpoint(tmp_path, snap, buf, keep=2) / "replay"
+
+    def inode(replay_dir, name):
+        return (replay_dir / f"demo.{name}.npy").stat().st_ino
+
+    first = save(1)
+    buf.demos.update_priorities(np.arange(5), np.full(5, 7.0))  # training moved them
+    second = save(2)
+    assert inode(second, "frames") == inode(first, "frames")
+    assert inode(second, "ids") == inode(first, "ids")
+    assert inode(second, "priorities") != inode(first, "priorities")
+    assert inode(second, "frames") != (second / "frames.npy").stat().st_ino
+    assert manifest.check(second.parent) is None
+    live, loaded = buf.state_arrays(), load_checkpoint(second.parent).replay.state_arrays()
+    for name in ("demo.frames", "demo.ids", "demo.actions", "frames"):
+        assert np.array_equal(loaded[name], live[name]), name
+    assert np.array_equal(np.load(second / "demo.priorities.npy"), live["demo.priorities"])
+    buf.add_chunk(_demo_chunk(1))  # a teacher's chunk: the partition changed
+    third = save(3)
+    assert inode(third, "frames") != inode(second, "frames")
+    assert not first.exists() and manifest.check(second.parent) is None  # links outlive it
+    assert np.array_equal(
+        load_checkpoint(third.parent).replay.demos.state_arrays()["frames"],
+        buf.demos.state_arrays()["frames"],
+    )
