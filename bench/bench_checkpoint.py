@@ -64,6 +64,7 @@ def main() -> None:
     buf = demo_buffer(args.records)
     agent = DQNAgent(DQNConfig(), uav_net_config())
     rows, seen = [], set()
+    (ROOT / "runs").mkdir(exist_ok=True)  # the disk real checkpoints go to
     with tempfile.TemporaryDirectory(dir=ROOT / "runs") as tmp:
         for i, label in enumerate(("first (written)", "next (linked)", "next (linked)")):
             agent.updates = i + 1
