@@ -40,7 +40,8 @@ def train_offline(
 ) -> OfflineResult:
     """`updates` TD updates of `dqn`'s algorithm on batches drawn from `files` alone (the
     demonstration partition grows to hold them all if `dqn.demo_capacity` is smaller;
-    the online ring, `dqn.capacity`, stays empty). A file that cannot be used raises DemoFileError."""
+    the online ring, `dqn.capacity`, stays empty). A file that cannot be used raises
+    DemoFileError."""
     agent = DQNAgent(dqn, net_config_for_env(env_id, dqn.variant.dueling))
     demos = read_demo_files(files, agent.net_config)
     sized = replace(dqn, demo_capacity=max(dqn.demo_capacity, sum(len(d) for d in demos)))
