@@ -60,7 +60,7 @@ def _labelled(name: str, weights: Path) -> str:
     except (OSError, ValueError):
         meta = {}
     details = [meta["algo"]] if meta.get("algo") else []
-    if meta.get("step"):
+    if meta.get("step", "0") != "0":  # 0: trained offline, no env step taken
         details.append(f"step {meta['step']}")
     return f"{name} ({', '.join(details)})" if details else name
 
