@@ -20,13 +20,15 @@ up: $(BIN)/.installed
 	$(BIN)/oda up --recipe fast
 
 # the recipe whose policies fly best bare (docs/RESULTS.md "Imitation first"): planner
-# flights, a clone, three DAgger rounds, all on the depth service's frames, then DQN, Double
-# and Dueling trained offline on those files by TD + the cloning loss (about 2.5 h here,
-# estimated from its steps); resumable: run it again after a stop.
+# flights, a clone, three DAgger rounds, all on the depth service's frames and with the map
+# memory, then DQN, Double and Dueling trained offline on those files by TD + the cloning
+# loss (about 2.5 h here, estimated from its steps; the shipped *-mem-ce64 nets had the
+# memory added to the files afterwards, `oda demos remember`, which gives the same vectors);
+# resumable: run it again after a stop.
 # Then: oda eval runs/imitate/td-dqn.safetensors --depth svc (or clone-3, td-dueling, td-double)
 imitate: $(BIN)/.installed
 	$(BIN)/oda imitate runs/imitate --depth svc --flights 500 --rounds 3 --round-flights 500 \
-	    --td dqn,double,dueling
+	    --memory 16 --td dqn,double,dueling
 
 test: $(BIN)/.installed
 	$(BIN)/ruff check .
