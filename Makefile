@@ -22,9 +22,9 @@ up: $(BIN)/.installed
 # the recipe whose policies fly best bare (docs/RESULTS.md "Imitation first"): planner
 # flights, a clone, three DAgger rounds, all on the depth service's frames and with the map
 # memory, then DQN, Double and Dueling trained offline on those files by TD + the cloning
-# loss (about 2.5 h here, estimated from its steps; the shipped *-mem-ce64 nets had the
-# memory added to the files afterwards, `oda demos remember`, which gives the same vectors);
-# resumable: run it again after a stop.
+# loss (about 2.5 h here, estimated from its steps; not yet run end to end: the shipped
+# *-mem-ce64 nets learnt from files recorded without the memory, added afterwards by
+# `oda demos remember`, where here the DAgger students fly with it); resumable.
 # Then: oda eval runs/imitate/td-dqn.safetensors --depth svc (or clone-3, td-dueling, td-double)
 imitate: $(BIN)/.installed
 	$(BIN)/oda imitate runs/imitate --depth svc --flights 500 --rounds 3 --round-flights 500 \
