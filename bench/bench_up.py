@@ -17,7 +17,11 @@ for each:
   the Q-network, encoding + decoding + storing a chunk, one update;
 - useful fraction = Σ work × its cost alone / Σ CPU-seconds of all processes.
 
-`--load` starts a CPU-heavy process (a busy loop) beside each run.
+`--load` starts a CPU-heavy process (a busy loop) beside each run. `--adaptive-arg` adds
+`oda up` options to the adaptive run only (today's settings beyond the delivery, e.g. the
+learner's cheaper update: `--adaptive-arg=--learner-arg=--net-input=small
+--adaptive-arg=--learner-arg=--compile`); the fixed run keeps the settings before issue 18,
+and each run's calibration measures the update it ran.
 
     .venv/bin/python bench/bench_up.py --minutes 3 --depth gt   # writes docs/bench_up.json
 """
@@ -97,6 +101,7 @@ def run_mode(mode: str, args, tmp: Path) -> dict:
     cmd += ["--depth", args.depth, "--learner-arg=--checkpoint-every=0"]
     # today's settings before issue 18 also meant the eager depth forward
     cmd += ["--depth-backend", "eager" if mode == "fixed" else "onnx"]
+    cmd += [] if mode == "fixed" else args.adaptive_arg
     env = os.environ | {"ODA_DELIVERY": mode, "OMP_NUM_THREADS": "1"}
     log = (tmp / f"{run}.log").open("wb")
     proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
@@ -116,12 +121,32 @@ def run_mode(mode: str, args, tmp: Path) -> dict:
     return {"cpu": cpu, "metrics": metrics, "exit_code": proc.returncode}
 
 
+def update_switches(up_args: list[str]) -> dict:
+    """The DQNConfig switches that change an update's cost, from `--learner-arg=` options."""
+    learner = [a.removeprefix("--learner-arg=") for a in up_args if a.startswith("--learner-arg=")]
+    switches: dict = {}
+    for a in learner:
+        if a.startswith("--net-input="):
+            switches["net_input"] = a.split("=", 1)[1]
+        elif a == "--compile":
+            switches["compile"] = True
+        else:
+            raise SystemExit(f"bench_up calibrates no update with {a!r}: add it to update_switches")
+    return switches
+
+
 def calibrate(
-    env_id: str, depth: str, backend: str = "onnx", n_steps: int = 300, n_updates: int = 15
+    env_id: str,
+    depth: str,
+    backend: str = "onnx",
+    switches: dict | None = None,
+    n_steps: int = 300,
+    n_updates: int = 15,
 ) -> dict:
     """CPU-seconds of each kind of work done alone, on one thread (this process). With the
     depth service (`svc`): the env step in rgb mode with the actor's own quantise and
-    stacking, and the service's forward of one frame under `backend`, apart."""
+    stacking, and the service's forward of one frame under `backend`, apart. `switches`:
+    the run's DQNConfig switches (its net, so the actors' forward too, and its update)."""
     import numpy as np
     import torch
 
@@ -152,7 +177,8 @@ def calibrate(
             obs, info = env.reset()
     step_s = (time.process_time() - c0) / n_steps
     env.close()
-    net_cfg = net_config_for_env(env_id)
+    agent = DQNAgent(DQNConfig(**(switches or {})), net_config_for_env(env_id))
+    net_cfg = agent.net_config
     net = build_qnet(net_cfg)
     stack = np.stack([frame] * net_cfg.stack)[None]
     f, v = torch.from_numpy(np.ascontiguousarray(stack)), torch.from_numpy(vec[None])
@@ -178,8 +204,8 @@ def calibrate(
         for i, (fr, ve) in enumerate(records[:8]):
             b.add(fr, ve, i == 0, 0, 1, 0.0)
         buf.add_chunk(b.take())
-    agent = DQNAgent(DQNConfig(), net_cfg)
-    agent.update(buf.sample(64))
+    for _ in range(3):  # warm (and with --compile: compiled) before timing
+        agent.update(buf.sample(64))
     c0 = time.process_time()
     for _ in range(n_updates):
         agent.update(buf.sample(64))
@@ -269,6 +295,10 @@ def main() -> None:
     ap.add_argument("--modes", default=",".join(MODES), help="adaptive,fixed (side by side)")
     ap.add_argument("--load", action="store_true", help="a CPU-heavy process beside each run")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "bench_up.json")
+    ap.add_argument(
+        "--adaptive-arg", action="append", default=[],
+        help="an `oda up` option for the adaptive run only (repeat): today's other settings",
+    )  # fmt: skip
     args = ap.parse_args()
     out: dict = {"command": "python bench/bench_up.py " + " ".join(sys.argv[1:]), "runs": {}}
     with tempfile.TemporaryDirectory(prefix="bench-up-") as d:
@@ -279,7 +309,9 @@ def main() -> None:
             try:
                 load_before = os.getloadavg()[0]
                 result = run_mode(mode, args, Path(d))
-                cost = calibrate(args.env, args.depth, "eager" if mode == "fixed" else "onnx")
+                fixed = mode == "fixed"
+                switches = {} if fixed else update_switches(args.adaptive_arg)
+                cost = calibrate(args.env, args.depth, "eager" if fixed else "onnx", switches)
             finally:
                 if load is not None:
                     load.kill()
@@ -290,6 +322,7 @@ def main() -> None:
             print(mode, json.dumps({k: acc[k] for k in ("useful_fraction", "resends_per_put",
                   "duplicates_per_chunk", "transitions_dropped_share")}), flush=True)  # fmt: skip
     out |= {"env": args.env, "depth": args.depth, "actors": args.actors, "envs": args.envs}
+    out["adaptive_args"] = args.adaptive_arg
     out["minutes"] = args.minutes
     out["load"] = args.load
     args.out.write_text(json.dumps(out, indent=1))

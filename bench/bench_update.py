@@ -70,8 +70,10 @@ def time_updates(agent: DQNAgent, buf: ReplayBuffer, n: int) -> tuple[float, flo
     return (time.perf_counter() - t0) / n * 1e3, (time.process_time() - c0) / n * 1e3
 
 
-def small_agent(memory_format: torch.memory_format | None = None) -> DQNAgent:
-    agent = DQNAgent(DQNConfig(net_input="small"), uav_net_config())
+def small_agent(
+    memory_format: torch.memory_format | None = None, compile: bool = False
+) -> DQNAgent:
+    agent = DQNAgent(DQNConfig(net_input="small", compile=compile), uav_net_config())
     if memory_format is not None:
         agent.online.to(memory_format=memory_format)
         agent.target.to(memory_format=memory_format)
@@ -92,9 +94,7 @@ def cheaper_updates(buf: ReplayBuffer, n: int) -> dict:
         out[name] = {"ms": wall, "cpu_ms": cpu}
         print(f"dqn {name:28s} {wall:7.1f} ms  (CPU {cpu:7.1f} ms)")
     try:
-        agent = small_agent()
-        agent.online = torch.compile(agent.online)  # parameters shared with the optimiser
-        agent.target = torch.compile(agent.target)
+        agent = small_agent(compile=True)  # the learner's own switch (`--compile`)
         t0 = time.perf_counter()
         agent.update(buf.sample(64))
         compile_s = time.perf_counter() - t0

@@ -129,6 +129,14 @@ SeedOpt = Annotated[int, typer.Option("--seed", help="Seed of init, sampling and
 NetInputOpt = Annotated[
     str, typer.Option("--net-input", help="thesis (120×160, default) or small (60×80).")
 ]
+CompileOpt = Annotated[
+    bool,
+    typer.Option(
+        "--compile/--no-compile",
+        help="torch.compile the update's forward passes (inductor; the first update compiles "
+        "for 10–50 s; the small input pays 1.5×, the thesis net nothing: docs/LEARNER.md).",
+    ),
+]
 FrameScaleOpt = Annotated[
     str,
     typer.Option(
@@ -252,6 +260,7 @@ def learner(
     pretrain_loss: PretrainLossOpt = "dqfd",
     net_input: NetInputOpt = "thesis",
     frame_scale: FrameScaleOpt = "linear",
+    compile_updates: CompileOpt = False,
     memory: MemoryOpt = 0,
     checkpoint_every: CheckpointEveryOpt = 300.0,
     signing_key: SigningKeyOpt = None,
@@ -292,7 +301,7 @@ def learner(
         per_beta_updates=per_beta_updates, augment=augment, augment_pad=augment_pad,
         demo_capacity=demo_capacity, demo_fraction=demo_fraction, demo_margin=demo_margin,
         demo_weight=demo_weight, demo_loss=demo_loss, net_input=net_input, memory=memory, frame_scale=frame_scale,
-        pretrain_updates=pretrain_updates, pretrain_loss=pretrain_loss,
+        pretrain_updates=pretrain_updates, pretrain_loss=pretrain_loss, compile=compile_updates,
     )  # fmt: skip
     cfg = LearnerConfig(
         run=run, env_id=env, runs_dir=runs_dir, dqn=dqn, frame_stack=frame_stack, device=device,

@@ -131,6 +131,10 @@ class DQNConfig:
     frame_scale: str = "linear"
     """How the net scales uint8 frames: "linear" (÷255, the reference) or "log" (ln(1 + q)
     / ln 256: the far range of the inverse-depth codes spread out; common/net_config.py)."""
+    compile: bool = False
+    """`torch.compile` the forward passes of θ and θ⁻ used by updates (inductor on the
+    CPU; the first update compiles for 10–50 s). The modules themselves, and so the
+    weights, checkpoints and actors, stay the plain eager nets."""
 
     def __post_init__(self) -> None:
         if self.algo not in VARIANTS:
@@ -326,19 +330,22 @@ class DQNAgent:
         self.target.requires_grad_(False)
         self.optimizer = torch.optim.Adam(self.online.parameters(), lr=config.lr)
         self.updates = 0
+        # what updates call: the same modules (parameters shared), compiled when asked
+        self._q = torch.compile(self.online) if config.compile else self.online
+        self._q_target = torch.compile(self.target) if config.compile else self.target
 
     def update(self, batch: Batch) -> UpdateStats:
         cfg, t = self.config, batch_to_tensors(batch, self.device)
         if cfg.augment:  # DrQ: s and s' shifted independently
             t["obs"] = random_shift(t["obs"], cfg.augment_pad)
             t["next_obs"] = random_shift(t["next_obs"], cfg.augment_pad)
-        q = self.online(t["obs"], t["obs_vec"])  # [B, A]
+        q = self._q(t["obs"], t["obs_vec"])  # [B, A]
         q_taken = q.gather(1, t["actions"].unsqueeze(1)).squeeze(1)  # [B]
         with torch.no_grad():
-            q_next_t = self.target(t["next_obs"], t["next_vec"])  # [B, A]
+            q_next_t = self._q_target(t["next_obs"], t["next_vec"])  # [B, A]
             q_next_o = None
             if cfg.variant.target_rule == "double":
-                q_next_o = self.online(t["next_obs"], t["next_vec"])  # [B, A]
+                q_next_o = self._q(t["next_obs"], t["next_vec"])  # [B, A]
             y = td_target(
                 t["rewards"],
                 t["terminated"],
@@ -371,7 +378,7 @@ class DQNAgent:
             raise ValueError("imitation needs labelled samples (demonstrations)")
         if cfg.augment:
             t["obs"] = random_shift(t["obs"], cfg.augment_pad)
-        q = self.online(t["obs"], t["obs_vec"])
+        q = self._q(t["obs"], t["obs_vec"])
         labelled = t["expert"] >= 0
         loss = imitation_loss(q, t["expert"].clamp(min=0), labelled)
         self._step(loss)

@@ -176,3 +176,25 @@ def test_the_log_frame_scale_reaches_the_agents_net_and_survives_a_resume():
     assert DQNConfig.from_saved(cfg.to_json()) == cfg
     old = {k: v for k, v in cfg.to_json().items() if k != "frame_scale"}  # saved before it
     assert DQNConfig.from_saved(old).frame_scale == "linear"
+
+
+def test_compiled_updates_match_eager_ones_and_leave_the_weights_plain():
+    """`--compile`: the same updates as eager (to float rounding), θ⁻ syncs through the
+    compiled target, and the saved state has the plain module's keys."""
+    net = generic_net_config((2,), "float32", n_actions=2, stack=1, hidden=8)
+    batch = _batch(8, [0, 1] * 4, [1.0, 2.0, 3.0, 4.0] * 2, [False] * 8)
+    losses = {}
+    agents = {}
+    for compiled in (False, True):
+        cfg = DQNConfig(algo="double", gamma=0.5, lr=1e-2, target_sync_every=3, compile=compiled)
+        agent = DQNAgent(cfg, net)
+        losses[compiled] = [agent.update(batch).loss for _ in range(7)]
+        agents[compiled] = agent
+    assert losses[True] == pytest.approx(losses[False], rel=1e-4)
+    assert losses[True][3] != pytest.approx(losses[True][2], rel=1e-3)  # it did learn
+    eager, comp = agents[False].online.state_dict(), agents[True].online.state_dict()
+    assert list(comp) == list(eager)  # no `_orig_mod.` prefix in weights or checkpoints
+    for k in eager:
+        torch.testing.assert_close(comp[k], eager[k], rtol=1e-4, atol=1e-5)
+    for k, v in agents[True].target.state_dict().items():  # synced at update 6
+        torch.testing.assert_close(v, agents[False].target.state_dict()[k], rtol=1e-4, atol=1e-5)

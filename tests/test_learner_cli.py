@@ -60,13 +60,13 @@ def test_the_options_build_one_config_and_call_run_learner(monkeypatch, tmp_path
     args += ["--runs-dir", str(tmp_path), "--gamma", "0.9", "--lr", "0.001", "--per"]
     args += ["--target-sync", "33", "--grad-clip", "0", "--frame-stack", "2", "--id", "l2"]
     args += ["--checkpoint-every", "0", "--max-updates", "5", "--frame-scale", "log"]
-    args += ["--listen", "tcp/127.0.0.1:7005", "--torch-threads", "2"]
+    args += ["--listen", "tcp/127.0.0.1:7005", "--torch-threads", "2", "--compile"]
     res = runner.invoke(app, args)
     assert res.exit_code == 0 and len(seen) == 1, res.output
     cfg, zopts, threads = seen[0]
     dqn = DQNConfig(
         algo="double-dueling", gamma=0.9, lr=0.001, prioritized=True, target_sync_every=33,
-        grad_clip_norm=0.0, frame_scale="log",
+        grad_clip_norm=0.0, frame_scale="log", compile=True,
     )  # fmt: skip
     assert cfg == LearnerConfig(
         run="r7", env_id="CartPole-v1", runs_dir=tmp_path, dqn=dqn, frame_stack=2,

@@ -26,7 +26,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from actors.actor import ActorConfig
@@ -80,6 +80,12 @@ RECIPES: dict[str, Recipe] = {
         train_shield=True,
     ),
 }
+# `fast` on the cheaper update (issue 17 part 7, issue 18): frames averaged to 60×80 inside
+# the net and the update's forward passes compiled (docs/LEARNER.md "Recipe")
+RECIPES["fast-small"] = replace(
+    RECIPES["fast"],
+    learner_args=(*RECIPES["fast"].learner_args, "--net-input=small", "--compile"),
+)
 
 
 @dataclass(frozen=True)
