@@ -14,7 +14,7 @@ from common.net_config import (
     small_input,
     uav_net_config,
 )
-from common.qnet import build_qnet, dueling_combine
+from common.qnet import block_mean, build_qnet, dueling_combine
 from common.weights import (
     bytes_to_state_dict,
     load_net_bytes,
@@ -199,3 +199,17 @@ def test_the_frame_scale_travels_with_the_weights_and_the_thesis_json_is_unchang
     assert NetConfig.from_json(json.loads(read_metadata(blob)["net_config"])) == cfg
     with pytest.raises(ValueError, match="frame_scale"):
         replace(uav_net_config(), frame_scale="sqrt")
+
+
+@pytest.mark.parametrize(
+    "f, shape", [(2, (3, 4, 120, 160)), (3, (2, 2, 13, 17)), (2, (1, 1, 5, 7))]
+)
+def test_block_mean_is_avg_pool_exactly_including_the_cropped_edge(f, shape):
+    frames = torch.randint(0, 256, shape, dtype=torch.uint8)
+    want = torch.nn.functional.avg_pool2d(frames.float(), f)  # drops the partial edge blocks
+    got = block_mean(frames, f)  # uint8 sums in int16: exact; ÷4 exact, ÷9 to rounding
+    assert torch.equal(got, want) if f == 2 else torch.allclose(got, want, rtol=1e-6)
+    floats = torch.rand(shape)
+    assert torch.allclose(block_mean(floats, f), torch.nn.functional.avg_pool2d(floats, f))
+    hand = torch.tensor([[[[0, 2, 4], [6, 8, 255]]]], dtype=torch.uint8)  # one 2×2 block + edge
+    assert block_mean(hand, 2).tolist() == [[[[4.0]]]]  # (0 + 2 + 6 + 8) / 4
