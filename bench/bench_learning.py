@@ -73,7 +73,7 @@ BC_PRETRAIN = [
 CONFIGS: dict[str, list[str]] = {
     "thesis": ["--recipe", "thesis"],  # learner defaults (thesis table 4.3), one actor
     "recipe": ["--recipe", "fast"],  # + 3-step, PER, DrQ, a planner teacher, the shield
-    "recipe-small": ["--recipe", "fast-small"],  # + the 60×80 input, compiled updates
+    "recipe-small": ["--recipe", "fast-small"],  # + the 60×80 input (cheaper updates)
     "recipe-dueling": ["--recipe", "fast", "--algo", "dueling"],
     "recipe-double": ["--recipe", "fast", "--algo", "double"],
     # + DAgger: every 2nd student step labelled by the planner (margin loss on the label)

@@ -242,7 +242,7 @@ def test_a_recipe_is_data_and_explicit_flags_win(monkeypatch):
     assert runner.invoke(app, [*args, "--learner-arg=--n-step=5"]).exit_code == 0
     assert runner.invoke(app, ["up", "--depth", "gt", "--recipe", "fast-small"]).exit_code == 0
     thesis, fast, mine, small = seen
-    assert small.learner_args == (*fast.learner_args, "--net-input=small", "--compile")
+    assert small.learner_args == (*fast.learner_args, "--net-input=small")
     assert (small.teachers, small.train_shield) == (fast.teachers, fast.train_shield)
     assert (thesis.learner_args, thesis.teachers, thesis.train_shield) == ((), 0, False)
     assert "--n-step=3" in fast.learner_args and "--per" in fast.learner_args

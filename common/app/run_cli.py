@@ -161,7 +161,7 @@ def up_command(
             help="thesis (1-step, uniform replay: the thesis's method) or fast (3-step "
             "returns, prioritized replay, DrQ, a planner teacher's demonstrations with "
             "DQfD's margin loss, the annealed training shield; docs/LEARNER.md) or "
-            "fast-small (fast on the 60×80 input with compiled updates: cheaper). Flags "
+            "fast-small (fast on the 60×80 input: cheaper updates). Flags "
             "given explicitly (--teachers, --teacher, --train-shield, --learner-arg) win.",
         ),
     ] = "thesis",

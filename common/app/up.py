@@ -81,10 +81,9 @@ RECIPES: dict[str, Recipe] = {
     ),
 }
 # `fast` on the cheaper update (issue 17 part 7, issue 18): frames averaged to 60×80 inside
-# the net and the update's forward passes compiled (docs/LEARNER.md "Recipe")
+# the net, its own conv stack (docs/LEARNER.md "Recipe")
 RECIPES["fast-small"] = replace(
-    RECIPES["fast"],
-    learner_args=(*RECIPES["fast"].learner_args, "--net-input=small", "--compile"),
+    RECIPES["fast"], learner_args=(*RECIPES["fast"].learner_args, "--net-input=small")
 )
 
 
