@@ -134,7 +134,7 @@ CompileOpt = Annotated[
     typer.Option(
         "--compile/--no-compile",
         help="torch.compile the update's forward passes (inductor; the first update compiles "
-        "for 10–50 s; the small input pays 1.5×, the thesis net nothing: docs/LEARNER.md).",
+        "for 2–50 s). On this project's 2-vCPU machine it paid nothing (docs/LEARNER.md).",
     ),
 ]
 FrameScaleOpt = Annotated[

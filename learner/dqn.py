@@ -133,7 +133,7 @@ class DQNConfig:
     / ln 256: the far range of the inverse-depth codes spread out; common/net_config.py)."""
     compile: bool = False
     """`torch.compile` the forward passes of θ and θ⁻ used by updates (inductor on the
-    CPU; the first update compiles for 10–50 s). The modules themselves, and so the
+    CPU; the first update compiles for 2–50 s). The modules themselves, and so the
     weights, checkpoints and actors, stay the plain eager nets."""
 
     def __post_init__(self) -> None:
