@@ -3,7 +3,9 @@ the first conv as `FrameConv2d` (patch matmul when training) vs a plain `nn.Conv
 (issue 17, part 7) the small-input network (frames averaged 2×2 to 60×80, SMALL_CONV), the
 small net in channels-last memory format, the small net under `torch.compile`, the thesis
 net with the log frame scale (`--frame-scale log`: ln(1 + q) before the first conv), and the
-cost of DrQ's random shift of s and s′ (learner/augment.py) per update.
+cost of DrQ's random shift of s and s′ (learner/augment.py) per update; and the learner's
+allocator setting (learner/allocator.py) against glibc's defaults: CPU ms and minor page
+faults an update, each setting in fresh processes, alternated (`--allocator-rounds`).
 
     .venv/bin/python bench/bench_update.py            # writes docs/bench_update.json
 """
@@ -13,6 +15,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
+import statistics
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -120,12 +125,54 @@ def augment_cost(buf: ReplayBuffer, n: int = 50) -> float:
     return (time.process_time() - c0) / n * 1e3
 
 
+def allocator_probe(setting: str, n: int) -> dict:
+    """In this (fresh) process: CPU ms and minor faults an update, thesis and small nets."""
+    if setting == "keep":
+        from learner.allocator import keep_freed_memory
+
+        assert keep_freed_memory(), "mallopt refused (not glibc?)"
+    buf, out = filled_buffer(), {}
+    for name, cfg in (("thesis", DQNConfig()), ("small_input", DQNConfig(net_input="small"))):
+        agent = DQNAgent(cfg, uav_net_config())
+        for _ in range(3):  # the heap's first growth is not what repeats
+            agent.update(buf.sample(64))
+        faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+        _, cpu = time_updates(agent, buf, n)  # 3 more untimed updates, then n timed
+        faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults
+        out[name] = {"cpu_ms": cpu, "minor_faults_per_update": faults / (n + 3)}
+    return out
+
+
+def allocator_comparison(rounds: int, n: int) -> dict:
+    """glibc's defaults against `keep_freed_memory`, alternated in fresh processes; medians."""
+    runs: dict[str, list[dict]] = {"default": [], "keep": []}
+    for _ in range(rounds):
+        for setting in runs:
+            cmd = [sys.executable, __file__, "--allocator-probe", setting, "--updates", str(n)]
+            env = os.environ | {"OMP_NUM_THREADS": "1"}
+            done = subprocess.run(cmd, capture_output=True, text=True, check=True, env=env)
+            runs[setting].append(json.loads(done.stdout.strip().splitlines()[-1]))
+    out: dict = {"rounds": rounds, "updates_each": n}
+    for setting, probes in runs.items():
+        for net in probes[0]:
+            out[f"{setting}_{net}"] = {
+                k: statistics.median(p[net][k] for p in probes) for k in probes[0][net]
+            }
+            print(f"allocator {setting:8s} {net:12s} {out[f'{setting}_{net}']}")
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--updates", type=int, default=20)
+    ap.add_argument("--allocator-rounds", type=int, default=3)
+    ap.add_argument("--allocator-probe", choices=("default", "keep"), help=argparse.SUPPRESS)
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "bench_update.json")
     args = ap.parse_args()
     torch.set_num_threads(1)
+    if args.allocator_probe:  # a child of allocator_comparison: one JSON line
+        print(json.dumps(allocator_probe(args.allocator_probe, args.updates)))
+        return
     buf = filled_buffer()
     result: dict = {"threads": 1, "batch": 64, "load_average_1min": os.getloadavg()[0]}
     for algo in ("dqn", "double-dueling"):
@@ -147,6 +194,7 @@ def main() -> None:
             f"{algo:15s} FrameConv2d {fast:7.1f} ms   nn.Conv2d {plain:7.1f} ms   × {plain / fast:.2f}"
         )
     result["cheaper"] = cheaper_updates(buf, args.updates)
+    result["allocator"] = allocator_comparison(args.allocator_rounds, args.updates)
     # What docs/SCALING.md (bench/scaling.py) reads: DQN updates per CPU-second on CPU.
     result["updates_per_cpu_s"] = 1e3 / result["dqn"]["frame_conv_cpu_ms"]
     result["device"] = "cpu"

@@ -38,6 +38,9 @@ def run_learner(cfg: LearnerConfig, zopts, torch_threads: int) -> int:
     """The `oda learner` process; returns the exit code."""
     import torch
 
+    from learner.allocator import keep_freed_memory
+
+    keep_freed_memory()  # before the replay and the first update allocate
     torch.set_num_threads(torch_threads)
     console = Console(stderr=True)
     stop = threading.Event()
