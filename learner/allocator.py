@@ -3,10 +3,10 @@
 Every update allocates and frees tens of MB of temporaries (the batch's frames widened for
 the first conv, activations and their gradients). glibc's malloc serves large blocks with
 fresh mmaps and trims the heap's free top, so the next update page-faults the same memory
-back in, zeroed: 4,700–7,000 minor faults an update here (bench/bench_update.py
-"allocator"). Fixing the two thresholds (mallopt(3)) turns its dynamic mmap threshold off
-and keeps freed blocks for reuse; the process then holds its peak heap, which for the
-learner is the replay buffer plus one update's temporaries.
+back in, zeroed: 2,200–7,000 minor faults an update of the thesis net here, ≈ 5 % of its
+CPU (bench/bench_update.py "allocator"). Fixing the two thresholds (mallopt(3)) turns the
+dynamic mmap threshold off and keeps freed blocks for reuse; the process then holds its
+peak heap, which for the learner is the replay buffer plus one update's temporaries.
 """
 
 from __future__ import annotations
