@@ -37,8 +37,8 @@ def block_mean(x: torch.Tensor, f: int) -> torch.Tensor:
     """The mean of each f×f block (= avg_pool2d(x, f)) as float, [B, C, H, W] →
     [B, C, H/f, W/f]. The frame is viewed as [N, f, W/f, f] (N = B·C·H/f: each block's f
     rows side by side) and the rows are added first, whole contiguous rows at a time, then
-    the f columns; in int16 for uint8 frames (exact). ≈ 10× faster than adding strided
-    views, ≈ 5× faster than avg_pool2d, on one CPU thread (batch 64: 3.4 ms)."""
+    the f columns; in int16 for uint8 frames (exact). Batch 64 of 4×120×160 on one CPU
+    thread, warm: 3.5–3.8 ms, against 4.6–5.2 adding strided views and 14 for avg_pool2d."""
     b, c = x.shape[:2]
     h, w = x.shape[-2] // f, x.shape[-1] // f
     x = x[..., : h * f, : w * f]
