@@ -36,13 +36,13 @@ def write_manifest(root: Path, known: dict[str, dict] | None = None) -> Path:
     taken as they are where the size still matches."""
     known = known or {}
 
-    def entry(p: Path) -> dict:
-        rel, size = p.relative_to(root).as_posix(), p.stat().st_size
+    def entry(rel: str, p: Path) -> dict:
+        size = p.stat().st_size
         if rel in known and known[rel].get("bytes") == size:
             return known[rel]
         return {"bytes": size, "sha256": sha256_of(p)}
 
-    files = {p.relative_to(root).as_posix(): entry(p) for p in _files(root)}
+    files = {(rel := p.relative_to(root).as_posix()): entry(rel, p) for p in _files(root)}
     tmp = root / (MANIFEST + ".tmp")
     tmp.write_text(json.dumps({"files": files}, indent=1))
     os.replace(tmp, root / MANIFEST)

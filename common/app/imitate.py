@@ -20,6 +20,7 @@ student flying a round) has it.
 from __future__ import annotations
 
 import json
+from collections import deque
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
@@ -153,11 +154,10 @@ def _train_td(step: Step, cfg: ImitateConfig, on_update: Callable[[int], None] |
     from learner.offline import train_offline
 
     dqn = cfg.td_config(step.algo)
-    losses: list[float] = []
+    losses: deque[float] = deque(maxlen=100)
 
     def note(i: int, st) -> None:
         losses.append(st.loss)
-        del losses[:-100]
         if on_update is not None:
             on_update(i)
 
