@@ -95,12 +95,13 @@ def record_command(
         raise typer.BadParameter(f"{depth!r} is not gt or svc", param_hint="--depth")
     if out.suffix != ".safetensors":
         raise typer.BadParameter(f"{str(out)!r}: name the file *.safetensors", param_hint="OUT")
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
+    from rich.progress import BarColumn, MofNCompleteColumn, TimeRemainingColumn
 
     from actors.demos import check_seed_range, record_demos
     from actors.route_reward import REWARDS
     from actors.sim.scenes import SCENES
     from actors.teacher import PrivilegedError
+    from common.logged_progress import LoggedProgress
 
     if reward not in REWARDS:
         raise typer.BadParameter(f"{reward!r} is not one of {', '.join(REWARDS)}", param_hint="--reward")  # fmt: skip
@@ -114,7 +115,7 @@ def record_command(
     who = "student flights" if student is not None else "planner flights"
     columns = ("{task.description}", BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
     goals = 0
-    with Progress(*columns) as progress:
+    with LoggedProgress(*columns) as progress:
         task = progress.add_task(who, total=flights)
 
         def on_flight(event: str, records: int) -> None:

@@ -82,12 +82,12 @@ def train_command(
     """Train the depth and pose networks without ground truth (thesis sec. 3.2 B)."""
     from rich.progress import (
         BarColumn,
-        Progress,
         TextColumn,
         TimeElapsedColumn,
         TimeRemainingColumn,
     )
 
+    from common.logged_progress import LoggedProgress
     from depthsvc.checkpoint import CheckpointError
     from depthsvc.data import DatasetError
     from depthsvc.train import LOSS_WEIGHTS, POSE_SOURCES, TrainConfig, train
@@ -106,7 +106,7 @@ def train_command(
     columns = (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                TextColumn("loss {task.fields[loss]:.4f}"), TimeElapsedColumn(), TimeRemainingColumn())  # fmt: skip
     try:
-        with Progress(*columns) as bar:
+        with LoggedProgress(*columns) as bar:
             task = bar.add_task(f"train {weights}", total=steps, loss=float("nan"))
 
             def on_step(step: int, stats: dict) -> None:

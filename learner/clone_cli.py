@@ -39,16 +39,17 @@ def clone_command(
     if out.suffix != ".safetensors":
         raise typer.BadParameter(f"{str(out)!r}: name the file *.safetensors", param_hint="--out")
     import torch
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+    from rich.progress import BarColumn, MofNCompleteColumn, TimeElapsedColumn
 
     from common.demos import DemoFileError
+    from common.logged_progress import LoggedProgress
     from learner.clone import CloneConfig, CloneError, clone
 
     torch.set_num_threads(torch_threads)
     cfg = CloneConfig(epochs=epochs, lr=lr, algo=algo, val_flights=val_flights, seed=seed)
     columns = ("{task.description}", BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
     try:
-        with Progress(*columns) as progress:
+        with LoggedProgress(*columns) as progress:
             task = progress.add_task("cloning", total=epochs)
 
             def on_epoch(row: dict) -> None:  # a line each epoch: logs see it too

@@ -83,11 +83,12 @@ def run_jobs(
     from rich.progress import (
         BarColumn,
         MofNCompleteColumn,
-        Progress,
         TextColumn,
         TimeElapsedColumn,
         TimeRemainingColumn,
     )
+
+    from common.logged_progress import LoggedProgress
 
     total = sum(j.cfg.flights for j in jobs)
     columns = (
@@ -98,7 +99,7 @@ def run_jobs(
         TimeRemainingColumn(),
     )
     cells: list[CellResult] = []
-    with Progress(*columns, disable=not show_progress, transient=False) as progress:
+    with LoggedProgress(*columns, disable=not show_progress, transient=False) as progress:
         task = progress.add_task("validation flights", total=total)
         for job in jobs:
             label = _cell_label(job.scene, job.policy.name, job.cfg)

@@ -73,18 +73,18 @@ def fly_command(
 ) -> None:
     """Fly a baseline policy; print outcome rates and save a top view of the paths."""
     from rich.console import Console
-    from rich.progress import Progress
     from rich.table import Table
 
     from actors.sim.baselines import POLICIES
     from actors.sim.fly import EVENTS, fly, plot_flights
+    from common.logged_progress import LoggedProgress
 
     if policy not in POLICIES:
         raise typer.BadParameter(
             f"unknown policy {policy!r}; choose one of {', '.join(POLICIES)}", param_hint="--policy"
         )
     kwargs = _scene_args(scene, density)
-    with Progress(transient=True) as progress:
+    with LoggedProgress(transient=True) as progress:
         task = progress.add_task(f"{policy} in {scene}", total=episodes)
         report = fly(
             policy=policy, episodes=episodes, seed=seed, density=density, max_steps=max_steps,
@@ -179,9 +179,8 @@ def dataset_command(
 
     The defaults keep flights ≥ 0.6 m from surfaces and turn at ~2 m; `--look-ahead 0.6
     --turn-within 0.3 --min-clearance 0.4` renders close approaches (docs/DEPTH.md)."""
-    from rich.progress import Progress
-
     from actors.sim.dataset import DatasetConfig, build_dataset, scene_plan
+    from common.logged_progress import LoggedProgress
 
     cfg = DatasetConfig(
         str(out),
@@ -196,7 +195,7 @@ def dataset_command(
         thin_val_scenes=thin_val,
         thin_test_scenes=thin_test,
     )
-    with Progress() as bar:
+    with LoggedProgress() as bar:
         task = bar.add_task("rendering scenes", total=len(scene_plan(cfg)))
         root = build_dataset(cfg, on_scene=lambda _: bar.advance(task))
     typer.echo(f"data set written to {root} (index {root / 'dataset.json'})")

@@ -93,12 +93,13 @@ def imitate_command(
         raise typer.BadParameter(f"{depth!r}: gt or svc", param_hint="--depth")
     algos = _td_algos(td)
     import torch
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+    from rich.progress import BarColumn, MofNCompleteColumn, TimeElapsedColumn
 
     from actors.demos import check_seed_range
     from actors.eval.own_depth import OwnDepthError
     from actors.teacher import PrivilegedError
     from common.app import imitate
+    from common.logged_progress import LoggedProgress
     from learner.clone import CloneConfig, CloneError
 
     cfg = imitate.ImitateConfig(
@@ -112,7 +113,7 @@ def imitate_command(
         raise typer.BadParameter(str(exc), param_hint="--seed-base") from None
     torch.set_num_threads(torch_threads)
     columns = ("{task.description}", BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
-    with Progress(*columns) as progress:
+    with LoggedProgress(*columns) as progress:
         task = None
 
         def on_step(step: imitate.Step, done: bool) -> None:
