@@ -49,6 +49,16 @@ def train_command(
     width: Annotated[
         float, typer.Option("--width", min=0.05, max=1.0, help="Channel multiplier (1 = thesis).")
     ] = 0.25,
+    pose_width: Annotated[
+        float | None,
+        typer.Option(
+            "--pose-width",
+            min=0.05,
+            max=1.0,
+            help="--pose net*: the pose network's own channel multiplier (default: --width). "
+            "1 is the thesis's 16→512; at 0.25 it does not learn the turn (docs/DEPTH.md).",
+        ),
+    ] = None,
     seed: Annotated[int, typer.Option("--seed", help="Seed of init, sampling, augmentation.")] = 0,
     resume: Annotated[
         bool, typer.Option("--resume/--restart", help="Continue from OUT/state.safetensors.")
@@ -96,13 +106,15 @@ def train_command(
         raise typer.BadParameter(f"{weights!r}: choose one of {', '.join(LOSS_WEIGHTS)}")
     if pose not in POSE_SOURCES:
         raise typer.BadParameter(f"{pose!r}: choose one of {', '.join(POSE_SOURCES)}")
+    if pose_width is not None and pose == "odometry":
+        raise typer.BadParameter("--pose-width needs --pose net or net-planar (odometry has no pose net)")  # fmt: skip
     if gyro_weight > 0 and (pose == "odometry" or gyro_steps == 0):
         raise typer.BadParameter(
             "--gyro-weight needs --pose net or net-planar and --gyro-steps N > 0"
         )
     cfg = TrainConfig(str(data), str(out), weights, pose, width, steps, batch, seed=seed,
                       torch_threads=torch_threads, init=str(init) if init else None,
-                      gyro_weight=gyro_weight, gyro_steps=gyro_steps)  # fmt: skip
+                      gyro_weight=gyro_weight, gyro_steps=gyro_steps, pose_width=pose_width)  # fmt: skip
     columns = (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                TextColumn("loss {task.fields[loss]:.4f}"), TimeElapsedColumn(), TimeRemainingColumn())  # fmt: skip
     try:

@@ -51,6 +51,13 @@ class TrainConfig:
     # the pose is the images' alone
     gyro_weight: float = 0.0
     gyro_steps: int = 0
+    # the pose net's own width (None: `width`). At 0.25 its stem has 4 channels for the two
+    # stacked frames and it cannot read a turn even when supervised (bench/pose_probe.py)
+    pose_width: float | None = None
+
+
+def pose_width(config: TrainConfig) -> float:
+    return config.width if config.pose_width is None else config.pose_width
 
 
 def lr_at(config: TrainConfig, step: int) -> float:
@@ -138,7 +145,7 @@ def build(config: TrainConfig) -> tuple[DepthNet, PoseNet, torch.optim.Optimizer
     depth_net = DepthNet(DepthNetConfig(width=config.width))
     for head in depth_net.disp_heads:  # start at ≈5 m, not the 0.4 m a 0.5 sigmoid gives
         torch.nn.init.constant_(head.bias, -3.3)
-    pose_net = PoseNet(config.width, planar=config.pose == "net-planar")
+    pose_net = PoseNet(pose_width(config), planar=config.pose == "net-planar")
     params = list(depth_net.parameters()) + list(pose_net.parameters())
     return depth_net, pose_net, torch.optim.Adam(params, lr=config.lr)
 
@@ -203,7 +210,7 @@ def train(
             checkpoint.save_training_state(state_path, modules, opt, meta, {"step": step})
             checkpoint.save_model(model_path, depth_net, meta)
             if config.pose != "odometry":  # the learnt pose beside the depth, for pose-eval
-                checkpoint.save_pose(out / "pose.safetensors", pose_net, config.width, meta)
+                checkpoint.save_pose(out / "pose.safetensors", pose_net, pose_width(config), meta)
         if on_step is not None:
             on_step(step, stats)
     return model_path

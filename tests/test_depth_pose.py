@@ -148,3 +148,26 @@ def test_the_gyro_warm_up_adds_its_weighted_rotation_error_to_the_loss(tiny):
     _, stats = batch_loss(depth, pose, batch, WEIGHTED_SCALES, (0.2, 40.0),
                           np.random.default_rng(0), "odometry", gyro=5.0)  # fmt: skip
     assert "rotation" not in stats  # no pose net, nothing to warm up
+
+
+def test_the_pose_net_takes_its_own_width_and_its_file_records_it(tiny, tmp_path):
+    cfg = TrainConfig(data=str(tiny), out=str(tmp_path), width=0.125, pose="net-planar", steps=1, pose_width=0.5)  # fmt: skip
+    train(cfg)
+    loaded, header = checkpoint.load_pose(tmp_path / "pose.safetensors")
+    assert header["width"] == 0.5
+    assert loaded.stem[0].out_channels == 8  # 16 · 0.5; the depth net keeps 0.125
+    assert checkpoint.load_model(tmp_path / "depth.safetensors")[1].net.width == 0.125
+    pairs = zip(loaded.parameters(), PoseNet(0.5, planar=True).parameters(), strict=True)
+    assert all(a.shape == b.shape for a, b in pairs)
+
+
+def test_depth_train_refuses_a_pose_width_without_a_pose_net(tiny, tmp_path):
+    from typer.testing import CliRunner
+
+    from depthsvc.depth_cli import depth_app
+
+    runner = CliRunner(env={"COLUMNS": "200", "NO_COLOR": "1"})
+    args = ["train", "--data", str(tiny), "--out", str(tmp_path / "r"), "--steps", "1"]
+    result = runner.invoke(depth_app, [*args, "--pose-width", "1"])
+    assert result.exit_code == 2 and "--pose-width needs --pose net" in result.output
+    assert not (tmp_path / "r").exists()  # refused before anything was written
