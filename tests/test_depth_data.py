@@ -56,6 +56,25 @@ def test_flights_keep_clear_and_splits_are_disjoint():
         assert min(clearance(layout, x, y) for x, y, _ in path) > 0.6
 
 
+def test_a_shorter_frame_interval_shortens_every_step_and_turn_in_proportion():
+    _, seed, _, kind = scene_plan(DatasetConfig("unused", train_scenes=1))[0]
+    steps = {}
+    for dt in (0.5, 0.2):
+        layout = make_layout(kind, np.random.default_rng(seed))
+        path = np.array(
+            fly(layout, np.random.default_rng(seed + 1), DatasetConfig("unused", dt=dt))
+        )
+        moved = np.hypot(*np.diff(path[:, :2], axis=0).T)
+        turned = np.abs(np.diff(path[:, 2]))
+        steps[dt] = (moved, turned)
+    # speed 0.5–1 m/s (× √(1 + drift²) ≤ 1.05); the yaw rate at most π/4 rad/s, unless boxed in
+    for dt, (moved, turned) in steps.items():
+        assert moved.max() <= 1.0 * 1.05 * dt + 1e-6
+        assert moved[moved > 0].min() >= 0.5 * dt - 1e-6  # 0: a turn on the spot
+        assert np.quantile(turned, 0.9) <= math.pi / 4 * dt + 1e-6
+    assert steps[0.2][0].mean() < 0.5 * steps[0.5][0].mean()
+
+
 def test_close_approach_flights_come_nearer_but_never_inside_their_clearance():
     close = DatasetConfig("unused", look_ahead_m=0.6, turn_within_m=0.3, min_clearance_m=0.4)
     near = {"default": [], "close": []}

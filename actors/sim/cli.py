@@ -173,6 +173,16 @@ def dataset_command(
     thin_test: Annotated[
         int, typer.Option("--thin-test", min=0, help="scene-thin layouts added to the test split.")
     ] = 0,
+    dt: Annotated[
+        float,
+        typer.Option(
+            "--dt",
+            min=0.02,
+            max=2.0,
+            help="Seconds between frames. At 0.5 a turning flight yaws 22.5° from one frame "
+            "to the next; smaller: smaller motions for a learnt pose (give more --frames).",
+        ),
+    ] = 0.5,
 ) -> None:
     """Render depth training flights: frames, K, poses; GT depth and obstacle widths for
     val/test only.
@@ -194,6 +204,7 @@ def dataset_command(
         thin_train_scenes=thin_train,
         thin_val_scenes=thin_val,
         thin_test_scenes=thin_test,
+        dt=dt,
     )
     with LoggedProgress() as bar:
         task = bar.add_task("rendering scenes", total=len(scene_plan(cfg)))
