@@ -32,6 +32,12 @@ def main() -> None:
     ap.add_argument("--model", type=Path, default=ROOT / "depthsvc/weights/depth.safetensors")
     ap.add_argument("--triplets", type=int, default=64)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--downscale",
+        type=int,
+        default=1,
+        help="warp at 1/N resolution (8: the coarsest loss scale)",
+    )
     ap.add_argument("--out", type=Path, help="results JSON")
     args = ap.parse_args()
     import torch
@@ -51,11 +57,17 @@ def main() -> None:
             size=target.shape[-2:],
             mode="bilinear",
         )
+    k = batch["K"]
+    if args.downscale > 1:  # as depthsvc/train.py scale_loss resizes for a coarser scale
+        size = (target.shape[-2] // args.downscale, target.shape[-1] // args.downscale)
+        target, ref = (F.interpolate(x, size=size, mode="area") for x in (target, ref))
+        depth = F.interpolate(depth, size=size, mode="bilinear")
+        k = layers.scale_intrinsics(k, 1 / args.downscale, 1 / args.downscale)
     yaw = torch.rad2deg(torch.asin(t_known[:, 0, 2].clamp(-1, 1)))  # R[0,2] = sin(yaw about y)
     turning = yaw.abs() >= TURNING_DEG
 
     def error(pose: torch.Tensor | None) -> dict[str, float]:
-        warped = ref if pose is None else layers.warp(ref, depth, pose, batch["K"])
+        warped = ref if pose is None else layers.warp(ref, depth, pose, k)
         with torch.no_grad():
             e = losses.photometric_error(warped, target).mean(dim=(1, 2, 3))
         return {"turning": float(e[turning].mean()), "straight": float(e[~turning].mean())}
@@ -69,6 +81,7 @@ def main() -> None:
     inverted[:, :3, :3] = t_known[:, :3, :3].transpose(1, 2)
     result = {
         "triplets": args.triplets,
+        "downscale": args.downscale,
         "turning_pairs": int(turning.sum()),
         "turning_yaw_deg_mean": float(yaw[turning].abs().mean()),
         "offsets": {f"{d:+d}": error(turned(d)) for d in OFFSETS_DEG},
