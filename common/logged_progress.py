@@ -40,4 +40,5 @@ class LoggedProgress(Progress):
         self._next_line[task_id] = math.inf if done else time.monotonic() + self._every_s
         total = f"/{task.total:.0f}" if task.total is not None else ""
         minutes = (task.elapsed or 0.0) / 60
-        self.console.print(f"{task.description}: {task.completed:.0f}{total} ({minutes:.1f} min)")
+        line = f"{task.description}: {task.completed:.0f}{total} ({minutes:.1f} min)"
+        self.console.print(line, soft_wrap=True)  # one line in the log, however long

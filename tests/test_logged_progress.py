@@ -37,6 +37,14 @@ def test_lines_come_again_once_the_interval_has_passed():
     ]
 
 
+def test_a_long_label_stays_one_line_in_a_narrow_log():
+    console = Console(file=io.StringIO(), force_terminal=False, width=40)
+    label = "td-dueling.safetensors: dueling TD + cloning loss on 4 file(s)"
+    with LoggedProgress(console=console, every_s=3600.0) as progress:
+        progress.advance(progress.add_task(label, total=17000))
+    assert f"{label}: 1/17000 (0.0 min)" in console.file.getvalue().splitlines()
+
+
 def test_on_a_terminal_it_is_the_plain_rich_bar():
     console = Console(file=io.StringIO(), force_terminal=True, width=120)
     with LoggedProgress(console=console, every_s=0.0) as progress:
