@@ -22,9 +22,10 @@ up: $(BIN)/.installed
 # the recipe whose policies fly best bare (docs/RESULTS.md "Imitation first"): planner
 # flights, a clone, three DAgger rounds, all on the depth service's frames and with the map
 # memory, then DQN, Double and Dueling trained offline on those files by TD + the cloning
-# loss (about 2.5 h here, estimated from its steps; not yet run end to end: the shipped
-# *-mem-ce64 nets learnt from files recorded without the memory, added afterwards by
-# `oda demos remember`, where here the DAgger students fly with it); resumable.
+# loss (about 2.4 h here: run on 2026-12-18 with --td dueling, 78 min for the recordings
+# and clones, then about 21 min a TD run; the shipped *-mem-ce64 nets learnt from files
+# recorded without the memory, added afterwards by `oda demos remember`, where here the
+# DAgger students fly with it); resumable.
 # Then: oda eval runs/imitate/td-dqn.safetensors --depth svc (or clone-3, td-dueling, td-double)
 imitate: $(BIN)/.installed
 	$(BIN)/oda imitate runs/imitate --depth svc --flights 500 --rounds 3 --round-flights 500 \
