@@ -245,12 +245,24 @@ def direction_angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
 
 
-def pose_errors(predicted: np.ndarray, true: np.ndarray) -> dict[str, float]:
+def yaw_deg(r: np.ndarray) -> np.ndarray:
+    """The turn about the camera's vertical axis (y) of rotations [N,3,3], degrees:
+    arcsin R[0,2] (exact for a pure yaw, as level flight has)."""
+    return np.degrees(np.arcsin(np.clip(r[:, 0, 2], -1.0, 1.0)))
+
+
+def pose_errors(predicted: np.ndarray, true: np.ndarray) -> dict[str, float | None]:
     """Errors of relative poses [N,4,4] against the true ones: the rotation error (the
-    angle of R_predᵀ·R_true) and the translation direction error, degrees, mean and median."""
+    angle of R_predᵀ·R_true) and the translation direction error, degrees, mean and median;
+    and the Pearson correlation of the predicted yaw with the true (None where either is
+    constant, as the straight-flight prior's is): 1 for a net that reads every turn's
+    size and side, about 0 for one whose turns are unrelated to the flight's."""
     rot = rotation_angle_deg(np.transpose(predicted[:, :3, :3], (0, 2, 1)) @ true[:, :3, :3])
     direction = direction_angle_deg(predicted[:, :3, 3], true[:, :3, 3])
+    yaw_pred, yaw_true = yaw_deg(predicted[:, :3, :3]), yaw_deg(true[:, :3, :3])
+    constant = len(true) < 2 or yaw_pred.std() < 1e-9 or yaw_true.std() < 1e-9
     return {
+        "yaw_correlation": None if constant else float(np.corrcoef(yaw_pred, yaw_true)[0, 1]),
         "pairs": len(true),
         "true_rotation_deg_mean": float(rotation_angle_deg(true[:, :3, :3]).mean()),
         "rotation_err_deg_mean": float(rot.mean()),
@@ -302,8 +314,8 @@ def evaluate_pose(pose_path: Path, data: Path, split: str = "test", batch: int =
 def pose_markdown(results: dict[str, dict]) -> str:
     lines = [
         "| pose | pairs | true rotation (° mean) | rotation error (° mean / median) "
-        "| translation direction error (° mean / median) |",
-        "|---|---|---|---|---|",
+        "| translation direction error (° mean / median) | yaw correlation |",
+        "|---|---|---|---|---|---|",
     ]
     for name, r in results.items():
         for who in ("net", "net_turning", "straight_flight_prior"):
@@ -312,10 +324,12 @@ def pose_markdown(results: dict[str, dict]) -> str:
                 continue
             label = {"net": name, "net_turning": f"{name}: turning pairs only",
                      "straight_flight_prior": f"{name}: straight-flight prior"}[who]  # fmt: skip
+            corr = e.get("yaw_correlation")
             lines.append(
                 f"| {label} | {e['pairs']} | {e['true_rotation_deg_mean']:.1f} | "
                 f"{e['rotation_err_deg_mean']:.2f} / {e['rotation_err_deg_median']:.2f} | "
                 f"{e['translation_dir_err_deg_mean']:.2f} / "
-                f"{e['translation_dir_err_deg_median']:.2f} |"
+                f"{e['translation_dir_err_deg_median']:.2f} | "
+                f"{'–' if corr is None else f'{corr:.2f}'} |"
             )
     return "\n".join(lines) + "\n"

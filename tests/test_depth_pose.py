@@ -59,6 +59,28 @@ def test_pose_errors_on_hand_computed_numbers():
     assert e["translation_dir_err_deg_median"] == pytest.approx(22.5, abs=1e-3)
 
 
+def _yawed(degrees: list[float]) -> np.ndarray:
+    out = np.eye(4)[None].repeat(len(degrees), 0)
+    for m, d in zip(out, degrees, strict=True):
+        c, s = math.cos(math.radians(d)), math.sin(math.radians(d))
+        m[:3, :3] = [[c, 0, s], [0, 1, 0], [-s, 0, c]]
+        m[2, 3] = 1.0
+    return out
+
+
+def test_the_yaw_correlation_on_hand_computed_numbers():
+    true = _yawed([-20.0, 0.0, 20.0])
+    assert pose_errors(_yawed([-10.0, 0.0, 10.0]), true)["yaw_correlation"] == pytest.approx(1.0)
+    assert pose_errors(_yawed([10.0, 0.0, -10.0]), true)["yaw_correlation"] == pytest.approx(-1.0)
+    # predicted (5, −5, 5) against (−20, 0, 20): deviations (5/3, −10/3, 5/3)·(−20, 0, 20) sum to 0
+    assert pose_errors(_yawed([5.0, -5.0, 5.0]), true)["yaw_correlation"] == pytest.approx(
+        0.0, abs=1e-9
+    )
+    assert (
+        pose_errors(_yawed([0.0, 0.0, 0.0]), true)["yaw_correlation"] is None
+    )  # no turn: undefined
+
+
 def test_training_with_the_pose_net_writes_it_and_it_is_scored_beside_the_prior(tiny, tmp_path):
     cfg = TrainConfig(data=str(tiny), out=str(tmp_path), width=0.125, pose="net", steps=2)
     train(cfg)
