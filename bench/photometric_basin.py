@@ -45,6 +45,7 @@ def main() -> None:
 
     from depthsvc import checkpoint, layers, losses
     from depthsvc.data import TripletSampler, load_split
+    from depthsvc.evaluate import yaw_deg
 
     torch.set_num_threads(1)
     net, meta = checkpoint.load_model(args.model)
@@ -63,7 +64,7 @@ def main() -> None:
         target, ref = (F.interpolate(x, size=size, mode="area") for x in (target, ref))
         depth = F.interpolate(depth, size=size, mode="bilinear")
         k = layers.scale_intrinsics(k, 1 / args.downscale, 1 / args.downscale)
-    yaw = torch.rad2deg(torch.asin(t_known[:, 0, 2].clamp(-1, 1)))  # R[0,2] = sin(yaw about y)
+    yaw = torch.from_numpy(yaw_deg(t_known[:, :3, :3].numpy()))
     turning = yaw.abs() >= TURNING_DEG
 
     def error(pose: torch.Tensor | None) -> dict[str, float]:

@@ -7,12 +7,17 @@ from rich.console import Console
 from common.logged_progress import LoggedProgress
 
 
+def _log(width: int = 120) -> Console:
+    """A console writing into a string, as into a log file: no terminal."""
+    return Console(file=io.StringIO(), force_terminal=False, width=width)
+
+
 def _lines(console: Console) -> list[str]:
     return [line.strip() for line in console.file.getvalue().splitlines() if line.strip()]
 
 
 def test_without_a_terminal_it_prints_the_first_step_the_completion_and_nothing_between():
-    console = Console(file=io.StringIO(), force_terminal=False, width=120)
+    console = _log()
     with LoggedProgress(console=console, every_s=3600.0) as progress:
         task = progress.add_task("clone-1 on 2 file(s)", total=4)
         for _ in range(4):
@@ -25,7 +30,7 @@ def test_without_a_terminal_it_prints_the_first_step_the_completion_and_nothing_
 
 
 def test_lines_come_again_once_the_interval_has_passed():
-    console = Console(file=io.StringIO(), force_terminal=False, width=120)
+    console = _log()
     with LoggedProgress(console=console, every_s=0.0) as progress:
         task = progress.add_task("flights", total=10)
         for _ in range(3):
@@ -38,7 +43,7 @@ def test_lines_come_again_once_the_interval_has_passed():
 
 
 def test_a_long_label_stays_one_line_in_a_narrow_log():
-    console = Console(file=io.StringIO(), force_terminal=False, width=40)
+    console = _log(width=40)
     label = "td-dueling.safetensors: dueling TD + cloning loss on 4 file(s)"
     with LoggedProgress(console=console, every_s=3600.0) as progress:
         progress.advance(progress.add_task(label, total=17000))
