@@ -48,7 +48,8 @@ def record_command(
         typer.Option(
             "--depth",
             help="Frames recorded: gt (the simulator's depth) or svc (the depth service's, "
-            "what --depth svc runs learn from; give --run and --connect).",
+            "what --depth svc runs learn from: the one at --connect, or one started for "
+            "the recording, its log beside OUT).",
         ),
     ] = "gt",
     memory: Annotated[
@@ -83,7 +84,9 @@ def record_command(
     connect: Annotated[
         list[str] | None,
         typer.Option(
-            "--connect", help="svc: the depth service's endpoint, e.g. tcp/127.0.0.1:7447."
+            "--connect",
+            help="svc: the depth service's endpoint, e.g. tcp/127.0.0.1:7447; none: one "
+            "is started on a free loopback port for the recording.",
         ),
     ] = None,
     torch_threads: ThreadsOpt = 1,
@@ -154,21 +157,20 @@ def _student(weights: Path, memory: int, torch_threads: int):
 
 
 def _record_with_service(out, flights, seed_base, scene, reward, on_flight, memory, student, beta, run, connect):  # fmt: skip
-    """record_demos with the depth service's frames, over one Zenoh session."""
+    """record_demos with the depth service's frames: the service at --connect, or one
+    started for the recording (its log beside OUT)."""
     from actors.demos import record_demos
-    from actors.svc_depth import ServiceDepth
-    from common.zenoh_setup import ZenohOptions, ZenohSetupError, open_session
+    from actors.eval.own_depth import OwnDepthError, service_depth_source
+    from common.zenoh_setup import ZenohSetupError
 
+    log = out.with_suffix(".depthsvc.log")
+    if not connect:
+        typer.echo(f"starting a depth service for the recording (log {log})")
     try:
-        opts = ZenohOptions.from_cli(None, list(connect or ()), None, None)
-        with open_session(opts) as session:
-            source = ServiceDepth(session, run, "recorder")
-            try:
-                return record_demos(out, flights, seed_base, scene, reward, on_flight,
-                                    source=source, memory=memory, student=student, beta=beta)  # fmt: skip
-            finally:
-                source.close()
-    except ZenohSetupError as exc:
+        with service_depth_source(run, list(connect or ()), log, "recorder") as source:
+            return record_demos(out, flights, seed_base, scene, reward, on_flight,
+                                source=source, memory=memory, student=student, beta=beta)  # fmt: skip
+    except (ZenohSetupError, OwnDepthError) as exc:
         raise typer.BadParameter(str(exc), param_hint="--connect") from None
 
 

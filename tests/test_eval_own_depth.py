@@ -51,3 +51,19 @@ def test_oda_eval_run_starts_the_depth_service_the_run_trained_with(tmp_path):
     assert gt.exit_code == 0, gt.output
     meta = json.loads((out / "results.json").read_text())["meta"]
     assert (meta["depth"], meta["depth_why"]) == ("gt", "--depth")
+
+
+def test_oda_demos_record_with_service_depth_starts_its_own_service(tmp_path):
+    """Without --connect, `oda demos record --depth svc` starts a depth service of its own
+    (the shipped model), records its frames, and stops it."""
+    from common.demos import read_demos
+
+    out = tmp_path / "svc.safetensors"
+    args = ["demos", "record", str(out), "--flights", "1", "--seed-base", "3", "--depth", "svc"]
+    result = CliRunner().invoke(app, [*args, "--run", "rec"])
+    assert result.exit_code == 0, result.output
+    assert "starting a depth service for the recording" in result.output
+    demos = read_demos(out)
+    assert demos.meta["depth"] == "svc" and int(demos.meta["flights"]) == 1
+    log = out.with_suffix(".depthsvc.log").read_text()
+    assert "serving oda/rec/depth/" in log and "stopped" in log

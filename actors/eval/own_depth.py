@@ -20,6 +20,7 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 from common.zenoh_setup import ZenohOptions, free_port, loopback, open_session
 
@@ -118,6 +119,29 @@ def local_depth_service(run: str, log: Path, extra: list[str]) -> Iterator[str]:
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
+
+
+@contextmanager
+def service_depth_source(run: str, connect: list[str], log: Path, component: str) -> Iterator[Any]:
+    """A `svc` depth source (actors/svc_depth.py) for a recording: the depth service at
+    `connect`, or, when none is given, one started on loopback for as long as the block
+    lasts (its output in `log`)."""
+    from actors.svc_depth import ServiceDepth
+
+    @contextmanager
+    def endpoints() -> Iterator[list[str]]:
+        if connect:
+            yield connect
+        else:
+            with local_depth_service(run, log, []) as endpoint:
+                yield [endpoint]
+
+    with endpoints() as eps, open_session(ZenohOptions(connect=tuple(eps))) as session:
+        source = ServiceDepth(session, run, component)
+        try:
+            yield source
+        finally:
+            source.close()
 
 
 def eval_run_name() -> str:

@@ -21,8 +21,7 @@ from __future__ import annotations
 
 import json
 from collections import deque
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -167,30 +166,6 @@ def _train_td(step: Step, cfg: ImitateConfig, on_update: Callable[[int], None] |
             "loss_last_100": sum(losses) / max(len(losses), 1), "dqn": dqn.to_json()}  # fmt: skip
     step.out.with_suffix(".json").write_text(json.dumps(side, indent=1))
     step.out.write_bytes(result.weights())  # last: its presence marks the step done
-
-
-@contextmanager
-def service_depth(run_name: str, connect: list[str], log: Path) -> Iterator[object]:
-    """Frames from a depth service for the pipeline's recordings: the one at `connect`, or
-    one started on loopback for as long as the block lasts."""
-    from actors.eval.own_depth import local_depth_service
-    from actors.svc_depth import ServiceDepth
-    from common.zenoh_setup import ZenohOptions, open_session
-
-    @contextmanager
-    def endpoint() -> Iterator[list[str]]:
-        if connect:
-            yield connect
-        else:
-            with local_depth_service(run_name, log, []) as ep:
-                yield [ep]
-
-    with endpoint() as eps, open_session(ZenohOptions(connect=tuple(eps))) as session:
-        source = ServiceDepth(session, run_name, "imitate")  # one for every recording step
-        try:
-            yield source
-        finally:
-            source.close()
 
 
 def _jsonable(d: dict) -> dict:

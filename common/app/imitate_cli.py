@@ -96,7 +96,7 @@ def imitate_command(
     from rich.progress import BarColumn, MofNCompleteColumn, TimeElapsedColumn
 
     from actors.demos import check_seed_range
-    from actors.eval.own_depth import OwnDepthError
+    from actors.eval.own_depth import OwnDepthError, service_depth_source
     from actors.teacher import PrivilegedError
     from common.app import imitate
     from common.logged_progress import LoggedProgress
@@ -140,7 +140,7 @@ def imitate_command(
             progress.console.print(f"      epoch {row['epoch']}: loss {row['loss']:.3f}" + (f", held-out accuracy {acc:.3f}" if acc is not None else ""))  # fmt: skip
 
         try:
-            frames = (imitate.service_depth(run, list(connect or ()), out / "depthsvc.log")
+            frames = (service_depth_source(run, list(connect or ()), out / "depthsvc.log", "imitate")
                       if depth == "svc" else nullcontext(None))  # fmt: skip
             with frames as source:
                 summary = imitate.run(cfg, source, on_step, on_flight, on_epoch, on_update)
