@@ -7,6 +7,9 @@ Without `--depth`, `oda eval` flies the targets' runs on that source; with `svc`
 `--connect` / `--zenoh-config`, it starts `oda depthsvc` itself on a free loopback port
 (the same backend and checkpoint as the run's), waits for it, and stops it at the end.
 `--depth gt|svc` still overrides.
+
+`service_depth_source` gives the recordings (`oda demos record`, `oda imitate`) the same:
+the service at `--connect`, or one of their own.
 """
 
 from __future__ import annotations
