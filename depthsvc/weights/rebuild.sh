@@ -40,9 +40,10 @@ $ODA depth eval s2400=runs/depth/weighted/depth.safetensors close=runs/depth/clo
 cp runs/depth/close/depth.safetensors depthsvc/weights/depth.safetensors
 
 # 3. Thin and near things (issue 22): the shipped model fine-tuned 6000 steps on close-approach
-#    flights with 20 scene-thin layouts added, scored beside it on the test split with 5 thin
-#    layouts added (error by obstacle width, thin-pole recall) into docs/depth/thin/; shipped
-#    beside the default as depth-thin.safetensors (`oda depthsvc --checkpoint ...`).
+#    flights with 20 scene-thin layouts added, then that model 6000 steps more (a fresh Adam and
+#    schedule), scored beside it on the test split with 5 thin layouts added (error by obstacle
+#    width, thin-pole recall) into docs/depth/thin/; shipped beside the default as
+#    depth-thin.safetensors (`oda depthsvc --checkpoint ...`).
 $ODA depth dataset --out data/depth-thin --thin-train 20 --thin-val 1 --thin-test 5
 $ODA depth dataset --out data/depth-thin-close --look-ahead 0.6 --turn-within 0.3 --min-clearance 0.4 \
     --thin-train 20 --thin-val 1 --thin-test 5
@@ -50,7 +51,13 @@ for steps in 1500 3000 6000; do
     $ODA depth train --data data/depth-thin-close --out runs/depth/thin --init depthsvc/weights/depth.safetensors --steps "$steps"
     cp runs/depth/thin/depth.safetensors "runs/depth/thin/depth-s$steps.safetensors"
 done
+for steps in 3000 6000; do
+    $ODA depth train --data data/depth-thin-close --out runs/depth/thin-more --init runs/depth/thin/depth-s6000.safetensors --steps "$steps"
+    cp runs/depth/thin-more/depth.safetensors "runs/depth/thin-more/depth-s$steps.safetensors"
+done
 $ODA depth eval shipped=depthsvc/weights/depth.safetensors thin3000=runs/depth/thin/depth-s3000.safetensors \
     thin6000=runs/depth/thin/depth-s6000.safetensors --data data/depth-thin --out docs/depth/thin
-cp runs/depth/thin/depth-s6000.safetensors depthsvc/weights/depth-thin.safetensors
+$ODA depth eval thin6000=runs/depth/thin/depth-s6000.safetensors thin6000+3000=runs/depth/thin-more/depth-s3000.safetensors \
+    thin6000+6000=runs/depth/thin-more/depth-s6000.safetensors --data data/depth-thin --out docs/depth/thin-more
+cp runs/depth/thin-more/depth-s6000.safetensors depthsvc/weights/depth-thin.safetensors
 echo "shipped: depthsvc/weights/depth.safetensors and depth-thin.safetensors (tables: docs/depth/depth_eval.md, docs/depth/finetune/, docs/depth/thin/)"
