@@ -59,6 +59,15 @@ def train_command(
             "1 is the thesis's 16→512; at 0.25 it does not learn the turn (docs/DEPTH.md).",
         ),
     ] = None,
+    full_res: Annotated[
+        bool,
+        typer.Option(
+            "--full-res/--half-res",
+            help="A fifth decoder stage predicting at the frame's own size (the four of "
+            "table 3.2 stop at half size); with --init from a four-stage model it starts "
+            "as that model's upsampled output. Give it again on --resume.",
+        ),
+    ] = False,
     seed: Annotated[int, typer.Option("--seed", help="Seed of init, sampling, augmentation.")] = 0,
     resume: Annotated[
         bool, typer.Option("--resume/--restart", help="Continue from OUT/state.safetensors.")
@@ -114,7 +123,8 @@ def train_command(
         )
     cfg = TrainConfig(str(data), str(out), weights, pose, width, steps, batch, seed=seed,
                       torch_threads=torch_threads, init=str(init) if init else None,
-                      gyro_weight=gyro_weight, gyro_steps=gyro_steps, pose_width=pose_width)  # fmt: skip
+                      gyro_weight=gyro_weight, gyro_steps=gyro_steps, pose_width=pose_width,
+                      full_res=full_res)  # fmt: skip
     columns = (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                TextColumn("loss {task.fields[loss]:.4f}"), TimeElapsedColumn(), TimeRemainingColumn())  # fmt: skip
     try:

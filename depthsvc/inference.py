@@ -67,7 +67,7 @@ class FinestDisparity(nn.Module):
         self.net = net
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
-        return self.net(image)[-1]  # [B,1,H/2,W/2]
+        return self.net(image)[-1]  # [B,1,H/2,W/2], or [B,1,H,W] with full_res
 
 
 def build_forward(net: nn.Module, backend: str, frame_hw: tuple[int, int]) -> Forward:

@@ -18,6 +18,17 @@ ALPHA = 0.85  # eq. 3.18
 SMOOTHNESS_LAMBDA = 1e-3  # λ of eq. 3.20, sec. 3.2 B
 WEIGHTED_SCALES = (0.125, 0.25, 0.5, 1.0)  # w of eq. 3.20, coarsest → finest
 EQUAL_SCALES = (0.25, 0.25, 0.25, 0.25)  # "ours w/o wt": the plain average over scales
+SCALE_WEIGHTINGS = ("weighted", "equal")
+
+
+def scale_weights(kind: str, scales: int) -> tuple[float, ...]:
+    """w of eq. 3.20 for `scales` decoder scales, coarsest first: "weighted" halves from
+    the finest (1) towards the coarsest (WEIGHTED_SCALES for four), "equal" is 1/scales."""
+    if kind == "weighted":
+        return tuple(0.5 ** (scales - 1 - i) for i in range(scales))
+    if kind == "equal":
+        return (1.0 / scales,) * scales
+    raise ValueError(f"scale weights {kind!r}: choose one of {', '.join(SCALE_WEIGHTINGS)}")
 
 
 def ssim(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:

@@ -18,7 +18,6 @@ from torch import nn
 ENCODER_CHANNELS = (32, 64, 128, 256, 512)  # table 3.1: conv1, resblock1..4
 DECODER_CHANNELS = (256, 128, 64, 32)  # table 3.2: upconv1..4 / conv3..5 outputs
 POSE_CHANNELS = (16, 32, 64, 128, 256, 512)  # fig. 3.7: "from 16 to 512 exponentially"
-NUM_SCALES = 4
 
 
 def scaled(channels: int, width: float) -> int:
@@ -33,6 +32,9 @@ class DepthNetConfig:
     width: float = 0.25  # channel multiplier; 1.0 is the thesis's network
     blocks_per_stage: int = 3  # table 3.1: each resblock repeated 3 times
     decoder_convs: int = 1  # table 3.2 repeats conv2..4 3 times; 1 keeps CPU inference fast
+    # a fifth decoder stage at the frame's own size (FullResStage); without it the finest
+    # disparity is at H/2, and a pole 3–5 pixels wide is 1.5–2.5 there
+    full_res: bool = False
 
 
 def conv_bn_relu(c_in: int, c_out: int, k: int = 3, stride: int = 1) -> nn.Sequential:
@@ -92,8 +94,33 @@ class DepthEncoder(nn.Module):
         return feats
 
 
+class FullResStage(nn.Module):
+    """The decoder's last step to the frame's own size (the thesis's decoder restores "the
+    original size"; the four stages of table 3.2 stop at H/2): the H/2 features upsampled
+    and fused with the frame itself, the only full-resolution input there is, and a
+    correction added to the bilinearly upsampled H/2 disparity logit. The correction is
+    zero at initialisation, so a model fine-tuned from a four-stage one starts where that
+    one stood."""
+
+    def __init__(self, c_in: int, channels: int) -> None:
+        super().__init__()
+        self.up = conv_bn_relu(c_in, channels)
+        self.fuse = conv_bn_relu(channels + 3, channels)
+        self.head = nn.Conv2d(channels, 1, 3, padding=1)
+        nn.init.zeros_(self.head.weight)
+        nn.init.zeros_(self.head.bias)
+
+    def forward(self, x: torch.Tensor, logit: torch.Tensor, image: torch.Tensor) -> torch.Tensor:
+        size = image.shape[-2:]
+        x = F.interpolate(self.up(x), size=size, mode="nearest")
+        x = self.fuse(torch.cat([x, image], dim=1))
+        base = F.interpolate(logit, size=size, mode="bilinear", align_corners=False)
+        return torch.sigmoid(base + self.head(x))
+
+
 class DepthNet(nn.Module):
-    """U-Net of fig. 3.6(a): sigmoid disparity at four decoder scales, coarsest first."""
+    """U-Net of fig. 3.6(a): sigmoid disparity at four decoder scales, coarsest first
+    (five with `full_res`)."""
 
     def __init__(self, config: DepthNetConfig = DepthNetConfig()) -> None:
         super().__init__()
@@ -116,13 +143,16 @@ class DepthNet(nn.Module):
             for i in range(4)
         )
         self.disp_heads = nn.ModuleList(nn.Conv2d(dec[i], 1, 3, padding=1) for i in range(4))
+        self.full_res = FullResStage(dec[3], scaled(16, config.width)) if config.full_res else None
         self.register_buffer("rgb_mean", torch.tensor([0.45, 0.45, 0.45]).view(1, 3, 1, 1))
         self.register_buffer("rgb_std", torch.tensor([0.225, 0.225, 0.225]).view(1, 3, 1, 1))
 
     def forward(self, image: torch.Tensor) -> list[torch.Tensor]:
         """image [B,3,H,W] in [0,1] → sigmoid disparities, coarsest first:
-        [B,1,H/16,W/16], [B,1,H/8,W/8], [B,1,H/4,W/4], [B,1,H/2,W/2] (sizes rounded up)."""
-        feats = self.encoder((image - self.rgb_mean) / self.rgb_std)
+        [B,1,H/16,W/16], [B,1,H/8,W/8], [B,1,H/4,W/4], [B,1,H/2,W/2] (sizes rounded up),
+        and [B,1,H,W] with `full_res`."""
+        normed = (image - self.rgb_mean) / self.rgb_std
+        feats = self.encoder(normed)
         x = self.bottleneck(feats[4])
         disps = []
         for i in range(4):
@@ -131,7 +161,10 @@ class DepthNet(nn.Module):
             # upsample to the skip's exact size: 4→8 rows, 8→15, 15→30, 30→60 at 120 px
             x = F.interpolate(x, size=skip.shape[-2:], mode="nearest")
             x = self.fuse[i](torch.cat([x, skip], dim=1))
-            disps.append(torch.sigmoid(self.disp_heads[i](x)))
+            logit = self.disp_heads[i](x)
+            disps.append(torch.sigmoid(logit))
+        if self.full_res is not None:
+            disps.append(self.full_res(x, logit, normed))
         return disps
 
 

@@ -22,7 +22,7 @@ from depthsvc import checkpoint, layers, losses
 from depthsvc.data import TripletSampler, color_augment, flip_batch, load_split, read_index
 from depthsvc.networks import DepthNet, DepthNetConfig, PoseNet
 
-LOSS_WEIGHTS = {"weighted": losses.WEIGHTED_SCALES, "equal": losses.EQUAL_SCALES}
+LOSS_WEIGHTS = losses.SCALE_WEIGHTINGS
 POSE_SOURCES = ("odometry", "net", "net-planar")
 
 
@@ -54,6 +54,7 @@ class TrainConfig:
     # the pose net's own width (None: `width`). At 0.25 its stem has 4 channels for the two
     # stacked frames and it cannot read a turn even when supervised (bench/pose_probe.py)
     pose_width: float | None = None
+    full_res: bool = False  # a fifth decoder stage at the frame's size (networks.FullResStage)
 
 
 def pose_width(config: TrainConfig) -> float:
@@ -142,12 +143,24 @@ def batch_loss(
 
 def build(config: TrainConfig) -> tuple[DepthNet, PoseNet, torch.optim.Optimizer]:
     torch.manual_seed(config.seed)
-    depth_net = DepthNet(DepthNetConfig(width=config.width))
-    for head in depth_net.disp_heads:  # start at ≈5 m, not the 0.4 m a 0.5 sigmoid gives
+    depth_net = DepthNet(DepthNetConfig(width=config.width, full_res=config.full_res))
+    for head in depth_net.disp_heads:  # (the full-resolution stage's correction starts at 0)  # start at ≈5 m, not the 0.4 m a 0.5 sigmoid gives
         torch.nn.init.constant_(head.bias, -3.3)
     pose_net = PoseNet(pose_width(config), planar=config.pose == "net-planar")
     params = list(depth_net.parameters()) + list(pose_net.parameters())
     return depth_net, pose_net, torch.optim.Adam(params, lr=config.lr)
+
+
+def load_init(depth_net: DepthNet, path: Path) -> None:
+    """The depth net's weights from the model at `path`, which must have the same network;
+    or the same without the full-resolution stage, which then starts fresh (at 0)."""
+    start, meta = checkpoint.load_model(path)
+    grows = meta.net == replace(depth_net.config, full_res=False) and depth_net.config.full_res
+    if meta.net != depth_net.config and not grows:
+        raise checkpoint.CheckpointError(f"{path}: its network {meta.net} is not this run's {depth_net.config} (give the same --width)")  # fmt: skip
+    missing, unexpected = depth_net.load_state_dict(start.state_dict(), strict=not grows)
+    if unexpected or any(not k.startswith("full_res.") for k in missing):
+        raise checkpoint.CheckpointError(f"{path}: tensors do not fit ({missing or unexpected})")
 
 
 def model_meta(config: TrainConfig, net: DepthNet, step: int, data_index: dict):
@@ -182,13 +195,10 @@ def train(
     if resume and state_path.is_file():
         step = int(checkpoint.load_training_state(state_path, modules, opt)["step"])
     elif config.init:  # fine-tuning: the depth net from a model, the pose net and Adam fresh
-        start, meta = checkpoint.load_model(Path(config.init))
-        if meta.net != depth_net.config:
-            raise checkpoint.CheckpointError(f"{config.init}: its network {meta.net} is not this run's {depth_net.config} (give the same --width)")  # fmt: skip
-        depth_net.load_state_dict(start.state_dict())
+        load_init(depth_net, Path(config.init))
     sampler = TripletSampler(load_split(Path(config.data), "train"), config.seed + step)
     rng = np.random.default_rng(config.seed + 7919 + step)
-    weights = LOSS_WEIGHTS[config.weights]
+    weights = losses.scale_weights(config.weights, 5 if config.full_res else 4)
     depth_range = (config.min_depth, config.max_depth)
     depth_net.train()
     pose_net.train()

@@ -6,6 +6,7 @@ import torch
 from torch import nn
 
 from depthsvc.inference import BACKENDS, fold_batchnorm, fold_conv_bn
+from depthsvc.layers import disp_to_depth
 from depthsvc.predictor import DepthPredictor
 
 torch.set_num_threads(1)
@@ -52,3 +53,26 @@ def test_every_backend_gives_the_eager_depth(backend):
 def test_an_unknown_backend_is_named():
     with pytest.raises(ValueError, match="unknown depth backend 'tpu'"):
         DepthPredictor.load(backend="tpu")
+
+
+def test_a_full_res_model_predicts_at_frame_size_under_every_backend(tmp_path):
+    from depthsvc.checkpoint import DepthMeta, save_model
+    from depthsvc.networks import DepthNet, DepthNetConfig
+
+    torch.manual_seed(0)
+    net = DepthNet(DepthNetConfig(width=0.125, full_res=True)).eval()
+    with torch.no_grad():  # a correction that is not zero, so the fifth stage counts
+        net.full_res.head.weight.normal_(0, 0.5)
+    path = tmp_path / "full.safetensors"
+    save_model(path, net, DepthMeta(net=net.config))
+    frames = np.random.default_rng(2).integers(0, 256, (2, 120, 160, 3), dtype=np.uint8)
+    eager = DepthPredictor.load(path).predict(frames)
+    assert eager.shape == (2, 120, 160)
+    x = torch.from_numpy(frames).permute(0, 3, 1, 2).float() / 255
+    with torch.no_grad():  # the fourth scale upsampled: what a four-stage model would give
+        up = torch.nn.functional.interpolate(net(x)[3], size=(120, 160), mode="bilinear")
+    half = disp_to_depth(up, 0.2, 40.0)[:, 0].numpy()
+    assert np.median(np.abs(half - eager) / eager) > 0.01  # the fifth stage is what it reads
+    for backend in ("folded", "onnx"):
+        other = DepthPredictor.load(path, backend=backend).predict(frames)
+        assert np.median(np.abs(other - eager) / eager) < 1e-4, backend

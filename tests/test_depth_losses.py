@@ -89,6 +89,15 @@ def test_scale_weights_and_the_multiscale_sum():
         losses.multiscale_total(lp, ls, (1.0, 1.0, 1.0))
 
 
+def test_scale_weights_for_four_and_five_scales():
+    assert losses.scale_weights("weighted", 4) == losses.WEIGHTED_SCALES
+    assert losses.scale_weights("equal", 4) == losses.EQUAL_SCALES
+    assert losses.scale_weights("weighted", 5) == (0.0625, 0.125, 0.25, 0.5, 1.0)
+    assert losses.scale_weights("equal", 5) == pytest.approx((0.2,) * 5)
+    with pytest.raises(ValueError, match="'linear': choose one of weighted, equal"):
+        losses.scale_weights("linear", 4)
+
+
 def test_disp_to_depth_spans_the_range():
     d = layers.disp_to_depth(torch.tensor([0.0, 0.5, 1.0]), 0.2, 40.0)
     assert d.tolist() == pytest.approx([40.0, 1 / (0.5 * (5 - 0.025) + 0.025), 0.2], rel=1e-5)

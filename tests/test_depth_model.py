@@ -30,6 +30,38 @@ def test_depth_net_gives_four_sigmoid_scales_at_exact_sizes():
     assert all(((d > 0) & (d < 1)).all() for d in disps)
 
 
+def test_full_res_stage_adds_a_fifth_scale_that_starts_as_the_upsampled_fourth():
+    net = DepthNet(DepthNetConfig(width=0.125, full_res=True)).eval()
+    with torch.no_grad():
+        disps = net(torch.rand(2, 3, 120, 160))
+        net.disp_heads[3].bias.fill_(2.0)  # the fourth scale pushed away from 0.5
+        d4, d5 = net(torch.rand(2, 3, 120, 160))[3:]
+    assert [tuple(d.shape) for d in disps][3:] == [(2, 1, 60, 80), (2, 1, 120, 160)]
+    # the correction is zero at initialisation: the full-size disparity is the fourth
+    # scale's logit upsampled, so it reads what the fourth scale reads, upsampled
+    up = torch.nn.functional.interpolate(d4, size=(120, 160), mode="bilinear", align_corners=False)
+    assert float(d4.mean()) > 0.6
+    assert torch.allclose(d5, up, atol=0.02)
+
+
+def test_init_from_a_four_scale_model_grows_the_full_res_stage(tmp_path):
+    from depthsvc.train import load_init
+
+    small = DepthNet(DepthNetConfig(width=0.125))
+    save_model(tmp_path / "four.safetensors", small, DepthMeta(net=small.config))
+    grown = DepthNet(DepthNetConfig(width=0.125, full_res=True))
+    load_init(grown, tmp_path / "four.safetensors")
+    assert torch.equal(grown.disp_heads[3].weight, small.disp_heads[3].weight)
+    assert float(grown.full_res.head.weight.abs().sum()) == 0.0  # the new stage, fresh
+    with pytest.raises(CheckpointError, match=r"four\.safetensors: its network .* same --width"):
+        load_init(DepthNet(DepthNetConfig(width=0.25, full_res=True)), tmp_path / "four.safetensors")
+    save_model(tmp_path / "five.safetensors", grown, DepthMeta(net=grown.config))
+    with pytest.raises(CheckpointError, match=r"five\.safetensors: its network"):
+        load_init(DepthNet(DepthNetConfig(width=0.125)), tmp_path / "five.safetensors")  # no shrinking
+    loaded, meta = load_model(tmp_path / "five.safetensors")
+    assert meta.net.full_res and loaded.full_res is not None
+
+
 def test_pose_net_outputs_six_dof():
     out = PoseNet(0.125)(torch.rand(3, 3, 120, 160), torch.rand(3, 3, 120, 160))
     assert out.shape == (3, 6)
