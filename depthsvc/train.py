@@ -193,6 +193,9 @@ def train(
     state_path, model_path = out / "state.safetensors", out / "depth.safetensors"
     step = 0
     if resume and state_path.is_file():
+        saved = checkpoint.read_meta(state_path).net
+        if saved != depth_net.config:
+            raise checkpoint.CheckpointError(f"{state_path}: it trains {saved}, this run asks for {depth_net.config} (give the same --width and --full-res, or --restart)")  # fmt: skip
         step = int(checkpoint.load_training_state(state_path, modules, opt)["step"])
     elif config.init:  # fine-tuning: the depth net from a model, the pose net and Adam fresh
         load_init(depth_net, Path(config.init))

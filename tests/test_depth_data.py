@@ -191,6 +191,20 @@ def test_tiny_end_to_end_train_resume_and_eval(tiny, tmp_path):
     assert "| weighted | unscaled |" in markdown_report({"weighted": result})
 
 
+def test_full_res_fine_tune_from_a_four_stage_model_trains_and_resumes(tiny, tmp_path):
+    four = train(TrainConfig(data=str(tiny), out=str(tmp_path / "four"), width=0.125, steps=1, batch=2))  # fmt: skip
+    cfg = TrainConfig(data=str(tiny), out=str(tmp_path / "five"), width=0.125, steps=2, batch=2,
+                      save_every=1, init=str(four), full_res=True)  # fmt: skip
+    model = train(cfg)
+    net, meta = checkpoint.load_model(model)
+    assert meta.net.full_res and float(net.full_res.head.weight.abs().sum()) > 0  # it learnt
+    train(TrainConfig(**{**cfg.__dict__, "steps": 3}))  # resumes with the fifth stage
+    assert checkpoint.read_meta(model).version == "w0.125-weighted-s3"
+    half = TrainConfig(**{**cfg.__dict__, "steps": 4, "full_res": False})
+    with pytest.raises(checkpoint.CheckpointError, match=r"state\.safetensors: it trains .*--full-res"):  # fmt: skip
+        train(half)
+
+
 def test_pose_network_mode_trains_the_pose_network(tiny, tmp_path):
     from depthsvc.train import batch_loss, build
 
