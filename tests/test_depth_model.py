@@ -54,10 +54,14 @@ def test_init_from_a_four_scale_model_grows_the_full_res_stage(tmp_path):
     assert torch.equal(grown.disp_heads[3].weight, small.disp_heads[3].weight)
     assert float(grown.full_res.head.weight.abs().sum()) == 0.0  # the new stage, fresh
     with pytest.raises(CheckpointError, match=r"four\.safetensors: its network .* same --width"):
-        load_init(DepthNet(DepthNetConfig(width=0.25, full_res=True)), tmp_path / "four.safetensors")
+        load_init(
+            DepthNet(DepthNetConfig(width=0.25, full_res=True)), tmp_path / "four.safetensors"
+        )
     save_model(tmp_path / "five.safetensors", grown, DepthMeta(net=grown.config))
     with pytest.raises(CheckpointError, match=r"five\.safetensors: its network"):
-        load_init(DepthNet(DepthNetConfig(width=0.125)), tmp_path / "five.safetensors")  # no shrinking
+        load_init(
+            DepthNet(DepthNetConfig(width=0.125)), tmp_path / "five.safetensors"
+        )  # no shrinking
     loaded, meta = load_model(tmp_path / "five.safetensors")
     assert meta.net.full_res and loaded.full_res is not None
 
