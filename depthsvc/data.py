@@ -109,31 +109,44 @@ def relative_pose(poses: np.ndarray, t: int, r: int) -> np.ndarray:
 
 
 class TripletSampler:
-    """Random (t−1, t, t+1) triplets from a list of scenes, as torch batches."""
+    """Random (t−1, t, t+1) triplets from a list of scenes, as torch batches. With
+    `strides` (1, 2, …) each target also gets the frames 2, … apart, appended after the
+    triplet: references at several time baselines, one minimum reprojection over all."""
 
-    def __init__(self, scenes: list[Scene], seed: int) -> None:
-        self.scenes = scenes
-        self.items = [(s, t) for s, sc in enumerate(scenes) for t in range(1, len(sc.rgb) - 1)]
+    def __init__(self, scenes: list[Scene], seed: int, strides: tuple[int, ...] = (1,)) -> None:
+        if not strides or strides[0] != 1 or list(strides) != sorted(set(strides)):
+            raise ValueError(f"strides {strides}: increasing, starting at 1 (e.g. 1,2)")
+        self.scenes, self.strides = scenes, tuple(strides)
+        reach = self.strides[-1]
+        self.items = [
+            (s, t) for s, sc in enumerate(scenes) for t in range(reach, len(sc.rgb) - reach)
+        ]
         if not self.items:
-            raise DatasetError("no scene has 3 consecutive frames to form a training triplet")
+            raise DatasetError(f"no scene has {2 * reach + 1} consecutive frames to form a training sample")  # fmt: skip
         self.rng = np.random.default_rng(seed)
 
     def __len__(self) -> int:
         return len(self.items)
 
+    def references(self, t: int) -> list[int]:
+        """The reference frames of target t, in batch order: t−1, t+1, then t∓2, … ."""
+        return [r for k in self.strides for r in (t - k, t + k)]
+
     def batch(self, size: int, indices: np.ndarray | None = None) -> dict[str, torch.Tensor]:
-        """frames [B,3,3,H,W] float in [0,1] (order t−1, t, t+1); K [B,3,3]; t_norm [B,2]
-        (|translation| t→t−1 and t→t+1, the known ego-motion); T_known [B,2,4,4] (the
-        recorded flight's T_t→t−1 and T_t→t+1: the UAV's odometry)."""
+        """frames [B,F,3,H,W] float in [0,1] (order t−1, t, t+1, then t−2, t+2, … with more
+        strides); K [B,3,3]; t_norm [B,F−1] (|translation| from t to each reference, the
+        known ego-motion); T_known [B,F−1,4,4] (the recorded flight's T_t→r for each
+        reference r, in reference order: the UAV's odometry)."""
         if indices is None:
             indices = self.rng.integers(0, len(self.items), size)
         frames, ks, norms, poses = [], [], [], []
         for i in indices:
             s, t = self.items[int(i)]
             sc = self.scenes[s]
-            frames.append(sc.rgb[t - 1 : t + 2])
+            refs = self.references(t)
+            frames.append(sc.rgb[[refs[0], t, *refs[1:]]])
             ks.append(sc.k)
-            rel = [relative_pose(sc.poses, t, r) for r in (t - 1, t + 1)]
+            rel = [relative_pose(sc.poses, t, r) for r in refs]
             poses.append(np.stack(rel))
             norms.append([np.linalg.norm(p[:3, 3]) for p in rel])
         x = torch.from_numpy(np.stack(frames)).permute(0, 1, 4, 2, 3).float().contiguous() / 255.0

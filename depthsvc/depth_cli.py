@@ -68,6 +68,15 @@ def train_command(
             "as that model's upsampled output. Give it again on --resume.",
         ),
     ] = False,
+    strides: Annotated[
+        str,
+        typer.Option(
+            "--strides",
+            help="Time baselines, in frames, of each target's references: 1 is the thesis's "
+            "t±1; 1,2 adds t±2 to the per-pixel minimum (a near surface matches at the "
+            "short baseline, a far one at the long one). Odometry pose only.",
+        ),
+    ] = "1",
     seed: Annotated[int, typer.Option("--seed", help="Seed of init, sampling, augmentation.")] = 0,
     resume: Annotated[
         bool, typer.Option("--resume/--restart", help="Continue from OUT/state.safetensors.")
@@ -121,10 +130,18 @@ def train_command(
         raise typer.BadParameter(
             "--gyro-weight needs --pose net or net-planar and --gyro-steps N > 0"
         )
+    try:
+        stride_set = tuple(int(k) for k in strides.split(","))
+    except ValueError:
+        raise typer.BadParameter(f"{strides!r}: frame counts separated by commas, e.g. 1,2", param_hint="--strides") from None  # fmt: skip
+    if stride_set[0] != 1 or list(stride_set) != sorted(set(stride_set)):
+        raise typer.BadParameter(f"{strides!r}: increasing, starting at 1, e.g. 1,2", param_hint="--strides")  # fmt: skip
+    if stride_set != (1,) and pose != "odometry":
+        raise typer.BadParameter("--strides other than 1 need --pose odometry (the pose net learns from triplets)")  # fmt: skip
     cfg = TrainConfig(str(data), str(out), weights, pose, width, steps, batch, seed=seed,
                       torch_threads=torch_threads, init=str(init) if init else None,
                       gyro_weight=gyro_weight, gyro_steps=gyro_steps, pose_width=pose_width,
-                      full_res=full_res)  # fmt: skip
+                      full_res=full_res, strides=stride_set)  # fmt: skip
     columns = (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                TextColumn("loss {task.fields[loss]:.4f}"), TimeElapsedColumn(), TimeRemainingColumn())  # fmt: skip
     try:

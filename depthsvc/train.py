@@ -55,6 +55,10 @@ class TrainConfig:
     # stacked frames and it cannot read a turn even when supervised (bench/pose_probe.py)
     pose_width: float | None = None
     full_res: bool = False  # a fifth decoder stage at the frame's size (networks.FullResStage)
+    # time baselines, in frames, of each target's references (1: the thesis's t±1; 1,2
+    # adds t±2 to the per-pixel minimum, so a near surface can match at the short one and
+    # a far one at the long one); odometry pose only
+    strides: tuple[int, ...] = (1,)
 
 
 def pose_width(config: TrainConfig) -> float:
@@ -90,10 +94,11 @@ def scale_loss(
     depth_range: tuple[float, float],
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """One decoder scale: (μ·L_p mean, L_s, mask fraction). disp [B,1,h,w] at its own
-    resolution; frames [B,3(t−1,t,t+1),3,H,W] are resized to it (fig. 3.6 b)."""
-    b, _, h, w = disp.shape
-    small = F.interpolate(frames.flatten(0, 1), size=(h, w), mode="area").view(b, 3, 3, h, w)
-    target, refs = small[:, 1], (small[:, 0], small[:, 2])
+    resolution; frames [B,F(t−1,t,t+1,…),3,H,W] are resized to it (fig. 3.6 b); poses,
+    one T_t→r per reference (every frame but the target, index 1), in frame order."""
+    b, n, _, h, w = disp.shape[0], frames.shape[1], *disp.shape[1:]
+    small = F.interpolate(frames.flatten(0, 1), size=(h, w), mode="area").view(b, n, 3, h, w)
+    target, refs = small[:, 1], [small[:, i] for i in range(n) if i != 1]
     k_s = layers.scale_intrinsics(k, h / frames.shape[-2], w / frames.shape[-1])
     depth = layers.disp_to_depth(disp, *depth_range)
     warped = [layers.warp(ref, depth, t_tr, k_s) for ref, t_tr in zip(refs, poses, strict=True)]
@@ -128,9 +133,11 @@ def batch_loss(
     inputs = color_augment(frames, rng)  # the networks see augmented frames
     disps = depth_net(inputs[:, 1])  # 4 × [B,1,h,w], coarsest first
     if pose_source.startswith("net"):  # fig. 3.7: direction and rotation learnt, |t| known
+        if frames.shape[1] != 3:
+            raise ValueError("the pose network learns from triplets: --strides 1 with --pose net*")
         poses = net_poses(pose_net, inputs, batch["t_norm"])
     else:  # the UAV's odometry gives the whole relative motion (no depth ground truth)
-        poses = [batch["T_known"][:, 0], batch["T_known"][:, 1]]
+        poses = list(batch["T_known"].unbind(1))  # one per reference
     per_scale = [scale_loss(d, frames, batch["K"], poses, depth_range) for d in disps]
     total = losses.multiscale_total([p[0] for p in per_scale], [p[1] for p in per_scale], weights)
     stats = {"loss": float(total.detach()), "mask": float(per_scale[-1][2])}
@@ -183,6 +190,8 @@ def train(
         raise ValueError(f"weights {config.weights!r}: choose one of {', '.join(LOSS_WEIGHTS)}")
     if config.pose not in POSE_SOURCES:
         raise ValueError(f"pose {config.pose!r}: choose one of {', '.join(POSE_SOURCES)}")
+    if config.strides != (1,) and config.pose != "odometry":
+        raise ValueError("strides other than 1 need --pose odometry (the pose net learns from triplets)")  # fmt: skip
     if config.gyro_weight < 0 or config.gyro_steps < 0:
         raise ValueError("gyro_weight and gyro_steps must be ≥ 0")
     torch.set_num_threads(config.torch_threads)
@@ -199,7 +208,7 @@ def train(
         step = int(checkpoint.load_training_state(state_path, modules, opt)["step"])
     elif config.init:  # fine-tuning: the depth net from a model, the pose net and Adam fresh
         load_init(depth_net, Path(config.init))
-    sampler = TripletSampler(load_split(Path(config.data), "train"), config.seed + step)
+    sampler = TripletSampler(load_split(Path(config.data), "train"), config.seed + step, config.strides)  # fmt: skip
     rng = np.random.default_rng(config.seed + 7919 + step)
     weights = losses.scale_weights(config.weights, 5 if config.full_res else 4)
     depth_range = (config.min_depth, config.max_depth)

@@ -139,6 +139,41 @@ def test_sampler_and_augmentation(tiny):
     assert aug.shape == batch["frames"].shape and aug.min() >= 0 and aug.max() <= 1
 
 
+def test_sampler_with_strides_adds_the_farther_references_in_order(tiny):
+    sc = load_split(tiny, "test", need_depth=True)
+    sampler = TripletSampler(sc, seed=0, strides=(1, 2))
+    assert [t for _, t in sampler.items] == [2]  # 5 frames: only frame 2 has t±2
+    batch = sampler.batch(1, indices=np.array([0]))
+    assert batch["frames"].shape == (1, 5, 3, 120, 160)
+    expect = [1, 2, 3, 0, 4]  # t−1, t, t+1, then t−2, t+2
+    got = (batch["frames"][0] * 255).round().byte().permute(0, 2, 3, 1).numpy()
+    assert all(np.array_equal(got[i], sc[0].rgb[f]) for i, f in enumerate(expect))
+    for j, r in enumerate([1, 3, 0, 4]):  # one T_t→r per reference, in reference order
+        np.testing.assert_allclose(batch["T_known"][0, j].numpy(), relative_pose(sc[0].poses, 2, r), atol=1e-6)  # fmt: skip
+    # the references 2 frames away moved twice as far (the flights keep their speed)
+    norms = batch["t_norm"][0].tolist()
+    assert sum(norms[2:]) == pytest.approx(2 * sum(norms[:2]), rel=0.1)
+    # with the true depth, each reference's warp reproduces the target better than no warp
+    depth = torch.from_numpy(sc[0].depth[2]).clamp(max=40)[None, None]
+    target = batch["frames"][:, 1]
+    for j, i in enumerate([0, 2, 3, 4]):
+        ref = batch["frames"][:, i]
+        warped = layers.warp(ref, depth, batch["T_known"][:, j], batch["K"])
+        assert (warped - target).abs().mean() < (ref - target).abs().mean()
+    with pytest.raises(ValueError, match="increasing, starting at 1"):
+        TripletSampler(sc, seed=0, strides=(2,))
+    with pytest.raises(DatasetError, match="no scene has 7 consecutive frames"):
+        TripletSampler(sc, seed=0, strides=(1, 3))
+
+
+def test_training_with_strides_and_its_refusals(tiny, tmp_path):
+    cfg = TrainConfig(data=str(tiny), out=str(tmp_path / "s"), width=0.125, steps=1, batch=2, strides=(1, 2))  # fmt: skip
+    model = train(cfg)
+    assert checkpoint.read_meta(model).extra["train"]["strides"] == [1, 2]
+    with pytest.raises(ValueError, match="need --pose odometry"):
+        train(TrainConfig(**{**cfg.__dict__, "pose": "net", "out": str(tmp_path / "n")}))
+
+
 def test_flip_mirrors_the_known_motion_with_the_frames(tiny):
     sc = load_split(tiny, "test", need_depth=True)
     sampler = TripletSampler(sc, seed=0)

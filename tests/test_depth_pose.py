@@ -193,3 +193,23 @@ def test_depth_train_refuses_a_pose_width_without_a_pose_net(tiny, tmp_path):
     result = runner.invoke(depth_app, [*args, "--pose-width", "1"])
     assert result.exit_code == 2 and "--pose-width needs --pose net" in result.output
     assert not (tmp_path / "r").exists()  # refused before anything was written
+
+
+@pytest.mark.parametrize(
+    ("strides", "pose", "message"),
+    [
+        ("1,x", "odometry", "'1,x': frame counts separated by commas"),
+        ("2,1", "odometry", "'2,1': increasing, starting at 1"),
+        ("1,2", "net", "--strides other than 1 need --pose odometry"),
+    ],
+)
+def test_depth_train_names_a_bad_strides_option(tiny, tmp_path, strides, pose, message):
+    from typer.testing import CliRunner
+
+    from depthsvc.depth_cli import depth_app
+
+    runner = CliRunner(env={"COLUMNS": "200", "NO_COLOR": "1"})
+    args = ["train", "--data", str(tiny), "--out", str(tmp_path / "r"), "--steps", "1"]
+    result = runner.invoke(depth_app, [*args, "--strides", strides, "--pose", pose])
+    assert result.exit_code == 2 and message in result.output
+    assert not (tmp_path / "r").exists()
