@@ -59,6 +59,8 @@ def evaluate_predictions(
     band_sums = np.zeros((len(DISTANCE_BANDS_M) - 1, 4))  # gt, pred, |err|, count
     width_sums = np.zeros((len(WIDTH_BANDS_M) - 1, 2))  # Σ |err|/gt, pixels
     thin = np.zeros(2)  # pole pixels within RECALL_TOLERANCE, pole pixels
+    # per distance band: pole pixels within tolerance, read too far, read too near, all
+    thin_bands = np.zeros((len(DISTANCE_BANDS_M) - 1, 4))
     by_kind: dict[str, list[float]] = {}
     scales = []
     for pred_scene, sc in zip(preds, scenes, strict=True):
@@ -78,6 +80,16 @@ def evaluate_predictions(
                     width_sums[b] += (rel[wb == b].sum(), (wb == b).sum())
                 pole = (width > 0) & (width <= THIN_WIDTH_M)
                 thin += ((rel[pole] < RECALL_TOLERANCE).sum(), pole.sum())
+                signed = (p[pole] - g[pole]) / g[pole]
+                pole_band = np.digitize(g[pole], DISTANCE_BANDS_M) - 1
+                for b in range(len(thin_bands)):
+                    sb = signed[pole_band == b]
+                    thin_bands[b] += (
+                        (np.abs(sb) < RECALL_TOLERANCE).sum(),
+                        (sb >= RECALL_TOLERANCE).sum(),
+                        (sb <= -RECALL_TOLERANCE).sum(),
+                        sb.size,
+                    )
             scale = float(np.median(g) / np.median(p))
             scales.append(scale)
             per_image["median_scaled"].append(depth_metrics(np.clip(p * scale, lo, hi), g))
@@ -119,6 +131,17 @@ def evaluate_predictions(
     result["thin_pole_recall"] = (
         {"recall": float(thin[0] / thin[1]), "pixels": int(thin[1])} if thin[1] else None
     )
+    result["thin_pole_by_distance"] = [
+        {
+            "band_m": [DISTANCE_BANDS_M[b], DISTANCE_BANDS_M[b + 1]],
+            "recall": float(s[0] / s[3]),
+            "too_far": float(s[1] / s[3]),
+            "too_near": float(s[2] / s[3]),
+            "pixels": int(s[3]),
+        }
+        for b, s in enumerate(thin_bands)
+        if s[3] > 0
+    ]
     return result
 
 
@@ -219,6 +242,13 @@ def _thin_lines(name: str, r: dict) -> list[str]:
         t = r["thin_pole_recall"]
         lines += ["", f"Thin-pole recall (≤ {THIN_WIDTH_M:g} m across, within "
                   f"{RECALL_TOLERANCE:.0%} of the true depth): **{t['recall']:.3f}** of {t['pixels']} pixels"]  # fmt: skip
+    if r.get("thin_pole_by_distance"):
+        lines += ["", "| pole's true depth (m) | recall | read too far | read too near | pixels |"]
+        lines += ["|---|---|---|---|---|"]
+        for b in r["thin_pole_by_distance"]:
+            lo, hi = b["band_m"]
+            lines.append(f"| {lo:g}–{hi:g} | {b['recall']:.3f} | {b['too_far']:.3f} | "
+                         f"{b['too_near']:.3f} | {b['pixels']} |")  # fmt: skip
     return lines
 
 

@@ -83,3 +83,19 @@ def test_error_by_width_and_thin_pole_recall_on_hand_computed_numbers():
     assert r["abs_rel_by_scene"]["thin"] == pytest.approx(0.9 / 32)
     assert r["abs_rel_without_thin"] is None
     assert "Thin-pole recall" in markdown_report({"m": r}) and "**0.750** of 4 pixels" in markdown_report({"m": r})  # fmt: skip
+
+
+def test_thin_pole_recall_by_distance_says_which_way_the_misses_go():
+    gt = np.full((1, 4, 4), 4.0, np.float32)
+    gt[0, 0] = 1.5  # a near pole (1–2 m band) in the first row, a farther one (4–8 m) below
+    width = np.full((1, 4, 4), 0.2, np.float32)
+    width[0, 2:] = 30.0  # and a wall, which is no pole
+    pred = gt.copy()
+    pred[0, 0] = (1.5, 2.7, 2.7, 1.0)  # near: one right, two read 1.8× too far, one 33 % too near
+    pred[0, 1] = (4.0, 4.0, 4.0, 5.2)  # 4–8 m: three right, one 30 % too far
+    r = evaluate_predictions([pred], [_scene(gt, width, "thin")], (0.2, 40.0))
+    by = {tuple(b["band_m"]): b for b in r["thin_pole_by_distance"]}
+    assert by[(1.0, 2.0)] == {"band_m": [1.0, 2.0], "recall": 0.25, "too_far": 0.5, "too_near": 0.25, "pixels": 4}  # fmt: skip
+    assert by[(4.0, 8.0)]["recall"] == 0.75 and by[(4.0, 8.0)]["too_far"] == 0.25
+    assert set(by) == {(1.0, 2.0), (4.0, 8.0)}  # bands without pole pixels are left out
+    assert "| 1–2 | 0.250 | 0.500 | 0.250 | 4 |" in markdown_report({"m": r})
