@@ -7,7 +7,7 @@
 # 2. Fine-tunes the weighted model on close-approach flights (docs/DEPTH.md, "Near range"),
 #    in the four stages it was trained in (each stage's --steps sets its learning-rate switch),
 #    evaluates it beside the 2400-step model into docs/depth/finetune/, and ships it.
-# 3. Fine-tunes that model on thin poles, oblique walls and boxes; ships it beside (below).
+# 3. Fine-tunes that model on thin poles, oblique walls and boxes in three rounds; ships it beside (below).
 # Every step is resumable: rerun after a stop.
 set -e
 cd "$(dirname "$0")/../.."
@@ -59,5 +59,20 @@ $ODA depth eval shipped=depthsvc/weights/depth.safetensors thin3000=runs/depth/t
     thin6000=runs/depth/thin/depth-s6000.safetensors --data data/depth-thin --out docs/depth/thin
 $ODA depth eval thin6000=runs/depth/thin/depth-s6000.safetensors thin6000+3000=runs/depth/thin-more/depth-s3000.safetensors \
     thin6000+6000=runs/depth/thin-more/depth-s6000.safetensors --data data/depth-thin --out docs/depth/thin-more
-cp runs/depth/thin-more/depth-s6000.safetensors depthsvc/weights/depth-thin.safetensors
-echo "shipped: depthsvc/weights/depth.safetensors and depth-thin.safetensors (tables: docs/depth/depth_eval.md, docs/depth/finetune/, docs/depth/thin/)"
+# then 3000 steps more on the same data, and from there 3000 steps on the same kind of flights
+# rendered 0.25 s apart with references at 0.25, 0.5 and 1 s (--strides 1,2,4): the third
+# round, scored beside the two before it into runs/depth/thin-round3-eval/ (docs/depth/thin-round3/
+# holds these and the round's other four fine-tunes; its val/ chose this one); shipped
+$ODA depth train --data data/depth-thin-close --out runs/depth/thin-half3k --init runs/depth/thin-more/depth-s6000.safetensors --steps 3000
+$ODA depth dataset --out data/depth-thin-close-dt025 --look-ahead 0.6 --turn-within 0.3 --min-clearance 0.4 \
+    --thin-train 20 --thin-val 1 --thin-test 5 --dt 0.25 --frames 80
+$ODA depth train --data data/depth-thin-close-dt025 --out runs/depth/thin-strides124 \
+    --init runs/depth/thin-half3k/depth.safetensors --strides 1,2,4 --steps 3000
+for split in test val; do
+    out=runs/depth/thin-round3-eval/$split
+    $ODA depth eval thin12000=runs/depth/thin-more/depth-s6000.safetensors thin+3000=runs/depth/thin-half3k/depth.safetensors \
+        strides124+3000=runs/depth/thin-strides124/depth.safetensors --data data/depth-thin --split "$split" --out "$out"
+done
+cp runs/depth/thin-more/depth-s6000.safetensors depthsvc/weights/depth-thin-s12000.safetensors  # the second round's, flown held out
+cp runs/depth/thin-strides124/depth.safetensors depthsvc/weights/depth-thin.safetensors
+echo "shipped: depthsvc/weights/depth.safetensors and depth-thin.safetensors (tables: docs/depth/depth_eval.md, docs/depth/finetune/, docs/depth/thin/, docs/depth/thin-round3/)"
