@@ -108,14 +108,22 @@ def relative_pose(poses: np.ndarray, t: int, r: int) -> np.ndarray:
     return (np.linalg.inv(poses[r].astype(np.float64)) @ poses[t]).astype(np.float32)
 
 
+def check_strides(strides: tuple[int, ...], pose: str = "odometry") -> None:
+    """ValueError unless `strides` (reference baselines in frames) increase from 1, and,
+    beyond the plain triplet, the pose comes from odometry (the pose net reads triplets)."""
+    if not strides or strides[0] != 1 or list(strides) != sorted(set(strides)):
+        raise ValueError(f"strides {','.join(map(str, strides))}: increasing, starting at 1, e.g. 1,2")  # fmt: skip
+    if tuple(strides) != (1,) and pose != "odometry":
+        raise ValueError("strides other than 1 need --pose odometry (the pose net learns from triplets)")  # fmt: skip
+
+
 class TripletSampler:
     """Random (t−1, t, t+1) triplets from a list of scenes, as torch batches. With
     `strides` (1, 2, …) each target also gets the frames 2, … apart, appended after the
     triplet: references at several time baselines, one minimum reprojection over all."""
 
     def __init__(self, scenes: list[Scene], seed: int, strides: tuple[int, ...] = (1,)) -> None:
-        if not strides or strides[0] != 1 or list(strides) != sorted(set(strides)):
-            raise ValueError(f"strides {strides}: increasing, starting at 1 (e.g. 1,2)")
+        check_strides(strides)
         self.scenes, self.strides = scenes, tuple(strides)
         reach = self.strides[-1]
         self.items = [

@@ -117,11 +117,12 @@ def train_command(
 
     from common.logged_progress import LoggedProgress
     from depthsvc.checkpoint import CheckpointError
-    from depthsvc.data import DatasetError
-    from depthsvc.train import LOSS_WEIGHTS, POSE_SOURCES, TrainConfig, train
+    from depthsvc.data import DatasetError, check_strides
+    from depthsvc.losses import SCALE_WEIGHTINGS
+    from depthsvc.train import POSE_SOURCES, TrainConfig, train
 
-    if weights not in LOSS_WEIGHTS:
-        raise typer.BadParameter(f"{weights!r}: choose one of {', '.join(LOSS_WEIGHTS)}")
+    if weights not in SCALE_WEIGHTINGS:
+        raise typer.BadParameter(f"{weights!r}: choose one of {', '.join(SCALE_WEIGHTINGS)}")
     if pose not in POSE_SOURCES:
         raise typer.BadParameter(f"{pose!r}: choose one of {', '.join(POSE_SOURCES)}")
     if pose_width is not None and pose == "odometry":
@@ -134,10 +135,10 @@ def train_command(
         stride_set = tuple(int(k) for k in strides.split(","))
     except ValueError:
         raise typer.BadParameter(f"{strides!r}: frame counts separated by commas, e.g. 1,2", param_hint="--strides") from None  # fmt: skip
-    if stride_set[0] != 1 or list(stride_set) != sorted(set(stride_set)):
-        raise typer.BadParameter(f"{strides!r}: increasing, starting at 1, e.g. 1,2", param_hint="--strides")  # fmt: skip
-    if stride_set != (1,) and pose != "odometry":
-        raise typer.BadParameter("--strides other than 1 need --pose odometry (the pose net learns from triplets)")  # fmt: skip
+    try:
+        check_strides(stride_set, pose)
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--strides") from None
     cfg = TrainConfig(str(data), str(out), weights, pose, width, steps, batch, seed=seed,
                       torch_threads=torch_threads, init=str(init) if init else None,
                       gyro_weight=gyro_weight, gyro_steps=gyro_steps, pose_width=pose_width,

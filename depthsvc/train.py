@@ -19,10 +19,16 @@ import torch.nn.functional as F
 
 from common.depth_codec import DEPTH_MAX_M, DEPTH_MIN_M
 from depthsvc import checkpoint, layers, losses
-from depthsvc.data import TripletSampler, color_augment, flip_batch, load_split, read_index
+from depthsvc.data import (
+    TripletSampler,
+    check_strides,
+    color_augment,
+    flip_batch,
+    load_split,
+    read_index,
+)
 from depthsvc.networks import DepthNet, DepthNetConfig, PoseNet
 
-LOSS_WEIGHTS = losses.SCALE_WEIGHTINGS
 POSE_SOURCES = ("odometry", "net", "net-planar")
 
 
@@ -96,7 +102,7 @@ def scale_loss(
     """One decoder scale: (μ·L_p mean, L_s, mask fraction). disp [B,1,h,w] at its own
     resolution; frames [B,F(t−1,t,t+1,…),3,H,W] are resized to it (fig. 3.6 b); poses,
     one T_t→r per reference (every frame but the target, index 1), in frame order."""
-    b, n, _, h, w = disp.shape[0], frames.shape[1], *disp.shape[1:]
+    (b, _, h, w), n = disp.shape, frames.shape[1]
     small = F.interpolate(frames.flatten(0, 1), size=(h, w), mode="area").view(b, n, 3, h, w)
     target, refs = small[:, 1], [small[:, i] for i in range(n) if i != 1]
     k_s = layers.scale_intrinsics(k, h / frames.shape[-2], w / frames.shape[-1])
@@ -151,7 +157,8 @@ def batch_loss(
 def build(config: TrainConfig) -> tuple[DepthNet, PoseNet, torch.optim.Optimizer]:
     torch.manual_seed(config.seed)
     depth_net = DepthNet(DepthNetConfig(width=config.width, full_res=config.full_res))
-    for head in depth_net.disp_heads:  # (the full-resolution stage's correction starts at 0)  # start at ≈5 m, not the 0.4 m a 0.5 sigmoid gives
+    # start at ≈5 m, not the 0.4 m a 0.5 sigmoid gives (a fifth stage's correction starts at 0)
+    for head in depth_net.disp_heads:
         torch.nn.init.constant_(head.bias, -3.3)
     pose_net = PoseNet(pose_width(config), planar=config.pose == "net-planar")
     params = list(depth_net.parameters()) + list(pose_net.parameters())
@@ -186,12 +193,13 @@ def train(
     config: TrainConfig, on_step: Callable[[int, dict], None] | None = None, resume: bool = True
 ) -> Path:
     """Train (resuming from `<out>/state.safetensors` if present); returns the model path."""
-    if config.weights not in LOSS_WEIGHTS:
-        raise ValueError(f"weights {config.weights!r}: choose one of {', '.join(LOSS_WEIGHTS)}")
+    if config.weights not in losses.SCALE_WEIGHTINGS:
+        raise ValueError(
+            f"weights {config.weights!r}: choose one of {', '.join(losses.SCALE_WEIGHTINGS)}"
+        )
     if config.pose not in POSE_SOURCES:
         raise ValueError(f"pose {config.pose!r}: choose one of {', '.join(POSE_SOURCES)}")
-    if config.strides != (1,) and config.pose != "odometry":
-        raise ValueError("strides other than 1 need --pose odometry (the pose net learns from triplets)")  # fmt: skip
+    check_strides(config.strides, config.pose)
     if config.gyro_weight < 0 or config.gyro_steps < 0:
         raise ValueError("gyro_weight and gyro_steps must be ≥ 0")
     torch.set_num_threads(config.torch_threads)

@@ -199,8 +199,8 @@ def test_depth_train_refuses_a_pose_width_without_a_pose_net(tiny, tmp_path):
     ("strides", "pose", "message"),
     [
         ("1,x", "odometry", "'1,x': frame counts separated by commas"),
-        ("2,1", "odometry", "'2,1': increasing, starting at 1"),
-        ("1,2", "net", "--strides other than 1 need --pose odometry"),
+        ("2,1", "odometry", "strides 2,1: increasing, starting at 1"),
+        ("1,2", "net", "strides other than 1 need --pose odometry"),
     ],
 )
 def test_depth_train_names_a_bad_strides_option(tiny, tmp_path, strides, pose, message):
