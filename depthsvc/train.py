@@ -171,7 +171,7 @@ def load_init(depth_net: DepthNet, path: Path) -> None:
     start, meta = checkpoint.load_model(path)
     grows = meta.net == replace(depth_net.config, full_res=False) and depth_net.config.full_res
     if meta.net != depth_net.config and not grows:
-        raise checkpoint.CheckpointError(f"{path}: its network {meta.net} is not this run's {depth_net.config} (give the same --width)")  # fmt: skip
+        raise checkpoint.CheckpointError(f"{path}: its network {meta.net} is not this run's {depth_net.config} (give the same --width; --full-res grows a four-stage model, it does not shrink a five-stage one)")  # fmt: skip
     missing, unexpected = depth_net.load_state_dict(start.state_dict(), strict=not grows)
     if unexpected or any(not k.startswith("full_res.") for k in missing):
         raise checkpoint.CheckpointError(f"{path}: tensors do not fit ({missing or unexpected})")
