@@ -147,6 +147,11 @@ class DepthNet(nn.Module):
         self.register_buffer("rgb_mean", torch.tensor([0.45, 0.45, 0.45]).view(1, 3, 1, 1))
         self.register_buffer("rgb_std", torch.tensor([0.225, 0.225, 0.225]).view(1, 3, 1, 1))
 
+    @property
+    def scales(self) -> int:
+        """How many disparities `forward` returns (the loss weighs each: eq. 3.20)."""
+        return len(self.disp_heads) + (self.full_res is not None)
+
     def forward(self, image: torch.Tensor) -> list[torch.Tensor]:
         """image [B,3,H,W] in [0,1] → sigmoid disparities, coarsest first:
         [B,1,H/16,W/16], [B,1,H/8,W/8], [B,1,H/4,W/4], [B,1,H/2,W/2] (sizes rounded up),

@@ -137,10 +137,8 @@ def batch_loss(
     batch = flip_batch(batch, rng)
     frames = batch["frames"]  # [B,3,3,H,W], t−1, t, t+1
     inputs = color_augment(frames, rng)  # the networks see augmented frames
-    disps = depth_net(inputs[:, 1])  # 4 × [B,1,h,w], coarsest first
+    disps = depth_net(inputs[:, 1])  # depth_net.scales × [B,1,h,w], coarsest first
     if pose_source.startswith("net"):  # fig. 3.7: direction and rotation learnt, |t| known
-        if frames.shape[1] != 3:
-            raise ValueError("the pose network learns from triplets: --strides 1 with --pose net*")
         poses = net_poses(pose_net, inputs, batch["t_norm"])
     else:  # the UAV's odometry gives the whole relative motion (no depth ground truth)
         poses = list(batch["T_known"].unbind(1))  # one per reference
@@ -218,7 +216,7 @@ def train(
         load_init(depth_net, Path(config.init))
     sampler = TripletSampler(load_split(Path(config.data), "train"), config.seed + step, config.strides)  # fmt: skip
     rng = np.random.default_rng(config.seed + 7919 + step)
-    weights = losses.scale_weights(config.weights, 5 if config.full_res else 4)
+    weights = losses.scale_weights(config.weights, depth_net.scales)
     depth_range = (config.min_depth, config.max_depth)
     depth_net.train()
     pose_net.train()
