@@ -56,6 +56,35 @@ def test_flights_keep_clear_and_splits_are_disjoint():
         assert min(clearance(layout, x, y) for x, y, _ in path) > 0.6
 
 
+def test_texture_banks_cycle_over_training_and_val_scenes_and_the_test_bank_stays_held_out():
+    def banks(cfg: DatasetConfig) -> dict[str, list[int]]:
+        plan = scene_plan(cfg)
+        return {s: [p[2] for p in plan if p[0] == s] for s in ("train", "val", "test")}
+
+    small = dict(train_scenes=6, val_scenes=2, test_scenes=2, thin_train_scenes=3)
+    default = banks(DatasetConfig("unused", **small))
+    assert default["train"] == [11, 12, 13, 14, 11, 12, 11, 12, 13]  # 6 scenes, then 3 thin
+    six = banks(DatasetConfig("unused", **small, texture_banks=6))
+    assert six["train"] == [11, 12, 13, 14, 15, 16, 11, 12, 13]
+    assert six["val"] == default["val"] == [11, 12]
+    assert six["test"] == default["test"] == [TEST_TEXTURE_SEED] * 2
+    assert max(banks(DatasetConfig("unused", train_scenes=988, texture_banks=988))["train"]) < TEST_TEXTURE_SEED  # fmt: skip
+    for bad in (0, 989):
+        with pytest.raises(ValueError, match=f"texture_banks must be 1–988, got {bad}"):
+            DatasetConfig("unused", texture_banks=bad)
+
+
+def test_depth_dataset_names_a_bad_texture_banks_option(tmp_path):
+    from typer.testing import CliRunner
+
+    from common.app.cli import app
+
+    runner = CliRunner(env={"COLUMNS": "200", "NO_COLOR": "1"})
+    result = runner.invoke(app, ["depth", "dataset", "--out", str(tmp_path / "d"), "--texture-banks", "5000"])  # fmt: skip
+    assert result.exit_code == 2 and "texture_banks must be 1–988, got 5000" in result.output
+    assert not (tmp_path / "d").exists()  # refused before anything was rendered
+
+
 def test_a_shorter_frame_interval_shortens_every_step_and_turn_in_proportion():
     _, seed, _, kind = scene_plan(DatasetConfig("unused", train_scenes=1))[0]
     steps = {}

@@ -183,6 +183,16 @@ def dataset_command(
             "to the next; smaller: smaller motions for a learnt pose (give more --frames).",
         ),
     ] = 0.5,
+    texture_banks: Annotated[
+        int,
+        typer.Option(
+            "--texture-banks",
+            min=1,
+            help="Texture banks (4 textures per surface class each) the training and val "
+            "scenes wear in turn; the test split always wears its own held-out bank. "
+            "4 renders as the first data sets did.",
+        ),
+    ] = 4,
 ) -> None:
     """Render depth training flights: frames, K, poses; GT depth and obstacle widths for
     val/test only.
@@ -192,20 +202,24 @@ def dataset_command(
     from actors.sim.dataset import DatasetConfig, build_dataset, scene_plan
     from common.logged_progress import LoggedProgress
 
-    cfg = DatasetConfig(
-        str(out),
-        train_scenes,
-        val_scenes,
-        test_scenes,
-        frames,
-        look_ahead_m=look_ahead,
-        turn_within_m=turn_within,
-        min_clearance_m=min_clearance,
-        thin_train_scenes=thin_train,
-        thin_val_scenes=thin_val,
-        thin_test_scenes=thin_test,
-        dt=dt,
-    )
+    try:
+        cfg = DatasetConfig(
+            str(out),
+            train_scenes,
+            val_scenes,
+            test_scenes,
+            frames,
+            look_ahead_m=look_ahead,
+            turn_within_m=turn_within,
+            min_clearance_m=min_clearance,
+            thin_train_scenes=thin_train,
+            thin_val_scenes=thin_val,
+            thin_test_scenes=thin_test,
+            dt=dt,
+            texture_banks=texture_banks,
+        )
+    except ValueError as exc:  # a setting the config refuses (it names which)
+        raise typer.BadParameter(str(exc)) from None
     with LoggedProgress() as bar:
         task = bar.add_task("rendering scenes", total=len(scene_plan(cfg)))
         root = build_dataset(cfg, on_scene=lambda _: bar.advance(task))

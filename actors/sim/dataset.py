@@ -38,6 +38,7 @@ from actors.sim.scenes import ARENA_LENGTH_M, HALF_WIDTH_M, Layout, point_segmen
 SPLIT_SEED_BASE = {"train": 0, "val": 100_000, "test": 200_000}
 TRAIN_TEXTURE_SEEDS = (11, 12, 13, 14)  # banks the training (and val) scenes wear
 TEST_TEXTURE_SEED = 999  # held out: only the test split wears it
+MAX_TEXTURE_BANKS = TEST_TEXTURE_SEED - TRAIN_TEXTURE_SEEDS[0]  # banks 11, 12, … stop short of it
 SCENE_TYPES = ("train", "random", "crowded", "horizontal")
 THIN_SEED_OFFSET = 50_000  # scene-thin's seeds within each split
 YAW_RATES = (-math.pi / 4, -math.pi / 8, 0.0, math.pi / 8, math.pi / 4)  # table 4.1
@@ -60,8 +61,14 @@ class DatasetConfig:
     thin_train_scenes: int = 0  # scene-thin layouts added to each split (issue 22)
     thin_val_scenes: int = 0
     thin_test_scenes: int = 0
+    # texture banks the training and val scenes wear in turn (seeds 11, 12, …): 4 is the
+    # first data sets'; more gives the depth net more looks to learn what is texture and
+    # what is distance (docs/DEPTH.md "Texture banks"). The test split keeps its own bank.
+    texture_banks: int = len(TRAIN_TEXTURE_SEEDS)
 
     def __post_init__(self) -> None:
+        if not 1 <= self.texture_banks <= MAX_TEXTURE_BANKS:
+            raise ValueError(f"texture_banks must be 1–{MAX_TEXTURE_BANKS}, got {self.texture_banks}")  # fmt: skip
         if self.min_clearance_m <= 0.0:
             raise ValueError(f"min_clearance_m must be > 0, got {self.min_clearance_m}")
         if self.look_ahead_m < 0 or self.turn_within_m < 0:
@@ -123,6 +130,11 @@ def fly(layout: Layout, rng: np.random.Generator, cfg: DatasetConfig) -> list[tu
     return path
 
 
+def train_texture_seed(i: int, cfg: DatasetConfig) -> int:
+    """The bank the i-th training or val scene of its kind wears: 11, 12, … in turn."""
+    return TRAIN_TEXTURE_SEEDS[0] + i % cfg.texture_banks
+
+
 def scene_plan(cfg: DatasetConfig) -> list[tuple[str, int, int, str]]:
     """(split, scene seed, texture seed, scene type) for every scene of the data set."""
     plan = []
@@ -133,7 +145,7 @@ def scene_plan(cfg: DatasetConfig) -> list[tuple[str, int, int, str]]:
     ):
         for i in range(count):
             seed = SPLIT_SEED_BASE[split] + i
-            tex = TEST_TEXTURE_SEED if split == "test" else TRAIN_TEXTURE_SEEDS[i % 4]
+            tex = TEST_TEXTURE_SEED if split == "test" else train_texture_seed(i, cfg)
             plan.append((split, seed, tex, SCENE_TYPES[i % len(SCENE_TYPES)]))
     for split, count in (
         ("train", cfg.thin_train_scenes),
@@ -142,7 +154,7 @@ def scene_plan(cfg: DatasetConfig) -> list[tuple[str, int, int, str]]:
     ):
         for i in range(count):
             seed = SPLIT_SEED_BASE[split] + THIN_SEED_OFFSET + i
-            tex = TEST_TEXTURE_SEED if split == "test" else TRAIN_TEXTURE_SEEDS[i % 4]
+            tex = TEST_TEXTURE_SEED if split == "test" else train_texture_seed(i, cfg)
             plan.append((split, seed, tex, "thin"))
     return plan
 
