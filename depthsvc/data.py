@@ -110,11 +110,11 @@ def relative_pose(poses: np.ndarray, t: int, r: int) -> np.ndarray:
 
 def check_strides(strides: tuple[int, ...], pose: str = "odometry") -> None:
     """ValueError unless `strides` (reference baselines in frames) increase from 1, and,
-    beyond the plain triplet, the pose comes from odometry (the pose net reads triplets)."""
+    beyond the plain triplet, the pose is not the pose net's (it reads triplets)."""
     if not strides or strides[0] != 1 or list(strides) != sorted(set(strides)):
         raise ValueError(f"strides {','.join(map(str, strides))}: increasing, starting at 1, e.g. 1,2")  # fmt: skip
-    if tuple(strides) != (1,) and pose != "odometry":
-        raise ValueError("strides other than 1 need --pose odometry (the pose net learns from triplets)")  # fmt: skip
+    if tuple(strides) != (1,) and pose.startswith("net"):
+        raise ValueError("strides other than 1 need --pose odometry or straight (the pose net learns from triplets)")  # fmt: skip
 
 
 class TripletSampler:

@@ -39,9 +39,10 @@ def train_command(
         str,
         typer.Option(
             "--pose",
-            help="T_t→r from: odometry (the flight's poses), net (fig. 3.7: the pose network, "
-            "|t| from the known speed) or net-planar (the same, restricted to level flight: "
-            "yaw and the horizontal direction).",
+            help="T_t→r from: odometry (the flight's poses), straight (no turn, |t| straight "
+            "ahead from the known speed: a first stage for --init), net (fig. 3.7: the pose "
+            "network, |t| from the known speed) or net-planar (the same, restricted to level "
+            "flight: yaw and the horizontal direction).",
         ),
     ] = "odometry",
     steps: Annotated[int, typer.Option("--steps", min=1, help="Optimiser steps.")] = 2000,
@@ -74,7 +75,7 @@ def train_command(
             "--strides",
             help="Time baselines, in frames, of each target's references: 1 is the thesis's "
             "t±1; 1,2 adds t±2 to the per-pixel minimum (a near surface matches at the "
-            "short baseline, a far one at the long one). Odometry pose only.",
+            "short baseline, a far one at the long one). Not with the pose net.",
         ),
     ] = "1",
     seed: Annotated[int, typer.Option("--seed", help="Seed of init, sampling, augmentation.")] = 0,
@@ -125,9 +126,9 @@ def train_command(
         raise typer.BadParameter(f"{weights!r}: choose one of {', '.join(SCALE_WEIGHTINGS)}")
     if pose not in POSE_SOURCES:
         raise typer.BadParameter(f"{pose!r}: choose one of {', '.join(POSE_SOURCES)}")
-    if pose_width is not None and pose == "odometry":
-        raise typer.BadParameter("--pose-width needs --pose net or net-planar (odometry has no pose net)")  # fmt: skip
-    if gyro_weight > 0 and (pose == "odometry" or gyro_steps == 0):
+    if pose_width is not None and not pose.startswith("net"):
+        raise typer.BadParameter(f"--pose-width needs --pose net or net-planar ({pose} has no pose net)")  # fmt: skip
+    if gyro_weight > 0 and (not pose.startswith("net") or gyro_steps == 0):
         raise typer.BadParameter(
             "--gyro-weight needs --pose net or net-planar and --gyro-steps N > 0"
         )

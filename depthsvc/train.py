@@ -29,7 +29,7 @@ from depthsvc.data import (
 )
 from depthsvc.networks import DepthNet, DepthNetConfig, PoseNet
 
-POSE_SOURCES = ("odometry", "net", "net-planar")
+POSE_SOURCES = ("odometry", "straight", "net", "net-planar")
 
 
 @dataclass(frozen=True)
@@ -40,6 +40,8 @@ class TrainConfig:
     out: str  # run folder: depth.safetensors (model) and state.safetensors (resume)
     weights: str = "weighted"  # eq. 3.20 scale weights: "weighted" or "equal" (ablation)
     pose: str = "odometry"  # T_t→r from the UAV's odometry, or "net": fig. 3.7 with known |t|
+    # ("straight": no rotation and |t| straight ahead, the known speed alone: a first stage
+    # whose depth a "net" run can start from, --init)
     # ("net-planar": the same net restricted to level flight: yaw and horizontal direction)
     width: float = 0.25  # network width multiplier (1.0 = the thesis)
     steps: int = 2000  # optimiser steps of `batch` triplets
@@ -63,7 +65,7 @@ class TrainConfig:
     full_res: bool = False  # a fifth decoder stage at the frame's size (networks.FullResStage)
     # time baselines, in frames, of each target's references (1: the thesis's t±1; 1,2
     # adds t±2 to the per-pixel minimum, so a near surface can match at the short one and
-    # a far one at the long one); odometry pose only
+    # a far one at the long one); not with the pose net
     strides: tuple[int, ...] = (1,)
 
 
@@ -115,6 +117,18 @@ def scale_loss(
     return (mask * reproj).mean(), losses.smoothness(disp, target), mask.mean()
 
 
+def straight_poses(t_norm: torch.Tensor) -> list[torch.Tensor]:
+    """T_t→r for straight, level flight at the known speed: no rotation, |t| along the
+    optical axis (t_norm [B,R], references in batch order t−1, t+1, t−2, t+2, …). A point
+    the camera at t sees at depth z lies at z + |t| for an earlier reference, z − |t| for
+    a later one."""
+    b, refs = t_norm.shape
+    poses = torch.eye(4, dtype=t_norm.dtype).repeat(b, refs, 1, 1)
+    sign = torch.tensor([1.0 if i % 2 == 0 else -1.0 for i in range(refs)], dtype=t_norm.dtype)
+    poses[:, :, 2, 3] = t_norm * sign
+    return list(poses.unbind(1))
+
+
 def net_poses(pose_net: PoseNet, frames: torch.Tensor, t_norm: torch.Tensor) -> list[torch.Tensor]:
     """[T_t→t−1, T_t→t+1] from the pose network (fig. 3.7) with the known |t| (t_norm [B,2]).
     Each pair is fed in time order, the later frame as target (as Monodepth2 feeds its pose
@@ -140,6 +154,8 @@ def batch_loss(
     disps = depth_net(inputs[:, 1])  # depth_net.scales × [B,1,h,w], coarsest first
     if pose_source.startswith("net"):  # fig. 3.7: direction and rotation learnt, |t| known
         poses = net_poses(pose_net, inputs, batch["t_norm"])
+    elif pose_source == "straight":  # the known speed alone: straight ahead, no turn
+        poses = straight_poses(batch["t_norm"])
     else:  # the UAV's odometry gives the whole relative motion (no depth ground truth)
         poses = list(batch["T_known"].unbind(1))  # one per reference
     per_scale = [scale_loss(d, frames, batch["K"], poses, depth_range) for d in disps]
@@ -237,7 +253,7 @@ def train(
             meta = model_meta(config, depth_net, step, index)
             checkpoint.save_training_state(state_path, modules, opt, meta, {"step": step})
             checkpoint.save_model(model_path, depth_net, meta)
-            if config.pose != "odometry":  # the learnt pose beside the depth, for pose-eval
+            if config.pose.startswith("net"):  # the learnt pose beside the depth, for pose-eval
                 checkpoint.save_pose(out / "pose.safetensors", pose_net, pose_width(config), meta)
         if on_step is not None:
             on_step(step, stats)

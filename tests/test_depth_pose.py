@@ -18,6 +18,7 @@ from depthsvc.train import (
     gyro_weight_at,
     net_poses,
     rotation_loss,
+    straight_poses,
     train,
 )
 
@@ -97,6 +98,26 @@ def test_training_with_the_pose_net_writes_it_and_it_is_scored_beside_the_prior(
     # two steps from the straight-flight start: the net is still close to that prior
     assert abs(net_err["rotation_err_deg_mean"] - prior["rotation_err_deg_mean"]) < 2.0
     assert "straight-flight prior" in pose_markdown({"two-steps": result})
+
+
+def test_straight_poses_are_the_relative_poses_of_a_straight_level_flight():
+    from actors.sim.dataset import camera_pose
+    from depthsvc.data import relative_pose
+
+    flight = np.stack([camera_pose(x, 2.0, 0.0, 1.0) for x in (3.0, 3.5, 4.0, 4.5, 5.0)])
+    refs = [1, 3, 0, 4]  # t−1, t+1, t−2, t+2 of t = 2: 0.5 m and 1 m apart
+    poses = straight_poses(torch.tensor([[0.5, 0.5, 1.0, 1.0]]))
+    assert [float(p[0, 2, 3]) for p in poses] == [0.5, -0.5, 1.0, -1.0]  # z forward
+    for p, r in zip(poses, refs, strict=True):
+        assert torch.allclose(p[0], torch.from_numpy(relative_pose(flight, 2, r)), atol=1e-6)
+
+
+def test_a_straight_pose_run_trains_the_depth_with_strides_and_keeps_no_pose_net(tiny, tmp_path):
+    cfg = TrainConfig(data=str(tiny), out=str(tmp_path), width=0.125, pose="straight", strides=(1, 2), steps=2)  # fmt: skip
+    model = train(cfg)
+    _, meta = checkpoint.load_model(model)
+    assert meta.extra["train"]["pose"] == "straight" and meta.extra["step"] == 2
+    assert not (tmp_path / "pose.safetensors").exists()  # nothing learnt it
 
 
 def test_a_depth_model_is_not_a_pose_file(tiny, tmp_path):
