@@ -107,6 +107,7 @@ def test_oda_eval_writes_tables_with_baselines_on_identical_seeds(tmp_path):
     per_seed = [(f["policy"], f["seed"]) for f in doc["flights"]]
     assert per_seed == [(p, 1_000_000_000 + i) for p in ("random", "apf") for i in range(2)]
     md = (out / "results.md").read_text()
+    assert md.startswith("Validation flights: `oda eval")  # the default base
     assert "**scene-random**" in md and "step limit 4" in md and "| apf |" in md
     assert (out / "traj_random.png").read_bytes()[:4] == b"\x89PNG"
 
@@ -195,6 +196,7 @@ def test_a_seed_base_flies_fresh_layouts_and_says_so(tmp_path):
     assert [f["seed"] for f in doc["flights"]] == [2_000_000_000, 2_000_000_001]
     assert doc["meta"]["seeds"].startswith("2000000000 + i")
     assert "--seed-base 2000000000" in doc["meta"]["command"]
+    assert (out / "results.md").read_text().startswith("Held-out flights (seeds 2000000000 + i): `oda eval apf")  # fmt: skip
 
 
 @pytest.mark.parametrize(

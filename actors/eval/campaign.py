@@ -128,6 +128,7 @@ def _meta(req: CampaignRequest, flown: Sequence[Policy], sources: dict[str, str]
         "sources": sources,
         "flights": req.flights,
         "seeds": f"{req.seed_base} + i for flight i = 0..{req.flights - 1}",
+        "seed_base": req.seed_base,
         "max_steps": req.max_steps,
         "depth": req.depth,
         "depth_why": req.depth_why,

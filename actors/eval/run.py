@@ -19,6 +19,7 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from actors.eval.flights import (
+    EVAL_SEED_BASE,
     SWEEP_COLUMNS,
     CellResult,
     DepthHook,
@@ -152,7 +153,11 @@ def write_outputs(cells: Sequence[CellResult], out_dir: Path, meta: dict) -> dic
     out_dir.mkdir(parents=True, exist_ok=True)
     summaries = [c.summary for c in cells]
     written = {"md": out_dir / "results.md", "json": out_dir / "results.json"}
-    header = f"Validation flights: `{meta.get('command', 'oda eval')}`"
+    base = meta.get("seed_base", EVAL_SEED_BASE)  # any other base is a held-out round
+    kind = (
+        "Validation flights" if base == EVAL_SEED_BASE else f"Held-out flights (seeds {base} + i)"
+    )
+    header = f"{kind}: `{meta.get('command', 'oda eval')}`"
     code = meta.get("code") or {}
     if code.get("commit"):
         dirty = (
