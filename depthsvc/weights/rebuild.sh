@@ -7,7 +7,7 @@
 # 2. Fine-tunes the weighted model on close-approach flights (docs/DEPTH.md, "Near range"),
 #    in the four stages it was trained in (each stage's --steps sets its learning-rate switch),
 #    evaluates it beside the 2400-step model into docs/depth/finetune/, and ships it.
-# 3. Fine-tunes that model on thin poles, oblique walls and boxes in three rounds; ships it beside (below).
+# 3. Fine-tunes that model on thin poles, oblique walls and boxes in rounds; ships it beside (below).
 # Every step is resumable: rerun after a stop.
 set -e
 cd "$(dirname "$0")/../.."
@@ -74,5 +74,29 @@ for split in test val; do
         strides124+3000=runs/depth/thin-strides124/depth.safetensors --data data/depth-thin --split "$split" --out "$out"
 done
 cp runs/depth/thin-more/depth-s6000.safetensors depthsvc/weights/depth-thin-s12000.safetensors  # the second round's, flown held out
-cp runs/depth/thin-strides124/depth.safetensors depthsvc/weights/depth-thin.safetensors
-echo "shipped: depthsvc/weights/depth.safetensors and depth-thin.safetensors (tables: docs/depth/depth_eval.md, docs/depth/finetune/, docs/depth/thin/, docs/depth/thin-round3/)"
+cp runs/depth/thin-strides124/depth.safetensors depthsvc/weights/depth-thin-round3.safetensors  # the third round's, flown held out
+# the fifth round (docs/DEPTH.md): the third round's model 3000 steps twice more on the same data,
+# then 3000 steps each on close flights in 80, 160 and 320 texture banks (each set has a bank per
+# scene, and the last two twice and four times the flights); scored beside the third round's on
+# the validation split with six thin layouts (which chose it) and on the test split; shipped
+$ODA depth train --data data/depth-thin-close-dt025 --out runs/depth/thin-s124more \
+    --init runs/depth/thin-strides124/depth.safetensors --strides 1,2,4 --steps 3000
+$ODA depth train --data data/depth-thin-close-dt025 --out runs/depth/thin-s124x3 \
+    --init runs/depth/thin-s124more/depth.safetensors --strides 1,2,4 --steps 3000
+init=runs/depth/thin-s124x3/depth.safetensors
+for banks in 80 160 320; do
+    $ODA depth dataset --out "data/depth-thin-close-dt025-tex$banks" --train-scenes $((banks * 3 / 4)) \
+        --thin-train $((banks / 4)) --texture-banks "$banks" --look-ahead 0.6 --turn-within 0.3 \
+        --min-clearance 0.4 --thin-val 1 --thin-test 5 --dt 0.25 --frames 80
+    $ODA depth train --data "data/depth-thin-close-dt025-tex$banks" --out "runs/depth/thin-tex$banks" \
+        --init "$init" --strides 1,2,4 --steps 3000
+    init="runs/depth/thin-tex$banks/depth.safetensors"
+done
+$ODA depth dataset --out data/depth-thin --thin-train 20 --thin-val 6 --thin-test 5  # five more val layouts
+for split in test val; do
+    out=runs/depth/thin-round5-eval/$split
+    $ODA depth eval round3=runs/depth/thin-strides124/depth.safetensors tex320=runs/depth/thin-tex320/depth.safetensors \
+        --data data/depth-thin --split "$split" --out "$out"
+done
+cp runs/depth/thin-tex320/depth.safetensors depthsvc/weights/depth-thin.safetensors
+echo "shipped: depthsvc/weights/depth.safetensors and depth-thin.safetensors (tables: docs/depth/depth_eval.md, docs/depth/finetune/, docs/depth/thin/, docs/depth/thin-round3/, docs/depth/thin-round5/)"
