@@ -1,4 +1,4 @@
-"""Why near surfaces read too far (issue 22 part 2, docs/DEPTH.md "Near range, measured").
+"""Why near surfaces read too far (issue 22 part 2, docs/DEPTH.md "The fifth round").
 
 Two measurements on a data set's test split (it keeps the true depth and the obstacle
 widths):
@@ -16,9 +16,9 @@ widths):
 
 One thread.
 
-    .venv/bin/python bench/near_range.py --data data/depth-thin-close-dt025 --strides 1,2,4 \\
-        --model depthsvc/weights/depth-thin.safetensors --score-data data/depth-thin \\
-        --out docs/depth/near_range.json
+    .venv/bin/python bench/near_range.py --data data/depth-thin-close-dt025 --strides 1,2,4 --every 3 \\
+        --model depthsvc/weights/depth-thin-round3.safetensors --model depthsvc/weights/depth-thin.safetensors \\
+        --score-data data/depth-thin --out docs/depth/near_range.json
 """
 
 from __future__ import annotations

@@ -40,9 +40,9 @@ class TrainConfig:
     out: str  # run folder: depth.safetensors (model) and state.safetensors (resume)
     weights: str = "weighted"  # eq. 3.20 scale weights: "weighted" or "equal" (ablation)
     pose: str = "odometry"  # T_t→r from the UAV's odometry, or "net": fig. 3.7 with known |t|
-    # ("straight": no rotation and |t| straight ahead, the known speed alone: a first stage
+    # ("net-planar": the same net restricted to level flight: yaw and horizontal direction;
+    # "straight": no rotation and |t| straight ahead, the known speed alone: a first stage
     # whose depth a "net" run can start from, --init)
-    # ("net-planar": the same net restricted to level flight: yaw and horizontal direction)
     width: float = 0.25  # network width multiplier (1.0 = the thesis)
     steps: int = 2000  # optimiser steps of `batch` triplets
     batch: int = 8  # sec. 3.2 B

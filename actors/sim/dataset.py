@@ -63,7 +63,7 @@ class DatasetConfig:
     thin_test_scenes: int = 0
     # texture banks the training and val scenes wear in turn (seeds 11, 12, …): 4 is the
     # first data sets'; more gives the depth net more looks to learn what is texture and
-    # what is distance (docs/DEPTH.md "Texture banks"). The test split keeps its own bank.
+    # what is distance (docs/DEPTH.md "The fifth round"). The test split keeps its own bank.
     texture_banks: int = len(TRAIN_TEXTURE_SEEDS)
 
     def __post_init__(self) -> None:
