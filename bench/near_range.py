@@ -34,14 +34,16 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from common.depth_codec import DEPTH_MAX_M, DEPTH_MIN_M  # noqa: E402
+from depthsvc.evaluate import RECALL_TOLERANCE, THIN_WIDTH_M  # noqa: E402
+
 FACTORS = (0.6, 0.8, 0.9, 1.0, 1.1, 1.25, 1.5, 2.0, 3.0)
 FINE_BANDS_M = (0.5, 1.0, 1.25, 1.5, 1.75, 2.0, 2.5, 3.0, 4.0)
-THIN_M = 0.4  # as depthsvc/evaluate.py THIN_WIDTH_M
 MIN_PIXELS = 20  # a class needs this many pixels in a frame to be scored there
 
 
 def pixel_classes(depth: np.ndarray, width: np.ndarray) -> dict[str, np.ndarray]:
-    pole, wide = (width > 0) & (width <= THIN_M), width > THIN_M
+    pole, wide = (width > 0) & (width <= THIN_WIDTH_M), width > THIN_WIDTH_M
     return {
         "pole <1 m": pole & (depth < 1),
         "pole 1-2 m": pole & (depth >= 1) & (depth < 2),
@@ -70,7 +72,7 @@ def loss_basin(data: Path, strides: list[int], every: int) -> dict:
             refs = [r for s in strides for r in (t - s, t + s)]
             target = frames[t : t + 1]
             poses = [torch.from_numpy(relative_pose(sc.poses, t, r))[None] for r in refs]
-            true = torch.from_numpy(np.clip(sc.depth[t], 0.2, 40.0))[None, None]
+            true = torch.from_numpy(np.clip(sc.depth[t], DEPTH_MIN_M, DEPTH_MAX_M))[None, None]
             identity = losses.min_reprojection(
                 [losses.photometric_error(frames[r : r + 1], target) for r in refs]
             )
@@ -111,11 +113,11 @@ def fine_bands(model: Path, data: Path) -> list[dict]:
     pole, wide = np.zeros((n, 2)), np.zeros((n, 3))  # (seen, all); (Σ|err|, Σgt, Σerr)
     for pred_scene, sc in zip(preds, scenes, strict=True):
         for p, g, w in zip(pred_scene, sc.depth, sc.width, strict=True):
-            p, band = np.clip(p, 0.2, 40.0), np.digitize(g, FINE_BANDS_M) - 1
+            p, band = np.clip(p, DEPTH_MIN_M, DEPTH_MAX_M), np.digitize(g, FINE_BANDS_M) - 1
             for b in range(n):
-                m = (w > 0) & (w <= THIN_M) & (band == b)
-                pole[b] += ((np.abs(p[m] - g[m]) / g[m] < 0.25).sum(), m.sum())
-                m = (w > THIN_M) & (band == b)
+                m = (w > 0) & (w <= THIN_WIDTH_M) & (band == b)
+                pole[b] += ((np.abs(p[m] - g[m]) / g[m] < RECALL_TOLERANCE).sum(), m.sum())
+                m = (w > THIN_WIDTH_M) & (band == b)
                 wide[b] += (np.abs(p[m] - g[m]).sum(), g[m].sum(), (p[m] - g[m]).sum())
     return [
         {
