@@ -108,13 +108,10 @@ def relative_pose(poses: np.ndarray, t: int, r: int) -> np.ndarray:
     return (np.linalg.inv(poses[r].astype(np.float64)) @ poses[t]).astype(np.float32)
 
 
-def check_strides(strides: tuple[int, ...], pose: str = "odometry") -> None:
-    """ValueError unless `strides` (reference baselines in frames) increase from 1, and,
-    beyond the plain triplet, the pose is not the pose net's (it reads triplets)."""
+def check_strides(strides: tuple[int, ...]) -> None:
+    """ValueError unless `strides` (reference baselines in frames) increase from 1."""
     if not strides or strides[0] != 1 or list(strides) != sorted(set(strides)):
         raise ValueError(f"strides {','.join(map(str, strides))}: increasing, starting at 1, e.g. 1,2")  # fmt: skip
-    if tuple(strides) != (1,) and pose.startswith("net"):
-        raise ValueError("strides other than 1 need --pose odometry or straight (the pose net learns from triplets)")  # fmt: skip
 
 
 class TripletSampler:

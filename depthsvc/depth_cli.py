@@ -75,7 +75,8 @@ def train_command(
             "--strides",
             help="Time baselines, in frames, of each target's references: 1 is the thesis's "
             "t±1; 1,2 adds t±2 to the per-pixel minimum (a near surface matches at the "
-            "short baseline, a far one at the long one). Not with the pose net.",
+            "short baseline, a far one at the long one). With --pose net* the pose net reads "
+            "each pair.",
         ),
     ] = "1",
     seed: Annotated[int, typer.Option("--seed", help="Seed of init, sampling, augmentation.")] = 0,
@@ -137,7 +138,7 @@ def train_command(
     except ValueError:
         raise typer.BadParameter(f"{strides!r}: frame counts separated by commas, e.g. 1,2", param_hint="--strides") from None  # fmt: skip
     try:
-        check_strides(stride_set, pose)
+        check_strides(stride_set)
     except ValueError as exc:
         raise typer.BadParameter(str(exc), param_hint="--strides") from None
     cfg = TrainConfig(str(data), str(out), weights, pose, width, steps, batch, seed=seed,
@@ -179,8 +180,13 @@ def eval_command(
     data: DataOpt = Path("data/depth"),
     split: Annotated[str, typer.Option("--split", help="Split to score: test or val.")] = "test",
     out: Annotated[
-        Path, typer.Option("--out", help="Folder for depth_eval.json/.md and sample PNGs.")
-    ] = Path("docs/depth"),
+        Path,
+        typer.Option(
+            "--out",
+            help="Folder for depth_eval.json/.md and sample PNGs (give docs/depth/... to "
+            "replace a committed table).",
+        ),
+    ] = Path("runs/depth/eval"),
     backend: BackendOpt = "onnx",
     torch_threads: ThreadsOpt = 1,
 ) -> None:
@@ -219,8 +225,13 @@ def pose_eval_command(
     data: DataOpt = Path("data/depth"),
     split: Annotated[str, typer.Option("--split", help="Split to score: test or val.")] = "test",
     out: Annotated[
-        Path, typer.Option("--out", help="Folder for pose_eval.json and pose_eval.md.")
-    ] = Path("docs/depth/pose"),
+        Path,
+        typer.Option(
+            "--out",
+            help="Folder for pose_eval.json and pose_eval.md (give docs/depth/... to replace "
+            "a committed table).",
+        ),
+    ] = Path("runs/depth/pose-eval"),
     torch_threads: ThreadsOpt = 1,
 ) -> None:
     """Score learnt pose networks (fig. 3.7) on a split's consecutive frames: rotation and

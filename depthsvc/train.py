@@ -86,8 +86,8 @@ def gyro_weight_at(config: TrainConfig, step: int) -> float:
 
 
 def rotation_loss(poses: list[torch.Tensor], known: torch.Tensor) -> torch.Tensor:
-    """Mean |R_net − R_gyro| over the rotation matrices' entries of both neighbours:
-    poses [T_t→t−1, T_t→t+1] from the pose net, known [B,2,4,4] from the odometry. Only
+    """Mean |R_net − R_gyro| over the rotation matrices' entries of every reference:
+    poses [T_t→t−1, T_t→t+1, …] from the pose net, known [B,R,4,4] from the odometry. Only
     the rotation is taken: a gyro measures it, nothing on board measures the direction."""
     return torch.stack(
         [(p[:, :3, :3] - known[:, i, :3, :3]).abs().mean() for i, p in enumerate(poses)]
@@ -130,12 +130,20 @@ def straight_poses(t_norm: torch.Tensor) -> list[torch.Tensor]:
 
 
 def net_poses(pose_net: PoseNet, frames: torch.Tensor, t_norm: torch.Tensor) -> list[torch.Tensor]:
-    """[T_t→t−1, T_t→t+1] from the pose network (fig. 3.7) with the known |t| (t_norm [B,2]).
-    Each pair is fed in time order, the later frame as target (as Monodepth2 feeds its pose
-    net), so the net always explains forward motion; T_t→t+1 is then T_t+1→t inverted."""
-    back = layers.pose_to_matrix(pose_net(frames[:, 1], frames[:, 0]), t_norm[:, 0])
-    ahead = layers.pose_to_matrix(pose_net(frames[:, 2], frames[:, 1]), t_norm[:, 1])
-    return [back, layers.invert_pose(ahead)]
+    """T_t→r for every reference from the pose network (fig. 3.7) with the known |t|
+    (t_norm [B,R]; frames [B,F] in batch order t−1, t, t+1, then t−2, t+2, … with more
+    strides). Each pair is fed in time order, the later frame as target (as Monodepth2
+    feeds its pose net), so the net always explains forward motion: T_t→t−k comes from
+    (I_t, I_t−k), and T_t→t+k is T_t+k→t from (I_t+k, I_t) inverted."""
+    target, poses = frames[:, 1], []
+    for j in range(t_norm.shape[1]):
+        ref = frames[:, 0 if j == 0 else j + 1]  # the target sits at index 1
+        if j % 2 == 0:  # an earlier reference
+            poses.append(layers.pose_to_matrix(pose_net(target, ref), t_norm[:, j]))
+        else:
+            later = layers.pose_to_matrix(pose_net(ref, target), t_norm[:, j])
+            poses.append(layers.invert_pose(later))
+    return poses
 
 
 def batch_loss(
@@ -213,7 +221,7 @@ def train(
         )
     if config.pose not in POSE_SOURCES:
         raise ValueError(f"pose {config.pose!r}: choose one of {', '.join(POSE_SOURCES)}")
-    check_strides(config.strides, config.pose)
+    check_strides(config.strides)
     if config.gyro_weight < 0 or config.gyro_steps < 0:
         raise ValueError("gyro_weight and gyro_steps must be ≥ 0")
     torch.set_num_threads(config.torch_threads)

@@ -195,12 +195,13 @@ def test_sampler_with_strides_adds_the_farther_references_in_order(tiny):
         TripletSampler(sc, seed=0, strides=(1, 3))
 
 
-def test_training_with_strides_and_its_refusals(tiny, tmp_path):
+def test_training_with_strides_and_a_refusal(tiny, tmp_path):
     cfg = TrainConfig(data=str(tiny), out=str(tmp_path / "s"), width=0.125, steps=1, batch=2, strides=(1, 2))  # fmt: skip
     model = train(cfg)
     assert checkpoint.read_meta(model).extra["train"]["strides"] == [1, 2]
-    with pytest.raises(ValueError, match="need --pose odometry"):
-        train(TrainConfig(**{**cfg.__dict__, "pose": "net", "out": str(tmp_path / "n")}))
+    with pytest.raises(ValueError, match="strides 2,1: increasing"):
+        train(TrainConfig(**{**cfg.__dict__, "strides": (2, 1), "out": str(tmp_path / "n")}))
+    assert not (tmp_path / "n").exists()
 
 
 def test_flip_mirrors_the_known_motion_with_the_frames(tiny):

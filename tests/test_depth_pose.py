@@ -46,6 +46,42 @@ def test_pose_net_starts_at_straight_flight_and_the_pairs_are_fed_in_time_order(
     assert torch.allclose(ahead[:, :3, 3], torch.tensor([[0, 0, -0.4], [0, 0, -0.6]]), atol=1e-4)
 
 
+class PairRecorder(torch.nn.Module):
+    """A pose 'network' that names its pair: frame i holds the constant value i, and the
+    answer is a pure yaw of (10·target + reference) mrad with a forward translation."""
+
+    def forward(self, target: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
+        code = 10 * target[:, 0, 0, 0] + reference[:, 0, 0, 0]
+        zero = torch.zeros_like(code)
+        return torch.stack([zero, 1e-3 * code, zero, zero, zero, torch.ones_like(code)], dim=1)
+
+
+def test_with_strides_the_pose_net_reads_each_pair_in_time_order():
+    # batch order t−1, t, t+1, t−2, t+2 (strides 1,2) at frame times 1, 2, 3, 0, 4
+    times = [1.0, 2.0, 3.0, 0.0, 4.0]
+    frames = torch.stack([torch.full((3, 4, 4), v) for v in times])[None]  # [1,5,3,4,4]
+    poses = net_poses(PairRecorder(), frames, torch.tensor([[0.1, 0.2, 0.3, 0.4]]))
+    assert len(poses) == 4
+
+    def yaw(p):  # about the camera's y axis, in mrad
+        return 1e3 * math.atan2(float(p[0, 0, 2]), float(p[0, 0, 0]))
+
+    # earlier references: the net sees (I_t, I_t−k) and its answer is T_t→t−k
+    assert yaw(poses[0]) == pytest.approx(21, abs=1e-3) and float(poses[0][0, 2, 3]) == pytest.approx(0.1)  # fmt: skip
+    assert yaw(poses[2]) == pytest.approx(20, abs=1e-3) and float(poses[2][0, 2, 3]) == pytest.approx(0.3)  # fmt: skip
+    # later references: the net sees (I_t+k, I_t); T_t→t+k is its answer inverted
+    assert yaw(poses[1]) == pytest.approx(-32, abs=1e-3) and float(poses[1][0, 2, 3]) == pytest.approx(-0.2, abs=1e-3)  # fmt: skip
+    assert yaw(poses[3]) == pytest.approx(-42, abs=1e-3) and float(poses[3][0, 2, 3]) == pytest.approx(-0.4, abs=1e-3)  # fmt: skip
+
+
+def test_a_pose_net_run_with_strides_keeps_its_pose_net(tiny, tmp_path):
+    cfg = TrainConfig(data=str(tiny), out=str(tmp_path), width=0.125, pose="net-planar", strides=(1, 2), steps=1)  # fmt: skip
+    model = train(cfg)
+    assert checkpoint.read_meta(model).extra["train"]["strides"] == [1, 2]
+    net, _ = checkpoint.load_pose(tmp_path / "pose.safetensors")
+    assert net.planar
+
+
 def test_pose_errors_on_hand_computed_numbers():
     a = math.radians(30)
     true = np.eye(4, dtype=np.float64)[None].repeat(2, 0)
@@ -221,7 +257,6 @@ def test_depth_train_refuses_a_pose_width_without_a_pose_net(tiny, tmp_path):
     [
         ("1,x", "odometry", "'1,x': frame counts separated by commas"),
         ("2,1", "odometry", "strides 2,1: increasing, starting at 1"),
-        ("1,2", "net", "strides other than 1 need --pose odometry"),
     ],
 )
 def test_depth_train_names_a_bad_strides_option(tiny, tmp_path, strides, pose, message):
