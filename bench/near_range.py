@@ -17,7 +17,7 @@ widths):
 One thread.
 
     .venv/bin/python bench/near_range.py --data data/depth-thin-close-dt025 --strides 1,2,4 --every 3 \\
-        --model depthsvc/weights/depth-thin-round3.safetensors --model depthsvc/weights/depth-thin.safetensors \\
+        --model depthsvc/weights/depth-thin-round3.safetensors --model depthsvc/weights/depth-thin-round5.safetensors \\
         --score-data data/depth-thin --out docs/depth/near_range.json
 """
 

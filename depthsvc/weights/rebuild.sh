@@ -98,5 +98,28 @@ for split in test val; do
     $ODA depth eval round3=runs/depth/thin-strides124/depth.safetensors tex320=runs/depth/thin-tex320/depth.safetensors \
         --data data/depth-thin --split "$split" --out "$out"
 done
-cp runs/depth/thin-tex320/depth.safetensors depthsvc/weights/depth-thin.safetensors
-echo "shipped: depthsvc/weights/depth.safetensors and depth-thin.safetensors (tables: docs/depth/depth_eval.md, docs/depth/finetune/, docs/depth/thin/, docs/depth/thin-round3/, docs/depth/thin-round5/)"
+cp runs/depth/thin-tex320/depth.safetensors depthsvc/weights/depth-thin-round5.safetensors  # the fifth round's, flown held out
+# the sixth and seventh rounds: from the fifth round's model, 3000 steps at a time on close flights
+# in 640 banks (twice) and 960 banks (three times), scored on both splits; the validation split
+# chose (RESULTS.md, base 3.66e9) the 640-bank model's second run; shipped
+for banks in 640 960; do
+    $ODA depth dataset --out "data/depth-thin-close-dt025-tex$banks" --train-scenes $((banks * 3 / 4)) \
+        --thin-train $((banks / 4)) --texture-banks "$banks" --look-ahead 0.6 --turn-within 0.3 \
+        --min-clearance 0.4 --thin-val 1 --thin-test 5 --dt 0.25 --frames 80
+    init=runs/depth/thin-tex320/depth.safetensors
+    for run in "" x2 x3; do
+        [ "$banks$run" = 640x3 ] && break
+        $ODA depth train --data "data/depth-thin-close-dt025-tex$banks" --out "runs/depth/thin-tex$banks$run" \
+            --init "$init" --strides 1,2,4 --steps 3000
+        init="runs/depth/thin-tex$banks$run/depth.safetensors"
+    done
+done
+for split in test val; do
+    out=runs/depth/thin-round7-eval/$split
+    $ODA depth eval shipped=runs/depth/thin-tex320/depth.safetensors tex640=runs/depth/thin-tex640/depth.safetensors \
+        tex640x2=runs/depth/thin-tex640x2/depth.safetensors tex960=runs/depth/thin-tex960/depth.safetensors \
+        tex960x2=runs/depth/thin-tex960x2/depth.safetensors tex960x3=runs/depth/thin-tex960x3/depth.safetensors \
+        --data data/depth-thin --split "$split" --out "$out"
+done
+cp runs/depth/thin-tex640x2/depth.safetensors depthsvc/weights/depth-thin.safetensors
+echo "shipped: depthsvc/weights/depth.safetensors and depth-thin.safetensors (tables: docs/depth/depth_eval.md, docs/depth/finetune/, docs/depth/thin/, docs/depth/thin-round3/, docs/depth/thin-round5/, docs/depth/thin-round7/)"
