@@ -75,10 +75,18 @@ def train_command(
             "--strides",
             help="Time baselines, in frames, of each target's references: 1 is the thesis's "
             "t±1; 1,2 adds t±2 to the per-pixel minimum (a near surface matches at the "
-            "short baseline, a far one at the long one). With --pose net* the pose net reads "
-            "each pair.",
+            "short baseline, a far one at the long one). With --pose net* see --long-poses.",
         ),
     ] = "1",
+    long_poses: Annotated[
+        str,
+        typer.Option(
+            "--long-poses",
+            help="--pose net* with --strides: the longer baselines' poses composed from the "
+            "one-frame pose at constant motion, (T_t→t±1)^k (compose), or read by the pose "
+            "net from their own pair (pairs; it did not learn the turn: docs/DEPTH.md).",
+        ),
+    ] = "compose",
     seed: Annotated[int, typer.Option("--seed", help="Seed of init, sampling, augmentation.")] = 0,
     resume: Annotated[
         bool, typer.Option("--resume/--restart", help="Continue from OUT/state.safetensors.")
@@ -133,6 +141,8 @@ def train_command(
         raise typer.BadParameter(
             "--gyro-weight needs --pose net or net-planar and --gyro-steps N > 0"
         )
+    if long_poses not in ("compose", "pairs"):
+        raise typer.BadParameter(f"{long_poses!r}: compose or pairs", param_hint="--long-poses")
     try:
         stride_set = tuple(int(k) for k in strides.split(","))
     except ValueError:
@@ -144,7 +154,7 @@ def train_command(
     cfg = TrainConfig(str(data), str(out), weights, pose, width, steps, batch, seed=seed,
                       torch_threads=torch_threads, init=str(init) if init else None,
                       gyro_weight=gyro_weight, gyro_steps=gyro_steps, pose_width=pose_width,
-                      full_res=full_res, strides=stride_set)  # fmt: skip
+                      full_res=full_res, strides=stride_set, long_poses=long_poses)  # fmt: skip
     columns = (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                TextColumn("loss {task.fields[loss]:.4f}"), TimeElapsedColumn(), TimeRemainingColumn())  # fmt: skip
     try:

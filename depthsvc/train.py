@@ -65,8 +65,11 @@ class TrainConfig:
     full_res: bool = False  # a fifth decoder stage at the frame's size (networks.FullResStage)
     # time baselines, in frames, of each target's references (1: the thesis's t±1; 1,2
     # adds t±2 to the per-pixel minimum, so a near surface can match at the short one and
-    # a far one at the long one); not with the pose net
+    # a far one at the long one)
     strides: tuple[int, ...] = (1,)
+    # --pose net* with strides: the longer baselines' poses composed from the neighbour's
+    # at constant motion ("compose") or read by the net from their own pair ("pairs")
+    long_poses: str = "compose"
 
 
 def pose_width(config: TrainConfig) -> float:
@@ -129,21 +132,44 @@ def straight_poses(t_norm: torch.Tensor) -> list[torch.Tensor]:
     return list(poses.unbind(1))
 
 
-def net_poses(pose_net: PoseNet, frames: torch.Tensor, t_norm: torch.Tensor) -> list[torch.Tensor]:
+def net_poses(
+    pose_net: PoseNet,
+    frames: torch.Tensor,
+    t_norm: torch.Tensor,
+    strides: tuple[int, ...] = (1,),
+    long_poses: str = "compose",
+) -> list[torch.Tensor]:
     """T_t→r for every reference from the pose network (fig. 3.7) with the known |t|
-    (t_norm [B,R]; frames [B,F] in batch order t−1, t, t+1, then t−2, t+2, … with more
-    strides). Each pair is fed in time order, the later frame as target (as Monodepth2
+    (t_norm [B,R]; frames [B,F] in batch order t−1, t, t+1, then t−2, t+2, … for
+    `strides`). Each pair is fed in time order, the later frame as target (as Monodepth2
     feeds its pose net), so the net always explains forward motion: T_t→t−k comes from
-    (I_t, I_t−k), and T_t→t+k is T_t+k→t from (I_t+k, I_t) inverted."""
+    (I_t, I_t−k), and T_t→t+k is T_t+k→t from (I_t+k, I_t) inverted. The longer
+    baselines (k > 1) are either read the same way (`long_poses="pairs"`) or composed
+    from the neighbour's pose at constant motion, T_t→t±k ≈ (T_t→t±1)^k with |t| rescaled
+    to the known one (`"compose"`): the net then only ever reads a one-frame motion,
+    whose small turn lies inside the photometric loss's basin (docs/DEPTH.md)."""
+    if long_poses not in ("compose", "pairs"):
+        raise ValueError(f"long_poses {long_poses!r}: compose or pairs")
     target, poses = frames[:, 1], []
     for j in range(t_norm.shape[1]):
+        earlier, k = j % 2 == 0, strides[j // 2]
+        if k > 1 and long_poses == "compose":
+            poses.append(with_norm(torch.linalg.matrix_power(poses[1 - earlier], k), t_norm[:, j]))
+            continue
         ref = frames[:, 0 if j == 0 else j + 1]  # the target sits at index 1
-        if j % 2 == 0:  # an earlier reference
+        if earlier:
             poses.append(layers.pose_to_matrix(pose_net(target, ref), t_norm[:, j]))
         else:
             later = layers.pose_to_matrix(pose_net(ref, target), t_norm[:, j])
             poses.append(layers.invert_pose(later))
     return poses
+
+
+def with_norm(pose: torch.Tensor, norm: torch.Tensor) -> torch.Tensor:
+    """[B,4,4] rigid transforms with the translation rescaled to |t| = norm [B]."""
+    t = pose[:, :3, 3:]
+    t = t / t.norm(dim=1, keepdim=True).clamp_min(1e-6) * norm[:, None, None]
+    return torch.cat([torch.cat([pose[:, :3, :3], t], dim=2), pose[:, 3:]], dim=1)
 
 
 def batch_loss(
@@ -155,13 +181,15 @@ def batch_loss(
     rng: np.random.Generator,
     pose_source: str = "odometry",
     gyro: float = 0.0,
+    strides: tuple[int, ...] = (1,),
+    long_poses: str = "compose",
 ) -> tuple[torch.Tensor, dict[str, float]]:
     batch = flip_batch(batch, rng)
     frames = batch["frames"]  # [B,3,3,H,W], t−1, t, t+1
     inputs = color_augment(frames, rng)  # the networks see augmented frames
     disps = depth_net(inputs[:, 1])  # depth_net.scales × [B,1,h,w], coarsest first
     if pose_source.startswith("net"):  # fig. 3.7: direction and rotation learnt, |t| known
-        poses = net_poses(pose_net, inputs, batch["t_norm"])
+        poses = net_poses(pose_net, inputs, batch["t_norm"], strides, long_poses)
     elif pose_source == "straight":  # the known speed alone: straight ahead, no turn
         poses = straight_poses(batch["t_norm"])
     else:  # the UAV's odometry gives the whole relative motion (no depth ground truth)
@@ -222,6 +250,8 @@ def train(
     if config.pose not in POSE_SOURCES:
         raise ValueError(f"pose {config.pose!r}: choose one of {', '.join(POSE_SOURCES)}")
     check_strides(config.strides)
+    if config.long_poses not in ("compose", "pairs"):
+        raise ValueError(f"long_poses {config.long_poses!r}: compose or pairs")
     if config.gyro_weight < 0 or config.gyro_steps < 0:
         raise ValueError("gyro_weight and gyro_steps must be ≥ 0")
     torch.set_num_threads(config.torch_threads)
@@ -250,7 +280,7 @@ def train(
         t0 = time.perf_counter()
         loss, stats = batch_loss(
             depth_net, pose_net, sampler.batch(config.batch), weights, depth_range, rng,
-            config.pose, gyro_weight_at(config, step),
+            config.pose, gyro_weight_at(config, step), config.strides, config.long_poses,
         )  # fmt: skip
         opt.zero_grad(set_to_none=True)
         loss.backward()

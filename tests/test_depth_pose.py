@@ -60,7 +60,8 @@ def test_with_strides_the_pose_net_reads_each_pair_in_time_order():
     # batch order t−1, t, t+1, t−2, t+2 (strides 1,2) at frame times 1, 2, 3, 0, 4
     times = [1.0, 2.0, 3.0, 0.0, 4.0]
     frames = torch.stack([torch.full((3, 4, 4), v) for v in times])[None]  # [1,5,3,4,4]
-    poses = net_poses(PairRecorder(), frames, torch.tensor([[0.1, 0.2, 0.3, 0.4]]))
+    norms = torch.tensor([[0.1, 0.2, 0.3, 0.4]])
+    poses = net_poses(PairRecorder(), frames, norms, strides=(1, 2), long_poses="pairs")
     assert len(poses) == 4
 
     def yaw(p):  # about the camera's y axis, in mrad
@@ -72,6 +73,39 @@ def test_with_strides_the_pose_net_reads_each_pair_in_time_order():
     # later references: the net sees (I_t+k, I_t); T_t→t+k is its answer inverted
     assert yaw(poses[1]) == pytest.approx(-32, abs=1e-3) and float(poses[1][0, 2, 3]) == pytest.approx(-0.2, abs=1e-3)  # fmt: skip
     assert yaw(poses[3]) == pytest.approx(-42, abs=1e-3) and float(poses[3][0, 2, 3]) == pytest.approx(-0.4, abs=1e-3)  # fmt: skip
+
+
+class OnePose(torch.nn.Module):
+    """A pose 'network' that answers the same pose6 for every pair."""
+
+    def __init__(self, pose6: torch.Tensor) -> None:
+        super().__init__()
+        self.pose6 = pose6
+
+    def forward(self, target: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
+        return self.pose6.expand(len(target), 6)
+
+
+def test_composed_long_baselines_are_exact_on_a_constant_turn():
+    from actors.sim.dataset import camera_pose
+    from depthsvc.data import relative_pose
+
+    # a circle of radius 3 m flown at 0.2 rad a frame: every one-frame motion is the same
+    radius, rate = 3.0, 0.2
+    flight = np.stack([camera_pose(radius * math.sin(rate * i), radius * (1 - math.cos(rate * i)), rate * i, 1.0) for i in range(5)])  # fmt: skip
+    one = relative_pose(flight, 2, 1)  # T_t→t−1 = T_t+1→t
+    yaw = math.atan2(float(one[0, 2]), float(one[0, 0]))  # about the camera's y (down) axis
+    assert abs(yaw) == pytest.approx(rate, abs=1e-5)
+    pose6 = torch.tensor([[0.0, yaw, 0.0, *one[:3, 3].tolist()]])
+    refs = [1, 3, 0, 4]  # t−1, t+1, t−2, t+2 of t = 2
+    truth = [relative_pose(flight, 2, r) for r in refs]
+    norms = torch.tensor([[float(np.linalg.norm(p[:3, 3])) for p in truth]])
+    frames = torch.zeros(1, 5, 3, 4, 4)
+    poses = net_poses(OnePose(pose6), frames, norms, strides=(1, 2))
+    for p, true in zip(poses, truth, strict=True):
+        assert torch.allclose(p[0], torch.from_numpy(true), atol=1e-4)
+    with pytest.raises(ValueError, match="long_poses 'x': compose or pairs"):
+        net_poses(OnePose(pose6), frames, norms, strides=(1, 2), long_poses="x")
 
 
 def test_a_pose_net_run_with_strides_keeps_its_pose_net(tiny, tmp_path):
