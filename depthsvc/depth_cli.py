@@ -129,7 +129,7 @@ def train_command(
     from depthsvc.checkpoint import CheckpointError
     from depthsvc.data import DatasetError, check_strides
     from depthsvc.losses import SCALE_WEIGHTINGS
-    from depthsvc.train import POSE_SOURCES, TrainConfig, train
+    from depthsvc.train import LONG_POSES, POSE_SOURCES, TrainConfig, train
 
     if weights not in SCALE_WEIGHTINGS:
         raise typer.BadParameter(f"{weights!r}: choose one of {', '.join(SCALE_WEIGHTINGS)}")
@@ -141,8 +141,8 @@ def train_command(
         raise typer.BadParameter(
             "--gyro-weight needs --pose net or net-planar and --gyro-steps N > 0"
         )
-    if long_poses not in ("compose", "pairs"):
-        raise typer.BadParameter(f"{long_poses!r}: compose or pairs", param_hint="--long-poses")
+    if long_poses not in LONG_POSES:
+        raise typer.BadParameter(f"{long_poses!r}: {' or '.join(LONG_POSES)}", param_hint="--long-poses")  # fmt: skip
     try:
         stride_set = tuple(int(k) for k in strides.split(","))
     except ValueError:

@@ -30,6 +30,7 @@ from depthsvc.data import (
 from depthsvc.networks import DepthNet, DepthNetConfig, PoseNet
 
 POSE_SOURCES = ("odometry", "straight", "net", "net-planar")
+LONG_POSES = ("compose", "pairs")  # how the pose net gives the baselines beyond one frame
 
 
 @dataclass(frozen=True)
@@ -148,13 +149,14 @@ def net_poses(
     from the neighbour's pose at constant motion, T_t→t±k ≈ (T_t→t±1)^k with |t| rescaled
     to the known one (`"compose"`): the net then only ever reads a one-frame motion,
     whose small turn lies inside the photometric loss's basin (docs/DEPTH.md)."""
-    if long_poses not in ("compose", "pairs"):
-        raise ValueError(f"long_poses {long_poses!r}: compose or pairs")
+    if long_poses not in LONG_POSES:
+        raise ValueError(f"long_poses {long_poses!r}: {' or '.join(LONG_POSES)}")
     target, poses = frames[:, 1], []
     for j in range(t_norm.shape[1]):
         earlier, k = j % 2 == 0, strides[j // 2]
         if k > 1 and long_poses == "compose":
-            poses.append(with_norm(torch.linalg.matrix_power(poses[1 - earlier], k), t_norm[:, j]))
+            one_frame = poses[0 if earlier else 1]  # T_t→t−1 or T_t→t+1
+            poses.append(with_norm(torch.linalg.matrix_power(one_frame, k), t_norm[:, j]))
             continue
         ref = frames[:, 0 if j == 0 else j + 1]  # the target sits at index 1
         if earlier:
@@ -250,8 +252,8 @@ def train(
     if config.pose not in POSE_SOURCES:
         raise ValueError(f"pose {config.pose!r}: choose one of {', '.join(POSE_SOURCES)}")
     check_strides(config.strides)
-    if config.long_poses not in ("compose", "pairs"):
-        raise ValueError(f"long_poses {config.long_poses!r}: compose or pairs")
+    if config.long_poses not in LONG_POSES:
+        raise ValueError(f"long_poses {config.long_poses!r}: {' or '.join(LONG_POSES)}")
     if config.gyro_weight < 0 or config.gyro_steps < 0:
         raise ValueError("gyro_weight and gyro_steps must be ≥ 0")
     torch.set_num_threads(config.torch_threads)

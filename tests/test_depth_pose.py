@@ -303,3 +303,15 @@ def test_depth_train_names_a_bad_strides_option(tiny, tmp_path, strides, pose, m
     result = runner.invoke(depth_app, [*args, "--strides", strides, "--pose", pose])
     assert result.exit_code == 2 and message in result.output
     assert not (tmp_path / "r").exists()
+
+
+def test_depth_train_names_a_bad_long_poses_option(tiny, tmp_path):
+    from typer.testing import CliRunner
+
+    from depthsvc.depth_cli import depth_app
+
+    runner = CliRunner(env={"COLUMNS": "200", "NO_COLOR": "1"})
+    args = ["train", "--data", str(tiny), "--out", str(tmp_path / "r"), "--steps", "1"]
+    result = runner.invoke(depth_app, [*args, "--pose", "net", "--strides", "1,2", "--long-poses", "both"])  # fmt: skip
+    assert result.exit_code == 2 and "'both': compose or pairs" in result.output
+    assert not (tmp_path / "r").exists()

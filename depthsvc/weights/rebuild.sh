@@ -108,7 +108,7 @@ for banks in 640 960; do
         --min-clearance 0.4 --thin-val 1 --thin-test 5 --dt 0.25 --frames 80
     init=runs/depth/thin-tex320/depth.safetensors
     for run in "" x2 x3; do
-        [ "$banks$run" = 640x3 ] && break
+        if [ "$banks$run" = 640x3 ]; then break; fi  # 640 banks: two runs
         $ODA depth train --data "data/depth-thin-close-dt025-tex$banks" --out "runs/depth/thin-tex$banks$run" \
             --init "$init" --strides 1,2,4 --steps 3000
         init="runs/depth/thin-tex$banks$run/depth.safetensors"
