@@ -38,11 +38,23 @@ def pose_to_matrix(pose6: torch.Tensor, known_norm: torch.Tensor | None = None) 
     rot = axis_angle_to_matrix(pose6[:, :3])
     t = pose6[:, 3:]
     if known_norm is not None:
-        t = t / t.norm(dim=1, keepdim=True).clamp_min(1e-6) * known_norm[:, None]
+        t = with_length(t, known_norm)
     out = torch.eye(4, dtype=pose6.dtype, device=pose6.device).repeat(len(pose6), 1, 1)
     out[:, :3, :3] = rot
     out[:, :3, 3] = t
     return out
+
+
+def with_length(t: torch.Tensor, norm: torch.Tensor) -> torch.Tensor:
+    """Vectors t [B,3,…] along their own direction with length norm [B]."""
+    shape = (-1,) + (1,) * (t.dim() - 1)
+    return t / t.norm(dim=1, keepdim=True).clamp_min(1e-6) * norm.view(shape)
+
+
+def with_translation_norm(pose: torch.Tensor, norm: torch.Tensor) -> torch.Tensor:
+    """[B,4,4] rigid transforms with the translation rescaled to |t| = norm [B]."""
+    t = with_length(pose[:, :3, 3:], norm)
+    return torch.cat([torch.cat([pose[:, :3, :3], t], dim=2), pose[:, 3:]], dim=1)
 
 
 def invert_pose(t: torch.Tensor) -> torch.Tensor:

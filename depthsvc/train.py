@@ -156,7 +156,8 @@ def net_poses(
         earlier, k = j % 2 == 0, strides[j // 2]
         if k > 1 and long_poses == "compose":
             one_frame = poses[0 if earlier else 1]  # T_t→t−1 or T_t→t+1
-            poses.append(with_norm(torch.linalg.matrix_power(one_frame, k), t_norm[:, j]))
+            composed = torch.linalg.matrix_power(one_frame, k)
+            poses.append(layers.with_translation_norm(composed, t_norm[:, j]))
             continue
         ref = frames[:, 0 if j == 0 else j + 1]  # the target sits at index 1
         if earlier:
@@ -165,13 +166,6 @@ def net_poses(
             later = layers.pose_to_matrix(pose_net(ref, target), t_norm[:, j])
             poses.append(layers.invert_pose(later))
     return poses
-
-
-def with_norm(pose: torch.Tensor, norm: torch.Tensor) -> torch.Tensor:
-    """[B,4,4] rigid transforms with the translation rescaled to |t| = norm [B]."""
-    t = pose[:, :3, 3:]
-    t = t / t.norm(dim=1, keepdim=True).clamp_min(1e-6) * norm[:, None, None]
-    return torch.cat([torch.cat([pose[:, :3, :3], t], dim=2), pose[:, 3:]], dim=1)
 
 
 def batch_loss(
