@@ -6,10 +6,13 @@ no photometric loss, and scored on the test split's consecutive pairs with
 learn the turn here, the joint depth + pose training cannot either.
 
 Runs several widths side by side, one after the other on the same batches, seed and steps,
-so the width is the only difference. One thread.
+so the width is the only difference. One thread. `--gap K` trains and scores the pairs K
+frames apart instead of consecutive ones: can the net read a longer baseline's motion?
 
     .venv/bin/python bench/pose_probe.py --data data/depth --widths 0.25,1.0 --steps 1500 \\
         --out runs/pose-probe
+    .venv/bin/python bench/pose_probe.py --data data/depth-dt01 --widths 1.0 --steps 3000 \\
+        --gap 4 --out runs/pose-probe-dt01-gap4
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ def main() -> None:
     ap.add_argument("--lr", type=float, default=2e-4)
     ap.add_argument("--planar", action=argparse.BooleanOptionalAction, default=True)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--gap", type=int, default=1, help="frames between the two of each pair")
     ap.add_argument(
         "--out", type=Path, required=True, help="folder: pose-W.safetensors, probe.json"
     )
@@ -52,13 +56,17 @@ def main() -> None:
     results = {}
     for width in (float(w) for w in args.widths.split(",")):
         torch.manual_seed(args.seed)
-        sampler = TripletSampler(scenes, args.seed)  # the same batches for every width
+        # the same batches for every width; with a gap the references t∓gap alone are kept
+        sampler = TripletSampler(scenes, args.seed, (1,) if args.gap == 1 else (1, args.gap))
         rng = np.random.default_rng(args.seed)
         net = PoseNet(width, planar=args.planar)
         opt = torch.optim.Adam(net.parameters(), lr=args.lr)
         t0 = time.process_time()
         for step in range(1, args.steps + 1):
             batch = flip_batch(sampler.batch(args.batch), rng)
+            if args.gap > 1:  # frames t−1, t, t+1, t−gap, t+gap → t−gap, t, t+gap
+                batch = {**batch, "frames": batch["frames"][:, [3, 1, 4]],
+                         "t_norm": batch["t_norm"][:, 2:], "T_known": batch["T_known"][:, 2:]}  # fmt: skip
             poses = net_poses(net, batch["frames"], batch["t_norm"])
             rot = rotation_loss(poses, batch["T_known"])
             # translation direction: the known |t| is imposed, so this compares directions
@@ -82,7 +90,7 @@ def main() -> None:
         meta = checkpoint.DepthMeta(version=f"pose-probe-w{width:g}", extra={"train": probe})
         path = args.out / f"pose-w{width:g}.safetensors"
         checkpoint.save_pose(path, net, width, meta)
-        scored = evaluate_pose(path, args.data, "test")
+        scored = evaluate_pose(path, args.data, "test", gap=args.gap)
         results[f"w{width:g}"] = {"params": sum(p.numel() for p in net.parameters()),
                                   "train_cpu_s": round(cpu_s, 1), **scored}  # fmt: skip
         turning = scored["net_turning"] or {}

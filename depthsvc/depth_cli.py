@@ -83,8 +83,10 @@ def train_command(
         typer.Option(
             "--long-poses",
             help="--pose net* with --strides: the longer baselines' poses composed from the "
-            "one-frame pose at constant motion, (T_t→t±1)^k (compose), or read by the pose "
-            "net from their own pair (pairs; it did not learn the turn: docs/DEPTH.md).",
+            "one-frame pose at constant motion, (T_t→t±1)^k (compose); read by the pose "
+            "net from their own pair (pairs; it did not learn the turn: docs/DEPTH.md); or "
+            "the rotation composed, (R_t→t±1)^k, and the translation direction read from "
+            "the baseline's own pair (compose-turn).",
         ),
     ] = "compose",
     seed: Annotated[int, typer.Option("--seed", help="Seed of init, sampling, augmentation.")] = 0,
@@ -142,7 +144,7 @@ def train_command(
             "--gyro-weight needs --pose net or net-planar and --gyro-steps N > 0"
         )
     if long_poses not in LONG_POSES:
-        raise typer.BadParameter(f"{long_poses!r}: {' or '.join(LONG_POSES)}", param_hint="--long-poses")  # fmt: skip
+        raise typer.BadParameter(f"{long_poses!r}: {', '.join(LONG_POSES)}", param_hint="--long-poses")  # fmt: skip
     try:
         stride_set = tuple(int(k) for k in strides.split(","))
     except ValueError:
@@ -242,9 +244,19 @@ def pose_eval_command(
             "a committed table).",
         ),
     ] = Path("runs/depth/pose-eval"),
+    gap: Annotated[
+        int,
+        typer.Option(
+            "--gap",
+            min=1,
+            help="Frames between the two of each scored pair: 1 scores consecutive frames "
+            "(the one-frame pose); k the pose net's reading of a k-frame baseline "
+            "(--strides with --long-poses pairs or compose-turn).",
+        ),
+    ] = 1,
     torch_threads: ThreadsOpt = 1,
 ) -> None:
-    """Score learnt pose networks (fig. 3.7) on a split's consecutive frames: rotation and
+    """Score learnt pose networks (fig. 3.7) on a split's frame pairs: rotation and
     translation-direction error in degrees, beside the straight-flight prior."""
     import json
 
@@ -257,8 +269,8 @@ def pose_eval_command(
     torch.set_num_threads(torch_threads)
     named = [p.split("=", 1) if "=" in p else (Path(p).parent.name or p, p) for p in poses]
     try:
-        results = {name: evaluate_pose(Path(path), data, split) for name, path in named}
-    except (DatasetError, CheckpointError) as exc:
+        results = {name: evaluate_pose(Path(path), data, split, gap=gap) for name, path in named}
+    except (DatasetError, CheckpointError, ValueError) as exc:
         _fail(str(exc))
     out.mkdir(parents=True, exist_ok=True)
     (out / "pose_eval.json").write_text(json.dumps(results, indent=2) + "\n")

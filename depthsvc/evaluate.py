@@ -302,28 +302,38 @@ def pose_errors(predicted: np.ndarray, true: np.ndarray) -> dict[str, float | No
     }
 
 
-def evaluate_pose(pose_path: Path, data: Path, split: str = "test", batch: int = 16) -> dict:
-    """The pose network's T_t→t−1 on every consecutive pair of a split's flights, against
-    the flights' own relative poses; beside it the straight-flight prior (no rotation,
-    straight ahead), which is what a pose net that learnt nothing would score."""
+def evaluate_pose(
+    pose_path: Path, data: Path, split: str = "test", batch: int = 16, gap: int = 1
+) -> dict:
+    """The pose network's T_t→t−gap on every pair `gap` frames apart (1: consecutive) of a
+    split's flights, against the flights' own relative poses; beside it the straight-flight
+    prior (no rotation, straight ahead), which is what a pose net that learnt nothing would
+    score."""
     import torch
 
     from depthsvc import checkpoint
     from depthsvc.data import relative_pose
     from depthsvc.layers import pose_to_matrix
 
+    if gap < 1:
+        raise ValueError(f"gap {gap}: the pairs' distance in frames must be ≥ 1")
     net, header = checkpoint.load_pose(pose_path)
     predicted, true = [], []
     for sc in load_split(data, split):
         frames = torch.from_numpy(sc.rgb).permute(0, 3, 1, 2).float() / 255.0
-        rel = np.stack([relative_pose(sc.poses, t, t - 1) for t in range(1, len(sc.rgb))])
+        rel = [relative_pose(sc.poses, t, t - gap) for t in range(gap, len(sc.rgb))]
+        if not rel:
+            continue
+        rel = np.stack(rel)
         norms = torch.from_numpy(np.linalg.norm(rel[:, :3, 3], axis=1))
         with torch.no_grad():
             for i in range(0, len(rel), batch):
-                j = min(i + batch, len(rel))  # pairs i … j−1: frames i+1 … j against i … j−1
-                six = net(frames[i + 1 : j + 1], frames[i:j])
+                j = min(i + batch, len(rel))  # pairs i … j−1: frames i+gap … against i …
+                six = net(frames[i + gap : j + gap], frames[i:j])
                 predicted.append(pose_to_matrix(six, norms[i:j]).numpy())
         true.append(rel)
+    if not true:
+        raise ValueError(f"{data}: no {split} flight has the {gap + 1} frames a pair {gap} apart needs")  # fmt: skip
     pred, gt = np.concatenate(predicted), np.concatenate(true)
     straight = np.repeat(np.eye(4, dtype=np.float32)[None], len(gt), 0)
     straight[:, 2, 3] = 1.0
@@ -332,6 +342,7 @@ def evaluate_pose(pose_path: Path, data: Path, split: str = "test", batch: int =
     return {
         "pose": str(pose_path),
         "trained_with": header.get("trained_with"),
+        "gap_frames": gap,
         "pairs": len(gt),
         "turning_pairs": int(turning.sum()),
         "true_rotation_deg_mean": float(rotation_angle_deg(gt[:, :3, :3]).mean()),

@@ -51,10 +51,15 @@ def with_length(t: torch.Tensor, norm: torch.Tensor) -> torch.Tensor:
     return t / t.norm(dim=1, keepdim=True).clamp_min(1e-6) * norm.view(shape)
 
 
+def rigid(rot: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+    """[B,4,4] rigid transforms [R t; 0 1] from rotations [B,3,3] and translations [B,3,1]."""
+    bottom = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=rot.dtype, device=rot.device)
+    return torch.cat([torch.cat([rot, t], dim=2), bottom.expand(len(rot), 1, 4)], dim=1)
+
+
 def with_translation_norm(pose: torch.Tensor, norm: torch.Tensor) -> torch.Tensor:
     """[B,4,4] rigid transforms with the translation rescaled to |t| = norm [B]."""
-    t = with_length(pose[:, :3, 3:], norm)
-    return torch.cat([torch.cat([pose[:, :3, :3], t], dim=2), pose[:, 3:]], dim=1)
+    return rigid(pose[:, :3, :3], with_length(pose[:, :3, 3:], norm))
 
 
 def invert_pose(t: torch.Tensor) -> torch.Tensor:

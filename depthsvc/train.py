@@ -30,7 +30,10 @@ from depthsvc.data import (
 from depthsvc.networks import DepthNet, DepthNetConfig, PoseNet
 
 POSE_SOURCES = ("odometry", "straight", "net", "net-planar")
-LONG_POSES = ("compose", "pairs")  # how the pose net gives the baselines beyond one frame
+# how the pose net gives the baselines beyond one frame: the whole pose composed from the
+# one-frame pose, the whole pose read from the baseline's own pair, or the turn composed
+# and the direction read (the sideways drift is too small to read one frame apart)
+LONG_POSES = ("compose", "pairs", "compose-turn")
 
 
 @dataclass(frozen=True)
@@ -69,7 +72,8 @@ class TrainConfig:
     # a far one at the long one)
     strides: tuple[int, ...] = (1,)
     # --pose net* with strides: the longer baselines' poses composed from the neighbour's
-    # at constant motion ("compose") or read by the net from their own pair ("pairs")
+    # at constant motion ("compose"), read by the net from their own pair ("pairs"), or
+    # the rotation composed and the translation direction read ("compose-turn")
     long_poses: str = "compose"
 
 
@@ -145,26 +149,36 @@ def net_poses(
     `strides`). Each pair is fed in time order, the later frame as target (as Monodepth2
     feeds its pose net), so the net always explains forward motion: T_t→t−k comes from
     (I_t, I_t−k), and T_t→t+k is T_t+k→t from (I_t+k, I_t) inverted. The longer
-    baselines (k > 1) are either read the same way (`long_poses="pairs"`) or composed
-    from the neighbour's pose at constant motion, T_t→t±k ≈ (T_t→t±1)^k with |t| rescaled
-    to the known one (`"compose"`): the net then only ever reads a one-frame motion,
-    whose small turn lies inside the photometric loss's basin (docs/DEPTH.md)."""
+    baselines (k > 1) are read the same way (`long_poses="pairs"`), or composed from the
+    neighbour's pose at constant motion, T_t→t±k ≈ (T_t→t±1)^k with |t| rescaled to the
+    known one (`"compose"`): the net then only ever reads a one-frame turn, which lies
+    inside the photometric loss's basin (docs/DEPTH.md). `"compose-turn"` composes the
+    rotation, R_t→t±k ≈ (R_t→t±1)^k, and takes the translation direction the net reads
+    from the baseline's own pair: one frame apart the flights' sideways drift is too small
+    to read, even supervised (bench/pose_probe.py on frames 0.1 s apart); k frames apart
+    it moves the image k times as far."""
     if long_poses not in LONG_POSES:
-        raise ValueError(f"long_poses {long_poses!r}: {' or '.join(LONG_POSES)}")
+        raise ValueError(f"long_poses {long_poses!r}: {', '.join(LONG_POSES)}")
     target, poses = frames[:, 1], []
     for j in range(t_norm.shape[1]):
         earlier, k = j % 2 == 0, strides[j // 2]
-        if k > 1 and long_poses == "compose":
+        composed = None
+        if k > 1 and long_poses != "pairs":
             one_frame = poses[0 if earlier else 1]  # T_t→t−1 or T_t→t+1
             composed = torch.linalg.matrix_power(one_frame, k)
-            poses.append(layers.with_translation_norm(composed, t_norm[:, j]))
-            continue
+            if long_poses == "compose":
+                poses.append(layers.with_translation_norm(composed, t_norm[:, j]))
+                continue
         ref = frames[:, 0 if j == 0 else j + 1]  # the target sits at index 1
-        if earlier:
-            poses.append(layers.pose_to_matrix(pose_net(target, ref), t_norm[:, j]))
-        else:
-            later = layers.pose_to_matrix(pose_net(ref, target), t_norm[:, j])
-            poses.append(layers.invert_pose(later))
+        # T_t→t−k from (I_t, I_t−k); for a later reference T_t+k→t from (I_t+k, I_t)
+        read = layers.pose_to_matrix(pose_net(*((target, ref) if earlier else (ref, target))), t_norm[:, j])  # fmt: skip
+        if composed is None:
+            poses.append(read if earlier else layers.invert_pose(read))
+            continue
+        # compose-turn: the composed rotation R with the direction read. Later: the net
+        # read [R' t'] = T_t+k→t, whose inverse with R' = Rᵀ is [R −R·t']
+        rot, t = composed[:, :3, :3], read[:, :3, 3:]
+        poses.append(layers.rigid(rot, t if earlier else -rot @ t))
     return poses
 
 
@@ -247,7 +261,7 @@ def train(
         raise ValueError(f"pose {config.pose!r}: choose one of {', '.join(POSE_SOURCES)}")
     check_strides(config.strides)
     if config.long_poses not in LONG_POSES:
-        raise ValueError(f"long_poses {config.long_poses!r}: {' or '.join(LONG_POSES)}")
+        raise ValueError(f"long_poses {config.long_poses!r}: {', '.join(LONG_POSES)}")
     if config.gyro_weight < 0 or config.gyro_steps < 0:
         raise ValueError("gyro_weight and gyro_steps must be ≥ 0")
     torch.set_num_threads(config.torch_threads)

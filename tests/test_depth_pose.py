@@ -104,8 +104,47 @@ def test_composed_long_baselines_are_exact_on_a_constant_turn():
     poses = net_poses(OnePose(pose6), frames, norms, strides=(1, 2))
     for p, true in zip(poses, truth, strict=True):
         assert torch.allclose(p[0], torch.from_numpy(true), atol=1e-4)
-    with pytest.raises(ValueError, match="long_poses 'x': compose or pairs"):
+    with pytest.raises(ValueError, match="long_poses 'x': compose, pairs, compose-turn"):
         net_poses(OnePose(pose6), frames, norms, strides=(1, 2), long_poses="x")
+
+
+class TwistReader(torch.nn.Module):
+    """A pose 'network' on a flight that repeats one camera motion D every frame (a
+    constant turn of `yaw` rad with a sideways drift): frame i holds the value i, and it
+    answers T_target→reference = D^(target − reference) exactly, except that on pairs
+    more than one frame apart its yaw is `wrong` rad off (a turn too large to read)."""
+
+    def __init__(self, yaw: float, t: tuple[float, float, float], wrong: float) -> None:
+        super().__init__()
+        self.d = layers.rigid(layers.axis_angle_to_matrix(torch.tensor([[0.0, yaw, 0.0]])), torch.tensor([[[t[0]], [t[1]], [t[2]]]]))  # fmt: skip
+        self.yaw, self.wrong = yaw, wrong
+
+    def power(self, n: int) -> torch.Tensor:
+        return torch.linalg.matrix_power(self.d, n)[0]
+
+    def forward(self, target: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
+        out = []
+        for a, b in zip(target[:, 0, 0, 0].tolist(), reference[:, 0, 0, 0].tolist(), strict=True):
+            n = round(a - b)
+            yaw = n * self.yaw + (self.wrong if abs(n) > 1 else 0.0)
+            out.append(torch.cat([torch.tensor([0.0, yaw, 0.0]), self.power(n)[:3, 3]]))
+        return torch.stack(out)
+
+
+def test_compose_turn_takes_the_composed_rotation_and_the_read_direction():
+    # batch order t−1, t, t+1, t−2, t+2 at frame times 1, 2, 3, 0, 4 (strides 1,2)
+    net = TwistReader(yaw=0.1, t=(0.3, 0.0, 1.0), wrong=0.2)
+    frames = torch.stack([torch.full((3, 4, 4), v) for v in (1.0, 2.0, 3.0, 0.0, 4.0)])[None]
+    truth = [net.power(n) for n in (1, -1, 2, -2)]  # T_t→r = D^(t − r)
+    norms = torch.stack([p[:3, 3].norm() for p in truth])[None]
+    poses = net_poses(net, frames, norms, strides=(1, 2), long_poses="compose-turn")
+    for p, true in zip(poses, truth, strict=True):
+        assert torch.allclose(p[0], true, atol=1e-5)
+    # the same pairs read whole carry the long pairs' wrong turn: 0.2 rad of yaw
+    read = net_poses(net, frames, norms, strides=(1, 2), long_poses="pairs")
+    assert torch.allclose(read[0][0], truth[0], atol=1e-5)
+    rel = read[2][0, :3, :3] @ truth[2][:3, :3].T
+    assert math.atan2(float(rel[0, 2]), float(rel[0, 0])) == pytest.approx(0.2, abs=1e-4)
 
 
 def test_a_pose_net_run_with_strides_keeps_its_pose_net(tiny, tmp_path):
@@ -168,6 +207,19 @@ def test_training_with_the_pose_net_writes_it_and_it_is_scored_beside_the_prior(
     # two steps from the straight-flight start: the net is still close to that prior
     assert abs(net_err["rotation_err_deg_mean"] - prior["rotation_err_deg_mean"]) < 2.0
     assert "straight-flight prior" in pose_markdown({"two-steps": result})
+    # pairs two frames apart: 3 of them, scored against the flight's own T_t→t−2
+    from depthsvc.data import load_split, relative_pose
+    from depthsvc.evaluate import rotation_angle_deg
+
+    two = evaluate_pose(path, tiny, "test", gap=2)
+    assert two["pairs"] == 3 and two["gap_frames"] == 2
+    poses = load_split(tiny, "test")[0].poses
+    turns = rotation_angle_deg(
+        np.stack([relative_pose(poses, t, t - 2)[:3, :3] for t in (2, 3, 4)])
+    )
+    assert two["true_rotation_deg_mean"] == pytest.approx(float(turns.mean()), abs=1e-4)
+    with pytest.raises(ValueError, match="no test flight has the 6 frames a pair 5 apart needs"):
+        evaluate_pose(path, tiny, "test", gap=5)
 
 
 def test_straight_poses_are_the_relative_poses_of_a_straight_level_flight():
@@ -313,5 +365,5 @@ def test_depth_train_names_a_bad_long_poses_option(tiny, tmp_path):
     runner = CliRunner(env={"COLUMNS": "200", "NO_COLOR": "1"})
     args = ["train", "--data", str(tiny), "--out", str(tmp_path / "r"), "--steps", "1"]
     result = runner.invoke(depth_app, [*args, "--pose", "net", "--strides", "1,2", "--long-poses", "both"])  # fmt: skip
-    assert result.exit_code == 2 and "'both': compose or pairs" in result.output
+    assert result.exit_code == 2 and "'both': compose, pairs, compose-turn" in result.output
     assert not (tmp_path / "r").exists()
