@@ -99,15 +99,17 @@ for split in test val; do
         --data data/depth-thin --split "$split" --out "$out"
 done
 cp runs/depth/thin-tex320/depth.safetensors depthsvc/weights/depth-thin-round5.safetensors  # the fifth round's, flown held out
-# the sixth and seventh rounds: from the fifth round's model, 3000 steps at a time on close flights
-# in 640 banks (twice) and 960 banks (three times), scored on both splits; the validation split
-# chose (RESULTS.md, base 3.66e9) the 640-bank model's second run; shipped
+# the sixth, seventh and eighth rounds: from the fifth round's model, 3000 steps at a time on
+# close flights in 640 banks (twice) and 960 banks (five times), scored on both splits; the
+# validation split chose the 640-bank model's second run in the seventh (RESULTS.md, base
+# 3.66e9; kept as depth-thin-round7) and the 960-bank model's second run in the eighth
+# (base 3.67e9); shipped
 for banks in 640 960; do
     $ODA depth dataset --out "data/depth-thin-close-dt025-tex$banks" --train-scenes $((banks * 3 / 4)) \
         --thin-train $((banks / 4)) --texture-banks "$banks" --look-ahead 0.6 --turn-within 0.3 \
         --min-clearance 0.4 --thin-val 1 --thin-test 5 --dt 0.25 --frames 80
     init=runs/depth/thin-tex320/depth.safetensors
-    for run in "" x2 x3; do
+    for run in "" x2 x3 x4 x5; do
         if [ "$banks$run" = 640x3 ]; then break; fi  # 640 banks: two runs
         $ODA depth train --data "data/depth-thin-close-dt025-tex$banks" --out "runs/depth/thin-tex$banks$run" \
             --init "$init" --strides 1,2,4 --steps 3000
@@ -121,5 +123,12 @@ for split in test val; do
         tex960x2=runs/depth/thin-tex960x2/depth.safetensors tex960x3=runs/depth/thin-tex960x3/depth.safetensors \
         --data data/depth-thin --split "$split" --out "$out"
 done
-cp runs/depth/thin-tex640x2/depth.safetensors depthsvc/weights/depth-thin.safetensors
-echo "shipped: depthsvc/weights/depth.safetensors and depth-thin.safetensors (tables: docs/depth/depth_eval.md, docs/depth/finetune/, docs/depth/thin/, docs/depth/thin-round3/, docs/depth/thin-round5/, docs/depth/thin-round7/)"
+cp runs/depth/thin-tex640x2/depth.safetensors depthsvc/weights/depth-thin-round7.safetensors  # the seventh round's, flown held out
+for split in test val; do
+    out=runs/depth/thin-round8-eval/$split
+    $ODA depth eval shipped=runs/depth/thin-tex640x2/depth.safetensors tex960x2=runs/depth/thin-tex960x2/depth.safetensors \
+        tex960x3=runs/depth/thin-tex960x3/depth.safetensors tex960x4=runs/depth/thin-tex960x4/depth.safetensors \
+        tex960x5=runs/depth/thin-tex960x5/depth.safetensors --data data/depth-thin --split "$split" --out "$out"
+done
+cp runs/depth/thin-tex960x2/depth.safetensors depthsvc/weights/depth-thin.safetensors
+echo "shipped: depthsvc/weights/depth.safetensors and depth-thin.safetensors (tables: docs/depth/depth_eval.md, docs/depth/finetune/, docs/depth/thin/, docs/depth/thin-round3/, docs/depth/thin-round5/, docs/depth/thin-round7/, docs/depth/thin-round8/)"
