@@ -13,6 +13,8 @@ frames apart instead of consecutive ones: can the net read a longer baseline's m
         --out runs/pose-probe
     .venv/bin/python bench/pose_probe.py --data data/depth-dt01 --widths 1.0 --steps 3000 \\
         --gap 4 --out runs/pose-probe-dt01-gap4
+    .venv/bin/python bench/pose_probe.py --data data/depth-dt01-tex240 --score-data data/depth-dt01 \\
+        --widths 1.0 --steps 3000 --gap 4 --out runs/pose-probe-dt01-tex240-gap4
 """
 
 from __future__ import annotations
@@ -37,6 +39,8 @@ def main() -> None:
     ap.add_argument("--planar", action=argparse.BooleanOptionalAction, default=True)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--gap", type=int, default=1, help="frames between the two of each pair")
+    ap.add_argument("--score-data", type=Path, default=None,
+                    help="data set whose test split scores the net (default: --data)")  # fmt: skip
     ap.add_argument(
         "--out", type=Path, required=True, help="folder: pose-W.safetensors, probe.json"
     )
@@ -90,7 +94,7 @@ def main() -> None:
         meta = checkpoint.DepthMeta(version=f"pose-probe-w{width:g}", extra={"train": probe})
         path = args.out / f"pose-w{width:g}.safetensors"
         checkpoint.save_pose(path, net, width, meta)
-        scored = evaluate_pose(path, args.data, "test", gap=args.gap)
+        scored = evaluate_pose(path, args.score_data or args.data, "test", gap=args.gap)
         results[f"w{width:g}"] = {"params": sum(p.numel() for p in net.parameters()),
                                   "train_cpu_s": round(cpu_s, 1), **scored}  # fmt: skip
         turning = scored["net_turning"] or {}
