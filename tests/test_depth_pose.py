@@ -367,3 +367,20 @@ def test_depth_train_names_a_bad_long_poses_option(tiny, tmp_path):
     result = runner.invoke(depth_app, [*args, "--pose", "net", "--strides", "1,2", "--long-poses", "both"])  # fmt: skip
     assert result.exit_code == 2 and "'both': compose, pairs, compose-turn" in result.output
     assert not (tmp_path / "r").exists()
+
+
+def test_pose_eval_names_a_gap_no_flight_is_long_enough_for(tiny, tmp_path):
+    from typer.testing import CliRunner
+
+    from depthsvc.depth_cli import depth_app
+
+    train(TrainConfig(data=str(tiny), out=str(tmp_path / "r"), width=0.125, pose="net", steps=1))
+    runner = CliRunner(env={"COLUMNS": "200", "NO_COLOR": "1"})
+    pose = str(tmp_path / "r" / "pose.safetensors")
+    args = ["pose-eval", pose, "--data", str(tiny), "--out", str(tmp_path / "e")]
+    result = runner.invoke(depth_app, [*args, "--gap", "5"])  # the test flight has 5 frames
+    assert result.exit_code == 2 and "a pair 5 apart needs" in result.output
+    assert not (tmp_path / "e").exists()
+    result = runner.invoke(depth_app, [*args, "--gap", "4"])
+    assert result.exit_code == 0, result.output
+    assert '"gap_frames": 4' in (tmp_path / "e" / "pose_eval.json").read_text()

@@ -126,7 +126,7 @@ done
 cp runs/depth/thin-tex640x2/depth.safetensors depthsvc/weights/depth-thin-round7.safetensors  # the seventh round's, flown held out
 for split in test val; do
     out=runs/depth/thin-round8-eval/$split
-    $ODA depth eval shipped=runs/depth/thin-tex640x2/depth.safetensors tex960x2=runs/depth/thin-tex960x2/depth.safetensors \
+    $ODA depth eval round7=runs/depth/thin-tex640x2/depth.safetensors tex960x2=runs/depth/thin-tex960x2/depth.safetensors \
         tex960x3=runs/depth/thin-tex960x3/depth.safetensors tex960x4=runs/depth/thin-tex960x4/depth.safetensors \
         tex960x5=runs/depth/thin-tex960x5/depth.safetensors --data data/depth-thin --split "$split" --out "$out"
 done
