@@ -103,7 +103,7 @@ cp runs/depth/thin-tex320/depth.safetensors depthsvc/weights/depth-thin-round5.s
 # close flights in 640 banks (twice) and 960 banks (five times), scored on both splits; the
 # validation split chose the 640-bank model's second run in the seventh (RESULTS.md, base
 # 3.66e9; kept as depth-thin-round7) and the 960-bank model's second run in the eighth
-# (base 3.67e9); shipped
+# (base 3.67e9; kept as depth-thin-round8)
 for banks in 640 960; do
     $ODA depth dataset --out "data/depth-thin-close-dt025-tex$banks" --train-scenes $((banks * 3 / 4)) \
         --thin-train $((banks / 4)) --texture-banks "$banks" --look-ahead 0.6 --turn-within 0.3 \
@@ -130,5 +130,23 @@ for split in test val; do
         tex960x3=runs/depth/thin-tex960x3/depth.safetensors tex960x4=runs/depth/thin-tex960x4/depth.safetensors \
         tex960x5=runs/depth/thin-tex960x5/depth.safetensors --data data/depth-thin --split "$split" --out "$out"
 done
-cp runs/depth/thin-tex960x2/depth.safetensors depthsvc/weights/depth-thin.safetensors
-echo "shipped: depthsvc/weights/depth.safetensors and depth-thin.safetensors (tables: docs/depth/depth_eval.md, docs/depth/finetune/, docs/depth/thin/, docs/depth/thin-round3/, docs/depth/thin-round5/, docs/depth/thin-round7/, docs/depth/thin-round8/)"
+cp runs/depth/thin-tex960x2/depth.safetensors depthsvc/weights/depth-thin-round8.safetensors  # the eighth round's, flown held out
+# the ninth round: from the eighth round's model, twice the close flights in the same 960 banks
+# (the 720 + 240 of before and as many new layouts), 3000 steps twice; the validation split
+# chose (RESULTS.md, base 3.68e9) the second run; shipped
+$ODA depth dataset --out data/depth-thin-close-dt025-tex960w --train-scenes 1440 --thin-train 480 \
+    --texture-banks 960 --look-ahead 0.6 --turn-within 0.3 --min-clearance 0.4 --thin-val 1 --thin-test 5 \
+    --dt 0.25 --frames 80
+init=runs/depth/thin-tex960x2/depth.safetensors
+for run in "" x2; do
+    $ODA depth train --data data/depth-thin-close-dt025-tex960w --out "runs/depth/thin-tex960w$run" \
+        --init "$init" --strides 1,2,4 --steps 3000
+    init="runs/depth/thin-tex960w$run/depth.safetensors"
+done
+for split in test val; do
+    out=runs/depth/thin-round9-eval/$split
+    $ODA depth eval round8=runs/depth/thin-tex960x2/depth.safetensors tex960w=runs/depth/thin-tex960w/depth.safetensors \
+        tex960wx2=runs/depth/thin-tex960wx2/depth.safetensors --data data/depth-thin --split "$split" --out "$out"
+done
+cp runs/depth/thin-tex960wx2/depth.safetensors depthsvc/weights/depth-thin.safetensors
+echo "shipped: depthsvc/weights/depth.safetensors and depth-thin.safetensors (tables: docs/depth/depth_eval.md, docs/depth/finetune/, docs/depth/thin/, docs/depth/thin-round3/, docs/depth/thin-round5/, docs/depth/thin-round7/, docs/depth/thin-round8/, docs/depth/thin-round9/)"
