@@ -31,30 +31,26 @@ def axis_angle_to_matrix(axis_angle: torch.Tensor) -> torch.Tensor:
     return eye + s * k + (1 - c) * (k @ k)
 
 
+def rigid(rot: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+    """[B,4,4] rigid transforms [R t; 0 1] from rotations [B,3,3] and translations [B,3,1]."""
+    bottom = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=rot.dtype, device=rot.device)
+    return torch.cat([torch.cat([rot, t], dim=2), bottom.expand(len(rot), 1, 4)], dim=1)
+
+
 def pose_to_matrix(pose6: torch.Tensor, known_norm: torch.Tensor | None = None) -> torch.Tensor:
     """[B,6] (axis-angle, translation) → [B,4,4] T_t→r. With `known_norm` [B] the translation
     keeps the network's direction but takes the known ego-motion magnitude |t| (the UAV's
     v·Δt), which is what gives the depth its metric scale."""
-    rot = axis_angle_to_matrix(pose6[:, :3])
-    t = pose6[:, 3:]
+    t = pose6[:, 3:, None]
     if known_norm is not None:
         t = with_length(t, known_norm)
-    out = torch.eye(4, dtype=pose6.dtype, device=pose6.device).repeat(len(pose6), 1, 1)
-    out[:, :3, :3] = rot
-    out[:, :3, 3] = t
-    return out
+    return rigid(axis_angle_to_matrix(pose6[:, :3]), t)
 
 
 def with_length(t: torch.Tensor, norm: torch.Tensor) -> torch.Tensor:
     """Vectors t [B,3,…] along their own direction with length norm [B]."""
     shape = (-1,) + (1,) * (t.dim() - 1)
     return t / t.norm(dim=1, keepdim=True).clamp_min(1e-6) * norm.view(shape)
-
-
-def rigid(rot: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-    """[B,4,4] rigid transforms [R t; 0 1] from rotations [B,3,3] and translations [B,3,1]."""
-    bottom = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=rot.dtype, device=rot.device)
-    return torch.cat([torch.cat([rot, t], dim=2), bottom.expand(len(rot), 1, 4)], dim=1)
 
 
 def with_translation_norm(pose: torch.Tensor, norm: torch.Tensor) -> torch.Tensor:
@@ -65,10 +61,7 @@ def with_translation_norm(pose: torch.Tensor, norm: torch.Tensor) -> torch.Tenso
 def invert_pose(t: torch.Tensor) -> torch.Tensor:
     """The inverse of rigid transforms [B,4,4]: [R t]⁻¹ = [Rᵀ −Rᵀt] (|t| is kept)."""
     rot_t = t[:, :3, :3].transpose(1, 2)
-    out = torch.eye(4, dtype=t.dtype, device=t.device).repeat(len(t), 1, 1)
-    out[:, :3, :3] = rot_t
-    out[:, :3, 3] = -(rot_t @ t[:, :3, 3:4])[..., 0]
-    return out
+    return rigid(rot_t, -rot_t @ t[:, :3, 3:])
 
 
 def pixel_grid(h: int, w: int, like: torch.Tensor) -> torch.Tensor:
