@@ -89,6 +89,17 @@ def train_command(
             "the baseline's own pair (compose-turn).",
         ),
     ] = "compose",
+    loss_res: Annotated[
+        str,
+        typer.Option(
+            "--loss-res",
+            help="Where the decoder scales' photometric error is computed: each at its own "
+            "resolution, the frames resized to it (scale: thesis fig. 3.6 b); each with its "
+            "disparity upsampled to the frame's size first (frame: Monodepth2's "
+            "full-resolution multi-scale; 8-10x the step time); or only the finest so "
+            "(finest-frame: scores the upsampled depth the service serves; about 2x).",
+        ),
+    ] = "scale",
     seed: Annotated[int, typer.Option("--seed", help="Seed of init, sampling, augmentation.")] = 0,
     resume: Annotated[
         bool, typer.Option("--resume/--restart", help="Continue from OUT/state.safetensors.")
@@ -131,7 +142,7 @@ def train_command(
     from depthsvc.checkpoint import CheckpointError
     from depthsvc.data import DatasetError, check_strides
     from depthsvc.losses import SCALE_WEIGHTINGS
-    from depthsvc.train import LONG_POSES, POSE_SOURCES, TrainConfig, train
+    from depthsvc.train import LONG_POSES, LOSS_RESOLUTIONS, POSE_SOURCES, TrainConfig, train
 
     if weights not in SCALE_WEIGHTINGS:
         raise typer.BadParameter(f"{weights!r}: choose one of {', '.join(SCALE_WEIGHTINGS)}")
@@ -145,6 +156,8 @@ def train_command(
         )
     if long_poses not in LONG_POSES:
         raise typer.BadParameter(f"{long_poses!r}: {', '.join(LONG_POSES)}", param_hint="--long-poses")  # fmt: skip
+    if loss_res not in LOSS_RESOLUTIONS:
+        raise typer.BadParameter(f"{loss_res!r}: {', '.join(LOSS_RESOLUTIONS)}", param_hint="--loss-res")  # fmt: skip
     try:
         stride_set = tuple(int(k) for k in strides.split(","))
     except ValueError:
@@ -156,7 +169,8 @@ def train_command(
     cfg = TrainConfig(str(data), str(out), weights, pose, width, steps, batch, seed=seed,
                       torch_threads=torch_threads, init=str(init) if init else None,
                       gyro_weight=gyro_weight, gyro_steps=gyro_steps, pose_width=pose_width,
-                      full_res=full_res, strides=stride_set, long_poses=long_poses)  # fmt: skip
+                      full_res=full_res, strides=stride_set, long_poses=long_poses,
+                      loss_res=loss_res)  # fmt: skip
     columns = (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                TextColumn("loss {task.fields[loss]:.4f}"), TimeElapsedColumn(), TimeRemainingColumn())  # fmt: skip
     try:

@@ -34,6 +34,12 @@ POSE_SOURCES = ("odometry", "straight", "net", "net-planar")
 # one-frame pose, the whole pose read from the baseline's own pair, or the turn composed
 # and the direction read (the sideways drift is too small to read one frame apart)
 LONG_POSES = ("compose", "pairs", "compose-turn")
+# where the decoder scales' photometric error is computed: each at its own resolution
+# against the frames resized to it (thesis fig. 3.6 b); each with its disparity upsampled
+# to the frame's size first (Monodepth2's full-resolution multi-scale, 8–10× the step
+# time here); or only the finest so (≈2× the step time), which scores the upsampled depth
+# the predictor serves, 1–2 px edges and strips at the frame's border included
+LOSS_RESOLUTIONS = ("scale", "frame", "finest-frame")
 
 
 @dataclass(frozen=True)
@@ -75,6 +81,7 @@ class TrainConfig:
     # at constant motion ("compose"), read by the net from their own pair ("pairs"), or
     # the rotation composed and the translation direction read ("compose-turn")
     long_poses: str = "compose"
+    loss_res: str = "scale"  # LOSS_RESOLUTIONS
 
 
 def pose_width(config: TrainConfig) -> float:
@@ -108,12 +115,19 @@ def scale_loss(
     k: torch.Tensor,
     poses: list[torch.Tensor],
     depth_range: tuple[float, float],
+    at_frame: bool = False,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """One decoder scale: (μ·L_p mean, L_s, mask fraction). disp [B,1,h,w] at its own
-    resolution; frames [B,F(t−1,t,t+1,…),3,H,W] are resized to it (fig. 3.6 b); poses,
-    one T_t→r per reference (every frame but the target, index 1), in frame order."""
+    resolution; frames [B,F(t−1,t,t+1,…),3,H,W] are resized to it (fig. 3.6 b), or, with
+    `at_frame`, disp is upsampled to the frames' size for the photometric error (the
+    smoothness stays at the scale's own size, as in Monodepth2); poses, one T_t→r per
+    reference (every frame but the target, index 1), in frame order."""
     (b, _, h, w), n = disp.shape, frames.shape[1]
     small = F.interpolate(frames.flatten(0, 1), size=(h, w), mode="area").view(b, n, 3, h, w)
+    smooth = losses.smoothness(disp, small[:, 1])
+    if at_frame:
+        (h, w), small = frames.shape[-2:], frames
+        disp = F.interpolate(disp, size=(h, w), mode="bilinear", align_corners=False)
     target, refs = small[:, 1], [small[:, i] for i in range(n) if i != 1]
     k_s = layers.scale_intrinsics(k, h / frames.shape[-2], w / frames.shape[-1])
     depth = layers.disp_to_depth(disp, *depth_range)
@@ -122,7 +136,7 @@ def scale_loss(
     identity = losses.min_reprojection([losses.photometric_error(r, target) for r in refs])
     identity = identity + 1e-5 * torch.randn_like(identity)  # break exact ties (Monodepth2)
     mask = losses.automask(reproj, identity)
-    return (mask * reproj).mean(), losses.smoothness(disp, target), mask.mean()
+    return (mask * reproj).mean(), smooth, mask.mean()
 
 
 def straight_poses(t_norm: torch.Tensor) -> list[torch.Tensor]:
@@ -193,6 +207,7 @@ def batch_loss(
     gyro: float = 0.0,
     strides: tuple[int, ...] = (1,),
     long_poses: str = "compose",
+    loss_res: str = "scale",
 ) -> tuple[torch.Tensor, dict[str, float]]:
     batch = flip_batch(batch, rng)
     frames = batch["frames"]  # [B,3,3,H,W], t−1, t, t+1
@@ -204,7 +219,11 @@ def batch_loss(
         poses = straight_poses(batch["t_norm"])
     else:  # the UAV's odometry gives the whole relative motion (no depth ground truth)
         poses = list(batch["T_known"].unbind(1))  # one per reference
-    per_scale = [scale_loss(d, frames, batch["K"], poses, depth_range) for d in disps]
+    at_frame = [loss_res == "frame" or (loss_res == "finest-frame" and i == len(disps) - 1) for i in range(len(disps))]  # fmt: skip
+    per_scale = [
+        scale_loss(d, frames, batch["K"], poses, depth_range, f)
+        for d, f in zip(disps, at_frame, strict=True)
+    ]
     total = losses.multiscale_total([p[0] for p in per_scale], [p[1] for p in per_scale], weights)
     stats = {"loss": float(total.detach()), "mask": float(per_scale[-1][2])}
     if gyro > 0 and pose_source.startswith("net"):  # the warm-up (TrainConfig.gyro_weight)
@@ -262,6 +281,8 @@ def train(
     check_strides(config.strides)
     if config.long_poses not in LONG_POSES:
         raise ValueError(f"long_poses {config.long_poses!r}: {', '.join(LONG_POSES)}")
+    if config.loss_res not in LOSS_RESOLUTIONS:
+        raise ValueError(f"loss_res {config.loss_res!r}: {', '.join(LOSS_RESOLUTIONS)}")
     if config.gyro_weight < 0 or config.gyro_steps < 0:
         raise ValueError("gyro_weight and gyro_steps must be ≥ 0")
     torch.set_num_threads(config.torch_threads)
@@ -291,6 +312,7 @@ def train(
         loss, stats = batch_loss(
             depth_net, pose_net, sampler.batch(config.batch), weights, depth_range, rng,
             config.pose, gyro_weight_at(config, step), config.strides, config.long_poses,
+            config.loss_res,
         )  # fmt: skip
         opt.zero_grad(set_to_none=True)
         loss.backward()
