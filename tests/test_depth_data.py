@@ -204,6 +204,15 @@ def test_training_with_strides_and_a_refusal(tiny, tmp_path):
     assert not (tmp_path / "n").exists()
 
 
+def test_training_at_the_frames_size_is_recorded_and_a_bad_choice_refused(tiny, tmp_path):
+    cfg = TrainConfig(data=str(tiny), out=str(tmp_path / "f"), width=0.125, steps=1, batch=2, loss_res="finest-frame")  # fmt: skip
+    model = train(cfg)
+    assert checkpoint.read_meta(model).extra["train"]["loss_res"] == "finest-frame"
+    with pytest.raises(ValueError, match="loss_res 'full': scale, frame, finest-frame"):
+        train(TrainConfig(**{**cfg.__dict__, "loss_res": "full", "out": str(tmp_path / "n")}))
+    assert not (tmp_path / "n").exists()
+
+
 def test_flip_mirrors_the_known_motion_with_the_frames(tiny):
     sc = load_split(tiny, "test", need_depth=True)
     sampler = TripletSampler(sc, seed=0)

@@ -118,3 +118,21 @@ def test_scale_intrinsics_keeps_pixel_centres():
     half = layers.scale_intrinsics(k, 0.5, 0.5)
     expect = [51.95, 0, 39.5, 0, 51.95, 29.5, 0, 0, 1]
     assert half[0].flatten().tolist() == pytest.approx(expect, rel=1e-6)
+
+
+def test_the_frame_size_loss_scores_a_one_pixel_shift_exactly_where_half_size_blurs_it():
+    from depthsvc.train import scale_loss
+
+    # a plane at 10 m, camera 0.1 m along x: the target's pixel u is the reference's u + 1
+    # at the frame's size (f = 100), half a pixel at half size (f = 50)
+    target = torch.rand(1, 3, 24, 32)
+    ref = torch.roll(target, 1, dims=-1)
+    frames = torch.stack([ref, target, ref], dim=1)  # t−1, t, t+1
+    t = torch.eye(4)[None].clone()
+    t[0, 0, 3] = 0.1
+    disp = torch.full((1, 1, 12, 16), (1 / 10 - 1 / 40) / (1 / 0.2 - 1 / 40))  # 10 m, half size
+    at_scale, smooth_s, _ = scale_loss(disp, frames, K, [t, t], (0.2, 40.0))
+    at_frame, smooth_f, _ = scale_loss(disp, frames, K, [t, t], (0.2, 40.0), at_frame=True)
+    # only the last column (it leaves the reference) and the rolled-in first one miss
+    assert at_frame.item() < 0.15 * at_scale.item()
+    assert smooth_f.item() == smooth_s.item() == 0  # smoothness stays at the scale's size

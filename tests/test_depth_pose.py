@@ -369,6 +369,18 @@ def test_depth_train_names_a_bad_long_poses_option(tiny, tmp_path):
     assert not (tmp_path / "r").exists()
 
 
+def test_depth_train_names_a_bad_loss_res_option(tiny, tmp_path):
+    from typer.testing import CliRunner
+
+    from depthsvc.depth_cli import depth_app
+
+    runner = CliRunner(env={"COLUMNS": "200", "NO_COLOR": "1"})
+    args = ["train", "--data", str(tiny), "--out", str(tmp_path / "r"), "--steps", "1"]
+    result = runner.invoke(depth_app, [*args, "--loss-res", "full"])
+    assert result.exit_code == 2 and "'full': scale, frame, finest-frame" in result.output
+    assert not (tmp_path / "r").exists()
+
+
 def test_pose_eval_names_a_gap_no_flight_is_long_enough_for(tiny, tmp_path):
     from typer.testing import CliRunner
 
