@@ -69,7 +69,10 @@ def sweep_costs(target, refs, poses, k, planes):
 
     b, _, h, w = target.shape
     inv = torch.linspace(1.0 / DEPTH_MAX_M, 1.0 / DEPTH_MIN_M, planes)
-    rep = lambda x: x.repeat_interleave(planes, dim=0)  # noqa: E731: [B,…] → [B·P,…]
+
+    def rep(x):  # [B,…] → [B·P,…]: every plane of a sample side by side
+        return x.repeat_interleave(planes, dim=0)
+
     plane = (1.0 / inv).repeat(b).view(b * planes, 1, 1, 1).expand(b * planes, 1, h, w)
     costs = [
         losses.photometric_error(layers.warp(rep(r), plane, rep(t), rep(k)), rep(target))
@@ -123,7 +126,12 @@ def main() -> None:
     ap.add_argument("--sweep-references", type=int, default=4, help="first N references swept")
     ap.add_argument("--planes", type=int, default=32)
     ap.add_argument("--sweep-size", default="30,40", help="rows,columns of the sweep")
-    ap.add_argument("--agree", type=float, default=0.0, help="earlier and later references' depths within this fraction (0: not asked)")
+    ap.add_argument(
+        "--agree",
+        type=float,
+        default=0.0,
+        help="earlier and later references' depths within this fraction (0: not asked)",
+    )
     ap.add_argument("--targets", type=int, default=64, help="target frames, evenly spread")
     ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args()
