@@ -178,6 +178,18 @@ def flip_batch(batch: dict[str, torch.Tensor], rng: np.random.Generator, p: floa
     return {**batch, "frames": frames, "K": k, "T_known": poses}
 
 
+def crop_columns(images: torch.Tensor, offsets: torch.Tensor, width: int) -> torch.Tensor:
+    """Columns offsets[i] … offsets[i] + width − 1 of each sample's images [B,…,W]."""
+    return torch.stack([x[..., int(o) : int(o) + width] for x, o in zip(images, offsets, strict=True)])  # fmt: skip
+
+
+def shift_principal_point(k: torch.Tensor, offsets: torch.Tensor) -> torch.Tensor:
+    """K [B,3,3] of the same camera seen through a crop starting `offsets` [B] columns in."""
+    out = k.clone()
+    out[:, 0, 2] -= offsets.to(k.dtype)
+    return out
+
+
 def color_augment(frames: torch.Tensor, rng: np.random.Generator) -> torch.Tensor:
     """Sec. 3.2 B, one draw per sample applied alike to all its frames [B,F,3,H,W]:
     gamma ∈ [0.8, 1.2] (p 0.5), brightness ∈ [0.5, 2.0] (p 0.5), RGB channels scaled by

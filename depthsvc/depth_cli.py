@@ -100,6 +100,18 @@ def train_command(
             "(finest-frame: scores the upsampled depth the service serves; about 2x).",
         ),
     ] = "scale",
+    target_crop: Annotated[
+        int,
+        typer.Option(
+            "--target-crop",
+            min=0,
+            help="The depth network sees each target through a window this many columns "
+            "narrower, at a random offset, while the references it is warped from stay "
+            "whole: an obstacle the window's edge cuts is still in them, so the loss says "
+            "how near it is (obstacles entering the frame at its edge are most of the "
+            "near-band error: docs/DEPTH.md). 0: the whole frame (the thesis).",
+        ),
+    ] = 0,
     seed: Annotated[int, typer.Option("--seed", help="Seed of init, sampling, augmentation.")] = 0,
     resume: Annotated[
         bool, typer.Option("--resume/--restart", help="Continue from OUT/state.safetensors.")
@@ -170,7 +182,7 @@ def train_command(
                       torch_threads=torch_threads, init=str(init) if init else None,
                       gyro_weight=gyro_weight, gyro_steps=gyro_steps, pose_width=pose_width,
                       full_res=full_res, strides=stride_set, long_poses=long_poses,
-                      loss_res=loss_res)  # fmt: skip
+                      loss_res=loss_res, target_crop=target_crop)  # fmt: skip
     columns = (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                TextColumn("loss {task.fields[loss]:.4f}"), TimeElapsedColumn(), TimeRemainingColumn())  # fmt: skip
     try:

@@ -82,8 +82,8 @@ def backproject(depth: torch.Tensor, k_inv: torch.Tensor) -> torch.Tensor:
 
 
 def project(points: torch.Tensor, k: torch.Tensor, t_tr: torch.Tensor, h: int, w: int):
-    """K·T·P of eq. 3.1: target-frame points [B,3,N] → reference pixel coordinates
-    normalised for `grid_sample(align_corners=True)`: [B,H,W,2] in [-1, 1]."""
+    """K·T·P of eq. 3.1: target-frame points [B,3,N] → pixel coordinates in an h×w
+    reference, normalised for `grid_sample(align_corners=True)`: [B,N,2] in [-1, 1]."""
     p = t_tr[:, :3, :3] @ points + t_tr[:, :3, 3:]  # [B,3,N]
     uvz = k @ p
     z = uvz[:, 2:].clamp_min(1e-3)
@@ -93,17 +93,23 @@ def project(points: torch.Tensor, k: torch.Tensor, t_tr: torch.Tensor, h: int, w
     grid = torch.stack([2 * u / (w - 1) - 1, 2 * v / (h - 1) - 1], dim=-1)
     # far-off (or behind-camera) points sample the border either way; clamping keeps the
     # sampler's index arithmetic finite (huge or NaN coordinates corrupt it on CPU)
-    grid = torch.nan_to_num(grid, nan=2.0).clamp(-2.0, 2.0)
-    return grid.view(-1, h, w, 2)
+    return torch.nan_to_num(grid, nan=2.0).clamp(-2.0, 2.0)
 
 
 def warp(
-    reference: torch.Tensor, depth: torch.Tensor, t_tr: torch.Tensor, k: torch.Tensor
+    reference: torch.Tensor,
+    depth: torch.Tensor,
+    t_tr: torch.Tensor,
+    k: torch.Tensor,
+    k_ref: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """I_r→t = I_r⟨proj(D_t, T_t→r, K)⟩, eq. 3.11, with the bilinear sampler of eq. 3.3–3.7.
-    Pixels that project outside I_r take the border colour (padding_mode="border")."""
-    _, _, h, w = depth.shape
-    grid = project(backproject(depth, torch.linalg.inv(k)), k, t_tr, h, w)
+    The reference may be a wider view than the target (a crop of it): `k_ref` is then
+    its own intrinsics (default: `k`, the same camera and size). Pixels that project
+    outside I_r take the border colour (padding_mode="border")."""
+    (_, _, h, w), (h_ref, w_ref) = depth.shape, reference.shape[-2:]
+    points = backproject(depth, torch.linalg.inv(k))
+    grid = project(points, k if k_ref is None else k_ref, t_tr, h_ref, w_ref).view(-1, h, w, 2)
     return F.grid_sample(
         reference.contiguous(), grid, mode="bilinear", padding_mode="border", align_corners=True
     )

@@ -23,9 +23,11 @@ from depthsvc.data import (
     TripletSampler,
     check_strides,
     color_augment,
+    crop_columns,
     flip_batch,
     load_split,
     read_index,
+    shift_principal_point,
 )
 from depthsvc.networks import DepthNet, DepthNetConfig, PoseNet
 
@@ -82,6 +84,11 @@ class TrainConfig:
     # the rotation composed and the translation direction read ("compose-turn")
     long_poses: str = "compose"
     loss_res: str = "scale"  # LOSS_RESOLUTIONS
+    # the depth net sees the target through a window this many columns narrower, at a
+    # random offset, while its references stay whole: an obstacle cut by the window's edge
+    # is still in the references, so the loss can say how near it is. Unseen, it is what
+    # the near band misses most: obstacles entering the frame at its edge (docs/DEPTH.md)
+    target_crop: int = 0
 
 
 def pose_width(config: TrainConfig) -> float:
@@ -116,24 +123,36 @@ def scale_loss(
     poses: list[torch.Tensor],
     depth_range: tuple[float, float],
     at_frame: bool = False,
+    crop: tuple[torch.Tensor, int] | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """One decoder scale: (μ·L_p mean, L_s, mask fraction). disp [B,1,h,w] at its own
     resolution; frames [B,F(t−1,t,t+1,…),3,H,W] are resized to it (fig. 3.6 b), or, with
     `at_frame`, disp is upsampled to the frames' size for the photometric error (the
     smoothness stays at the scale's own size, as in Monodepth2); poses, one T_t→r per
-    reference (every frame but the target, index 1), in frame order."""
-    (b, _, h, w), n = disp.shape, frames.shape[1]
-    small = F.interpolate(frames.flatten(0, 1), size=(h, w), mode="area").view(b, n, 3, h, w)
-    smooth = losses.smoothness(disp, small[:, 1])
+    reference (every frame but the target, index 1), in frame order. With `crop`
+    (offsets [B], width) the disparity is of that window of the target; the references
+    are warped from whole, and the un-warped comparison of the automask is the window."""
+    (b, _, h, w), (height, width) = disp.shape, frames.shape[-2:]
+    target = frames[:, 1]
+    others = [frames[:, i] for i in range(frames.shape[1]) if i != 1]
+    k_target, windows = k, others
+    if crop is not None:
+        target, k_target = crop_columns(target, *crop), shift_principal_point(k, crop[0])
+        windows = [crop_columns(r, *crop) for r in others]
+    small = F.interpolate(target, size=(h, w), mode="area")
+    smooth = losses.smoothness(disp, small)
     if at_frame:
-        (h, w), small = frames.shape[-2:], frames
+        (h, w), small = target.shape[-2:], target
         disp = F.interpolate(disp, size=(h, w), mode="bilinear", align_corners=False)
-    target, refs = small[:, 1], [small[:, i] for i in range(n) if i != 1]
-    k_s = layers.scale_intrinsics(k, h / frames.shape[-2], w / frames.shape[-1])
+    ref_w = round(w * width / target.shape[-1])  # the whole references at this scale
+    refs = [F.interpolate(r, size=(h, ref_w), mode="area") for r in others]
+    windows = refs if crop is None else [F.interpolate(r, size=(h, w), mode="area") for r in windows]  # fmt: skip
+    k_s = layers.scale_intrinsics(k_target, h / height, w / target.shape[-1])
+    k_ref = layers.scale_intrinsics(k, h / height, ref_w / width)
     depth = layers.disp_to_depth(disp, *depth_range)
-    warped = [layers.warp(ref, depth, t_tr, k_s) for ref, t_tr in zip(refs, poses, strict=True)]
-    reproj = losses.min_reprojection([losses.photometric_error(x, target) for x in warped])
-    identity = losses.min_reprojection([losses.photometric_error(r, target) for r in refs])
+    warped = [layers.warp(r, depth, t_tr, k_s, k_ref) for r, t_tr in zip(refs, poses, strict=True)]  # fmt: skip
+    reproj = losses.min_reprojection([losses.photometric_error(x, small) for x in warped])
+    identity = losses.min_reprojection([losses.photometric_error(r, small) for r in windows])
     identity = identity + 1e-5 * torch.randn_like(identity)  # break exact ties (Monodepth2)
     mask = losses.automask(reproj, identity)
     return (mask * reproj).mean(), smooth, mask.mean()
@@ -208,11 +227,16 @@ def batch_loss(
     strides: tuple[int, ...] = (1,),
     long_poses: str = "compose",
     loss_res: str = "scale",
+    target_crop: int = 0,
 ) -> tuple[torch.Tensor, dict[str, float]]:
     batch = flip_batch(batch, rng)
     frames = batch["frames"]  # [B,3,3,H,W], t−1, t, t+1
     inputs = color_augment(frames, rng)  # the networks see augmented frames
-    disps = depth_net(inputs[:, 1])  # depth_net.scales × [B,1,h,w], coarsest first
+    crop = None
+    if target_crop > 0:  # TrainConfig.target_crop: a window of the target, its references whole
+        offsets = torch.from_numpy(rng.integers(0, target_crop + 1, len(frames)))
+        crop = (offsets, frames.shape[-1] - target_crop)
+    disps = depth_net(inputs[:, 1] if crop is None else crop_columns(inputs[:, 1], *crop))
     if pose_source.startswith("net"):  # fig. 3.7: direction and rotation learnt, |t| known
         poses = net_poses(pose_net, inputs, batch["t_norm"], strides, long_poses)
     elif pose_source == "straight":  # the known speed alone: straight ahead, no turn
@@ -221,7 +245,7 @@ def batch_loss(
         poses = list(batch["T_known"].unbind(1))  # one per reference
     at_frame = [loss_res == "frame" or (loss_res == "finest-frame" and i == len(disps) - 1) for i in range(len(disps))]  # fmt: skip
     per_scale = [
-        scale_loss(d, frames, batch["K"], poses, depth_range, f)
+        scale_loss(d, frames, batch["K"], poses, depth_range, f, crop)
         for d, f in zip(disps, at_frame, strict=True)
     ]
     total = losses.multiscale_total([p[0] for p in per_scale], [p[1] for p in per_scale], weights)
@@ -288,6 +312,8 @@ def train(
     torch.set_num_threads(config.torch_threads)
     out = Path(config.out)
     index = read_index(Path(config.data))
+    if not 0 <= config.target_crop < int(index["width"]) // 2:
+        raise ValueError(f"target_crop {config.target_crop}: from 0 to under half the frame's width ({index['width']} px)")  # fmt: skip
     depth_net, pose_net, opt = build(config)
     modules = {"depth": depth_net, "pose": pose_net}
     state_path, model_path = out / "state.safetensors", out / "depth.safetensors"
@@ -312,7 +338,7 @@ def train(
         loss, stats = batch_loss(
             depth_net, pose_net, sampler.batch(config.batch), weights, depth_range, rng,
             config.pose, gyro_weight_at(config, step), config.strides, config.long_poses,
-            config.loss_res,
+            config.loss_res, config.target_crop,
         )  # fmt: skip
         opt.zero_grad(set_to_none=True)
         loss.backward()

@@ -213,6 +213,18 @@ def test_training_at_the_frames_size_is_recorded_and_a_bad_choice_refused(tiny, 
     assert not (tmp_path / "n").exists()
 
 
+def test_training_through_a_window_of_the_target_and_a_refusal(tiny, tmp_path):
+    cfg = TrainConfig(data=str(tiny), out=str(tmp_path / "c"), width=0.125, steps=1, batch=2, target_crop=32)  # fmt: skip
+    model = train(cfg)
+    net, meta = checkpoint.load_model(model)
+    assert meta.extra["train"]["target_crop"] == 32 and meta.width_px == 160  # serves whole frames
+    with torch.no_grad():
+        assert net(torch.rand(1, 3, 120, 160))[-1].shape == (1, 1, 60, 80)
+    with pytest.raises(ValueError, match=r"target_crop 80: from 0 to under half the frame's width \(160 px\)"):  # fmt: skip
+        train(TrainConfig(**{**cfg.__dict__, "target_crop": 80, "out": str(tmp_path / "n")}))
+    assert not (tmp_path / "n").exists()
+
+
 def test_flip_mirrors_the_known_motion_with_the_frames(tiny):
     sc = load_split(tiny, "test", need_depth=True)
     sampler = TripletSampler(sc, seed=0)

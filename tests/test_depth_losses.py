@@ -136,3 +136,25 @@ def test_the_frame_size_loss_scores_a_one_pixel_shift_exactly_where_half_size_bl
     # only the last column (it leaves the reference) and the rolled-in first one miss
     assert at_frame.item() < 0.15 * at_scale.item()
     assert smooth_f.item() == smooth_s.item() == 0  # smoothness stays at the scale's size
+
+
+def test_a_cropped_target_is_warped_from_whole_references_so_its_edge_is_scored_too():
+    from depthsvc.train import scale_loss
+
+    # the same plane and motion: the target's pixel u is the reference's u + 1. Without a
+    # crop the last column leaves the reference; through a window 4 columns in, every
+    # pixel, the window's last column too, finds its match in the whole reference
+    target = torch.rand(1, 3, 24, 32)
+    ref = torch.roll(target, 1, dims=-1)
+    frames = torch.stack([ref, target, ref], dim=1)
+    t = torch.eye(4)[None].clone()
+    t[0, 0, 3] = 0.1
+    ten_m = (1 / 10 - 1 / 40) / (1 / 0.2 - 1 / 40)
+    whole, _, _ = scale_loss(torch.full((1, 1, 24, 32), ten_m), frames, K, [t, t], (0.2, 40.0))
+    crop = (torch.tensor([4]), 24)
+    window, _, mask = scale_loss(torch.full((1, 1, 24, 24), ten_m), frames, K, [t, t], (0.2, 40.0), crop=crop)  # fmt: skip
+    assert whole.item() > 1e-3 and window.item() < 1e-5
+    assert mask.item() == 1.0  # the un-warped window (the reference's own columns 4…27) is worse
+    # a wrong depth through the same window is not explained
+    wrong, _, _ = scale_loss(torch.full((1, 1, 24, 24), 2 * ten_m), frames, K, [t, t], (0.2, 40.0), crop=crop)  # fmt: skip
+    assert wrong.item() > 100 * window.item()
