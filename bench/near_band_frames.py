@@ -7,7 +7,7 @@ whether they touch the frame's left or right edge (an obstacle entering the view
 as a strip a few pixels wide). One thread.
 
     .venv/bin/python bench/near_band_frames.py --data data/depth-thin --split test \\
-        --model depthsvc/weights/depth-thin.safetensors --out docs/depth/near_band_frames.json
+        --model depthsvc/weights/depth-thin-round9.safetensors --out docs/depth/near_band_frames.json
 """
 
 from __future__ import annotations

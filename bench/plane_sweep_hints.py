@@ -18,7 +18,7 @@ One thread. The sweep is CPU-heavy: its defaults (a quarter of the frame, 32 pla
 references t±1, t±2) are what a training step could afford (about 3× the step time).
 
     .venv/bin/python bench/plane_sweep_hints.py --data data/depth-thin-close-dt025-tex960w \\
-        --model depthsvc/weights/depth-thin.safetensors --out docs/depth/plane_sweep_hints.json
+        --model depthsvc/weights/depth-thin-round9.safetensors --out docs/depth/plane_sweep_hints.json
 """
 
 from __future__ import annotations

@@ -148,5 +148,27 @@ for split in test val; do
     $ODA depth eval round8=runs/depth/thin-tex960x2/depth.safetensors tex960w=runs/depth/thin-tex960w/depth.safetensors \
         tex960wx2=runs/depth/thin-tex960wx2/depth.safetensors --data data/depth-thin --split "$split" --out "$out"
 done
-cp runs/depth/thin-tex960wx2/depth.safetensors depthsvc/weights/depth-thin.safetensors
-echo "shipped: depthsvc/weights/depth.safetensors and depth-thin.safetensors (tables: docs/depth/depth_eval.md, docs/depth/finetune/, docs/depth/thin/, docs/depth/thin-round3/, docs/depth/thin-round5/, docs/depth/thin-round7/, docs/depth/thin-round8/, docs/depth/thin-round9/)"
+cp runs/depth/thin-tex960wx2/depth.safetensors depthsvc/weights/depth-thin-round9.safetensors  # the ninth round's, flown held out
+# the tenth and eleventh rounds: the loss changed, not the data (docs/DEPTH.md "The tenth
+# round"). From the ninth round's model on its data, 3000 steps each: the finest scale scored
+# at the frame's size, the target seen through a window, both, and the first run on. The
+# tenth round's rule kept the ninth round's model (RESULTS.md, base 3.69e9); the eleventh's
+# (base 3.61e9) chose the finest-frame run; shipped
+close=data/depth-thin-close-dt025-tex960w
+round9=runs/depth/thin-tex960wx2/depth.safetensors
+$ODA depth train --data $close --out runs/depth/thin-finest --init $round9 --strides 1,2,4 --steps 3000 --loss-res finest-frame
+$ODA depth train --data $close --out runs/depth/thin-crop --init $round9 --strides 1,2,4 --steps 3000 --target-crop 32
+$ODA depth train --data $close --out runs/depth/thin-crop-finest --init $round9 --strides 1,2,4 --steps 3000 \
+    --target-crop 32 --loss-res finest-frame
+$ODA depth train --data $close --out runs/depth/thin-finest-x2 --init runs/depth/thin-finest/depth.safetensors \
+    --strides 1,2,4 --steps 3000 --loss-res finest-frame
+for split in test val; do
+    $ODA depth eval round9=$round9 finest=runs/depth/thin-finest/depth.safetensors crop=runs/depth/thin-crop/depth.safetensors \
+        crop-finest=runs/depth/thin-crop-finest/depth.safetensors --data data/depth-thin --split "$split" \
+        --out "runs/depth/thin-round10-eval/$split"
+    $ODA depth eval round9=$round9 finest=runs/depth/thin-finest/depth.safetensors \
+        crop-finest=runs/depth/thin-crop-finest/depth.safetensors finest-x2=runs/depth/thin-finest-x2/depth.safetensors \
+        --data data/depth-thin --split "$split" --out "runs/depth/thin-round11-eval/$split"
+done
+cp runs/depth/thin-finest/depth.safetensors depthsvc/weights/depth-thin.safetensors
+echo "shipped: depthsvc/weights/depth.safetensors and depth-thin.safetensors (tables: docs/depth/depth_eval.md, docs/depth/finetune/, docs/depth/thin/, docs/depth/thin-round3/, docs/depth/thin-round5/, docs/depth/thin-round7/, docs/depth/thin-round8/, docs/depth/thin-round9/, docs/depth/thin-round10/, docs/depth/thin-round11/)"
