@@ -108,7 +108,7 @@ def train_command(
             help="The depth network sees each target through a window this many columns "
             "narrower, at a random offset, while the references it is warped from stay "
             "whole: an obstacle the window's edge cuts is still in them, so the loss says "
-            "how near it is (obstacles entering the frame at its edge are most of the "
+            "how near it is (obstacles entering the frame at its edge are 40 % of the "
             "near-band error: docs/DEPTH.md). 0: the whole frame (the thesis).",
         ),
     ] = 0,

@@ -86,8 +86,8 @@ class TrainConfig:
     loss_res: str = "scale"  # LOSS_RESOLUTIONS
     # the depth net sees the target through a window this many columns narrower, at a
     # random offset, while its references stay whole: an obstacle cut by the window's edge
-    # is still in the references, so the loss can say how near it is. Unseen, it is what
-    # the near band misses most: obstacles entering the frame at its edge (docs/DEPTH.md)
+    # is still in the references, so the loss can say how near it is (obstacles entering
+    # the frame at its edge are 40 % of the near band's error: docs/DEPTH.md)
     target_crop: int = 0
 
 
@@ -132,7 +132,7 @@ def scale_loss(
     reference (every frame but the target, index 1), in frame order. With `crop`
     (offsets [B], width) the disparity is of that window of the target; the references
     are warped from whole, and the un-warped comparison of the automask is the window."""
-    (b, _, h, w), (height, width) = disp.shape, frames.shape[-2:]
+    (h, w), (height, width) = disp.shape[-2:], frames.shape[-2:]
     target = frames[:, 1]
     others = [frames[:, i] for i in range(frames.shape[1]) if i != 1]
     k_target, windows = k, others
@@ -243,7 +243,8 @@ def batch_loss(
         poses = straight_poses(batch["t_norm"])
     else:  # the UAV's odometry gives the whole relative motion (no depth ground truth)
         poses = list(batch["T_known"].unbind(1))  # one per reference
-    at_frame = [loss_res == "frame" or (loss_res == "finest-frame" and i == len(disps) - 1) for i in range(len(disps))]  # fmt: skip
+    finest = len(disps) - 1
+    at_frame = [loss_res == "frame" or (loss_res == "finest-frame" and i == finest) for i in range(len(disps))]  # fmt: skip
     per_scale = [
         scale_loss(d, frames, batch["K"], poses, depth_range, f, crop)
         for d, f in zip(disps, at_frame, strict=True)

@@ -133,7 +133,7 @@ def test_the_frame_size_loss_scores_a_one_pixel_shift_exactly_where_half_size_bl
     disp = torch.full((1, 1, 12, 16), (1 / 10 - 1 / 40) / (1 / 0.2 - 1 / 40))  # 10 m, half size
     at_scale, smooth_s, _ = scale_loss(disp, frames, K, [t, t], (0.2, 40.0))
     at_frame, smooth_f, _ = scale_loss(disp, frames, K, [t, t], (0.2, 40.0), at_frame=True)
-    # only the last column (it leaves the reference) and the rolled-in first one miss
+    # only the last column misses: it leaves the reference (the SSIM windows blur it a little)
     assert at_frame.item() < 0.15 * at_scale.item()
     assert smooth_f.item() == smooth_s.item() == 0  # smoothness stays at the scale's size
 
