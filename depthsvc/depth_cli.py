@@ -96,8 +96,8 @@ def train_command(
             help="Where the decoder scales' photometric error is computed: each at its own "
             "resolution, the frames resized to it (scale: thesis fig. 3.6 b); each with its "
             "disparity upsampled to the frame's size first (frame: Monodepth2's "
-            "full-resolution multi-scale; 8-10x the step time); or only the finest so "
-            "(finest-frame: scores the upsampled depth the service serves; about 2x).",
+            "full-resolution multi-scale; 8x the step time); or only the finest so "
+            "(finest-frame: scores the upsampled depth the service serves; 2.3x).",
         ),
     ] = "scale",
     target_crop: Annotated[

@@ -38,9 +38,9 @@ POSE_SOURCES = ("odometry", "straight", "net", "net-planar")
 LONG_POSES = ("compose", "pairs", "compose-turn")
 # where the decoder scales' photometric error is computed: each at its own resolution
 # against the frames resized to it (thesis fig. 3.6 b); each with its disparity upsampled
-# to the frame's size first (Monodepth2's full-resolution multi-scale, 8–10× the step
-# time here); or only the finest so (≈2× the step time), which scores the upsampled depth
-# the predictor serves, 1–2 px edges and strips at the frame's border included
+# to the frame's size first (Monodepth2's full-resolution multi-scale; 8× the step time
+# here, bench/bench_depth_train_step.py); or only the finest so (2.3×), which scores the
+# upsampled depth the predictor serves, 1–2 px edges and strips at the frame's border too
 LOSS_RESOLUTIONS = ("scale", "frame", "finest-frame")
 
 
