@@ -5,8 +5,8 @@ poses, the given strides) under each setting, interleaved round by round so that
 machine's noise falls on all of them alike; the median of each setting's steps, and its
 ratio to the default (`scale`, no crop). One thread.
 
-    .venv/bin/python bench/bench_depth_train_step.py --data data/depth-thin-close-dt025-tex960w \\
-        --out docs/bench_depth_train_step.json
+    .venv/bin/python bench/bench_depth_train_step.py --data data/depth-thin-close-dt025-tex960w
+    .venv/bin/python bench/bench_depth_train_step.py   # without a data set: renders 6 short flights
 """
 
 from __future__ import annotations
@@ -27,11 +27,15 @@ SETTINGS = (("scale", 0), ("finest-frame", 0), ("frame", 0), ("scale", 32), ("fi
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--data", type=Path, required=True, help="a data set with a train split")
+    ap.add_argument(
+        "--data",
+        type=Path,
+        help="a data set with a train split (default: 6 short flights rendered to a temp folder)",
+    )
     ap.add_argument("--scenes", type=int, default=40, help="training scenes loaded (memory)")
     ap.add_argument("--strides", default="1,2,4")
     ap.add_argument("--rounds", type=int, default=6, help="steps per setting, interleaved")
-    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "bench_depth_train_step.json")
     args = ap.parse_args()
 
     import torch
@@ -42,6 +46,15 @@ def main() -> None:
     from depthsvc.train import TrainConfig, batch_loss, build
 
     strides = tuple(int(s) for s in args.strides.split(","))
+    if args.data is None:  # timing needs real frames, not these particular ones
+        import tempfile
+
+        from actors.sim.dataset import DatasetConfig, build_dataset
+
+        scratch = tempfile.TemporaryDirectory()  # removed when the bench exits
+        args.data = Path(scratch.name) / "data"
+        frames = 2 * max(strides) + 4
+        build_dataset(DatasetConfig(str(args.data), train_scenes=6, val_scenes=1, test_scenes=1, frames=frames, dt=0.25))  # fmt: skip
     depth_net, pose_net, opt = build(TrainConfig(data=str(args.data), out="", strides=strides))
     sampler = TripletSampler(load_split(args.data, "train")[: args.scenes], 0, strides)
     weights = losses.scale_weights("weighted", depth_net.scales)
