@@ -170,5 +170,18 @@ for split in test val; do
         crop-finest=runs/depth/thin-crop-finest/depth.safetensors finest-x2=runs/depth/thin-finest-x2/depth.safetensors \
         --data data/depth-thin --split "$split" --out "runs/depth/thin-round11-eval/$split"
 done
-cp runs/depth/thin-finest/depth.safetensors depthsvc/weights/depth-thin.safetensors
-echo "shipped: depthsvc/weights/depth.safetensors and depth-thin.safetensors (tables: docs/depth/depth_eval.md, docs/depth/finetune/, docs/depth/thin/, docs/depth/thin-round3/, docs/depth/thin-round5/, docs/depth/thin-round7/, docs/depth/thin-round8/, docs/depth/thin-round9/, docs/depth/thin-round10/, docs/depth/thin-round11/)"
+cp runs/depth/thin-finest/depth.safetensors depthsvc/weights/depth-thin-round11.safetensors  # the eleventh round's, flown held out
+# the twelfth round: from the eleventh round's model, 3000 steps with the loss at each scale's
+# own size again, and the same with the window; the rule (RESULTS.md, base 3.62e9, gating on
+# the near poles) chose the first; shipped
+finest=runs/depth/thin-finest/depth.safetensors
+$ODA depth train --data $close --out runs/depth/thin-finest-scale --init $finest --strides 1,2,4 --steps 3000
+$ODA depth train --data $close --out runs/depth/thin-finest-scale-crop --init $finest --strides 1,2,4 --steps 3000 \
+    --target-crop 32
+for split in test val; do
+    $ODA depth eval round9=$round9 finest=$finest finest-scale=runs/depth/thin-finest-scale/depth.safetensors \
+        finest-scale-crop=runs/depth/thin-finest-scale-crop/depth.safetensors --data data/depth-thin --split "$split" \
+        --out "runs/depth/thin-round12-eval/$split"
+done
+cp runs/depth/thin-finest-scale/depth.safetensors depthsvc/weights/depth-thin.safetensors
+echo "shipped: depthsvc/weights/depth.safetensors and depth-thin.safetensors (tables: docs/depth/depth_eval.md, docs/depth/finetune/, docs/depth/thin/, docs/depth/thin-round3/, docs/depth/thin-round5/, docs/depth/thin-round7/, docs/depth/thin-round8/, docs/depth/thin-round9/, docs/depth/thin-round10/, docs/depth/thin-round11/, docs/depth/thin-round12/)"
