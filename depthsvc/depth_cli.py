@@ -193,7 +193,7 @@ def train_command(
                 bar.update(task, completed=step, loss=stats["loss"])
 
             model = train(cfg, on_step, resume=resume)
-    except (DatasetError, CheckpointError) as exc:
+    except (DatasetError, CheckpointError, ValueError) as exc:  # ValueError: a bad setting
         _fail(str(exc))
     typer.echo(f"model: {model}  (resume: the same command; ship: copy to depthsvc/weights/)")
 

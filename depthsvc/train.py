@@ -135,10 +135,9 @@ def scale_loss(
     (h, w), (height, width) = disp.shape[-2:], frames.shape[-2:]
     target = frames[:, 1]
     others = [frames[:, i] for i in range(frames.shape[1]) if i != 1]
-    k_target, windows = k, others
+    k_target = k
     if crop is not None:
         target, k_target = crop_columns(target, *crop), shift_principal_point(k, crop[0])
-        windows = [crop_columns(r, *crop) for r in others]
     small = F.interpolate(target, size=(h, w), mode="area")
     smooth = losses.smoothness(disp, small)
     if at_frame:
@@ -146,7 +145,10 @@ def scale_loss(
         disp = F.interpolate(disp, size=(h, w), mode="bilinear", align_corners=False)
     ref_w = round(w * width / target.shape[-1])  # the whole references at this scale
     refs = [F.interpolate(r, size=(h, ref_w), mode="area") for r in others]
-    windows = refs if crop is None else [F.interpolate(r, size=(h, w), mode="area") for r in windows]  # fmt: skip
+    if crop is None:
+        windows = refs
+    else:  # the references' own columns under the target's window, for the automask
+        windows = [F.interpolate(crop_columns(r, *crop), size=(h, w), mode="area") for r in others]  # fmt: skip
     k_s = layers.scale_intrinsics(k_target, h / height, w / target.shape[-1])
     k_ref = layers.scale_intrinsics(k, h / height, ref_w / width)
     depth = layers.disp_to_depth(disp, *depth_range)

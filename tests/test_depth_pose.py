@@ -379,6 +379,9 @@ def test_depth_train_names_a_bad_loss_res_option(tiny, tmp_path):
     result = runner.invoke(depth_app, [*args, "--loss-res", "full"])
     assert result.exit_code == 2 and "'full': scale, frame, finest-frame" in result.output
     assert not (tmp_path / "r").exists()
+    result = runner.invoke(depth_app, [*args, "--target-crop", "80"])
+    assert result.exit_code == 2 and "target_crop 80: from 0 to under half" in result.output
+    assert not (tmp_path / "r").exists()
 
 
 def test_pose_eval_names_a_gap_no_flight_is_long_enough_for(tiny, tmp_path):

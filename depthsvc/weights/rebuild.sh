@@ -153,7 +153,7 @@ cp runs/depth/thin-tex960wx2/depth.safetensors depthsvc/weights/depth-thin-round
 # round"). From the ninth round's model on its data, 3000 steps each: the finest scale scored
 # at the frame's size, the target seen through a window, both, and the first run on. The
 # tenth round's rule kept the ninth round's model (RESULTS.md, base 3.69e9); the eleventh's
-# (base 3.61e9) chose the finest-frame run; shipped
+# (base 3.61e9) chose the finest-frame run, flown held out and kept as depth-thin-round11
 close=data/depth-thin-close-dt025-tex960w
 round9=runs/depth/thin-tex960wx2/depth.safetensors
 $ODA depth train --data $close --out runs/depth/thin-finest --init $round9 --strides 1,2,4 --steps 3000 --loss-res finest-frame
