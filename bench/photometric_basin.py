@@ -38,6 +38,10 @@ def main() -> None:
         default=1,
         help="warp at 1/N resolution (8: the coarsest loss scale)",
     )
+    ap.add_argument("--perturb", choices=("yaw", "direction"), default="yaw",
+                    help="what the offsets turn: the whole pose about the vertical axis, or only "
+                    "its translation's direction (the rotation kept true)")  # fmt: skip
+    ap.add_argument("--gap", type=int, default=1, help="frames between target and reference")
     ap.add_argument("--out", type=Path, help="results JSON")
     args = ap.parse_args()
     import torch
@@ -49,8 +53,10 @@ def main() -> None:
 
     torch.set_num_threads(1)
     net, meta = checkpoint.load_model(args.model)
-    batch = TripletSampler(load_split(args.data, "train"), args.seed).batch(args.triplets)
-    target, ref, t_known = batch["frames"][:, 1], batch["frames"][:, 0], batch["T_known"][:, 0]
+    strides = (1,) if args.gap == 1 else (1, args.gap)
+    batch = TripletSampler(load_split(args.data, "train"), args.seed, strides).batch(args.triplets)
+    j = 0 if args.gap == 1 else 2  # the reference t−gap: frames t−1, t, t+1, t−gap, t+gap
+    target, ref, t_known = batch["frames"][:, 1], batch["frames"][:, j + (j > 0)], batch["T_known"][:, j]
     with torch.no_grad():
         disp = net(target)[-1]  # the finest scale, upsampled to the frame as eq. 3.1 needs
         depth = F.interpolate(
@@ -76,13 +82,19 @@ def main() -> None:
     def turned(deg: float) -> torch.Tensor:
         c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
         yaw_m = torch.tensor([[c, 0, s, 0], [0, 1, 0, 0], [-s, 0, c, 0], [0, 0, 0, 1.0]])
-        return yaw_m @ t_known
+        if args.perturb == "yaw":
+            return yaw_m @ t_known
+        out = t_known.clone()  # the translation alone turned: the same length, another direction
+        out[:, :3, 3] = (yaw_m[:3, :3] @ t_known[:, :3, 3:]).squeeze(-1)
+        return out
 
     inverted = t_known.clone()
     inverted[:, :3, :3] = t_known[:, :3, :3].transpose(1, 2)
     result = {
         "triplets": args.triplets,
         "downscale": args.downscale,
+        "perturb": args.perturb,
+        "gap": args.gap,
         "turning_pairs": int(turning.sum()),
         "turning_yaw_deg_mean": float(yaw[turning].abs().mean()),
         "offsets": {f"{d:+d}": error(turned(d)) for d in OFFSETS_DEG},

@@ -112,6 +112,26 @@ def train_command(
             "near-band error: docs/DEPTH.md). 0: the whole frame (the thesis).",
         ),
     ] = 0,
+    pose_search: Annotated[
+        str,
+        typer.Option(
+            "--pose-search",
+            help="--pose net*: after the net, search each reference's yaw (turn) or yaw and "
+            "translation direction (turn-direction) on the photometric error with the "
+            "step's own depth, coarse to fine; one-frame references are only turned. The "
+            "net cannot read the sideways drift, a long baseline's warp can (docs/DEPTH.md). "
+            "none: the net's pose alone.",
+        ),
+    ] = "none",
+    search_teach: Annotated[
+        float,
+        typer.Option(
+            "--search-teach",
+            min=0.0,
+            help="--pose-search: weight of a loss pulling the pose net's one-frame rotation "
+            "towards the searched one (the photometric gradient vanishes there); 0: none.",
+        ),
+    ] = 0.0,
     seed: Annotated[int, typer.Option("--seed", help="Seed of init, sampling, augmentation.")] = 0,
     resume: Annotated[
         bool, typer.Option("--resume/--restart", help="Continue from OUT/state.safetensors.")
@@ -182,7 +202,8 @@ def train_command(
                       torch_threads=torch_threads, init=str(init) if init else None,
                       gyro_weight=gyro_weight, gyro_steps=gyro_steps, pose_width=pose_width,
                       full_res=full_res, strides=stride_set, long_poses=long_poses,
-                      loss_res=loss_res, target_crop=target_crop)  # fmt: skip
+                      loss_res=loss_res, target_crop=target_crop, pose_search=pose_search,
+                      search_teach=search_teach)  # fmt: skip
     columns = (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                TextColumn("loss {task.fields[loss]:.4f}"), TimeElapsedColumn(), TimeRemainingColumn())  # fmt: skip
     try:

@@ -18,7 +18,7 @@ import torch
 import torch.nn.functional as F
 
 from common.depth_codec import DEPTH_MAX_M, DEPTH_MIN_M
-from depthsvc import checkpoint, layers, losses
+from depthsvc import checkpoint, layers, losses, pose_search
 from depthsvc.data import (
     TripletSampler,
     check_strides,
@@ -89,6 +89,14 @@ class TrainConfig:
     # is still in the references, so the loss can say how near it is (obstacles entering
     # the frame at its edge are 40 % of the near band's error: docs/DEPTH.md)
     target_crop: int = 0
+    # --pose net*: each reference's pose from the net, then its yaw and its translation
+    # direction searched on the photometric error with this step's depth
+    # (depthsvc/pose_search.py; one-frame references: the yaw alone). The net cannot read
+    # the sideways drift (bench/pose_probe.py); a long baseline's warp can
+    pose_search: str = "none"
+    # the pose net's one-frame rotation pulled towards the searched one with this weight
+    # (rotation_loss): the loss's own gradient vanishes at the searched pose
+    search_teach: float = 0.0
 
 
 def pose_width(config: TrainConfig) -> float:
@@ -217,6 +225,38 @@ def net_poses(
     return poses
 
 
+def searched_poses(
+    disp: torch.Tensor,
+    frames: torch.Tensor,
+    k: torch.Tensor,
+    poses: list[torch.Tensor],
+    depth_range: tuple[float, float],
+    kind: str,
+) -> tuple[list[torch.Tensor], float]:
+    """Every reference's pose turned by `pose_search.search` (TrainConfig.pose_search)
+    with the finest disparity's depth (held: no gradient flows through the search); the
+    one-frame references by the "turn" search alone. Also the mean |direction turn| found
+    on the longer ones, degrees. frames [B,F,3,H,W] (target at index 1), poses in batch order."""
+    b = len(frames)
+    depth = layers.disp_to_depth(disp.detach(), *depth_range)
+    out, found = list(poses), []
+    for stride_kind, js in (("turn", [0, 1]), (kind, list(range(2, len(poses))))):
+        if not js or stride_kind == "none":
+            continue
+        refs = [frames[:, 0 if j == 0 else j + 1] for j in js]  # the target sits at index 1
+        r = len(js)  # these references searched in one batch: [R·B]
+        yaw, turn = pose_search.search(
+            frames[:, 1].repeat(r, 1, 1, 1), torch.cat(refs), depth.repeat(r, 1, 1, 1),
+            torch.cat([poses[j] for j in js]).detach(), k.repeat(r, 1, 1), stride_kind,
+        )  # fmt: skip
+        adjusted = pose_search.adjust(torch.cat([poses[j] for j in js]), yaw, turn).split(b)
+        for j, p in zip(js, adjusted, strict=True):
+            out[j] = p
+        if stride_kind != "turn":
+            found.append(turn)
+    return out, float(torch.cat(found).abs().mean()) if found else 0.0
+
+
 def batch_loss(
     depth_net: DepthNet,
     pose_net: PoseNet,
@@ -230,6 +270,7 @@ def batch_loss(
     long_poses: str = "compose",
     loss_res: str = "scale",
     target_crop: int = 0,
+    search: tuple[str, float] = ("none", 0.0),
 ) -> tuple[torch.Tensor, dict[str, float]]:
     batch = flip_batch(batch, rng)
     frames = batch["frames"]  # [B,3,3,H,W], t−1, t, t+1
@@ -245,6 +286,9 @@ def batch_loss(
         poses = straight_poses(batch["t_norm"])
     else:  # the UAV's odometry gives the whole relative motion (no depth ground truth)
         poses = list(batch["T_known"].unbind(1))  # one per reference
+    stats, net_one_frame = {}, poses[:2]
+    if search[0] != "none" and pose_source.startswith("net"):
+        poses, stats["search_turn_deg"] = searched_poses(disps[-1], frames, batch["K"], poses, depth_range, search[0])  # fmt: skip
     finest = len(disps) - 1
     at_frame = [loss_res == "frame" or (loss_res == "finest-frame" and i == finest) for i in range(len(disps))]  # fmt: skip
     per_scale = [
@@ -252,11 +296,16 @@ def batch_loss(
         for d, f in zip(disps, at_frame, strict=True)
     ]
     total = losses.multiscale_total([p[0] for p in per_scale], [p[1] for p in per_scale], weights)
-    stats = {"loss": float(total.detach()), "mask": float(per_scale[-1][2])}
+    stats.update(loss=float(total.detach()), mask=float(per_scale[-1][2]))
     if gyro > 0 and pose_source.startswith("net"):  # the warm-up (TrainConfig.gyro_weight)
         rot = rotation_loss(poses, batch["T_known"])
         total = total + gyro * rot
         stats["rotation"] = float(rot.detach())
+    if search[1] > 0 and search[0] != "none" and pose_source.startswith("net"):
+        searched = torch.stack([p.detach() for p in poses[:2]], 1)  # T_t→t−1, T_t→t+1
+        taught = rotation_loss(net_one_frame, searched)
+        total = total + search[1] * taught
+        stats["search_teach"] = float(taught.detach())
     return total, stats
 
 
@@ -310,6 +359,12 @@ def train(
         raise ValueError(f"long_poses {config.long_poses!r}: {', '.join(LONG_POSES)}")
     if config.loss_res not in LOSS_RESOLUTIONS:
         raise ValueError(f"loss_res {config.loss_res!r}: {', '.join(LOSS_RESOLUTIONS)}")
+    if config.pose_search != "none" and config.pose_search not in pose_search.SEARCHES:
+        raise ValueError(f"pose_search {config.pose_search!r}: none, {', '.join(pose_search.SEARCHES)}")  # fmt: skip
+    if config.pose_search != "none" and (not config.pose.startswith("net") or config.target_crop):
+        raise ValueError("pose_search needs --pose net or net-planar, and no --target-crop")
+    if config.search_teach < 0 or (config.search_teach > 0 and config.pose_search == "none"):
+        raise ValueError("search_teach must be ≥ 0, and needs a pose_search")
     if config.gyro_weight < 0 or config.gyro_steps < 0:
         raise ValueError("gyro_weight and gyro_steps must be ≥ 0")
     torch.set_num_threads(config.torch_threads)
@@ -341,7 +396,7 @@ def train(
         loss, stats = batch_loss(
             depth_net, pose_net, sampler.batch(config.batch), weights, depth_range, rng,
             config.pose, gyro_weight_at(config, step), config.strides, config.long_poses,
-            config.loss_res, config.target_crop,
+            config.loss_res, config.target_crop, (config.pose_search, config.search_teach),
         )  # fmt: skip
         opt.zero_grad(set_to_none=True)
         loss.backward()

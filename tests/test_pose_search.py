@@ -1,0 +1,98 @@
+"""The photometric search of the translation direction (depthsvc/pose_search.py): the turns
+on hand-computed numbers, the search recovering a known drift and turn from a synthetic
+pair, and training with it end to end."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+import torch.nn.functional as F
+
+from depthsvc import layers
+from depthsvc.pose_search import adjust, search
+from depthsvc.train import TrainConfig, train
+
+torch.set_num_threads(1)
+
+
+def test_adjust_turns_rotation_and_translation_about_the_vertical_axis():
+    pose = torch.eye(4)[None].clone()
+    pose[0, :3, 3] = torch.tensor([0.0, 0.1, 2.0])
+    out = adjust(pose, torch.tensor([0.0]), torch.tensor([90.0]))
+    # +z turned 90° goes to +x; the vertical part and |t| stay; no rotation added
+    assert out[0, :3, 3].tolist() == pytest.approx([2.0, 0.1, 0.0], abs=1e-6)
+    assert torch.allclose(out[0, :3, :3], torch.eye(3))
+    out = adjust(pose, torch.tensor([30.0]), torch.tensor([0.0]))
+    c, s = math.cos(math.radians(30)), math.sin(math.radians(30))
+    assert torch.allclose(out[0, :3, :3], torch.tensor([[c, 0, s], [0, 1, 0], [-s, 0, c]]), atol=1e-6)
+    assert out[0, :3, 3].tolist() == pytest.approx([0.0, 0.1, 2.0], abs=1e-6)  # kept
+
+
+def synthetic_pair(true_pose: torch.Tensor):
+    """A smooth random texture as the reference, a target depth of 1–6 m blocks (so the
+    sideways motion moves near and far pixels apart), and the target rendered from the
+    reference with the true T_t→r (eq. 3.11)."""
+    g = torch.Generator().manual_seed(3)
+    h, w = 60, 80
+    reference = F.interpolate(torch.rand(1, 3, 15, 20, generator=g), size=(h, w), mode="bicubic").clamp(0, 1)  # fmt: skip
+    depth = F.interpolate(1 + 5 * torch.rand(1, 1, 6, 8, generator=g), size=(h, w), mode="nearest")
+    k = torch.tensor([[[40.0, 0, 39.5], [0, 40.0, 29.5], [0, 0, 1]]])
+    target = layers.warp(reference, depth, true_pose, k)
+    return target, reference, depth, k
+
+
+def straight(norm: float) -> torch.Tensor:
+    pose = torch.eye(4)[None].clone()
+    pose[0, 2, 3] = norm
+    return pose
+
+
+def test_the_search_recovers_a_sideways_drift_from_straight_flight():
+    true = adjust(straight(0.3), torch.tensor([0.0]), torch.tensor([-9.0]))  # drifting left
+    target, reference, depth, k = synthetic_pair(true)
+    yaw, turn = search(target, reference, depth, straight(0.3), k, "direction")
+    assert float(yaw) == 0.0  # only the direction was searched
+    assert float(turn) == pytest.approx(-9.0, abs=0.5)  # on the 0.5° grid
+
+
+def test_the_search_recovers_a_small_yaw_error_with_the_drift():
+    true = adjust(straight(0.3), torch.tensor([1.5]), torch.tensor([6.0]))
+    target, reference, depth, k = synthetic_pair(true)
+    yaw, turn = search(target, reference, depth, straight(0.3), k, "direction-yaw")
+    assert float(yaw) == pytest.approx(1.5, abs=0.25)
+    assert float(turn) == pytest.approx(6.0, abs=1.0)
+    # without the yaw the drift alone cannot explain the turn's flow as well
+    _, turn_only = search(target, reference, depth, straight(0.3), k, "direction")
+    assert abs(float(turn_only) - 6.0) > abs(float(turn) - 6.0)
+
+
+def test_an_unknown_search_is_refused():
+    target, reference, depth, k = synthetic_pair(straight(0.3))
+    with pytest.raises(ValueError, match="direction-yaw"):
+        search(target, reference, depth, straight(0.3), k, "everything")
+
+
+def test_a_run_with_the_search_trains_and_reports_the_turn_it_found(tiny, tmp_path):
+    seen = []
+    cfg = TrainConfig(data=str(tiny), out=str(tmp_path), width=0.125, pose="net-planar", steps=2,
+                      strides=(1, 2), pose_search="direction-yaw")  # fmt: skip
+    train(cfg, lambda step, stats: seen.append(stats))
+    assert all(0.0 <= s["search_turn_deg"] <= 21.5 for s in seen)  # inside the grids
+    assert (tmp_path / "pose.safetensors").is_file()
+
+
+@pytest.mark.parametrize(
+    ("kw", "message"),
+    [
+        ({"pose": "odometry", "pose_search": "direction"}, "needs --pose net"),
+        ({"pose": "net", "pose_search": "sideways"}, "pose_search 'sideways'"),
+        ({"pose": "net", "pose_search": "direction", "search_downscale": 3}, "search_downscale 3"),
+    ],
+)
+def test_bad_search_settings_are_refused_before_training(tiny, tmp_path, kw, message):
+    cfg = TrainConfig(data=str(tiny), out=str(tmp_path / "r"), width=0.125, steps=1, **kw)
+    with pytest.raises(ValueError, match=message):
+        train(cfg)
+    assert not (tmp_path / "r").exists()
