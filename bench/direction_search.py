@@ -34,7 +34,9 @@ def main() -> None:
     ap.add_argument("--gap", type=int, default=1)
     ap.add_argument("--compose", action="store_true",
                     help="the gap's pose composed from the net's one-frame pose, (T_t→t−1)^gap, as training composes it")  # fmt: skip
-    ap.add_argument("--search", default="turn-direction", help="a depthsvc.pose_search.SEARCHES name")
+    ap.add_argument(
+        "--search", default="turn-direction", help="a depthsvc.pose_search.SEARCHES name"
+    )
     ap.add_argument("--downscale", type=int, default=4,
                     help="compare the found and the true pose's error at 1/N of the frame")  # fmt: skip
     ap.add_argument("--every", type=int, default=4, help="score every N-th pair of a flight")
@@ -47,11 +49,12 @@ def main() -> None:
     from depthsvc import checkpoint, layers
     from depthsvc.data import load_split, relative_pose
     from depthsvc.evaluate import direction_angle_deg, rotation_angle_deg
-    from depthsvc.networks import with_disparity
     from depthsvc.pose_search import adjust, search, warp_cost
 
     def relative_pose_norms(sc, ts):
-        return torch.tensor([float(np.linalg.norm(relative_pose(sc.poses, t, t - 1)[:3, 3])) for t in ts])
+        return torch.tensor(
+            [float(np.linalg.norm(relative_pose(sc.poses, t, t - 1)[:3, 3])) for t in ts]
+        )
 
     torch.set_num_threads(1)
     depth_net, meta = checkpoint.load_model(args.model)
@@ -69,8 +72,6 @@ def main() -> None:
             if pose_net is None:
                 six = torch.zeros(len(ts), 6)
                 six[:, 5] = 1.0
-            elif pose_net.depth_input:
-                six = pose_net(with_disparity(depth_net, target), with_disparity(depth_net, ref))
             elif args.compose:
                 one = relative_pose_norms(sc, ts)
                 six = pose_net(target, frames[[t - 1 for t in ts]])
@@ -79,7 +80,9 @@ def main() -> None:
             else:
                 six = pose_net(target, ref)
             if six is None:
-                pose = layers.with_translation_norm(torch.linalg.matrix_power(one_frame, args.gap), norms)
+                pose = layers.with_translation_norm(
+                    torch.linalg.matrix_power(one_frame, args.gap), norms
+                )
             else:
                 pose = layers.pose_to_matrix(six, norms)
             if args.true_rotation:
@@ -100,9 +103,15 @@ def main() -> None:
         below.append((cost_found <= cost_true).float().numpy())
         for name, p in (("before", pose), ("after", found)):
             err[name].append(direction_angle_deg(p[:, :3, 3].numpy(), rel[:, :3, 3].numpy()))
-            rot[name].append(rotation_angle_deg(p[:, :3, :3].transpose(1, 2).numpy() @ rel[:, :3, :3].numpy()))
+            rot[name].append(
+                rotation_angle_deg(p[:, :3, :3].transpose(1, 2).numpy() @ rel[:, :3, :3].numpy())
+            )
+
     def stats(v: list) -> dict:
-        return {"median": float(np.median(np.concatenate(v))), "mean": float(np.mean(np.concatenate(v)))}
+        return {
+            "median": float(np.median(np.concatenate(v))),
+            "mean": float(np.mean(np.concatenate(v))),
+        }
 
     result = {"direction_err_deg": {k: stats(v) for k, v in err.items()},
               "rotation_err_deg": {k: stats(v) for k, v in rot.items()}}  # fmt: skip

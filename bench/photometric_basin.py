@@ -56,7 +56,11 @@ def main() -> None:
     strides = (1,) if args.gap == 1 else (1, args.gap)
     batch = TripletSampler(load_split(args.data, "train"), args.seed, strides).batch(args.triplets)
     j = 0 if args.gap == 1 else 2  # the reference t−gap: frames t−1, t, t+1, t−gap, t+gap
-    target, ref, t_known = batch["frames"][:, 1], batch["frames"][:, j + (j > 0)], batch["T_known"][:, j]
+    target, ref, t_known = (
+        batch["frames"][:, 1],
+        batch["frames"][:, j + (j > 0)],
+        batch["T_known"][:, j],
+    )
     with torch.no_grad():
         disp = net(target)[-1]  # the finest scale, upsampled to the frame as eq. 3.1 needs
         depth = F.interpolate(

@@ -41,8 +41,6 @@ def main() -> None:
     ap.add_argument("--gap", type=int, default=1, help="frames between the two of each pair")
     ap.add_argument("--score-data", type=Path, default=None,
                     help="data set whose test split scores the net (default: --data)")  # fmt: skip
-    ap.add_argument("--depth-input", type=Path, default=None, metavar="MODEL",
-                    help="the pose net reads each frame's disparity from this depth model too")  # fmt: skip
     ap.add_argument(
         "--out", type=Path, required=True, help="folder: pose-W.safetensors, probe.json"
     )
@@ -53,20 +51,19 @@ def main() -> None:
     from depthsvc import checkpoint
     from depthsvc.data import TripletSampler, flip_batch, load_split
     from depthsvc.evaluate import evaluate_pose
-    from depthsvc.networks import PoseNet, with_disparity
+    from depthsvc.networks import PoseNet
     from depthsvc.train import net_poses, rotation_loss
 
     torch.set_num_threads(1)
     args.out.mkdir(parents=True, exist_ok=True)
     scenes = load_split(args.data, "train")
-    depth_net = checkpoint.load_model(args.depth_input)[0] if args.depth_input else None
     results = {}
     for width in (float(w) for w in args.widths.split(",")):
         torch.manual_seed(args.seed)
         # the same batches for every width; with a gap the references t∓gap alone are kept
         sampler = TripletSampler(scenes, args.seed, (1,) if args.gap == 1 else (1, args.gap))
         rng = np.random.default_rng(args.seed)
-        net = PoseNet(width, planar=args.planar, depth_input=depth_net is not None)
+        net = PoseNet(width, planar=args.planar)
         opt = torch.optim.Adam(net.parameters(), lr=args.lr)
         t0 = time.process_time()
         for step in range(1, args.steps + 1):
@@ -74,8 +71,7 @@ def main() -> None:
             if args.gap > 1:  # frames t−1, t, t+1, t−gap, t+gap → t−gap, t, t+gap
                 batch = {**batch, "frames": batch["frames"][:, [3, 1, 4]],
                          "t_norm": batch["t_norm"][:, 2:], "T_known": batch["T_known"][:, 2:]}  # fmt: skip
-            frames = batch["frames"] if depth_net is None else with_disparity(depth_net, batch["frames"])  # fmt: skip
-            poses = net_poses(net, frames, batch["t_norm"])
+            poses = net_poses(net, batch["frames"], batch["t_norm"])
             rot = rotation_loss(poses, batch["T_known"])
             # translation direction: the known |t| is imposed, so this compares directions
             direction = torch.stack(
@@ -98,8 +94,7 @@ def main() -> None:
         meta = checkpoint.DepthMeta(version=f"pose-probe-w{width:g}", extra={"train": probe})
         path = args.out / f"pose-w{width:g}.safetensors"
         checkpoint.save_pose(path, net, width, meta)
-        scored = evaluate_pose(path, args.score_data or args.data, "test", gap=args.gap,
-                               depth_model=args.depth_input)  # fmt: skip
+        scored = evaluate_pose(path, args.score_data or args.data, "test", gap=args.gap)
         results[f"w{width:g}"] = {"params": sum(p.numel() for p in net.parameters()),
                                   "train_cpu_s": round(cpu_s, 1), **scored}  # fmt: skip
         turning = scored["net_turning"] or {}

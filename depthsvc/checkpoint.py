@@ -115,8 +115,7 @@ POSE_KEY = "oda_pose"
 
 def save_pose(path: Path, net: PoseNet, width: float, meta: DepthMeta) -> None:
     """Write a pose network (fig. 3.7) with its width and the depth model it trained beside."""
-    header = {"width": width, "planar": net.planar, "depth_input": net.depth_input,
-              "trained_with": meta.version,
+    header = {"width": width, "planar": net.planar, "trained_with": meta.version,
               "train": meta.extra.get("train")}  # fmt: skip
     _atomic_save(net.state_dict(), Path(path), {POSE_KEY: json.dumps(header)})
 
@@ -129,8 +128,7 @@ def load_pose(path: Path) -> tuple[PoseNet, dict]:
             header = json.loads((f.metadata() or {})[POSE_KEY])
     except (SafetensorError, OSError, KeyError, ValueError) as exc:
         raise CheckpointError(f"{path}: not a pose-network file of `oda depth train --pose net` ({exc})") from exc  # fmt: skip
-    net = PoseNet(float(header["width"]), planar=bool(header.get("planar", False)),
-                  depth_input=bool(header.get("depth_input", False)))
+    net = PoseNet(float(header["width"]), planar=bool(header.get("planar", False)))
     _load_into(net, _read_tensors(path), path, prefix="")
     return net.eval(), header
 

@@ -303,35 +303,24 @@ def pose_errors(predicted: np.ndarray, true: np.ndarray) -> dict[str, float | No
 
 
 def evaluate_pose(
-    pose_path: Path,
-    data: Path,
-    split: str = "test",
-    batch: int = 16,
-    gap: int = 1,
-    depth_model: Path | None = None,
+    pose_path: Path, data: Path, split: str = "test", batch: int = 16, gap: int = 1
 ) -> dict:
     """The pose network's T_t→t−gap on every pair `gap` frames apart (1: consecutive) of a
     split's flights, against the flights' own relative poses; beside it the straight-flight
     prior (no rotation, straight ahead), which is what a pose net that learnt nothing would
-    score. A pose net that reads depth (`depth_input`) reads `depth_model`'s."""
+    score."""
     import torch
 
     from depthsvc import checkpoint
     from depthsvc.data import relative_pose
     from depthsvc.layers import pose_to_matrix
-    from depthsvc.networks import with_disparity
 
     if gap < 1:
         raise ValueError(f"gap {gap}: the pairs' distance in frames must be ≥ 1")
     net, header = checkpoint.load_pose(pose_path)
-    if net.depth_input and depth_model is None:
-        raise ValueError(f"{pose_path}: this pose net reads depth; give the depth model it trained beside")  # fmt: skip
-    depth_net = checkpoint.load_model(depth_model)[0] if net.depth_input else None
     predicted, true = [], []
     for sc in load_split(data, split):
         frames = torch.from_numpy(sc.rgb).permute(0, 3, 1, 2).float() / 255.0
-        if depth_net is not None:
-            frames = torch.cat([with_disparity(depth_net, frames[i : i + 64]) for i in range(0, len(frames), 64)])  # fmt: skip
         rel = [relative_pose(sc.poses, t, t - gap) for t in range(gap, len(sc.rgb))]
         if not rel:
             continue

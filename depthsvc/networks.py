@@ -176,21 +176,17 @@ class DepthNet(nn.Module):
 class PoseNet(nn.Module):
     """Fig. 3.7: ResNet-style encoder on two stacked frames (6 channels, 16→512 channels),
     a decoder of conv blocks and global average pooling to 6 numbers: axis-angle rotation
-    and translation of the target→reference camera motion. With `depth_input` each frame
-    comes with the depth net's disparity as a fourth channel (8 stacked): a sideways drift
-    moves near pixels more than far ones, a turn moves them alike, so the depth tells the
-    two apart."""
+    and translation of the target→reference camera motion."""
 
-    def __init__(self, width: float = 0.25, planar: bool = False, depth_input: bool = False) -> None:
+    def __init__(self, width: float = 0.25, planar: bool = False) -> None:
         super().__init__()
-        self.depth_input = depth_input
         # planar: level flight at a fixed altitude — rotation about the camera's vertical
         # axis (y, down) and translation in its horizontal plane (x, z) only
         self.planar = planar
         dof = [0.0, 1, 0, 1, 0, 1] if planar else [1.0] * 6
         self.register_buffer("dof", torch.tensor(dof), persistent=False)
         ch = tuple(scaled(c, width) for c in POSE_CHANNELS)
-        self.stem = conv_bn_relu(8 if depth_input else 6, ch[0], 7, 2)
+        self.stem = conv_bn_relu(6, ch[0], 7, 2)
         self.stages = nn.Sequential(*[Bottleneck(ch[i], ch[i + 1], 2) for i in range(5)])
         self.decoder = nn.Sequential(
             conv_bn_relu(ch[5], ch[4], 1),
@@ -207,21 +203,10 @@ class PoseNet(nn.Module):
             self.decoder[-1].bias[5] = 1.0
 
     def forward(self, target: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
-        """target, reference [B,3,H,W] in [0,1] (with `depth_input`, [B,4,H,W]: RGB and
-        disparity) → [B,6] (axis-angle [:3], translation [3:]): T_target→reference."""
+        """target, reference [B,3,H,W] in [0,1] → [B,6] (axis-angle [:3], translation [3:]):
+        T_target→reference."""
         x = torch.cat([target, reference], dim=1) - 0.45
         x = self.decoder(self.stages(self.stem(x)))  # [B, 6, h, w]
         # small outputs at initialisation (training starts near the identity motion), but
         # not Monodepth2's 0.01: at 0.1 a 0.2 rad turn is learnt in far fewer CPU steps
         return 0.1 * x.mean(dim=(2, 3)) * self.dof
-
-
-def with_disparity(depth_net: DepthNet, frames: torch.Tensor) -> torch.Tensor:
-    """frames [..., 3, H, W] → [..., 4, H, W]: each frame with the depth net's finest
-    disparity, upsampled to the frame's size, as a fourth channel; for a PoseNet with
-    `depth_input`. No gradient flows back: the pose net reads the depth, it does not shape it."""
-    lead, (h, w) = frames.shape[:-3], frames.shape[-2:]
-    flat = frames.reshape(-1, 3, h, w)
-    with torch.no_grad():
-        disp = F.interpolate(depth_net(flat)[-1], size=(h, w), mode="bilinear", align_corners=False)
-    return torch.cat([flat, disp], dim=1).reshape(*lead, 4, h, w)

@@ -87,7 +87,10 @@ def search(
     if kind not in SEARCHES:
         raise ValueError(f"pose search {kind!r}: {', '.join(SEARCHES)}")
     b, (height, width) = len(poses), target.shape[-2:]
-    found = {"yaw": torch.zeros(b, dtype=poses.dtype), "direction": torch.zeros(b, dtype=poses.dtype)}
+    found = {
+        "yaw": torch.zeros(b, dtype=poses.dtype),
+        "direction": torch.zeros(b, dtype=poses.dtype),
+    }
     with torch.no_grad():
         for downscale, stage in SEARCHES[kind]:
             h, w = max(1, height // downscale), max(1, width // downscale)
@@ -95,15 +98,17 @@ def search(
             d = F.interpolate(depth, size=(h, w), mode="bilinear", align_corners=False)
             k_s = layers.scale_intrinsics(k, h / height, w / width)
             names = list(stage)
-            combos = torch.cartesian_prod(*[torch.tensor(stage[n], dtype=poses.dtype) for n in names])
+            combos = torch.cartesian_prod(
+                *[torch.tensor(stage[n], dtype=poses.dtype) for n in names]
+            )
             combos = combos.view(-1, len(names))  # [C, what]
             n = len(combos)
-            rep = lambda x: x.repeat_interleave(n, dim=0)  # noqa: E731  sample-major
-            cand = {key: rep(v) for key, v in found.items()}
+            cand = {key: v.repeat_interleave(n) for key, v in found.items()}  # sample-major
             for i, key in enumerate(names):
                 cand[key] = cand[key] + combos[:, i].repeat(b)
-            posed = adjust(rep(poses), cand["yaw"], cand["direction"])
-            cost = warp_cost(rep(small[0]), rep(small[1]), rep(d), posed, rep(k_s)).view(b, n)
+            posed = adjust(poses.repeat_interleave(n, 0), cand["yaw"], cand["direction"])
+            each = [x.repeat_interleave(n, 0) for x in (*small, d, k_s)]
+            cost = warp_cost(*each[:3], posed, each[3]).view(b, n)
             best = combos[cost.argmin(dim=1)]  # [B, what]
             for i, key in enumerate(names):
                 found[key] = found[key] + best[:, i]

@@ -26,19 +26,21 @@ def test_adjust_turns_rotation_and_translation_about_the_vertical_axis():
     assert torch.allclose(out[0, :3, :3], torch.eye(3))
     out = adjust(pose, torch.tensor([30.0]), torch.tensor([0.0]))
     c, s = math.cos(math.radians(30)), math.sin(math.radians(30))
-    assert torch.allclose(out[0, :3, :3], torch.tensor([[c, 0, s], [0, 1, 0], [-s, 0, c]]), atol=1e-6)
+    assert torch.allclose(
+        out[0, :3, :3], torch.tensor([[c, 0, s], [0, 1, 0], [-s, 0, c]]), atol=1e-6
+    )
     assert out[0, :3, 3].tolist() == pytest.approx([0.0, 0.1, 2.0], abs=1e-6)  # kept
 
 
 def synthetic_pair(true_pose: torch.Tensor):
     """A smooth random texture as the reference, a target depth of 1–6 m blocks (so the
     sideways motion moves near and far pixels apart), and the target rendered from the
-    reference with the true T_t→r (eq. 3.11)."""
+    reference with the true T_t→r (eq. 3.11), at the data set's 120×160."""
     g = torch.Generator().manual_seed(3)
-    h, w = 60, 80
-    reference = F.interpolate(torch.rand(1, 3, 15, 20, generator=g), size=(h, w), mode="bicubic").clamp(0, 1)  # fmt: skip
+    h, w = 120, 160
+    reference = F.interpolate(torch.rand(1, 3, 30, 40, generator=g), size=(h, w), mode="bicubic").clamp(0, 1)  # fmt: skip
     depth = F.interpolate(1 + 5 * torch.rand(1, 1, 6, 8, generator=g), size=(h, w), mode="nearest")
-    k = torch.tensor([[[40.0, 0, 39.5], [0, 40.0, 29.5], [0, 0, 1]]])
+    k = torch.tensor([[[80.0, 0, 79.5], [0, 80.0, 59.5], [0, 0, 1]]])
     target = layers.warp(reference, depth, true_pose, k)
     return target, reference, depth, k
 
@@ -52,43 +54,50 @@ def straight(norm: float) -> torch.Tensor:
 def test_the_search_recovers_a_sideways_drift_from_straight_flight():
     true = adjust(straight(0.3), torch.tensor([0.0]), torch.tensor([-9.0]))  # drifting left
     target, reference, depth, k = synthetic_pair(true)
-    yaw, turn = search(target, reference, depth, straight(0.3), k, "direction")
-    assert float(yaw) == 0.0  # only the direction was searched
-    assert float(turn) == pytest.approx(-9.0, abs=0.5)  # on the 0.5° grid
+    yaw, turn = search(target, reference, depth, straight(0.3), k)
+    assert float(yaw) == pytest.approx(0.0, abs=0.25)
+    assert float(turn) == pytest.approx(-9.0, abs=1.0)
 
 
-def test_the_search_recovers_a_small_yaw_error_with_the_drift():
-    true = adjust(straight(0.3), torch.tensor([1.5]), torch.tensor([6.0]))
+def test_the_search_recovers_a_turn_error_and_the_drift_together():
+    # the start is 4.5° short of the turn (a composed baseline's error) and 6° off the drift
+    true = adjust(straight(0.3), torch.tensor([4.5]), torch.tensor([6.0]))
     target, reference, depth, k = synthetic_pair(true)
-    yaw, turn = search(target, reference, depth, straight(0.3), k, "direction-yaw")
-    assert float(yaw) == pytest.approx(1.5, abs=0.25)
+    yaw, turn = search(target, reference, depth, straight(0.3), k, "turn-direction")
+    assert float(yaw) == pytest.approx(4.5, abs=0.25)
     assert float(turn) == pytest.approx(6.0, abs=1.0)
-    # without the yaw the drift alone cannot explain the turn's flow as well
-    _, turn_only = search(target, reference, depth, straight(0.3), k, "direction")
-    assert abs(float(turn_only) - 6.0) > abs(float(turn) - 6.0)
+
+
+def test_the_turn_search_leaves_the_direction_alone():
+    true = adjust(straight(0.1), torch.tensor([-3.0]), torch.tensor([0.0]))
+    target, reference, depth, k = synthetic_pair(true)
+    yaw, turn = search(target, reference, depth, straight(0.1), k, "turn")
+    assert float(yaw) == pytest.approx(-3.0, abs=0.25)
+    assert float(turn) == 0.0
 
 
 def test_an_unknown_search_is_refused():
     target, reference, depth, k = synthetic_pair(straight(0.3))
-    with pytest.raises(ValueError, match="direction-yaw"):
+    with pytest.raises(ValueError, match="turn-direction"):
         search(target, reference, depth, straight(0.3), k, "everything")
 
 
-def test_a_run_with_the_search_trains_and_reports_the_turn_it_found(tiny, tmp_path):
+def test_a_run_with_the_search_trains_and_reports_what_it_found(tiny, tmp_path):
     seen = []
     cfg = TrainConfig(data=str(tiny), out=str(tmp_path), width=0.125, pose="net-planar", steps=2,
-                      strides=(1, 2), pose_search="direction-yaw")  # fmt: skip
+                      strides=(1, 2), pose_search="turn-direction", search_teach=10.0)  # fmt: skip
     train(cfg, lambda step, stats: seen.append(stats))
-    assert all(0.0 <= s["search_turn_deg"] <= 21.5 for s in seen)  # inside the grids
+    assert all(0.0 <= s["search_turn_deg"] <= 21.0 for s in seen)  # inside the grids
+    assert all(s["search_teach"] >= 0.0 for s in seen)
     assert (tmp_path / "pose.safetensors").is_file()
 
 
 @pytest.mark.parametrize(
     ("kw", "message"),
     [
-        ({"pose": "odometry", "pose_search": "direction"}, "needs --pose net"),
+        ({"pose": "odometry", "pose_search": "turn"}, "needs --pose net"),
         ({"pose": "net", "pose_search": "sideways"}, "pose_search 'sideways'"),
-        ({"pose": "net", "pose_search": "direction", "search_downscale": 3}, "search_downscale 3"),
+        ({"pose": "net", "search_teach": 1.0}, "needs a pose_search"),
     ],
 )
 def test_bad_search_settings_are_refused_before_training(tiny, tmp_path, kw, message):
