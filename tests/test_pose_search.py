@@ -105,3 +105,23 @@ def test_bad_search_settings_are_refused_before_training(tiny, tmp_path, kw, mes
     with pytest.raises(ValueError, match=message):
         train(cfg)
     assert not (tmp_path / "r").exists()
+
+
+def test_training_searches_each_reference_against_its_own_frame():
+    from depthsvc.train import searched_poses
+
+    true = adjust(straight(0.3), torch.tensor([0.0]), torch.tensor([-9.0]))
+    target, reference, depth, k = synthetic_pair(true)
+    g = torch.Generator().manual_seed(5)
+    noise = [torch.rand(reference.shape, generator=g) for _ in range(3)]
+    # batch order t−1, t, t+1, t−2, t+2: only t−2 (pose index 2) is the drifted view
+    frames = torch.stack([noise[0], target, noise[1], reference, noise[2]], dim=1)
+    lo, hi = 0.2, 40.0
+    disp = (1 / depth - 1 / hi) / (1 / lo - 1 / hi)  # disp_to_depth's inverse
+    poses = [straight(0.15), straight(-0.15), straight(0.3), straight(-0.3)]
+    out, turn = searched_poses(disp, frames, k, poses, (lo, hi), "turn-direction")
+    t = out[2][0, :3, 3]
+    assert math.degrees(math.atan2(float(t[0]), float(t[2]))) == pytest.approx(-9.0, abs=1.0)
+    for j in (0, 1):  # one frame apart: turned at most, the direction kept
+        assert torch.allclose(out[j][0, :3, 3], poses[j][0, :3, 3], atol=1e-6)
+    assert turn > 0  # the mean |direction turn| over the long references
