@@ -8,6 +8,8 @@
 #    in the four stages it was trained in (each stage's --steps sets its learning-rate switch),
 #    evaluates it beside the 2400-step model into docs/depth/finetune/, and ships it.
 # 3. Fine-tunes that model on thin poles, oblique walls and boxes in rounds; ships it beside (below).
+# 4. Learns the pose instead of taking it from odometry (issue 22 part 1, docs/DEPTH.md "The
+#    searched pose") on flights rendered 0.1 s apart, beside the odometry control; ships both.
 # Every step is resumable: rerun after a stop.
 set -e
 cd "$(dirname "$0")/../.."
@@ -184,4 +186,41 @@ for split in test val; do
         --out "runs/depth/thin-round12-eval/$split"
 done
 cp runs/depth/thin-finest-scale/depth.safetensors depthsvc/weights/depth-thin.safetensors
-echo "shipped: depthsvc/weights/depth.safetensors and depth-thin.safetensors (tables: docs/depth/depth_eval.md, docs/depth/finetune/, docs/depth/thin/, docs/depth/thin-round3/, docs/depth/thin-round5/, docs/depth/thin-round7/, docs/depth/thin-round8/, docs/depth/thin-round9/, docs/depth/thin-round10/, docs/depth/thin-round11/, docs/depth/thin-round12/)"
+# 4. Learnt pose: a first stage at the known speed (no turn, |t| straight ahead), then from it
+# the pose net with each reference's yaw and direction searched on the warp's error, with and
+# without the teaching term, and the odometry's pose as the control; the same data, seed and
+# schedule. The validation split chose the run without the teaching term (RESULTS.md); shipped
+# beside the default with its pose net and the control
+$ODA depth dataset --out data/depth-dt01 --dt 0.1 --frames 200
+straight=runs/depth/straight-dt01/depth.safetensors
+$ODA depth train --data data/depth-dt01 --out runs/depth/straight-dt01 --pose straight --strides 1,2,4 --steps 2400
+for steps in 2400 4800; do
+    $ODA depth train --data data/depth-dt01 --out runs/depth/odo-strides-from-straight --init $straight \
+        --strides 1,2,4 --steps $steps
+    for teach in 0 10; do
+        $ODA depth train --data data/depth-dt01 --out runs/depth/search-t$teach-from-straight --init $straight \
+            --pose net-planar --pose-width 1 --strides 1,2,4 --pose-search turn-direction --search-teach $teach \
+            --steps $steps
+    done
+    for run in odo-strides search-t0 search-t10; do
+        cp runs/depth/$run-from-straight/depth.safetensors runs/depth/$run-from-straight/depth-s$steps.safetensors
+    done
+    for run in search-t0 search-t10; do
+        cp runs/depth/$run-from-straight/pose.safetensors runs/depth/$run-from-straight/pose-s$steps.safetensors
+    done
+done
+for split in test val; do
+    $ODA depth eval odo-strides2400=runs/depth/odo-strides-from-straight/depth-s2400.safetensors \
+        search-t0-2400=runs/depth/search-t0-from-straight/depth-s2400.safetensors \
+        search-t10-2400=runs/depth/search-t10-from-straight/depth-s2400.safetensors \
+        odo-strides4800=runs/depth/odo-strides-from-straight/depth-s4800.safetensors \
+        search-t0-4800=runs/depth/search-t0-from-straight/depth-s4800.safetensors \
+        search-t10-4800=runs/depth/search-t10-from-straight/depth-s4800.safetensors \
+        --data data/depth-dt01 --split "$split" --out "runs/depth/pose-search-eval/$split"
+done
+# the round's model (search-t0, by validation at 2400 steps) ships at 4800 steps, its lower
+# validation Abs Rel (0.102 against 0.114)
+cp runs/depth/search-t0-from-straight/depth-s4800.safetensors depthsvc/weights/depth-searched-pose.safetensors
+cp runs/depth/search-t0-from-straight/pose-s4800.safetensors depthsvc/weights/pose-searched.safetensors
+cp runs/depth/odo-strides-from-straight/depth-s4800.safetensors depthsvc/weights/depth-dt01-odometry.safetensors
+echo "shipped: depthsvc/weights/depth.safetensors and depth-thin.safetensors (tables: docs/depth/depth_eval.md, docs/depth/finetune/, docs/depth/thin/, docs/depth/thin-round3/, docs/depth/thin-round5/, docs/depth/thin-round7/, docs/depth/thin-round8/, docs/depth/thin-round9/, docs/depth/thin-round10/, docs/depth/thin-round11/, docs/depth/thin-round12/), and the learnt-pose pair depth-searched-pose.safetensors + pose-searched.safetensors beside depth-dt01-odometry.safetensors (docs/depth/pose-search/)"
