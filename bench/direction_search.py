@@ -1,14 +1,20 @@
 """Does a search of the photometric error find the translation direction the pose network
 cannot read? (issue 22 part 1, `depthsvc/pose_search.py`)
 
-On every pair `--gap` frames apart of a split's flights: the pose network's T_t→t−gap with
-the known |t| (or, without `--pose`, the straight-flight prior: no turn, straight ahead),
-then the same with its translation turned by `search_direction`, using `--model`'s depth
-of the later frame at `--downscale`. Prints the translation-direction error (degrees)
-before and after the search, beside the prior's, and the search's cost. One thread.
+On every `--every`-th pair `--gap` frames apart of a split's flights: the pose network's
+T_t→t−gap with the known |t| (read from the pair, or with `--compose` the one-frame pose
+raised to the gap's power, as training composes it; without `--pose`, the straight-flight
+prior), then the same pose adjusted by `pose_search.search` with `--model`'s depth of the
+later frame. Prints the rotation and translation-direction errors (degrees) before and
+after the search, the search's CPU time, and how often the found pose explains the pair
+at least as well as the true one (below 1: the search stops short; near 1 with large
+errors: the depth makes a wrong pose look right). One thread.
 
-    .venv/bin/python bench/direction_search.py --data data/depth-dt01 --gap 4 \\
-        --model runs/depth/odo-strides-from-straight/depth.safetensors
+    .venv/bin/python bench/direction_search.py --data data/depth-dt01 --gap 4 --compose \\
+        --model runs/depth/search-t0-from-straight/depth-s4800.safetensors \\
+        --pose runs/depth/search-t0-from-straight/pose-s4800.safetensors
+    .venv/bin/python bench/direction_search.py --data data/depth-dt01 --split val --gap 4 \\
+        --true-rotation --model runs/depth/odo-strides-from-straight/depth-s2400.safetensors
 """
 
 from __future__ import annotations
@@ -51,11 +57,6 @@ def main() -> None:
     from depthsvc.evaluate import direction_angle_deg, rotation_angle_deg
     from depthsvc.pose_search import adjust, search, warp_cost
 
-    def relative_pose_norms(sc, ts):
-        return torch.tensor(
-            [float(np.linalg.norm(relative_pose(sc.poses, t, t - 1)[:3, 3])) for t in ts]
-        )
-
     torch.set_num_threads(1)
     depth_net, meta = checkpoint.load_model(args.model)
     pose_net = checkpoint.load_pose(args.pose)[0] if args.pose else None
@@ -68,39 +69,29 @@ def main() -> None:
         rel = torch.from_numpy(np.stack([relative_pose(sc.poses, t, t - args.gap) for t in ts]))
         norms = rel[:, :3, 3].norm(dim=1)
         target, ref = frames[ts], frames[[t - args.gap for t in ts]]
+        k = torch.from_numpy(sc.k).float().expand(len(ts), 3, 3)
         with torch.no_grad():
-            if pose_net is None:
-                six = torch.zeros(len(ts), 6)
-                six[:, 5] = 1.0
-            elif args.compose:
-                one = relative_pose_norms(sc, ts)
-                six = pose_net(target, frames[[t - 1 for t in ts]])
-                one_frame = layers.pose_to_matrix(six, one)
-                six = None
+            if pose_net is None:  # the prior: no turn, straight ahead
+                pose = layers.pose_to_matrix(torch.tensor([[0.0, 0, 0, 0, 0, 1]]).expand(len(ts), 6), norms)  # fmt: skip
+            elif args.compose:  # (T_t→t−1)^gap with the gap's |t|
+                one = torch.from_numpy(np.stack([relative_pose(sc.poses, t, t - 1) for t in ts]))
+                step = layers.pose_to_matrix(pose_net(target, frames[[t - 1 for t in ts]]), one[:, :3, 3].norm(dim=1))  # fmt: skip
+                pose = layers.with_translation_norm(torch.linalg.matrix_power(step, args.gap), norms)  # fmt: skip
             else:
-                six = pose_net(target, ref)
-            if six is None:
-                pose = layers.with_translation_norm(
-                    torch.linalg.matrix_power(one_frame, args.gap), norms
-                )
-            else:
-                pose = layers.pose_to_matrix(six, norms)
+                pose = layers.pose_to_matrix(pose_net(target, ref), norms)
             if args.true_rotation:
                 pose = layers.rigid(rel[:, :3, :3], pose[:, :3, 3:])
-            disp = depth_net(target)[-1]
-        h, w = (s // args.downscale for s in frames.shape[-2:])
-        disp_depth = layers.disp_to_depth(disp, meta.min_depth, meta.max_depth)
-        depth = F.interpolate(layers.disp_to_depth(disp, meta.min_depth, meta.max_depth), size=(h, w), mode="bilinear")  # fmt: skip
-        small = [F.interpolate(x, size=(h, w), mode="area") for x in (target, ref)]
-        k = layers.scale_intrinsics(torch.from_numpy(sc.k).float().expand(len(ts), 3, 3), h / frames.shape[-2], w / frames.shape[-1])  # fmt: skip
+            depth = layers.disp_to_depth(depth_net(target)[-1], meta.min_depth, meta.max_depth)
         t0 = time.process_time()
-        k_full = torch.from_numpy(sc.k).float().expand(len(ts), 3, 3)
-        found = adjust(pose, *search(target, ref, disp_depth, pose, k_full, args.search))
+        found = adjust(pose, *search(target, ref, depth, pose, k, args.search))
         search_s += time.process_time() - t0
-        with torch.no_grad():  # is the search short of the true pose's error, or past it?
-            cost_found = warp_cost(*small, depth, found, k)
-            cost_true = warp_cost(*small, depth, rel, k)
-        below.append((cost_found <= cost_true).float().numpy())
+        # is the search short of the true pose's error, or past it? (at 1/--downscale)
+        h, w = (s // args.downscale for s in frames.shape[-2:])
+        small = [F.interpolate(x, size=(h, w), mode="area") for x in (target, ref)]
+        d = F.interpolate(depth, size=(h, w), mode="bilinear", align_corners=False)
+        k_s = layers.scale_intrinsics(k, h / frames.shape[-2], w / frames.shape[-1])
+        with torch.no_grad():
+            below.append((warp_cost(*small, d, found, k_s) <= warp_cost(*small, d, rel, k_s)).float().numpy())  # fmt: skip
         for name, p in (("before", pose), ("after", found)):
             err[name].append(direction_angle_deg(p[:, :3, 3].numpy(), rel[:, :3, 3].numpy()))
             rot[name].append(

@@ -6,9 +6,13 @@ previous frame into it (eq. 3.1) with the flight's true relative pose T_t→t−
 that pose turned by ±δ in yaw, and with its rotation inverted. Prints the mean photometric
 error (eq. 3.18) of the turning and of the straight pairs beside the identity (no warp),
 which is what the automask (eq. 3.10) compares against. A pose net can only follow the
-loss's gradient to the true yaw from inside the basin around it. One thread.
+loss's gradient to the true yaw from inside the basin around it. `--perturb direction`
+turns only the translation, the rotation kept true: the basin a search of the sideways
+drift works in (depthsvc/pose_search.py). One thread.
 
     .venv/bin/python bench/photometric_basin.py --data data/depth --out docs/depth/pose-width/basin.json
+    .venv/bin/python bench/photometric_basin.py --data data/depth-dt01 --perturb direction --gap 4 \\
+        --model runs/depth/odo-strides-from-straight/depth.safetensors --out docs/depth/pose-search/basin_direction_gap4.json
 """
 
 from __future__ import annotations
@@ -55,12 +59,10 @@ def main() -> None:
     net, meta = checkpoint.load_model(args.model)
     strides = (1,) if args.gap == 1 else (1, args.gap)
     batch = TripletSampler(load_split(args.data, "train"), args.seed, strides).batch(args.triplets)
-    j = 0 if args.gap == 1 else 2  # the reference t−gap: frames t−1, t, t+1, t−gap, t+gap
-    target, ref, t_known = (
-        batch["frames"][:, 1],
-        batch["frames"][:, j + (j > 0)],
-        batch["T_known"][:, j],
-    )
+    # the reference t−gap: frames t−1, t, t+1 (, t−gap, t+gap); poses t−1, t+1 (, t−gap, t+gap)
+    frame_i, pose_i = (0, 0) if args.gap == 1 else (3, 2)
+    target, ref = batch["frames"][:, 1], batch["frames"][:, frame_i]
+    t_known = batch["T_known"][:, pose_i]
     with torch.no_grad():
         disp = net(target)[-1]  # the finest scale, upsampled to the frame as eq. 3.1 needs
         depth = F.interpolate(
