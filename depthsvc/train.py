@@ -124,6 +124,12 @@ def rotation_loss(poses: list[torch.Tensor], known: torch.Tensor) -> torch.Tenso
     ).mean()
 
 
+def reference_frames(frames: torch.Tensor) -> list[torch.Tensor]:
+    """frames [B,F,…] in batch order (t−1, t, t+1, t−2, t+2, …) → every frame but the
+    target (index 1), in the order of the poses T_t→r."""
+    return [frames[:, i] for i in range(frames.shape[1]) if i != 1]
+
+
 def scale_loss(
     disp: torch.Tensor,
     frames: torch.Tensor,
@@ -142,7 +148,7 @@ def scale_loss(
     are warped from whole, and the un-warped comparison of the automask is the window."""
     (h, w), (height, width) = disp.shape[-2:], frames.shape[-2:]
     target = frames[:, 1]
-    others = [frames[:, i] for i in range(frames.shape[1]) if i != 1]
+    others = reference_frames(frames)
     k_target = k
     if crop is not None:
         target, k_target = crop_columns(target, *crop), shift_principal_point(k, crop[0])
@@ -202,7 +208,7 @@ def net_poses(
     it moves the image k times as far."""
     if long_poses not in LONG_POSES:
         raise ValueError(f"long_poses {long_poses!r}: {', '.join(LONG_POSES)}")
-    target, poses = frames[:, 1], []
+    target, refs, poses = frames[:, 1], reference_frames(frames), []
     for j in range(t_norm.shape[1]):
         earlier, k = j % 2 == 0, strides[j // 2]
         composed = None
@@ -212,7 +218,7 @@ def net_poses(
             if long_poses == "compose":
                 poses.append(layers.with_translation_norm(composed, t_norm[:, j]))
                 continue
-        ref = frames[:, 0 if j == 0 else j + 1]  # the target sits at index 1
+        ref = refs[j]
         # T_t→t−k from (I_t, I_t−k); for a later reference T_t+k→t from (I_t+k, I_t)
         read = layers.pose_to_matrix(pose_net(*((target, ref) if earlier else (ref, target))), t_norm[:, j])  # fmt: skip
         if composed is None:
@@ -237,19 +243,19 @@ def searched_poses(
     with the finest disparity's depth (held: no gradient flows through the search); the
     one-frame references by the "turn" search alone. Also the mean |direction turn| found
     on the longer ones, degrees. frames [B,F,3,H,W] (target at index 1), poses in batch order."""
-    b = len(frames)
+    b, refs = len(frames), reference_frames(frames)
     depth = layers.disp_to_depth(disp.detach(), *depth_range)
     out, found = list(poses), []
     for stride_kind, js in (("turn", [0, 1]), (kind, list(range(2, len(poses))))):
-        if not js or stride_kind == "none":
+        if not js:
             continue
-        refs = [frames[:, 0 if j == 0 else j + 1] for j in js]  # the target sits at index 1
         r = len(js)  # these references searched in one batch: [R·B]
+        start = torch.cat([poses[j] for j in js])
         yaw, turn = pose_search.search(
-            frames[:, 1].repeat(r, 1, 1, 1), torch.cat(refs), depth.repeat(r, 1, 1, 1),
-            torch.cat([poses[j] for j in js]).detach(), k.repeat(r, 1, 1), stride_kind,
+            frames[:, 1].repeat(r, 1, 1, 1), torch.cat([refs[j] for j in js]),
+            depth.repeat(r, 1, 1, 1), start.detach(), k.repeat(r, 1, 1), stride_kind,
         )  # fmt: skip
-        adjusted = pose_search.adjust(torch.cat([poses[j] for j in js]), yaw, turn).split(b)
+        adjusted = pose_search.adjust(start, yaw, turn).split(b)
         for j, p in zip(js, adjusted, strict=True):
             out[j] = p
         if stride_kind != "turn":
@@ -287,7 +293,8 @@ def batch_loss(
     else:  # the UAV's odometry gives the whole relative motion (no depth ground truth)
         poses = list(batch["T_known"].unbind(1))  # one per reference
     stats, net_one_frame = {}, poses[:2]
-    if search[0] != "none" and pose_source.startswith("net"):
+    searching = search[0] != "none" and pose_source.startswith("net")
+    if searching:
         poses, stats["search_turn_deg"] = searched_poses(disps[-1], frames, batch["K"], poses, depth_range, search[0])  # fmt: skip
     finest = len(disps) - 1
     at_frame = [loss_res == "frame" or (loss_res == "finest-frame" and i == finest) for i in range(len(disps))]  # fmt: skip
@@ -301,7 +308,7 @@ def batch_loss(
         rot = rotation_loss(poses, batch["T_known"])
         total = total + gyro * rot
         stats["rotation"] = float(rot.detach())
-    if search[1] > 0 and search[0] != "none" and pose_source.startswith("net"):
+    if searching and search[1] > 0:
         searched = torch.stack([p.detach() for p in poses[:2]], 1)  # T_t→t−1, T_t→t+1
         taught = rotation_loss(net_one_frame, searched)
         total = total + search[1] * taught
